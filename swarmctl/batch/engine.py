@@ -1,0 +1,189 @@
+"""The batch engine: many episodes in one process, every robot of every episode decided by one call of
+the core per step (`swarmctl.core.controller.decide` over B = episodes x robots).
+
+Neighbour messages travel with one step of latency, as over a real network: what robot k published
+at step t-1 is what robot i hears at step t, if k was within Rcom of i's current position. Finished
+episodes are dropped from the batch so the last slow episodes do not pay for the rest.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, fields
+from typing import Callable, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from simulated_vehicles.world import InitialConditions, World, initial_conditions
+from swarmctl.config import SwarmConfig
+from swarmctl.core.controller import decide
+from swarmctl.core.state import Inbox, RobotState, StateMessage, initial_state
+
+StopRule = Literal["all", "detect", "capture"]
+# A claimed capture counts in the ground truth only if the robot really was this close (a noisy
+# reading can cross P/lambda^2 a hair outside lambda; anything further is a false capture).
+CAPTURE_TRUTH_SLACK = 1.05
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    completed: bool
+    steps: int
+    first_detection_step: int | None
+    capture_steps: list[int | None]
+    targets_total: int
+    targets_captured: int
+    path_length_mean: float
+    collisions: int
+    robots: int
+    wall_s: float
+    false_captures: int = 0
+    capture_distance_m: list[float | None] = field(default_factory=list)
+    trajectory_m: list[list[list[float]]] | None = None  # (steps+1, N, 2) when recorded
+
+    def to_json(self) -> dict[str, object]:
+        d = asdict(self)
+        if self.trajectory_m is None:
+            d.pop("trajectory_m")
+        return d
+
+
+def _take_rows(obj: RobotState | StateMessage, idx: NDArray[np.intp], n: int) -> RobotState | StateMessage:
+    """Keep episodes `idx` of a record whose rows are episode-major (E*N, ...)."""
+    out = {}
+    for f in fields(obj):
+        a = getattr(obj, f.name)
+        out[f.name] = a.reshape((-1, n) + a.shape[1:])[idx].reshape((-1,) + a.shape[1:])
+    return type(obj)(**out)
+
+
+def build_inbox(
+    msg: StateMessage | None, pos_m: NDArray[np.float64], e: int, n: int, m: int, comm_range_m: float
+) -> Inbox:
+    """Every robot's neighbour slots: all other robots of its episode, valid within Rcom."""
+    if msg is None:
+        return empty_inbox(e * n, m)
+    mp = msg.pos_m.reshape(e, 1, n, 2)
+    d = pos_m.reshape(e, n, 1, 2) - mp
+    valid = (np.hypot(d[..., 0], d[..., 1]) <= comm_range_m) & ~np.eye(n, dtype=bool)[None]
+    out = {}
+    for f in fields(msg):
+        a = getattr(msg, f.name)
+        a = a.reshape((e, 1, n) + a.shape[1:])
+        out[f.name] = np.broadcast_to(a, (e, n, n) + a.shape[3:]).reshape((e * n, n) + a.shape[3:])
+    return Inbox(valid=valid.reshape(e * n, n), msg=StateMessage(**out))
+
+
+def empty_inbox(b: int, m: int) -> Inbox:
+    """No neighbour heard yet: a (B, 0) table."""
+    def z(*s: int, dt: type = np.float64) -> NDArray:
+        return np.zeros((b, 0) + s, dt)
+
+    msg = StateMessage(robot_id=z(dt=np.int64), pos_m=z(2), mode=z(dt=np.int64), target=z(dt=np.int64),
+                       intensity=z(m), best_pos_m=z(m, 2), best_intensity=z(m), estimate_m=z(m, 2),
+                       captured=z(m, dt=bool))
+    return Inbox(valid=np.zeros((b, 0), bool), msg=msg)
+
+
+def run_episodes(
+    cfg: SwarmConfig,
+    seeds: list[int],
+    stop: StopRule = "all",
+    record: bool = False,
+    inits: list[InitialConditions] | None = None,
+    on_step: Callable[[int, int], None] | None = None,
+) -> list[EpisodeResult]:
+    """Run one episode per seed, all in one batch; results in seed order."""
+    t0 = time.perf_counter()
+    inits = inits if inits is not None else [initial_conditions(cfg, s) for s in seeds]
+    world = World(cfg, seeds, inits)
+    e, n, m = world.shape
+    ids = np.tile(np.arange(n, dtype=np.int64), e)
+    seed_rows = np.repeat(np.array(seeds, dtype=np.int64), n)
+    state = initial_state(ids, seed_rows, world.pos_m.reshape(-1, 2), world.vel_mps.reshape(-1, 2), m, cfg.history_len)
+    msg: StateMessage | None = None
+
+    alive = np.arange(e)  # original episode index of each row block
+    first_detect = np.full(e, -1, np.int64)
+    capture_step = np.full((e, m), -1, np.int64)
+    capture_dist = np.full((e, m), np.nan)
+    false_caps = np.zeros(e, np.int64)
+    results: list[EpisodeResult | None] = [None] * e
+    traj: list[list[NDArray[np.float64]]] = [[world.pos_m[i].copy()] for i in range(e)] if record else []
+
+    def finish(rows: NDArray[np.intp], steps: int, completed: NDArray[np.bool_]) -> None:
+        for r in rows:
+            k = int(alive[r])
+            caps = [int(c) if c >= 0 else None for c in capture_step[k]]
+            results[k] = EpisodeResult(
+                seed=int(seeds[k]), completed=bool(completed[r]), steps=steps,
+                first_detection_step=int(first_detect[k]) if first_detect[k] >= 0 else None,
+                capture_steps=caps, targets_total=m, targets_captured=sum(c is not None for c in caps),
+                path_length_mean=float(world.path_m[r].mean()),
+                collisions=int(world.robot_contacts[r] + world.target_contacts[r]), robots=n,
+                wall_s=0.0, false_captures=int(false_caps[k]),
+                capture_distance_m=[None if np.isnan(x) else float(x) for x in capture_dist[k]],
+                trajectory_m=[p.tolist() for p in traj[k]] if record else None,
+            )
+
+    for step in range(cfg.max_steps + 1):
+        ea = alive.size
+        readings = world.sense(step)  # (E, N, M)
+        detected = np.isfinite(readings).any(axis=(1, 2))
+        newly = detected & (first_detect[alive] < 0)
+        first_detect[alive[newly]] = step
+        if step == cfg.max_steps:
+            break
+        pos = world.pos_m.reshape(-1, 2)
+        inbox = build_inbox(msg, pos, ea, n, m, cfg.comm_range_m)
+        dec = decide(cfg, state, pos, readings.reshape(ea * n, m), inbox, step)
+        # Score claimed captures against the truth.
+        claims = dec.events.captured_now.reshape(ea, n, m)
+        if claims.any():
+            true_d = world.target_distance_m()
+            for r, i, j in zip(*np.nonzero(claims)):
+                k = alive[r]
+                if capture_step[k, j] >= 0:
+                    continue
+                if true_d[r, i, j] <= cfg.capture_gain * CAPTURE_TRUTH_SLACK:
+                    capture_step[k, j] = step
+                    capture_dist[k, j] = true_d[r, i, j]
+                else:
+                    false_caps[k] += 1
+        caps = capture_step[alive] >= 0
+        if stop == "detect":
+            done = first_detect[alive] >= 0
+        elif stop == "capture":
+            done = caps.any(axis=1)
+        else:
+            done = caps.all(axis=1)
+        if done.any():
+            finish(np.nonzero(done)[0], step, done)
+        keep = np.nonzero(~done)[0]
+        if keep.size == 0:
+            alive = alive[keep]
+            break
+        state, msg = dec.state, dec.message
+        if keep.size < ea:
+            alive = alive[keep]
+            world.take(keep)
+            state = _take_rows(state, keep, n)  # type: ignore[assignment]
+            msg = _take_rows(msg, keep, n)  # type: ignore[assignment]
+            cmd = dec.command_mps.reshape(ea, n, 2)[keep]
+        else:
+            cmd = dec.command_mps.reshape(ea, n, 2)
+        world.advance(cmd)
+        if record:
+            for r, k in enumerate(alive):
+                traj[k].append(world.pos_m[r].copy())
+        if on_step is not None:
+            on_step(step, int(alive.size))
+    if alive.size:
+        finish(np.arange(alive.size), cfg.max_steps, np.zeros(alive.size, bool))
+    wall = time.perf_counter() - t0
+    out = [r for r in results if r is not None]
+    for r in out:
+        r.wall_s = wall / len(out)
+    return out

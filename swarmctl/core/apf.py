@@ -1,0 +1,58 @@
+"""Artificial potential fields: the roaming rings of Eq. 3-5 and short-range collision avoidance.
+
+Eq. 3 as printed, u(r) - u(r-R1) - k u(r-R2) + k u(r-R3), does not give the rings its own text
+describes (attraction between R1 and R2, nothing between R2 and R3, repulsion inside R3). DESIGN.md
+settles it: implement the text. With R3 < R2 < R1 the factor on G m1 m2 / r^2 is
+
+    +1 (repulsion) for r < R3,   0 for R3 <= r < R2,   -k (attraction) for R2 <= r < R1,   0 beyond R1.
+
+Eq. 5 sums the forces of all neighbours; Eq. 6 adds the sum to the velocity, so a force here is
+already a velocity increment in m/s (one step = 1 s).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+def ring_factor(r: F64, r1: float, r2: float, r3: float, k: float) -> F64:
+    """Sign and weight of the ring force: +1 repulsive, -k attractive, 0 neutral (text of §3.3)."""
+    return np.where(r < r3, 1.0, np.where(r < r2, 0.0, np.where(r < r1, -k, 0.0)))
+
+
+def _pair_geometry(pos: F64, other: F64, mask: NDArray[np.bool_]) -> tuple[F64, F64]:
+    """pos (B, 2), other (B, K, 2) -> unit vectors from other to pos (B, K, 2), distances (B, K)."""
+    delta = pos[:, None, :] - other
+    r = np.hypot(delta[..., 0], delta[..., 1])
+    r = np.where(mask, r, np.inf)
+    unit = delta / np.where(r > 1e-9, r, 1.0)[..., None]
+    return unit, r
+
+
+def roaming_force(
+    pos: F64, other: F64, mask: NDArray[np.bool_], gm2: float, r1: float, r2: float, r3: float, k: float
+) -> F64:
+    """Eq. 3 + 5: sum over neighbours of G m1 m2 / r^2 * ring_factor, directed away from each."""
+    unit, r = _pair_geometry(pos, other, mask)
+    rr = np.maximum(r, 1.0)
+    mag = gm2 / (rr * rr) * ring_factor(r, r1, r2, r3, k)
+    mag = np.where(np.isfinite(r), mag, 0.0)
+    return (unit * mag[..., None]).sum(axis=1)
+
+
+def avoidance_force(pos: F64, other: F64, mask: NDArray[np.bool_], gain: float, range_m: float) -> F64:
+    """Short-range inverse-square repulsion (§2.5, after Hoang 2016) from neighbours within range_m."""
+    unit, r = _pair_geometry(pos, other, mask)
+    rr = np.maximum(r, 0.5)
+    mag = np.where(r < range_m, gain / (rr * rr), 0.0)
+    return (unit * mag[..., None]).sum(axis=1)
+
+
+def clamp_speed(v: F64, vmax: float) -> F64:
+    """Paper §2.5: a speed above the maximum is set to the maximum, direction kept."""
+    s = np.hypot(v[..., 0], v[..., 1])
+    scale = np.where(s > vmax, vmax / np.maximum(s, 1e-12), 1.0)
+    return v * scale[..., None]

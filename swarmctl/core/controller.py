@@ -1,0 +1,215 @@
+"""One control step of the search, for any batch of robots: observations in, command and message out.
+
+    decide(cfg, state, pos_m, readings, inbox, step) -> (state', velocity command, message, events)
+
+Both runtimes call this and nothing else: the batch engine for every robot of many episodes at once,
+a robot process for itself alone. Inputs are only what a real robot has: its own position
+(telemetry), its sensor readings (NaN where it detects nothing) and its neighbours' messages.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import SwarmConfig
+from . import rng
+from .apf import avoidance_force, clamp_speed, roaming_force
+from .division import response_probability, stimulus
+from .kalman import KalmanParams, kalman_step
+from .modes import ModeRules, next_modes
+from .orientation import history_estimate, three_robot_estimate
+from .pso import pso_velocity
+from .signal import distance_from_intensity
+from .spiral import advance as spiral_advance
+from .state import CAPTURE, DONE, ROAMING, SEARCH, Events, Inbox, RobotState, StateMessage
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class Decision:
+    state: RobotState
+    command_mps: F64  # (B, 2) velocity setpoint for the next step
+    message: StateMessage
+    events: Events
+
+
+def _kalman_params(cfg: SwarmConfig) -> KalmanParams:
+    return KalmanParams(cfg.step_s, cfg.kalman_process_var, max(cfg.noise_sigma, 1e-6) ** 2, cfg.kalman_init_rate_var)
+
+
+def _column(a: NDArray, tgt: NDArray[np.int64]) -> NDArray:
+    """a (B, K, M, ...) -> (B, K, ...): each robot's slice for its own target index."""
+    idx = tgt.reshape((-1,) + (1,) * (a.ndim - 1))
+    return np.take_along_axis(a, idx, axis=2)[:, :, 0]
+
+
+def _social_targets(
+    cfg: SwarmConfig, st: RobotState, pos: F64, own_i: F64, inbox: Inbox, rows: NDArray[np.intp]
+) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+    """For each robot and its target: the sub-swarm best x*_n, the AO estimate x_sz (NaN if none),
+    the Eq. 11 weights' switch, and whether the pull is deterministic (AO) or random (standard)."""
+    tgt = np.clip(st.target, 0, None)
+    valid = inbox.valid
+    # candidates = neighbours + self, for the robot's own target
+    n_best_i = np.where(valid, _column(inbox.msg.best_intensity, tgt), np.nan)
+    n_best_p = _column(inbox.msg.best_pos_m, tgt)
+    n_i = np.where(valid, _column(inbox.msg.intensity, tgt), np.nan)
+    n_p = inbox.msg.pos_m
+    my_best_i = st.best_intensity[rows, tgt]
+    my_best_p = st.best_pos_m[rows, tgt]
+    all_best_i = np.concatenate([my_best_i[:, None], n_best_i], axis=1)
+    all_best_p = np.concatenate([my_best_p[:, None], n_best_p], axis=1)
+    key = np.where(np.isfinite(all_best_i), all_best_i, -np.inf)
+    g = np.argmax(key, axis=1)
+    gbest = np.where(np.isfinite(key[rows, g])[:, None], all_best_p[rows, g], np.nan)
+
+    estimate = np.full((rows.size, 2), np.nan)
+    deterministic = np.zeros(rows.size, bool)
+    if cfg.search == "ao-pso":
+        cur_i = np.concatenate([own_i[rows, tgt][:, None], n_i], axis=1)
+        cur_p = np.concatenate([pos[:, None], n_p], axis=1)
+        ck = np.where(np.isfinite(cur_i), cur_i, -np.inf)
+        n_d = np.isfinite(ck).sum(axis=1)
+        if cur_i.shape[1] >= 3:
+            top = np.argsort(-ck, axis=1, kind="stable")[:, :3]
+            tp = np.take_along_axis(cur_p, top[..., None], axis=1)
+            ti = np.take_along_axis(ck, top, axis=1)
+            three = n_d >= 3
+            d = distance_from_intensity(cfg.signal_power, np.where(three[:, None], ti, 1.0))
+            est3 = three_robot_estimate(tp, d, cfg.ao_choice_tolerance_m)
+            d_fs = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
+            use3 = three & (d_fs >= cfg.ao_min_baseline_m) & np.isfinite(est3[:, 0])
+            # Eq. 11, N_d >= 3 and d_fs < L: deterministic pull to the sub-swarm best.
+            deterministic |= three
+            estimate = np.where(use3[:, None], est3, estimate)
+        else:
+            three = np.zeros(rows.size, bool)
+        # §4.3: N_d < 3, use a single-robot estimate (own first, else the strongest neighbour's).
+        few = ~three
+        n_est = np.where(valid[..., None], _column(inbox.msg.estimate_m, tgt), np.nan)
+        has_est = np.isfinite(n_est[..., 0])
+        nk = np.where(has_est, np.where(np.isfinite(n_best_i), n_best_i, 0.0), -np.inf)
+        pick = np.argmax(nk, axis=1)
+        heard = np.where(np.isfinite(nk[rows, pick])[:, None], n_est[rows, pick], np.nan)
+        own = st.estimate_m[rows, tgt]
+        single = np.where(np.isfinite(own[:, :1]), own, heard)
+        use1 = few & np.isfinite(single[:, 0])
+        estimate = np.where(use1[:, None], single, estimate)
+        deterministic |= use1
+    return gbest, estimate, my_best_p, deterministic
+
+
+def decide(
+    cfg: SwarmConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int
+) -> Decision:
+    b, m = readings.shape
+    rows = np.arange(b)
+    area = (cfg.area_width_m, cfg.area_height_m)
+
+    # 1. Kalman-filter every reading (NaN = no detection this step).
+    kf_x, kf_p, kf_on = kalman_step(st.kf_x, st.kf_p, st.kf_on, readings, _kalman_params(cfg))
+    own_i = np.where(kf_on, kf_x[..., 0], np.nan)
+
+    # 2. Personal bests and the §4.3 reading history.
+    better = kf_on & ~(own_i <= st.best_intensity)  # NaN best counts as worse
+    best_intensity = np.where(better, own_i, st.best_intensity)
+    best_pos = np.where(better[..., None], pos_m[:, None, :], st.best_pos_m)
+    last_improve = np.where(better, step, st.last_improve_step)
+    h = st.hist_intensity.shape[-1]
+    slot = st.hist_count % h
+    hist_pos = st.hist_pos_m.copy()
+    hist_i = st.hist_intensity.copy()
+    r_idx, t_idx = np.nonzero(kf_on)
+    hist_pos[r_idx, t_idx, slot[r_idx, t_idx]] = pos_m[r_idx]
+    hist_i[r_idx, t_idx, slot[r_idx, t_idx]] = own_i[r_idx, t_idx]
+    hist_count = st.hist_count + kf_on
+    # The estimate changes only where a reading was added: solve just those (robot, target) pairs.
+    single_est = st.estimate_m.copy()
+    if r_idx.size:
+        hv = np.arange(h)[None, :] < np.minimum(hist_count[r_idx, t_idx], h)[:, None]
+        hi = hist_i[r_idx, t_idx]
+        single_est[r_idx, t_idx] = history_estimate(
+            hist_pos[r_idx, t_idx], distance_from_intensity(cfg.signal_power, np.where(hv, hi, 1.0)), hv,
+            cfg.history_min_spread_m,
+        )
+
+    # 3. Captures: own reading reaches the standard P/lambda^2 (§2.2); others' arrive by gossip.
+    gossip = (inbox.valid[..., None] & inbox.msg.captured).any(axis=1)
+    captured_now = (readings >= cfg.capture_intensity) & ~st.captured & ~gossip
+    captured = st.captured | gossip | captured_now
+
+    # 4. Task division and the mode machine.
+    s = stimulus(own_i, inbox, cfg.indirect_stimulus_gain)
+    theta = cfg.response_threshold_factor * cfg.detect_threshold
+    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (m,))
+    responds = (s > 0) & (u < response_probability(s, theta))
+    rules = ModeRules(cfg.alliance_max, cfg.exit_patience_steps, cfg.punishment_steps)
+    mu = next_modes(rules, step, st.robot_id, st.mode, st.target, own_i, captured, captured_now, last_improve,
+                    st.punished_until, responds, s, inbox)
+    mode, target = mu.mode, mu.target
+
+    new = RobotState(
+        robot_id=st.robot_id, seed=st.seed, mode=mode, target=target, vel_mps=st.vel_mps,
+        spiral_center_m=st.spiral_center_m, spiral_phi=st.spiral_phi, kf_x=kf_x, kf_p=kf_p, kf_on=kf_on,
+        best_pos_m=best_pos, best_intensity=best_intensity, last_improve_step=mu.last_improve_step,
+        punished_until=mu.punished_until, captured=captured, estimate_m=single_est, hist_pos_m=hist_pos,
+        hist_intensity=hist_i, hist_count=hist_count,
+    )
+
+    # 5. Velocity by mode.
+    vmax_step = cfg.vmax_mps * cfg.step_s
+    cmd = np.zeros((b, 2))
+    nbr_pos = inbox.msg.pos_m
+    # Roaming (Eq. 2, and Eq. 3-6 for apf-spiral); a robot entering roaming starts a new spiral here.
+    roam = mode == ROAMING
+    restart = roam & (st.mode != ROAMING)
+    center = np.where(restart[:, None], pos_m, st.spiral_center_m)
+    phi = np.where(restart, 0.0, st.spiral_phi)
+    if roam.any():
+        if cfg.roaming == "apf-spiral":
+            f = roaming_force(pos_m, nbr_pos, inbox.valid, cfg.apf_gravity * cfg.apf_mass**2,
+                              cfg.apf_r1_m, cfg.apf_r2_m, cfg.apf_r3_m, cfg.apf_attraction_k)
+            # Eq. 6: the field's velocity increment displaces the robot's spiral with it.
+            center = np.where(roam[:, None], center + clamp_speed(f, cfg.vmax_mps) * cfg.step_s, center)
+            center = np.clip(center, 0.0, np.array(area))
+        c2, p2, carrot = spiral_advance(center, phi, pos_m, cfg.spiral_pitch_m, cfg.spiral_start_angle_rad,
+                                        vmax_step, area)
+        center = np.where(roam[:, None], c2, center)
+        phi = np.where(roam, p2, phi)
+        cmd = np.where(roam[:, None], (carrot - pos_m) / cfg.step_s, cmd)
+    new.spiral_center_m, new.spiral_phi = center, phi
+
+    # Particle swarm search (Eq. 11, 13).
+    srch = mode == SEARCH
+    if srch.any():
+        r12 = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_PSO, (2, 2))
+        gbest, est, pbest, det = _social_targets(cfg, new, pos_m, own_i, inbox, rows)
+        social = np.where(np.isfinite(est[:, :1]), est, gbest)
+        r2 = np.where(det[:, None], 1.0, r12[:, 1])
+        v = pso_velocity(st.vel_mps, pos_m, pbest, social, cfg.pso_inertia, cfg.pso_personal_weight,
+                         cfg.pso_social_weight, r12[:, 0], r2)
+        cmd = np.where(srch[:, None], v, cmd)
+        tgt = np.clip(target, 0, None)
+        cur = new.estimate_m[rows, tgt]
+        new.estimate_m[rows, tgt] = np.where((srch & np.isfinite(est[:, 0]))[:, None], est, cur)
+
+    # Collision avoidance in every moving mode, then the Vmax clamp (§2.5) and the geofence.
+    moving = (mode == ROAMING) | (mode == SEARCH)
+    avoid = avoidance_force(pos_m, nbr_pos, inbox.valid, cfg.avoid_gain, cfg.avoid_range_m)
+    cmd = np.where(moving[:, None], cmd + avoid, 0.0)
+    cmd = clamp_speed(cmd, cfg.vmax_mps)
+    margin = cfg.robot_radius_m
+    lo, hi = np.array([margin, margin]), np.array(area) - margin
+    cmd = (np.clip(pos_m + cmd * cfg.step_s, lo, hi) - pos_m) / cfg.step_s
+    cmd = np.where(((mode == CAPTURE) | (mode == DONE))[:, None], 0.0, cmd)
+    new.vel_mps = cmd
+
+    msg = StateMessage(
+        robot_id=st.robot_id, pos_m=pos_m.copy(), mode=mode, target=target, intensity=own_i,
+        best_pos_m=best_pos, best_intensity=best_intensity, estimate_m=new.estimate_m, captured=captured,
+    )
+    return Decision(new, cmd, msg, mu.events)

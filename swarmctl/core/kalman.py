@@ -1,0 +1,81 @@
+"""Kalman filter over each (robot, frequency) intensity reading, batched over any leading shape.
+
+State [I, dI/dt] with a white-noise-acceleration model (filterpy's `Q_discrete_white_noise`): a moving
+robot sees the intensity ramp (dI/dd = -2P/d^3), so a constant-level model would lag. The matrices come
+from filterpy; the predict/update equations are filterpy's `KalmanFilter` (Joseph-form update) written
+out for a 2-state, 1-measurement filter so that thousands run as one numpy expression.
+tests/unit/test_kalman.py checks every step against `filterpy.kalman.KalmanFilter` itself.
+
+Covariance is stored symmetric as [p00, p01, p11] in the last axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from numpy.typing import NDArray
+
+
+@lru_cache(maxsize=16)
+def process_noise(dt_s: float, var: float) -> tuple[float, float, float]:
+    q = Q_discrete_white_noise(dim=2, dt=dt_s, var=var)
+    return float(q[0, 0]), float(q[0, 1]), float(q[1, 1])
+
+
+@dataclass(frozen=True)
+class KalmanParams:
+    dt_s: float
+    process_var: float
+    measurement_var: float
+    init_rate_var: float
+
+    @property
+    def q(self) -> tuple[float, float, float]:
+        return process_noise(self.dt_s, self.process_var)
+
+
+def kalman_step(
+    x: NDArray[np.float64],
+    p: NDArray[np.float64],
+    on: NDArray[np.bool_],
+    z: NDArray[np.float64],
+    prm: KalmanParams,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """One predict + update. `z` is NaN where there is no reading; such filters are reset (the robot
+    has left the detection disc, so its old estimate says nothing about the next entry).
+    Filters that get their first reading are initialised on it. Returns new (x, p, on)."""
+    have = np.isfinite(z)
+    q00, q01, q11 = prm.q
+    dt = prm.dt_s
+    r = prm.measurement_var
+    # predict: x = F x, P = F P F' + Q with F = [[1, dt], [0, 1]]
+    x0 = x[..., 0] + dt * x[..., 1]
+    x1 = x[..., 1]
+    p00 = p[..., 0] + 2.0 * dt * p[..., 1] + dt * dt * p[..., 2] + q00
+    p01 = p[..., 1] + dt * p[..., 2] + q01
+    p11 = p[..., 2] + q11
+    # update (H = [1, 0]); Joseph form P = (I-KH) P (I-KH)' + K R K', as filterpy does
+    zz = np.where(have, z, 0.0)
+    s = p00 + r
+    k0 = p00 / s
+    k1 = p01 / s
+    y = zz - x0
+    u0 = x0 + k0 * y
+    u1 = x1 + k1 * y
+    a = 1.0 - k0
+    n00 = a * a * p00 + k0 * k0 * r
+    n01 = a * (p01 - k1 * p00) + k0 * k1 * r
+    n11 = p11 - 2.0 * k1 * p01 + k1 * k1 * p00 + k1 * k1 * r
+    upd = have & on
+    init = have & ~on
+    out_x = np.empty_like(x)
+    out_p = np.empty_like(p)
+    out_x[..., 0] = np.where(upd, u0, np.where(init, zz, 0.0))
+    out_x[..., 1] = np.where(upd, u1, 0.0)
+    out_p[..., 0] = np.where(upd, n00, r)
+    out_p[..., 1] = np.where(upd, n01, 0.0)
+    out_p[..., 2] = np.where(upd, n11, prm.init_rate_var)
+    return out_x, out_p, have

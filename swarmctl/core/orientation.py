@@ -1,0 +1,93 @@
+"""Auxiliary orientation (paper §4.2-4.3): where is the source, from ranges d = sqrt(P/I) (Eq. 7)?
+
+* `circle_intersections` solves Eq. 8 for two robots' range circles;
+* `choose_intersection` is Eq. 10: the third robot's range picks one of the two points;
+* `three_robot_estimate` chains them for the best three robots of a sub-swarm;
+* `history_estimate` is §4.3: a lone detecting robot multilaterates from its own stored
+  (position, intensity) pairs, as a direction-finding antenna would by moving.
+All functions are batched over any leading shape; invalid estimates are NaN.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+def circle_intersections(p1: F64, d1: F64, p2: F64, d2: F64) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """Both solutions of Eq. 8. With noisy ranges the circles may miss each other: then both points
+    are the point on the line of centres that best fits both ranges (tangent case), and `ok` is
+    still True as long as the centres differ. `ok` is False for coincident centres or bad ranges."""
+    delta = p2 - p1
+    dist = np.hypot(delta[..., 0], delta[..., 1])
+    ok = (dist > 1e-9) & np.isfinite(d1) & np.isfinite(d2)
+    safe = np.where(ok, dist, 1.0)
+    a = (d1 * d1 - d2 * d2 + safe * safe) / (2.0 * safe)
+    a = np.where(ok, a, 0.0)
+    h2 = np.where(ok, d1 * d1 - a * a, 0.0)
+    h = np.sqrt(np.maximum(h2, 0.0))
+    ex = delta / safe[..., None]
+    mid = p1 + a[..., None] * ex
+    perp = np.stack([-ex[..., 1], ex[..., 0]], axis=-1)
+    s1 = mid + h[..., None] * perp
+    s2 = mid - h[..., None] * perp
+    return s1, s2, ok
+
+
+def choose_intersection(s1: F64, s2: F64, p3: F64, d3: F64, tolerance_m: float) -> F64:
+    """Eq. 9-10: the intersection whose distance to robot 3 matches d3 within h while the other does
+    not. Where Eq. 10 is silent (both or neither within h) and the two points lie within h of each
+    other, either choice errs by less than h, so the closer match is taken; otherwise the choice is
+    ambiguous and the result is NaN (the caller falls back to the sub-swarm best)."""
+    e1 = np.abs(np.linalg.norm(p3 - s1, axis=-1) - d3)
+    e2 = np.abs(np.linalg.norm(p3 - s2, axis=-1) - d3)
+    pick1 = (e1 < tolerance_m) & (tolerance_m < e2)
+    pick2 = (e2 < tolerance_m) & (tolerance_m < e1)
+    close = (np.linalg.norm(s1 - s2, axis=-1) < tolerance_m) & (np.minimum(e1, e2) < tolerance_m)
+    pick1 = pick1 | (close & (e1 <= e2))
+    pick2 = pick2 | (close & (e2 < e1))
+    return np.where(pick1[..., None], s1, np.where(pick2[..., None], s2, np.nan))
+
+
+def three_robot_estimate(p: F64, d: F64, tolerance_m: float) -> F64:
+    """p (..., 3, 2) positions of the three best robots (best first), d (..., 3) their ranges."""
+    s1, s2, ok = circle_intersections(p[..., 0, :], d[..., 0], p[..., 1, :], d[..., 1])
+    est = choose_intersection(s1, s2, p[..., 2, :], d[..., 2], tolerance_m)
+    return np.where(ok[..., None], est, np.nan)
+
+
+def history_estimate(pos: F64, dist: F64, valid: NDArray[np.bool_], min_spread_m: float) -> F64:
+    """§4.3 single-robot estimate by linear least-squares multilateration.
+
+    pos (..., H, 2), dist (..., H), valid (..., H). Subtracting the mean of the circle equations
+    |s - x_k|^2 = d_k^2 leaves the linear system 2 (x_k - xbar) . s = (|x_k|^2 - mean|x|^2) -
+    (d_k^2 - mean d^2). It needs >= 3 readings whose positions spread in two directions (a straight
+    track cannot tell left from right): the smaller principal spread must reach `min_spread_m`.
+    """
+    w = valid.astype(np.float64)
+    n = w.sum(axis=-1)
+    nn = np.maximum(n, 1.0)
+    xbar = (pos * w[..., None]).sum(axis=-2) / nn[..., None]
+    dx = (pos - xbar[..., None, :]) * w[..., None]
+    sq = (pos * pos).sum(axis=-1)
+    dd = np.where(valid, dist * dist, 0.0)
+    rhs = (sq - ((sq * w).sum(axis=-1) / nn)[..., None]) - (dd - (dd.sum(axis=-1) / nn)[..., None])
+    rhs = rhs * w
+    # normal equations (2 A^T A) s = A^T b with A = 2 dx
+    sxx = (dx[..., 0] * dx[..., 0]).sum(axis=-1)
+    sxy = (dx[..., 0] * dx[..., 1]).sum(axis=-1)
+    syy = (dx[..., 1] * dx[..., 1]).sum(axis=-1)
+    bx = (dx[..., 0] * rhs).sum(axis=-1)
+    by = (dx[..., 1] * rhs).sum(axis=-1)
+    det = sxx * syy - sxy * sxy
+    # smallest eigenvalue of the scatter matrix / n = variance along the thinnest direction
+    tr = sxx + syy
+    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
+    good = (n >= 3) & (lam_min / nn >= (0.5 * min_spread_m) ** 2) & np.all(np.isfinite(np.where(valid, dist, 0.0)), axis=-1)
+    safe_det = np.where(good, det, 1.0)
+    sx = 0.5 * (syy * bx - sxy * by) / safe_det
+    sy = 0.5 * (sxx * by - sxy * bx) / safe_det
+    est = np.stack([sx, sy], axis=-1)
+    return np.where(good[..., None], est, np.nan)

@@ -1,0 +1,63 @@
+"""Counter-based random numbers: a draw is a pure function of (seed, robot, step, stream, lane).
+
+Why not one `numpy.random.Generator` stepped through the episode: the batch engine decides for
+thousands of robots at once while a robot process decides for one, and the draws must not depend on
+how robots are batched. Hashing the coordinates of each draw (SplitMix64, Steele et al. 2014) gives the
+same number to robot 7 at step 120 in both runtimes, so a seed reproduces an episode exactly whatever
+the batching. The key is still an argument: nothing here is global.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_MASK64 = (1 << 64) - 1
+
+# Streams: one per purpose, so adding a draw somewhere never shifts another.
+STREAM_RESPONSE = 1  # task-division response (threshold model)
+STREAM_PSO = 2  # Eq. 11 rand() terms
+STREAM_NOISE = 3  # Eq. 1 eta (world side)
+STREAM_NOISE2 = 4  # second uniform for Box-Muller
+
+
+def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    with np.errstate(over="ignore"):
+        z = z + _GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * _M1
+        z = (z ^ (z >> np.uint64(27))) * _M2
+        return z ^ (z >> np.uint64(31))
+
+
+def _u64(x: ArrayLike) -> NDArray[np.uint64]:
+    """Reinterpret integers (possibly negative) as uint64 bit patterns."""
+    a = np.asarray(x)
+    if a.dtype.kind == "u":
+        return a.astype(np.uint64)
+    if a.dtype.kind == "i":
+        return a.astype(np.int64).view(np.uint64)
+    return np.asarray(int(a) & _MASK64, dtype=np.uint64)
+
+
+def uniform(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...] = ()) -> NDArray[np.float64]:
+    """Uniform [0, 1) draws of shape broadcast(seed, robot, step) + lanes."""
+    h = _mix(_u64(seed))
+    with np.errstate(over="ignore"):
+        h = _mix(h ^ _u64(robot))
+        h = _mix(h ^ _u64(step))
+        h = _mix(h ^ np.uint64(stream))
+        if lanes:
+            n = int(np.prod(lanes))
+            h = np.asarray(h)[..., None] + np.arange(1, n + 1, dtype=np.uint64) * _GOLDEN
+            h = _mix(h).reshape(h.shape[:-1] + lanes)
+    return (np.asarray(h) >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def normal(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...] = ()) -> NDArray[np.float64]:
+    """Standard normal draws (Box-Muller over two independent streams)."""
+    u1 = uniform(seed, robot, step, STREAM_NOISE, lanes)
+    u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes)
+    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)

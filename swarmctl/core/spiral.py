@@ -1,0 +1,56 @@
+"""Spiral roaming (Eq. 2), re-parameterised by arc length so the robot never exceeds Vmax.
+
+Eq. 2 is the Archimedean spiral r = (v/w) * phi around a centre, starting at angle pi/4. We fix its
+pitch (gap between turns, 2*pi*v/w) at <= 2*Rmax so the detection discs of successive turns touch
+(no gaps, DESIGN) and advance the angle by Vmax*dt / |ds/dphi| per step, so the carrot moves at Vmax.
+
+The robot pursues a carrot on the spiral. The carrot waits while the robot is more than one step
+behind (after an APF push or a wall), so the robot can always catch up. Parts of the spiral that lie
+outside the area are skipped: a robot released in a corner would otherwise spend 3/4 of every turn
+pressed against the geofence. A spiral that has left the area entirely restarts at the robot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+# Skipping the outside of a turn tests the spiral at this angular resolution.
+_SKIP_STEPS = 96
+_SKIP_DPHI = 2.0 * np.pi / 64.0
+
+
+def spiral_point(center: F64, phi: F64, pitch_m: float, start_angle: float) -> F64:
+    r = pitch_m / (2.0 * np.pi) * phi
+    ang = start_angle + phi
+    return center + np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
+
+
+def _inside(p: F64, area: tuple[float, float]) -> NDArray[np.bool_]:
+    return (p[..., 0] >= 0.0) & (p[..., 0] <= area[0]) & (p[..., 1] >= 0.0) & (p[..., 1] <= area[1])
+
+
+def advance(
+    center: F64, phi: F64, pos: F64, pitch_m: float, start_angle: float, step_m: float, area: tuple[float, float]
+) -> tuple[F64, F64, F64]:
+    """One step along the spiral. Returns (center, phi, carrot) for robots at `pos`."""
+    a = pitch_m / (2.0 * np.pi)
+    carrot = spiral_point(center, phi, pitch_m, start_angle)
+    caught_up = np.linalg.norm(carrot - pos, axis=-1) <= step_m * 1.01
+    dphi = step_m / (a * np.sqrt(phi * phi + 1.0))
+    phi = np.where(caught_up, phi + dphi, phi)
+    # Skip arcs outside the area (vectorised march at a fixed angular step, only for those outside).
+    out = ~_inside(spiral_point(center, phi, pitch_m, start_angle), area)
+    for _ in range(_SKIP_STEPS):
+        if not out.any():
+            break
+        phi = np.where(out, phi + _SKIP_DPHI, phi)
+        out = out & ~_inside(spiral_point(center, phi, pitch_m, start_angle), area)
+    # Exhausted (a whole turn outside, or radius beyond the area's diagonal): restart at the robot.
+    diag = float(np.hypot(*area))
+    restart = out | (a * phi > diag)
+    center = np.where(restart[..., None], pos, center)
+    phi = np.where(restart, 0.0, phi)
+    return center, phi, spiral_point(center, phi, pitch_m, start_angle)
