@@ -107,16 +107,23 @@ class SwarmConfig:
 
     # --- particle swarm (Eq. 11, 13) ---
     search: str = "ao-pso"
-    pso_inertia: float = 0.6  # w
-    pso_personal_weight: float = 1.2  # w_p
-    pso_social_weight: float = 1.4  # w_n
+    # Clerc & Kennedy (2002) constriction coefficients, the canonical "standard PSO" weights.
+    pso_inertia: float = 0.7298  # w
+    pso_personal_weight: float = 1.49618  # w_p
+    pso_social_weight: float = 1.49618  # w_n
     # Eq. 10: tolerance for choosing the intersection the third robot agrees with (paper: h = 10)
     ao_choice_tolerance_m: float = 10.0
     # Eq. 11: minimum first-to-second distance for the estimate to be trusted (paper: L = 20)
     ao_min_baseline_m: float = 20.0
     # §4.3 single-robot direction finding: readings kept per frequency and their minimum spread
     history_len: int = 12
-    history_min_spread_m: float = 15.0
+    # An estimate is used only if its standard deviation (from the readings' Kalman variances, see
+    # orientation.history_estimate) is at most this: about the capture distance.
+    ao_estimate_max_sigma_m: float = 10.0
+    # §4.3 needs readings from "scattered positions": a lone detector with no estimate yet flies a
+    # tight orbit (turning this much per step at Vmax: radius ~13 m) to gather them, as a
+    # direction-finding antenna is swung.
+    ao_probe_turn_rad: float = math.pi / 8
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -151,12 +158,12 @@ _POSITIVE = {
     "area_width_m", "area_height_m", "vmax_mps", "signal_power", "detect_range_m", "capture_gain",
     "comm_range_m", "step_s", "max_accel_mps2", "apf_r1_m", "apf_r2_m", "apf_r3_m", "avoid_range_m",
     "robot_radius_m", "target_radius_m", "spiral_pitch_fraction", "kalman_process_var",
-    "kalman_init_rate_var", "response_threshold_factor", "ao_choice_tolerance_m",
+    "kalman_init_rate_var", "response_threshold_factor", "ao_choice_tolerance_m", "ao_estimate_max_sigma_m",
 }
 _NON_NEGATIVE = {
     "noise_sigma", "apf_gravity", "apf_mass", "apf_attraction_k", "avoid_gain", "pso_inertia",
     "pso_personal_weight", "pso_social_weight", "indirect_stimulus_gain", "start_radius_min_m",
-    "ao_min_baseline_m", "history_min_spread_m", "target_min_start_distance_m", "start_speed_min_mps",
+    "ao_min_baseline_m", "ao_probe_turn_rad", "target_min_start_distance_m", "start_speed_min_mps",
 }
 _POSITIVE_INT = {"robots", "max_steps", "physics_substeps", "alliance_max", "history_len"}
 _NON_NEGATIVE_INT = {"targets_count", "exit_patience_steps", "punishment_steps"}

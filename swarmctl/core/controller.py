@@ -81,26 +81,39 @@ def _social_targets(
             three = n_d >= 3
             d = distance_from_intensity(cfg.signal_power, np.where(three[:, None], ti, 1.0))
             est3 = three_robot_estimate(tp, d, cfg.ao_choice_tolerance_m)
-            d_fs = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
-            use3 = three & (d_fs >= cfg.ao_min_baseline_m) & np.isfinite(est3[:, 0])
+            d_fs_all = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
+            use3 = three & (d_fs_all >= cfg.ao_min_baseline_m) & np.isfinite(est3[:, 0])
             # Eq. 11, N_d >= 3 and d_fs < L: deterministic pull to the sub-swarm best.
             deterministic |= three
             estimate = np.where(use3[:, None], est3, estimate)
         else:
             three = np.zeros(rows.size, bool)
-        # §4.3: N_d < 3, use a single-robot estimate (own first, else the strongest neighbour's).
-        few = ~three
+            d_fs_all = np.zeros(rows.size)
+        # §4.3: without a usable Eq. 10 estimate (N_d < 3, or three robots whose ranges leave the
+        # choice ambiguous), the best known estimate guides: own first, else the strongest
+        # neighbour's. Eq. 11's u(L - d_fs) branch (first two robots too close) keeps x*_n.
+        fallback = ~three | (three & ~np.isfinite(estimate[:, 0]) & (d_fs_all >= cfg.ao_min_baseline_m))
         n_est = np.where(valid[..., None], _column(inbox.msg.estimate_m, tgt), np.nan)
         has_est = np.isfinite(n_est[..., 0])
         nk = np.where(has_est, np.where(np.isfinite(n_best_i), n_best_i, 0.0), -np.inf)
-        pick = np.argmax(nk, axis=1)
-        heard = np.where(np.isfinite(nk[rows, pick])[:, None], n_est[rows, pick], np.nan)
+        pick = np.argmax(nk, axis=1) if nk.shape[1] else np.zeros(rows.size, np.intp)
+        heard = (np.where(np.isfinite(nk[rows, pick])[:, None], n_est[rows, pick], np.nan) if nk.shape[1]
+                 else np.full((rows.size, 2), np.nan))
         own = st.estimate_m[rows, tgt]
         single = np.where(np.isfinite(own[:, :1]), own, heard)
-        use1 = few & np.isfinite(single[:, 0])
+        use1 = fallback & np.isfinite(single[:, 0])
         estimate = np.where(use1[:, None], single, estimate)
         deterministic |= use1
     return gbest, estimate, my_best_p, deterministic
+
+
+def _orbit(v: F64, turn_rad: float, speed_mps: float) -> F64:
+    """Rotate the velocity by turn_rad at full speed (a heading of +x if the robot was still)."""
+    c, s_ = np.cos(turn_rad), np.sin(turn_rad)
+    rot = np.stack([c * v[:, 0] - s_ * v[:, 1], s_ * v[:, 0] + c * v[:, 1]], axis=-1)
+    n = np.hypot(rot[:, 0], rot[:, 1])
+    rot = np.where((n > 1e-9)[:, None], rot / np.maximum(n, 1e-9)[:, None], np.array([1.0, 0.0]))
+    return rot * speed_mps
 
 
 def decide(
@@ -126,16 +139,17 @@ def decide(
     r_idx, t_idx = np.nonzero(kf_on)
     hist_pos[r_idx, t_idx, slot[r_idx, t_idx]] = pos_m[r_idx]
     hist_i[r_idx, t_idx, slot[r_idx, t_idx]] = own_i[r_idx, t_idx]
+    hist_v = st.hist_var.copy()
+    hist_v[r_idx, t_idx, slot[r_idx, t_idx]] = kf_p[r_idx, t_idx, 0]
     hist_count = st.hist_count + kf_on
     # The estimate changes only where a reading was added: solve just those (robot, target) pairs.
     single_est = st.estimate_m.copy()
     if r_idx.size:
         hv = np.arange(h)[None, :] < np.minimum(hist_count[r_idx, t_idx], h)[:, None]
-        hi = hist_i[r_idx, t_idx]
-        single_est[r_idx, t_idx] = history_estimate(
-            hist_pos[r_idx, t_idx], distance_from_intensity(cfg.signal_power, np.where(hv, hi, 1.0)), hv,
-            cfg.history_min_spread_m,
-        )
+        fresh = history_estimate(hist_pos[r_idx, t_idx], hist_i[r_idx, t_idx], hist_v[r_idx, t_idx], hv,
+                                 cfg.signal_power, cfg.ao_estimate_max_sigma_m)
+        # A track that has straightened out says nothing new: keep the last good estimate.
+        single_est[r_idx, t_idx] = np.where(np.isfinite(fresh), fresh, single_est[r_idx, t_idx])
 
     # 3. Captures: own reading reaches the standard P/lambda^2 (§2.2); others' arrive by gossip.
     gossip = (inbox.valid[..., None] & inbox.msg.captured).any(axis=1)
@@ -157,7 +171,7 @@ def decide(
         spiral_center_m=st.spiral_center_m, spiral_phi=st.spiral_phi, kf_x=kf_x, kf_p=kf_p, kf_on=kf_on,
         best_pos_m=best_pos, best_intensity=best_intensity, last_improve_step=mu.last_improve_step,
         punished_until=mu.punished_until, captured=captured, estimate_m=single_est, hist_pos_m=hist_pos,
-        hist_intensity=hist_i, hist_count=hist_count,
+        hist_intensity=hist_i, hist_var=hist_v, hist_count=hist_count,
     )
 
     # 5. Velocity by mode.
@@ -192,6 +206,11 @@ def decide(
         r2 = np.where(det[:, None], 1.0, r12[:, 1])
         v = pso_velocity(st.vel_mps, pos_m, pbest, social, cfg.pso_inertia, cfg.pso_personal_weight,
                          cfg.pso_social_weight, r12[:, 0], r2)
+        if cfg.search == "ao-pso":
+            # §4.3: a lone direct detector with no estimate yet orbits to scatter its readings.
+            tgt = np.clip(target, 0, None)
+            probe = srch & ~det & kf_on[rows, tgt] & ~np.isfinite(est[:, 0])
+            v = np.where(probe[:, None], _orbit(st.vel_mps, cfg.ao_probe_turn_rad, cfg.vmax_mps), v)
         cmd = np.where(srch[:, None], v, cmd)
         tgt = np.clip(target, 0, None)
         cur = new.estimate_m[rows, tgt]

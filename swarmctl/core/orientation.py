@@ -58,35 +58,40 @@ def three_robot_estimate(p: F64, d: F64, tolerance_m: float) -> F64:
     return np.where(ok[..., None], est, np.nan)
 
 
-def history_estimate(pos: F64, dist: F64, valid: NDArray[np.bool_], min_spread_m: float) -> F64:
-    """§4.3 single-robot estimate by linear least-squares multilateration.
+def history_estimate(pos: F64, intensity: F64, variance: F64, valid: NDArray[np.bool_], power: float,
+                     max_sigma_m: float) -> F64:
+    """§4.3 single-robot estimate by weighted linear least-squares multilateration.
 
-    pos (..., H, 2), dist (..., H), valid (..., H). Subtracting the mean of the circle equations
-    |s - x_k|^2 = d_k^2 leaves the linear system 2 (x_k - xbar) . s = (|x_k|^2 - mean|x|^2) -
-    (d_k^2 - mean d^2). It needs >= 3 readings whose positions spread in two directions (a straight
-    track cannot tell left from right): the smaller principal spread must reach `min_spread_m`.
+    pos (..., H, 2), intensity and variance (..., H) are stored filtered readings (Kalman mean and
+    variance), valid (..., H). Subtracting the weighted mean of the circle equations
+    |s - x_k|^2 = d_k^2 (d_k from Eq. 7) leaves the linear system 2 (x_k - xbar) . s = r_k with
+    r_k = (|x_k|^2 - mean|x|^2) - (d_k^2 - mean d^2). Through Eq. 7 a reading's variance becomes
+    var(d_k^2) = d_k^4 var(I_k) / I_k^2, whose inverse weights the fit; the fit's own covariance
+    (4 sum w dx dx')^-1 then says how far to trust it. An estimate whose standard deviation exceeds
+    `max_sigma_m` (too little spread of positions, or readings too weak) is NaN: a straight track,
+    or a short baseline far from the source, cannot place it.
     """
-    w = valid.astype(np.float64)
-    n = w.sum(axis=-1)
-    nn = np.maximum(n, 1.0)
-    xbar = (pos * w[..., None]).sum(axis=-2) / nn[..., None]
-    dx = (pos - xbar[..., None, :]) * w[..., None]
+    v = valid & (intensity > 0) & (variance > 0)
+    n = v.sum(axis=-1)
+    i_safe = np.where(v, intensity, 1.0)
+    d2 = power / i_safe
+    w = np.where(v, i_safe * i_safe / (d2 * d2 * np.where(v, variance, 1.0)), 0.0)
+    ws = np.maximum(w.sum(axis=-1), 1e-300)
+    xbar = (pos * w[..., None]).sum(axis=-2) / ws[..., None]
+    dx = pos - xbar[..., None, :]
     sq = (pos * pos).sum(axis=-1)
-    dd = np.where(valid, dist * dist, 0.0)
-    rhs = (sq - ((sq * w).sum(axis=-1) / nn)[..., None]) - (dd - (dd.sum(axis=-1) / nn)[..., None])
-    rhs = rhs * w
-    # normal equations (2 A^T A) s = A^T b with A = 2 dx
-    sxx = (dx[..., 0] * dx[..., 0]).sum(axis=-1)
-    sxy = (dx[..., 0] * dx[..., 1]).sum(axis=-1)
-    syy = (dx[..., 1] * dx[..., 1]).sum(axis=-1)
-    bx = (dx[..., 0] * rhs).sum(axis=-1)
-    by = (dx[..., 1] * rhs).sum(axis=-1)
+    dd = np.where(v, d2, 0.0)
+    rhs = (sq - ((sq * w).sum(axis=-1) / ws)[..., None]) - (dd - ((dd * w).sum(axis=-1) / ws)[..., None])
+    sxx = (w * dx[..., 0] * dx[..., 0]).sum(axis=-1)
+    sxy = (w * dx[..., 0] * dx[..., 1]).sum(axis=-1)
+    syy = (w * dx[..., 1] * dx[..., 1]).sum(axis=-1)
+    bx = (w * dx[..., 0] * rhs).sum(axis=-1)
+    by = (w * dx[..., 1] * rhs).sum(axis=-1)
     det = sxx * syy - sxy * sxy
-    # smallest eigenvalue of the scatter matrix / n = variance along the thinnest direction
-    tr = sxx + syy
-    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
-    good = (n >= 3) & (lam_min / nn >= (0.5 * min_spread_m) ** 2) & np.all(np.isfinite(np.where(valid, dist, 0.0)), axis=-1)
-    safe_det = np.where(good, det, 1.0)
+    ok = (n >= 3) & (det > 0)
+    safe_det = np.where(ok, det, 1.0)
+    sigma = np.sqrt(np.where(ok, (sxx + syy) / (4.0 * safe_det), np.inf))
+    good = ok & (sigma <= max_sigma_m)
     sx = 0.5 * (syy * bx - sxy * by) / safe_det
     sy = 0.5 * (sxx * by - sxy * bx) / safe_det
     est = np.stack([sx, sy], axis=-1)

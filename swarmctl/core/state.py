@@ -58,7 +58,8 @@ class RobotState(_Batch):
     captured: B8  # (B, M) captured as far as this robot knows (own capture or gossip)
     estimate_m: F64  # (B, M, 2) latest target estimate (Eq. 10 or §4.3), NaN if none
     hist_pos_m: F64  # (B, M, H, 2) ring buffer of positions with a direct reading
-    hist_intensity: F64  # (B, M, H)
+    hist_intensity: F64  # (B, M, H) filtered intensity
+    hist_var: F64  # (B, M, H) its Kalman variance
     hist_count: I64  # (B, M) readings ever stored (ring index = count % H)
 
 
@@ -121,5 +122,6 @@ def initial_state(
         estimate_m=np.full((b, m, 2), np.nan),
         hist_pos_m=np.zeros((b, m, h, 2)),
         hist_intensity=np.zeros((b, m, h)),
+        hist_var=np.zeros((b, m, h)),
         hist_count=np.zeros((b, m), np.int64),
     )
