@@ -129,17 +129,18 @@ class World:
         hi = self._size - cfg.robot_radius_m
         cmd = np.where(np.isfinite(cmd_mps), cmd_mps, 0.0)
         pairs, tpairs = self._contact_candidates()
+        vmax2 = cfg.vmax_mps**2
         for _ in range(sub):
             dv = cmd - self.vel_mps
-            dvn = np.sqrt((dv * dv).sum(axis=-1, keepdims=True))
+            dvn = np.sqrt(np.einsum("...i,...i->...", dv, dv))[..., None]
             v = self.vel_mps + dv * np.minimum(1.0, dv_max / np.maximum(dvn, 1e-12))
-            sp = np.sqrt((v * v).sum(axis=-1, keepdims=True))
-            v = v * np.minimum(1.0, cfg.vmax_mps / np.maximum(sp, 1e-12))
+            sp2 = np.einsum("...i,...i->...", v, v)[..., None]
+            v = np.where(sp2 > vmax2, v * (cfg.vmax_mps / np.sqrt(np.maximum(sp2, 1e-24))), v)
             free = self.pos_m + v * dt
             new = np.clip(free, lo, hi)
-            v = np.where(new != free, 0.0, v)  # the geofence stops motion across the edge
+            v[new != free] = 0.0  # the geofence stops motion across the edge
             step = new - self.pos_m
-            self.path_m += np.sqrt((step * step).sum(axis=-1))
+            self.path_m += np.sqrt(np.einsum("...i,...i->...", step, step))
             self.pos_m = new
             self.vel_mps = v
             self._count_contacts(pairs, tpairs)
@@ -150,10 +151,10 @@ class World:
         cfg = self.cfg
         reach = 2.0 * cfg.vmax_mps * cfg.step_s
         p = self.pos_m
+        n = p.shape[1]
         d = p[:, :, None, :] - p[:, None, :, :]
-        rr = np.sqrt((d * d).sum(axis=-1))
-        n = rr.shape[1]
-        near = (rr < 2 * cfg.robot_radius_m + reach) & np.triu(np.ones((n, n), bool), 1)[None]
+        rr2 = np.einsum("...i,...i->...", d, d)
+        near = (rr2 < (2 * cfg.robot_radius_m + reach) ** 2) & np.triu(np.ones((n, n), bool), 1)[None]
         self._rr_touch &= near
         tnear = self.target_distance_m() < cfg.robot_radius_m + cfg.target_radius_m + reach
         self._rt_touch &= tnear

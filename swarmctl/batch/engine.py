@@ -59,6 +59,23 @@ def _take_rows(obj: RobotState | StateMessage, idx: NDArray[np.intp], n: int) ->
     return type(obj)(**out)
 
 
+class _NeighbourView:
+    """The messages of a robot's episode seen as its (K = N) neighbour slots. Fields are gathered
+    on first use: a stage that never reads a field (roaming reads no personal bests) never pays
+    for copying it."""
+
+    def __init__(self, msg: StateMessage, e: int, n: int):
+        self._msg, self._e, self._n = msg, e, n
+
+    def __getattr__(self, name: str) -> NDArray:
+        a = getattr(self._msg, name)
+        e, n = self._e, self._n
+        a = a.reshape((e, 1, n) + a.shape[1:])
+        out = np.broadcast_to(a, (e, n, n) + a.shape[3:]).reshape((e * n, n) + a.shape[3:])
+        self.__dict__[name] = out
+        return out
+
+
 def build_inbox(
     msg: StateMessage | None, pos_m: NDArray[np.float64], e: int, n: int, m: int, comm_range_m: float
 ) -> Inbox:
@@ -67,13 +84,8 @@ def build_inbox(
         return empty_inbox(e * n, m)
     mp = msg.pos_m.reshape(e, 1, n, 2)
     d = pos_m.reshape(e, n, 1, 2) - mp
-    valid = (np.hypot(d[..., 0], d[..., 1]) <= comm_range_m) & ~np.eye(n, dtype=bool)[None]
-    out = {}
-    for f in fields(msg):
-        a = getattr(msg, f.name)
-        a = a.reshape((e, 1, n) + a.shape[1:])
-        out[f.name] = np.broadcast_to(a, (e, n, n) + a.shape[3:]).reshape((e * n, n) + a.shape[3:])
-    return Inbox(valid=valid.reshape(e * n, n), msg=StateMessage(**out))
+    valid = (np.einsum("...i,...i->...", d, d) <= comm_range_m**2) & ~np.eye(n, dtype=bool)[None]
+    return Inbox(valid=valid.reshape(e * n, n), msg=_NeighbourView(msg, e, n))  # type: ignore[arg-type]
 
 
 def empty_inbox(b: int, m: int) -> Inbox:
@@ -128,6 +140,7 @@ def run_episodes(
                 trajectory_m=[p.tolist() for p in traj[k]] if record else None,
             )
 
+    finished = np.zeros(e, bool)  # per current row block: result recorded, awaiting compaction
     for step in range(cfg.max_steps + 1):
         ea = alive.size
         readings = world.sense(step)  # (E, N, M)
@@ -140,7 +153,7 @@ def run_episodes(
         inbox = build_inbox(msg, pos, ea, n, m, cfg.comm_range_m)
         dec = decide(cfg, state, pos, readings.reshape(ea * n, m), inbox, step)
         # Score claimed captures against the truth.
-        claims = dec.events.captured_now.reshape(ea, n, m)
+        claims = dec.events.captured_now.reshape(ea, n, m) & ~finished[:, None, None]
         if claims.any():
             true_d = world.target_distance_m()
             for r, i, j in zip(*np.nonzero(claims)):
@@ -159,29 +172,34 @@ def run_episodes(
             done = caps.any(axis=1)
         else:
             done = caps.all(axis=1)
-        if done.any():
-            finish(np.nonzero(done)[0], step, done)
-        keep = np.nonzero(~done)[0]
-        if keep.size == 0:
-            alive = alive[keep]
+        new_done = done & ~finished
+        if new_done.any():
+            finish(np.nonzero(new_done)[0], step, new_done)
+            finished |= new_done
+        if finished.all():
+            alive = alive[:0]
             break
         state, msg = dec.state, dec.message
-        if keep.size < ea:
+        cmd = dec.command_mps.reshape(ea, n, 2)
+        # Drop finished episodes once they are a tenth of the batch: copying every array at every
+        # finish would cost more than carrying a few idle episodes along.
+        if finished.sum() >= max(1, ea // 10):
+            keep = np.nonzero(~finished)[0]
             alive = alive[keep]
             world.take(keep)
             state = _take_rows(state, keep, n)  # type: ignore[assignment]
             msg = _take_rows(msg, keep, n)  # type: ignore[assignment]
-            cmd = dec.command_mps.reshape(ea, n, 2)[keep]
-        else:
-            cmd = dec.command_mps.reshape(ea, n, 2)
+            cmd = cmd[keep]
+            finished = finished[keep]
         world.advance(cmd)
         if record:
             for r, k in enumerate(alive):
                 traj[k].append(world.pos_m[r].copy())
         if on_step is not None:
-            on_step(step, int(alive.size))
+            on_step(step, int((~finished).sum()))
     if alive.size:
-        finish(np.arange(alive.size), cfg.max_steps, np.zeros(alive.size, bool))
+        rest = np.nonzero(~finished)[0]
+        finish(rest, cfg.max_steps, np.zeros(alive.size, bool))
     wall = time.perf_counter() - t0
     out = [r for r in results if r is not None]
     for r in out:

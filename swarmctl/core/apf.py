@@ -23,32 +23,32 @@ def ring_factor(r: F64, r1: float, r2: float, r3: float, k: float) -> F64:
     return np.where(r < r3, 1.0, np.where(r < r2, 0.0, np.where(r < r1, -k, 0.0)))
 
 
-def _pair_geometry(pos: F64, other: F64, mask: NDArray[np.bool_]) -> tuple[F64, F64]:
-    """pos (B, 2), other (B, K, 2) -> unit vectors from other to pos (B, K, 2), distances (B, K)."""
+def pair_geometry(pos: F64, other: F64, mask: NDArray[np.bool_]) -> tuple[F64, F64]:
+    """pos (B, 2), other (B, K, 2) -> vectors from each neighbour to the robot (B, K, 2) and their
+    lengths (B, K), +inf where the slot is not valid. Computed once per step for both fields."""
     delta = pos[:, None, :] - other
-    r = np.hypot(delta[..., 0], delta[..., 1])
-    r = np.where(mask, r, np.inf)
-    unit = delta / np.where(r > 1e-9, r, 1.0)[..., None]
-    return unit, r
+    r = np.sqrt((delta * delta).sum(axis=-1))
+    return delta, np.where(mask, r, np.inf)
 
 
-def roaming_force(
-    pos: F64, other: F64, mask: NDArray[np.bool_], gm2: float, r1: float, r2: float, r3: float, k: float
-) -> F64:
+def roaming_force(delta: F64, r: F64, gm2: float, r1: float, r2: float, r3: float, k: float) -> F64:
     """Eq. 3 + 5: sum over neighbours of G m1 m2 / r^2 * ring_factor, directed away from each."""
-    unit, r = _pair_geometry(pos, other, mask)
     rr = np.maximum(r, 1.0)
-    mag = gm2 / (rr * rr) * ring_factor(r, r1, r2, r3, k)
-    mag = np.where(np.isfinite(r), mag, 0.0)
-    return (unit * mag[..., None]).sum(axis=1)
+    mag = np.where(np.isfinite(r), gm2 / (rr * rr * rr) * ring_factor(r, r1, r2, r3, k), 0.0)
+    return (delta * mag[..., None]).sum(axis=1)
 
 
-def avoidance_force(pos: F64, other: F64, mask: NDArray[np.bool_], gain: float, range_m: float) -> F64:
+def avoidance_force(delta: F64, r: F64, gain: float, range_m: float) -> F64:
     """Short-range inverse-square repulsion (§2.5, after Hoang 2016) from neighbours within range_m."""
-    unit, r = _pair_geometry(pos, other, mask)
-    rr = np.maximum(r, 0.5)
-    mag = np.where(r < range_m, gain / (rr * rr), 0.0)
-    return (unit * mag[..., None]).sum(axis=1)
+    near = r < range_m
+    out = np.zeros((r.shape[0], 2))
+    rows = np.nonzero(near.any(axis=1))[0]
+    if rows.size:
+        rs, nr = r[rows], near[rows]
+        rr = np.maximum(rs, 0.5)
+        mag = np.where(nr, gain / (rr * rr * np.maximum(rs, 1e-9)), 0.0)
+        out[rows] = (delta[rows] * mag[..., None]).sum(axis=1)
+    return out
 
 
 def clamp_speed(v: F64, vmax: float) -> F64:

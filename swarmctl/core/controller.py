@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from ..config import SwarmConfig
 from . import rng
-from .apf import avoidance_force, clamp_speed, roaming_force
+from .apf import avoidance_force, clamp_speed, pair_geometry, roaming_force
 from .division import response_probability, stimulus
 from .kalman import KalmanParams, kalman_step
 from .modes import ModeRules, next_modes
@@ -177,7 +177,7 @@ def decide(
     # 5. Velocity by mode.
     vmax_step = cfg.vmax_mps * cfg.step_s
     cmd = np.zeros((b, 2))
-    nbr_pos = inbox.msg.pos_m
+    delta, dist = pair_geometry(pos_m, inbox.msg.pos_m, inbox.valid)
     # Roaming (Eq. 2, and Eq. 3-6 for apf-spiral); a robot entering roaming starts a new spiral here.
     roam = mode == ROAMING
     restart = roam & (st.mode != ROAMING)
@@ -185,8 +185,8 @@ def decide(
     phi = np.where(restart, 0.0, st.spiral_phi)
     if roam.any():
         if cfg.roaming == "apf-spiral":
-            f = roaming_force(pos_m, nbr_pos, inbox.valid, cfg.apf_gravity * cfg.apf_mass**2,
-                              cfg.apf_r1_m, cfg.apf_r2_m, cfg.apf_r3_m, cfg.apf_attraction_k)
+            f = roaming_force(delta, dist, cfg.apf_gravity * cfg.apf_mass**2, cfg.apf_r1_m, cfg.apf_r2_m,
+                              cfg.apf_r3_m, cfg.apf_attraction_k)
             # Eq. 6: the field's velocity increment displaces the robot's spiral with it.
             center = np.where(roam[:, None], center + clamp_speed(f, cfg.vmax_mps) * cfg.step_s, center)
             center = np.clip(center, 0.0, np.array(area))
@@ -218,7 +218,7 @@ def decide(
 
     # Collision avoidance in every moving mode, then the Vmax clamp (§2.5) and the geofence.
     moving = (mode == ROAMING) | (mode == SEARCH)
-    avoid = avoidance_force(pos_m, nbr_pos, inbox.valid, cfg.avoid_gain, cfg.avoid_range_m)
+    avoid = avoidance_force(delta, dist, cfg.avoid_gain, cfg.avoid_range_m)
     cmd = np.where(moving[:, None], cmd + avoid, 0.0)
     cmd = clamp_speed(cmd, cfg.vmax_mps)
     margin = cfg.robot_radius_m

@@ -33,10 +33,15 @@ def response_probability(s: F64, theta: float) -> F64:
 
 def outranked_by(my_key: F64, my_id: NDArray[np.int64], target: NDArray[np.int64], inbox: Inbox) -> NDArray[np.int64]:
     """How many neighbours searching `target` rank above me (higher intensity; ties: lower id)."""
-    tgt = np.clip(target, 0, None)
-    theirs = np.take_along_axis(inbox.msg.intensity, tgt[:, None, None], axis=2)[..., 0]
+    same = inbox.valid & (inbox.msg.mode == SEARCH) & (inbox.msg.target == target[:, None]) & (target[:, None] >= 0)
+    count = np.zeros(target.shape[0], np.int64)
+    rows = np.nonzero(same.any(axis=1))[0]
+    if rows.size == 0:
+        return count
+    tgt = target[rows]
+    theirs = np.take_along_axis(inbox.msg.intensity[rows], tgt[:, None, None], axis=2)[..., 0]
     theirs = np.where(np.isfinite(theirs), theirs, 0.0)
-    mine = np.where(np.isfinite(my_key), my_key, 0.0)[:, None]
-    same = inbox.valid & (inbox.msg.mode == SEARCH) & (inbox.msg.target == target[:, None])
-    above = (theirs > mine) | ((theirs == mine) & (inbox.msg.robot_id < my_id[:, None]))
-    return (same & above).sum(axis=1)
+    mine = np.where(np.isfinite(my_key[rows]), my_key[rows], 0.0)[:, None]
+    above = (theirs > mine) | ((theirs == mine) & (inbox.msg.robot_id[rows] < my_id[rows, None]))
+    count[rows] = (same[rows] & above).sum(axis=1)
+    return count

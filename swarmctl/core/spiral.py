@@ -41,13 +41,20 @@ def advance(
     caught_up = np.linalg.norm(carrot - pos, axis=-1) <= step_m * 1.01
     dphi = step_m / (a * np.sqrt(phi * phi + 1.0))
     phi = np.where(caught_up, phi + dphi, phi)
-    # Skip arcs outside the area (vectorised march at a fixed angular step, only for those outside).
-    out = ~_inside(spiral_point(center, phi, pitch_m, start_angle), area)
-    for _ in range(_SKIP_STEPS):
-        if not out.any():
-            break
-        phi = np.where(out, phi + _SKIP_DPHI, phi)
-        out = out & ~_inside(spiral_point(center, phi, pitch_m, start_angle), area)
+    # Skip arcs outside the area: march at a fixed angular step, only the robots still outside.
+    idx = np.nonzero(~_inside(spiral_point(center, phi, pitch_m, start_angle), area))[0]
+    out = np.zeros(phi.shape, bool)
+    if idx.size:
+        c_sub, p_sub = center[idx], phi[idx]
+        still = np.ones(idx.size, bool)
+        for _ in range(_SKIP_STEPS):
+            p_sub = np.where(still, p_sub + _SKIP_DPHI, p_sub)
+            still &= ~_inside(spiral_point(c_sub, p_sub, pitch_m, start_angle), area)
+            if not still.any():
+                break
+        phi = phi.copy()
+        phi[idx] = p_sub
+        out[idx] = still
     # Exhausted (a whole turn outside, or radius beyond the area's diagonal): restart at the robot.
     diag = float(np.hypot(*area))
     restart = out | (a * phi > diag)
