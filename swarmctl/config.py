@@ -65,9 +65,10 @@ class SwarmConfig:
     capture_gain: float = 10.0
 
     # --- Kalman filter over each (robot, frequency) reading ---
-    # State [I, dI/dt]; white-noise acceleration of the intensity. Readings change as the robot
-    # moves (dI/dd = -2P/d^3), so the filter must track a ramp, not a constant.
-    kalman_process_var: float = 1e-4
+    # State [I, dI/dt]; white-noise acceleration of the intensity, variance abs + rel * I^2 (see
+    # core/kalman.py): readings ramp as the robot moves and curve faster the closer it is.
+    kalman_process_var_abs: float = 1e-8
+    kalman_process_var_rel: float = 2e-3
     kalman_init_rate_var: float = 1e-2
 
     # --- communication (Table 1: Rcom = 300) ---
@@ -120,6 +121,8 @@ class SwarmConfig:
     # An estimate is used only if its standard deviation (from the readings' Kalman variances, see
     # orientation.history_estimate) is at most this: about the capture distance.
     ao_estimate_max_sigma_m: float = 10.0
+    # Estimates older than this are dropped (own and heard): a stale estimate only misleads.
+    ao_estimate_ttl_steps: int = 30
     # §4.3 needs readings from "scattered positions": a lone detector with no estimate yet flies a
     # tight orbit (turning this much per step at Vmax: radius ~13 m) to gather them, as a
     # direction-finding antenna is swung.
@@ -157,7 +160,8 @@ class SwarmConfig:
 _POSITIVE = {
     "area_width_m", "area_height_m", "vmax_mps", "signal_power", "detect_range_m", "capture_gain",
     "comm_range_m", "step_s", "max_accel_mps2", "apf_r1_m", "apf_r2_m", "apf_r3_m", "avoid_range_m",
-    "robot_radius_m", "target_radius_m", "spiral_pitch_fraction", "kalman_process_var",
+    "robot_radius_m", "target_radius_m", "spiral_pitch_fraction", "kalman_process_var_abs",
+    "kalman_process_var_rel",
     "kalman_init_rate_var", "response_threshold_factor", "ao_choice_tolerance_m", "ao_estimate_max_sigma_m",
 }
 _NON_NEGATIVE = {
@@ -166,7 +170,7 @@ _NON_NEGATIVE = {
     "ao_min_baseline_m", "ao_probe_turn_rad", "target_min_start_distance_m", "start_speed_min_mps",
 }
 _POSITIVE_INT = {"robots", "max_steps", "physics_substeps", "alliance_max", "history_len"}
-_NON_NEGATIVE_INT = {"targets_count", "exit_patience_steps", "punishment_steps"}
+_NON_NEGATIVE_INT = {"targets_count", "exit_patience_steps", "punishment_steps", "ao_estimate_ttl_steps"}
 
 
 def _validate(cfg: SwarmConfig) -> None:

@@ -95,6 +95,7 @@ def empty_inbox(b: int, m: int) -> Inbox:
 
     msg = StateMessage(robot_id=z(dt=np.int64), pos_m=z(2), mode=z(dt=np.int64), target=z(dt=np.int64),
                        intensity=z(m), best_pos_m=z(m, 2), best_intensity=z(m), estimate_m=z(m, 2),
+                       estimate_step=z(m, dt=np.int64),
                        captured=z(m, dt=bool))
     return Inbox(valid=np.zeros((b, 0), bool), msg=msg)
 
@@ -105,9 +106,10 @@ def run_episodes(
     stop: StopRule = "all",
     record: bool = False,
     inits: list[InitialConditions] | None = None,
-    on_step: Callable[[int, int], None] | None = None,
+    on_step: Callable[[int, World], None] | None = None,
 ) -> list[EpisodeResult]:
-    """Run one episode per seed, all in one batch; results in seed order."""
+    """Run one episode per seed, all in one batch; results in seed order. `on_step(step, world)` is
+    called after every step's motion (tests watch the ground truth through it)."""
     t0 = time.perf_counter()
     inits = inits if inits is not None else [initial_conditions(cfg, s) for s in seeds]
     world = World(cfg, seeds, inits)
@@ -196,7 +198,7 @@ def run_episodes(
             for r, k in enumerate(alive):
                 traj[k].append(world.pos_m[r].copy())
         if on_step is not None:
-            on_step(step, int((~finished).sum()))
+            on_step(step, world)
     if alive.size:
         rest = np.nonzero(~finished)[0]
         finish(rest, cfg.max_steps, np.zeros(alive.size, bool))

@@ -38,7 +38,8 @@ class Decision:
 
 
 def _kalman_params(cfg: SwarmConfig) -> KalmanParams:
-    return KalmanParams(cfg.step_s, cfg.kalman_process_var, max(cfg.noise_sigma, 1e-6) ** 2, cfg.kalman_init_rate_var)
+    return KalmanParams(cfg.step_s, cfg.kalman_process_var_abs, cfg.kalman_process_var_rel,
+                        max(cfg.noise_sigma, 1e-6) ** 2, cfg.kalman_init_rate_var)
 
 
 def _column(a: NDArray, tgt: NDArray[np.int64]) -> NDArray:
@@ -47,11 +48,25 @@ def _column(a: NDArray, tgt: NDArray[np.int64]) -> NDArray:
     return np.take_along_axis(a, idx, axis=2)[:, :, 0]
 
 
+def _plausible(cfg: SwarmConfig, est: F64, pos: F64, own_i: F64, own_var: F64, on: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Can the source be at `est` given what the robot senses now? While it detects the target, the
+    estimate must lie within Rmax and match the range of Eq. 7 within 3 sigma (from the Kalman
+    variance) plus h. Without a detection nothing contradicts it. NaN estimates are not plausible."""
+    d_est = np.linalg.norm(est - pos, axis=-1)
+    i_safe = np.where(on & (own_i > 0), own_i, 1.0)
+    d_now = np.sqrt(cfg.signal_power / i_safe)
+    sigma = d_now / (2.0 * i_safe) * np.sqrt(np.maximum(own_var, 0.0))
+    agree = (np.abs(d_est - d_now) <= 3.0 * sigma + cfg.ao_choice_tolerance_m) & (d_est <= cfg.detect_range_m)
+    return np.isfinite(d_est) & np.where(on & (own_i > 0), agree, True)
+
+
 def _social_targets(
-    cfg: SwarmConfig, st: RobotState, pos: F64, own_i: F64, inbox: Inbox, rows: NDArray[np.intp]
-) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+    cfg: SwarmConfig, st: RobotState, pos: F64, own_i: F64, own_var: F64, inbox: Inbox, rows: NDArray[np.intp],
+    step: int,
+) -> tuple[F64, F64, F64, NDArray[np.bool_], NDArray[np.bool_]]:
     """For each robot and its target: the sub-swarm best x*_n, the AO estimate x_sz (NaN if none),
-    the Eq. 11 weights' switch, and whether the pull is deterministic (AO) or random (standard)."""
+    its personal best, whether the social pull is deterministic (Eq. 11's AO branches) or random
+    (standard PSO), and whether the estimate is a fresh Eq. 10 one."""
     tgt = np.clip(st.target, 0, None)
     valid = inbox.valid
     # candidates = neighbours + self, for the robot's own target
@@ -69,6 +84,7 @@ def _social_targets(
 
     estimate = np.full((rows.size, 2), np.nan)
     deterministic = np.zeros(rows.size, bool)
+    from3 = np.zeros(rows.size, bool)
     if cfg.search == "ao-pso":
         cur_i = np.concatenate([own_i[rows, tgt][:, None], n_i], axis=1)
         cur_p = np.concatenate([pos[:, None], n_p], axis=1)
@@ -82,10 +98,13 @@ def _social_targets(
             d = distance_from_intensity(cfg.signal_power, np.where(three[:, None], ti, 1.0))
             est3 = three_robot_estimate(tp, d, cfg.ao_choice_tolerance_m)
             d_fs_all = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
-            use3 = three & (d_fs_all >= cfg.ao_min_baseline_m) & np.isfinite(est3[:, 0])
+            # the source was detected by all three: it lies within Rmax of each
+            inside = (np.linalg.norm(tp - est3[:, None, :], axis=-1) <= cfg.detect_range_m).all(axis=1)
+            use3 = three & (d_fs_all >= cfg.ao_min_baseline_m) & np.isfinite(est3[:, 0]) & inside
             # Eq. 11, N_d >= 3 and d_fs < L: deterministic pull to the sub-swarm best.
             deterministic |= three
             estimate = np.where(use3[:, None], est3, estimate)
+            from3 = use3
         else:
             three = np.zeros(rows.size, bool)
             d_fs_all = np.zeros(rows.size)
@@ -93,7 +112,8 @@ def _social_targets(
         # choice ambiguous), the best known estimate guides: own first, else the strongest
         # neighbour's. Eq. 11's u(L - d_fs) branch (first two robots too close) keeps x*_n.
         fallback = ~three | (three & ~np.isfinite(estimate[:, 0]) & (d_fs_all >= cfg.ao_min_baseline_m))
-        n_est = np.where(valid[..., None], _column(inbox.msg.estimate_m, tgt), np.nan)
+        fresh = valid & (step - _column(inbox.msg.estimate_step, tgt) <= cfg.ao_estimate_ttl_steps)
+        n_est = np.where(fresh[..., None], _column(inbox.msg.estimate_m, tgt), np.nan)
         has_est = np.isfinite(n_est[..., 0])
         nk = np.where(has_est, np.where(np.isfinite(n_best_i), n_best_i, 0.0), -np.inf)
         pick = np.argmax(nk, axis=1) if nk.shape[1] else np.zeros(rows.size, np.intp)
@@ -101,10 +121,12 @@ def _social_targets(
                  else np.full((rows.size, 2), np.nan))
         own = st.estimate_m[rows, tgt]
         single = np.where(np.isfinite(own[:, :1]), own, heard)
-        use1 = fallback & np.isfinite(single[:, 0])
+        on_t = np.isfinite(own_i[rows, tgt])
+        ok1 = _plausible(cfg, single, pos, own_i[rows, tgt], own_var[rows, tgt], on_t)
+        use1 = fallback & ok1
         estimate = np.where(use1[:, None], single, estimate)
         deterministic |= use1
-    return gbest, estimate, my_best_p, deterministic
+    return gbest, estimate, my_best_p, deterministic, from3
 
 
 def _orbit(v: F64, turn_rad: float, speed_mps: float) -> F64:
@@ -144,12 +166,19 @@ def decide(
     hist_count = st.hist_count + kf_on
     # The estimate changes only where a reading was added: solve just those (robot, target) pairs.
     single_est = st.estimate_m.copy()
+    est_step = st.estimate_step.copy()
     if r_idx.size:
         hv = np.arange(h)[None, :] < np.minimum(hist_count[r_idx, t_idx], h)[:, None]
         fresh = history_estimate(hist_pos[r_idx, t_idx], hist_i[r_idx, t_idx], hist_v[r_idx, t_idx], hv,
-                                 cfg.signal_power, cfg.ao_estimate_max_sigma_m)
+                                 cfg.signal_power, cfg.ao_estimate_max_sigma_m, cfg.detect_range_m)
         # A track that has straightened out says nothing new: keep the last good estimate.
-        single_est[r_idx, t_idx] = np.where(np.isfinite(fresh), fresh, single_est[r_idx, t_idx])
+        ok = np.isfinite(fresh[:, 0])
+        single_est[r_idx, t_idx] = np.where(ok[:, None], fresh, single_est[r_idx, t_idx])
+        est_step[r_idx, t_idx] = np.where(ok, step, est_step[r_idx, t_idx])
+    # Estimates expire, and one that contradicts what the robot senses now is dropped.
+    plausible = _plausible(cfg, single_est, pos_m[:, None, :], own_i, kf_p[..., 0], kf_on)
+    keep = plausible & (step - est_step <= cfg.ao_estimate_ttl_steps)
+    single_est = np.where(keep[..., None], single_est, np.nan)
 
     # 3. Captures: own reading reaches the standard P/lambda^2 (§2.2); others' arrive by gossip.
     gossip = (inbox.valid[..., None] & inbox.msg.captured).any(axis=1)
@@ -170,7 +199,8 @@ def decide(
         robot_id=st.robot_id, seed=st.seed, mode=mode, target=target, vel_mps=st.vel_mps,
         spiral_center_m=st.spiral_center_m, spiral_phi=st.spiral_phi, kf_x=kf_x, kf_p=kf_p, kf_on=kf_on,
         best_pos_m=best_pos, best_intensity=best_intensity, last_improve_step=mu.last_improve_step,
-        punished_until=mu.punished_until, captured=captured, estimate_m=single_est, hist_pos_m=hist_pos,
+        punished_until=mu.punished_until, captured=captured, estimate_m=single_est, estimate_step=est_step,
+        hist_pos_m=hist_pos,
         hist_intensity=hist_i, hist_var=hist_v, hist_count=hist_count,
     )
 
@@ -201,7 +231,7 @@ def decide(
     srch = mode == SEARCH
     if srch.any():
         r12 = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_PSO, (2, 2))
-        gbest, est, pbest, det = _social_targets(cfg, new, pos_m, own_i, inbox, rows)
+        gbest, est, pbest, det, from3 = _social_targets(cfg, new, pos_m, own_i, kf_p[..., 0], inbox, rows, step)
         social = np.where(np.isfinite(est[:, :1]), est, gbest)
         r2 = np.where(det[:, None], 1.0, r12[:, 1])
         v = pso_velocity(st.vel_mps, pos_m, pbest, social, cfg.pso_inertia, cfg.pso_personal_weight,
@@ -214,7 +244,9 @@ def decide(
         cmd = np.where(srch[:, None], v, cmd)
         tgt = np.clip(target, 0, None)
         cur = new.estimate_m[rows, tgt]
-        new.estimate_m[rows, tgt] = np.where((srch & np.isfinite(est[:, 0]))[:, None], est, cur)
+        adopt = srch & np.isfinite(est[:, 0])
+        new.estimate_m[rows, tgt] = np.where(adopt[:, None], est, cur)
+        new.estimate_step[rows, tgt] = np.where(adopt & from3, step, new.estimate_step[rows, tgt])
 
     # Collision avoidance in every moving mode, then the Vmax clamp (§2.5) and the geofence.
     moving = (mode == ROAMING) | (mode == SEARCH)
@@ -229,6 +261,7 @@ def decide(
 
     msg = StateMessage(
         robot_id=st.robot_id, pos_m=pos_m.copy(), mode=mode, target=target, intensity=own_i,
-        best_pos_m=best_pos, best_intensity=best_intensity, estimate_m=new.estimate_m, captured=captured,
+        best_pos_m=best_pos, best_intensity=best_intensity, estimate_m=new.estimate_m,
+        estimate_step=new.estimate_step, captured=captured,
     )
     return Decision(new, cmd, msg, mu.events)

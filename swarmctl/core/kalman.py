@@ -1,7 +1,10 @@
 """Kalman filter over each (robot, frequency) intensity reading, batched over any leading shape.
 
 State [I, dI/dt] with a white-noise-acceleration model (filterpy's `Q_discrete_white_noise`): a moving
-robot sees the intensity ramp (dI/dd = -2P/d^3), so a constant-level model would lag. The matrices come
+robot sees the intensity ramp (dI/dd = -2P/d^3), so a constant-level model would lag. The ramp's
+curvature grows with the level itself (d2I/dt2 = 6 P v^2 / d^4 on a straight approach), so the
+process variance is `process_var_abs + process_var_rel * I^2`: smooth far out where the noise
+matters, quick close in where the signal dwarfs it. The matrices come
 from filterpy; the predict/update equations are filterpy's `KalmanFilter` (Joseph-form update) written
 out for a 2-state, 1-measurement filter so that thousands run as one numpy expression.
 tests/unit/test_kalman.py checks every step against `filterpy.kalman.KalmanFilter` itself.
@@ -28,13 +31,18 @@ def process_noise(dt_s: float, var: float) -> tuple[float, float, float]:
 @dataclass(frozen=True)
 class KalmanParams:
     dt_s: float
-    process_var: float
+    process_var_abs: float
+    process_var_rel: float
     measurement_var: float
     init_rate_var: float
 
     @property
-    def q(self) -> tuple[float, float, float]:
-        return process_noise(self.dt_s, self.process_var)
+    def q_unit(self) -> tuple[float, float, float]:
+        """Q for unit acceleration variance; scaled per filter by its level."""
+        return process_noise(self.dt_s, 1.0)
+
+    def process_var(self, level: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.process_var_abs + self.process_var_rel * np.maximum(level, 0.0) ** 2
 
 
 def kalman_step(
@@ -48,7 +56,9 @@ def kalman_step(
     has left the detection disc, so its old estimate says nothing about the next entry).
     Filters that get their first reading are initialised on it. Returns new (x, p, on)."""
     have = np.isfinite(z)
-    q00, q01, q11 = prm.q
+    u00, u01, u11 = prm.q_unit
+    qs = prm.process_var(x[..., 0])
+    q00, q01, q11 = u00 * qs, u01 * qs, u11 * qs
     dt = prm.dt_s
     r = prm.measurement_var
     # predict: x = F x, P = F P F' + Q with F = [[1, dt], [0, 1]]

@@ -59,7 +59,7 @@ def three_robot_estimate(p: F64, d: F64, tolerance_m: float) -> F64:
 
 
 def history_estimate(pos: F64, intensity: F64, variance: F64, valid: NDArray[np.bool_], power: float,
-                     max_sigma_m: float) -> F64:
+                     max_sigma_m: float, max_range_m: float) -> F64:
     """§4.3 single-robot estimate by weighted linear least-squares multilateration.
 
     pos (..., H, 2), intensity and variance (..., H) are stored filtered readings (Kalman mean and
@@ -69,7 +69,8 @@ def history_estimate(pos: F64, intensity: F64, variance: F64, valid: NDArray[np.
     var(d_k^2) = d_k^4 var(I_k) / I_k^2, whose inverse weights the fit; the fit's own covariance
     (4 sum w dx dx')^-1 then says how far to trust it. An estimate whose standard deviation exceeds
     `max_sigma_m` (too little spread of positions, or readings too weak) is NaN: a straight track,
-    or a short baseline far from the source, cannot place it.
+    or a short baseline far from the source, cannot place it. Nor can a point farther than
+    `max_range_m` (Rmax) from any of the positions, since the source was detected from each.
     """
     v = valid & (intensity > 0) & (variance > 0)
     n = v.sum(axis=-1)
@@ -95,4 +96,6 @@ def history_estimate(pos: F64, intensity: F64, variance: F64, valid: NDArray[np.
     sx = 0.5 * (syy * bx - sxy * by) / safe_det
     sy = 0.5 * (sxx * by - sxy * bx) / safe_det
     est = np.stack([sx, sy], axis=-1)
+    far = np.linalg.norm(pos - est[..., None, :], axis=-1) > max_range_m
+    good &= ~(far & v).any(axis=-1)
     return np.where(good[..., None], est, np.nan)

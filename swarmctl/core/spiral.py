@@ -4,8 +4,8 @@ Eq. 2 is the Archimedean spiral r = (v/w) * phi around a centre, starting at ang
 pitch (gap between turns, 2*pi*v/w) at <= 2*Rmax so the detection discs of successive turns touch
 (no gaps, DESIGN) and advance the angle by Vmax*dt / |ds/dphi| per step, so the carrot moves at Vmax.
 
-The robot pursues a carrot on the spiral. The carrot waits while the robot is more than one step
-behind (after an APF push or a wall), so the robot can always catch up. Parts of the spiral that lie
+The robot pursues a carrot on the spiral. The carrot only runs ahead by what the robot can cover this
+step, so it waits while the robot is behind (after an APF push or a wall) and never runs away. Parts of the spiral that lie
 outside the area are skipped: a robot released in a corner would otherwise spend 3/4 of every turn
 pressed against the geofence. A spiral that has left the area entirely restarts at the robot.
 """
@@ -38,9 +38,10 @@ def advance(
     """One step along the spiral. Returns (center, phi, carrot) for robots at `pos`."""
     a = pitch_m / (2.0 * np.pi)
     carrot = spiral_point(center, phi, pitch_m, start_angle)
-    caught_up = np.linalg.norm(carrot - pos, axis=-1) <= step_m * 1.01
-    dphi = step_m / (a * np.sqrt(phi * phi + 1.0))
-    phi = np.where(caught_up, phi + dphi, phi)
+    lag = np.linalg.norm(carrot - pos, axis=-1)
+    # Advance the carrot by what the robot can still cover this step (arc length ds = a sqrt(1+phi^2) dphi).
+    dphi = np.maximum(step_m - lag, 0.0) / (a * np.sqrt(phi * phi + 1.0))
+    phi = phi + dphi
     # Skip arcs outside the area: march at a fixed angular step, only the robots still outside.
     idx = np.nonzero(~_inside(spiral_point(center, phi, pitch_m, start_angle), area))[0]
     out = np.zeros(phi.shape, bool)

@@ -57,6 +57,7 @@ class RobotState(_Batch):
     punished_until: I64  # (B, M) may not (re)join this target before this step
     captured: B8  # (B, M) captured as far as this robot knows (own capture or gossip)
     estimate_m: F64  # (B, M, 2) latest target estimate (Eq. 10 or §4.3), NaN if none
+    estimate_step: I64  # (B, M) step at which it was made (estimates expire)
     hist_pos_m: F64  # (B, M, H, 2) ring buffer of positions with a direct reading
     hist_intensity: F64  # (B, M, H) filtered intensity
     hist_var: F64  # (B, M, H) its Kalman variance
@@ -76,6 +77,7 @@ class StateMessage(_Batch):
     best_pos_m: F64  # (..., M, 2)
     best_intensity: F64  # (..., M)
     estimate_m: F64  # (..., M, 2)
+    estimate_step: I64  # (..., M)
     captured: B8  # (..., M)
 
 
@@ -120,6 +122,7 @@ def initial_state(
         punished_until=np.zeros((b, m), np.int64),
         captured=np.zeros((b, m), bool),
         estimate_m=np.full((b, m, 2), np.nan),
+        estimate_step=np.full((b, m), -(10**9), np.int64),
         hist_pos_m=np.zeros((b, m, h, 2)),
         hist_intensity=np.zeros((b, m, h)),
         hist_var=np.zeros((b, m, h)),

@@ -1,0 +1,28 @@
+"""Hand-built neighbour tables for unit tests of the core (B = 1 robot, K neighbours, M targets)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarmctl.core.state import NO_TARGET, ROAMING, Inbox, StateMessage
+
+
+def inbox(positions, m: int = 1, modes=None, targets=None, intensities=None, ids=None, captured=None,
+          estimates=None, best=None) -> Inbox:
+    k = len(positions)
+    pos = np.array(positions, float).reshape(1, k, 2)
+    modes = np.array(modes if modes is not None else [ROAMING] * k, np.int64).reshape(1, k)
+    targets = np.array(targets if targets is not None else [NO_TARGET] * k, np.int64).reshape(1, k)
+    inten = np.full((1, k, m), np.nan) if intensities is None else np.array(intensities, float).reshape(1, k, m)
+    ids = np.array(ids if ids is not None else range(100, 100 + k), np.int64).reshape(1, k)
+    cap = np.zeros((1, k, m), bool) if captured is None else np.array(captured, bool).reshape(1, k, m)
+    est = np.full((1, k, m, 2), np.nan) if estimates is None else np.array(estimates, float).reshape(1, k, m, 2)
+    if best is None:
+        best_i, best_p = inten.copy(), np.repeat(pos[:, :, None, :], m, axis=2)
+    else:
+        best_i = np.array([b[0] for b in best], float).reshape(1, k, m)
+        best_p = np.array([b[1] for b in best], float).reshape(1, k, m, 2)
+    msg = StateMessage(robot_id=ids, pos_m=pos, mode=modes, target=targets, intensity=inten, best_pos_m=best_p,
+                       best_intensity=best_i, estimate_m=est, estimate_step=np.zeros((1, k, m), np.int64),
+                       captured=cap)
+    return Inbox(valid=np.ones((1, k), bool), msg=msg)

@@ -1,0 +1,25 @@
+import numpy as np
+
+from swarmctl.core import rng
+
+
+def test_a_draw_depends_only_on_its_coordinates_not_on_the_batch_it_is_drawn_in():
+    batch = rng.uniform(np.array([7, 7, 9]), np.array([0, 5, 5]), 120, rng.STREAM_PSO, (2, 2))
+    alone = rng.uniform(7, 5, 120, rng.STREAM_PSO, (2, 2))
+    np.testing.assert_array_equal(batch[1], alone)
+    assert not np.array_equal(batch[1], batch[2])  # another seed, another draw
+
+
+def test_streams_steps_and_robots_are_independent():
+    a = rng.uniform(1, np.arange(20000), 3, rng.STREAM_RESPONSE)
+    b = rng.uniform(1, np.arange(20000), 3, rng.STREAM_PSO)
+    c = rng.uniform(1, np.arange(20000), 4, rng.STREAM_RESPONSE)
+    for x in (a, b, c):
+        assert abs(x.mean() - 0.5) < 0.01 and abs(x.var() - 1 / 12) < 0.005
+        assert x.min() >= 0.0 and x.max() < 1.0
+    assert abs(np.corrcoef(a, b)[0, 1]) < 0.03 and abs(np.corrcoef(a, c)[0, 1]) < 0.03
+
+
+def test_normal_draws_are_standard_normal_and_accept_negative_seeds():
+    z = rng.normal(-12345, np.arange(50000), 9)
+    assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
