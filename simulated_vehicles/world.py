@@ -22,6 +22,8 @@ from swarmctl.config import SwarmConfig
 from swarmctl.core import rng
 from swarmctl.core.signal import expected_intensity
 
+from .kinematics import fly_step
+
 F64 = NDArray[np.float64]
 
 
@@ -102,7 +104,7 @@ class World:
         """Keep only the episodes `idx` (the engine drops finished episodes to save work)."""
         for name in ("seeds", "pos_m", "vel_mps", "start_pos_m", "target_pos_m", "path_m", "robot_contacts",
                      "target_contacts", "_rr_touch", "_rt_touch"):
-            setattr(self, name, getattr(self, name)[idx])
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
         self.robot_index = self.robot_index[idx]
 
     def target_distance_m(self) -> F64:
@@ -120,59 +122,11 @@ class World:
         return np.where(d <= cfg.detect_range_m, reading, np.nan)
 
     def advance(self, cmd_mps: F64) -> None:
-        """Fly one step under velocity setpoints (E, N, 2)."""
+        """Fly one step under velocity setpoints (E, N, 2): see kinematics.fly_step for the model."""
         cfg = self.cfg
-        sub = cfg.physics_substeps
-        dt = cfg.step_s / sub
-        dv_max = cfg.max_accel_mps2 * dt
         lo = cfg.robot_radius_m
         hi = self._size - cfg.robot_radius_m
-        cmd = np.where(np.isfinite(cmd_mps), cmd_mps, 0.0)
-        pairs, tpairs = self._contact_candidates()
-        vmax2 = cfg.vmax_mps**2
-        for _ in range(sub):
-            dv = cmd - self.vel_mps
-            dvn = np.sqrt(np.einsum("...i,...i->...", dv, dv))[..., None]
-            v = self.vel_mps + dv * np.minimum(1.0, dv_max / np.maximum(dvn, 1e-12))
-            sp2 = np.einsum("...i,...i->...", v, v)[..., None]
-            v = np.where(sp2 > vmax2, v * (cfg.vmax_mps / np.sqrt(np.maximum(sp2, 1e-24))), v)
-            free = self.pos_m + v * dt
-            new = np.clip(free, lo, hi)
-            v[new != free] = 0.0  # the geofence stops motion across the edge
-            step = new - self.pos_m
-            self.path_m += np.sqrt(np.einsum("...i,...i->...", step, step))
-            self.pos_m = new
-            self.vel_mps = v
-            self._count_contacts(pairs, tpairs)
-
-    def _contact_candidates(self) -> tuple[tuple[NDArray[np.intp], ...], tuple[NDArray[np.intp], ...]]:
-        """Pairs that could touch within this step (closer than contact + 2 Vmax steps): only these
-        are checked at every substep, which keeps contact counting off the hot path."""
-        cfg = self.cfg
-        reach = 2.0 * cfg.vmax_mps * cfg.step_s
-        p = self.pos_m
-        n = p.shape[1]
-        d = p[:, :, None, :] - p[:, None, :, :]
-        rr2 = np.einsum("...i,...i->...", d, d)
-        near = (rr2 < (2 * cfg.robot_radius_m + reach) ** 2) & np.triu(np.ones((n, n), bool), 1)[None]
-        self._rr_touch &= near
-        tnear = self.target_distance_m() < cfg.robot_radius_m + cfg.target_radius_m + reach
-        self._rt_touch &= tnear
-        return np.nonzero(near), np.nonzero(tnear)
-
-    def _count_contacts(self, pairs: tuple[NDArray[np.intp], ...], tpairs: tuple[NDArray[np.intp], ...]) -> None:
-        cfg = self.cfg
-        if pairs[0].size:
-            e, i, j = pairs
-            d = self.pos_m[e, i] - self.pos_m[e, j]
-            touch = (d * d).sum(axis=-1) < (2 * cfg.robot_radius_m) ** 2
-            new = touch & ~self._rr_touch[e, i, j]
-            np.add.at(self.robot_contacts, e[new], 1)
-            self._rr_touch[e, i, j] = touch
-        if tpairs[0].size:
-            e, i, j = tpairs
-            d = self.pos_m[e, i] - self.target_pos_m[e, j]
-            touch = (d * d).sum(axis=-1) < (cfg.robot_radius_m + cfg.target_radius_m) ** 2
-            new = touch & ~self._rt_touch[e, i, j]
-            np.add.at(self.target_contacts, e[new], 1)
-            self._rt_touch[e, i, j] = touch
+        fly_step(self.pos_m, self.vel_mps, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m,
+                 self.path_m, self._rr_touch, self._rt_touch, self.robot_contacts, self.target_contacts,
+                 cfg.physics_substeps, cfg.step_s / cfg.physics_substeps, cfg.vmax_mps, cfg.max_accel_mps2,
+                 lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m, cfg.target_radius_m)

@@ -77,15 +77,14 @@ class _NeighbourView:
 
 
 def build_inbox(
-    msg: StateMessage | None, pos_m: NDArray[np.float64], e: int, n: int, m: int, comm_range_m: float
+    msg: StateMessage | None, e: int, n: int, m: int
 ) -> Inbox:
-    """Every robot's neighbour slots: all other robots of its episode, valid within Rcom."""
+    """Every robot's neighbour slots: all other robots of its episode. The exact Rcom check is the
+    receiving robot's (core), as it is over a real network."""
     if msg is None:
         return empty_inbox(e * n, m)
-    mp = msg.pos_m.reshape(e, 1, n, 2)
-    d = pos_m.reshape(e, n, 1, 2) - mp
-    valid = (np.einsum("...i,...i->...", d, d) <= comm_range_m**2) & ~np.eye(n, dtype=bool)[None]
-    return Inbox(valid=valid.reshape(e * n, n), msg=_NeighbourView(msg, e, n))  # type: ignore[arg-type]
+    valid = np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n)
+    return Inbox(valid=valid, msg=_NeighbourView(msg, e, n))  # type: ignore[arg-type]
 
 
 def empty_inbox(b: int, m: int) -> Inbox:
@@ -152,7 +151,7 @@ def run_episodes(
         if step == cfg.max_steps:
             break
         pos = world.pos_m.reshape(-1, 2)
-        inbox = build_inbox(msg, pos, ea, n, m, cfg.comm_range_m)
+        inbox = build_inbox(msg, ea, n, m)
         dec = decide(cfg, state, pos, readings.reshape(ea * n, m), inbox, step)
         # Score claimed captures against the truth.
         claims = dec.events.captured_now.reshape(ea, n, m) & ~finished[:, None, None]

@@ -44,6 +44,8 @@ def _kalman_params(cfg: SwarmConfig) -> KalmanParams:
 
 def _column(a: NDArray, tgt: NDArray[np.int64]) -> NDArray:
     """a (B, K, M, ...) -> (B, K, ...): each robot's slice for its own target index."""
+    if a.shape[2] == 1:
+        return a[:, :, 0]
     idx = tgt.reshape((-1,) + (1,) * (a.ndim - 1))
     return np.take_along_axis(a, idx, axis=2)[:, :, 0]
 
@@ -129,6 +131,18 @@ def _social_targets(
     return gbest, estimate, my_best_p, deterministic, from3
 
 
+class _RowView:
+    """Some rows of a message table, gathered on first use of each field."""
+
+    def __init__(self, base: object, rows: NDArray[np.intp]):
+        self._base, self._rows = base, rows
+
+    def __getattr__(self, name: str) -> NDArray:
+        out = getattr(self._base, name)[self._rows]
+        self.__dict__[name] = out
+        return out
+
+
 def _orbit(v: F64, turn_rad: float, speed_mps: float) -> F64:
     """Rotate the velocity by turn_rad at full speed (a heading of +x if the robot was still)."""
     c, s_ = np.cos(turn_rad), np.sin(turn_rad)
@@ -144,6 +158,12 @@ def decide(
     b, m = readings.shape
     rows = np.arange(b)
     area = (cfg.area_width_m, cfg.area_height_m)
+    # The exact Rcom check on receipt (the transport only narrows traffic down to nearby cells):
+    # a message counts only if its sender was within Rcom when it spoke.
+    delta, dist = pair_geometry(pos_m, inbox.msg.pos_m, inbox.valid)
+    heard = dist <= cfg.comm_range_m
+    dist = np.where(heard, dist, np.inf)
+    inbox = Inbox(valid=heard, msg=inbox.msg)
 
     # 1. Kalman-filter every reading (NaN = no detection this step).
     kf_x, kf_p, kf_on = kalman_step(st.kf_x, st.kf_p, st.kf_on, readings, _kalman_params(cfg))
@@ -207,7 +227,6 @@ def decide(
     # 5. Velocity by mode.
     vmax_step = cfg.vmax_mps * cfg.step_s
     cmd = np.zeros((b, 2))
-    delta, dist = pair_geometry(pos_m, inbox.msg.pos_m, inbox.valid)
     # Roaming (Eq. 2, and Eq. 3-6 for apf-spiral); a robot entering roaming starts a new spiral here.
     roam = mode == ROAMING
     restart = roam & (st.mode != ROAMING)
@@ -230,23 +249,27 @@ def decide(
     # Particle swarm search (Eq. 11, 13).
     srch = mode == SEARCH
     if srch.any():
-        r12 = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_PSO, (2, 2))
-        gbest, est, pbest, det, from3 = _social_targets(cfg, new, pos_m, own_i, kf_p[..., 0], inbox, rows, step)
+        # Only the searching robots pay for the PSO bookkeeping.
+        sr = np.nonzero(srch)[0]
+        sub = new.take(sr)
+        sub_inbox = Inbox(valid=inbox.valid[sr], msg=_RowView(inbox.msg, sr))  # type: ignore[arg-type]
+        r12 = rng.uniform(sub.seed, sub.robot_id, step, rng.STREAM_PSO, (2, 2))
+        gbest, est, pbest, det, from3 = _social_targets(cfg, sub, pos_m[sr], own_i[sr], kf_p[sr, :, 0], sub_inbox,
+                                                        np.arange(sr.size), step)
         social = np.where(np.isfinite(est[:, :1]), est, gbest)
         r2 = np.where(det[:, None], 1.0, r12[:, 1])
-        v = pso_velocity(st.vel_mps, pos_m, pbest, social, cfg.pso_inertia, cfg.pso_personal_weight,
+        v = pso_velocity(sub.vel_mps, pos_m[sr], pbest, social, cfg.pso_inertia, cfg.pso_personal_weight,
                          cfg.pso_social_weight, r12[:, 0], r2)
+        tgt = sub.target
         if cfg.search == "ao-pso":
             # §4.3: a lone direct detector with no estimate yet orbits to scatter its readings.
-            tgt = np.clip(target, 0, None)
-            probe = srch & ~det & kf_on[rows, tgt] & ~np.isfinite(est[:, 0])
-            v = np.where(probe[:, None], _orbit(st.vel_mps, cfg.ao_probe_turn_rad, cfg.vmax_mps), v)
-        cmd = np.where(srch[:, None], v, cmd)
-        tgt = np.clip(target, 0, None)
-        cur = new.estimate_m[rows, tgt]
-        adopt = srch & np.isfinite(est[:, 0])
-        new.estimate_m[rows, tgt] = np.where(adopt[:, None], est, cur)
-        new.estimate_step[rows, tgt] = np.where(adopt & from3, step, new.estimate_step[rows, tgt])
+            probe = ~det & kf_on[sr, tgt] & ~np.isfinite(est[:, 0])
+            v = np.where(probe[:, None], _orbit(sub.vel_mps, cfg.ao_probe_turn_rad, cfg.vmax_mps), v)
+        cmd[sr] = v
+        adopt = np.isfinite(est[:, 0])
+        new.estimate_m[sr[adopt], tgt[adopt]] = est[adopt]
+        fresh3 = adopt & from3
+        new.estimate_step[sr[fresh3], tgt[fresh3]] = step
 
     # Collision avoidance in every moving mode, then the Vmax clamp (§2.5) and the geofence.
     moving = (mode == ROAMING) | (mode == SEARCH)
