@@ -92,9 +92,12 @@ class SwarmConfig:
     # --- collision avoidance (paper §2.5, Hoang 2016's APF) in every mode ---
     robot_radius_m: float = 0.5
     target_radius_m: float = 1.0
-    avoid_range_m: float = 8.0
-    # inverse-square repulsion: avoid_gain / r^2 = Vmax at r = 2 m
-    avoid_gain: float = 20.0
+    # Inverse-square repulsion from neighbours' predicted positions within avoid_range_m:
+    # avoid_gain / r^2 = Vmax at r = 7 m. Two robots close at up to 10 m/step and hear each other
+    # one step late, so the field must reach beyond one step: at 8 m / gain 20 an 18-robot exp2
+    # episode had ~70 contacts, at 15 m / 250 it has ~3 (benchmarks/README.md).
+    avoid_range_m: float = 15.0
+    avoid_gain: float = 250.0
 
     # --- task division (§2.6-2.7; DESIGN reading) ---
     alliance_max: int = 6  # Table 1: Nmax

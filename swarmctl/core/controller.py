@@ -273,7 +273,11 @@ def decide(
 
     # Collision avoidance in every moving mode, then the Vmax clamp (§2.5) and the geofence.
     moving = (mode == ROAMING) | (mode == SEARCH)
-    avoid = avoidance_force(delta, dist, cfg.avoid_gain, cfg.avoid_range_m)
+    # Avoid where neighbours will be: their last position advanced by the velocity they announced
+    # (one step of message latency), against where this robot is now.
+    pred = inbox.msg.pos_m + inbox.msg.vel_mps * cfg.step_s
+    p_delta, p_dist = pair_geometry(pos_m, pred, inbox.valid)
+    avoid = avoidance_force(p_delta, p_dist, cfg.avoid_gain, cfg.avoid_range_m)
     cmd = np.where(moving[:, None], cmd + avoid, 0.0)
     cmd = clamp_speed(cmd, cfg.vmax_mps)
     margin = cfg.robot_radius_m
@@ -283,7 +287,7 @@ def decide(
     new.vel_mps = cmd
 
     msg = StateMessage(
-        robot_id=st.robot_id, pos_m=pos_m.copy(), mode=mode, target=target, intensity=own_i,
+        robot_id=st.robot_id, pos_m=pos_m.copy(), vel_mps=cmd, mode=mode, target=target, intensity=own_i,
         best_pos_m=best_pos, best_intensity=best_intensity, estimate_m=new.estimate_m,
         estimate_step=new.estimate_step, captured=captured,
     )

@@ -71,6 +71,7 @@ class StateMessage(_Batch):
 
     robot_id: I64
     pos_m: F64  # (..., 2)
+    vel_mps: F64  # (..., 2) the velocity it commanded: lets a listener predict where it is now
     mode: I64
     target: I64
     intensity: F64  # (..., M) filtered intensity, NaN where not detected directly
