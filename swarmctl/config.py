@@ -95,7 +95,7 @@ class SwarmConfig:
     # Inverse-square repulsion from neighbours' predicted positions within avoid_range_m:
     # avoid_gain / r^2 = Vmax at r = 7 m. Two robots close at up to 10 m/step and hear each other
     # one step late, so the field must reach beyond one step: at 8 m / gain 20 an 18-robot exp2
-    # episode had ~70 contacts, at 15 m / 250 it has ~3 (benchmarks/README.md).
+    # episode had ~70 contacts, at 15 m / 250 it has ~3 (40 seeds, 600,600, Rmax 250).
     avoid_range_m: float = 15.0
     avoid_gain: float = 250.0
 

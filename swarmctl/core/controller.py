@@ -275,9 +275,14 @@ def decide(
     moving = (mode == ROAMING) | (mode == SEARCH)
     # Avoid where neighbours will be: their last position advanced by the velocity they announced
     # (one step of message latency), against where this robot is now.
-    pred = inbox.msg.pos_m + inbox.msg.vel_mps * cfg.step_s
-    p_delta, p_dist = pair_geometry(pos_m, pred, inbox.valid)
-    avoid = avoidance_force(p_delta, p_dist, cfg.avoid_gain, cfg.avoid_range_m)
+    # Only pairs that can be that close are worth the second geometry.
+    avoid = np.zeros((b, 2))
+    close = dist < cfg.avoid_range_m + 2.0 * cfg.vmax_mps * cfg.step_s
+    cr = np.nonzero(close.any(axis=1))[0]
+    if cr.size:
+        pred = inbox.msg.pos_m[cr] + inbox.msg.vel_mps[cr] * cfg.step_s
+        p_delta, p_dist = pair_geometry(pos_m[cr], pred, close[cr])
+        avoid[cr] = avoidance_force(p_delta, p_dist, cfg.avoid_gain, cfg.avoid_range_m)
     cmd = np.where(moving[:, None], cmd + avoid, 0.0)
     cmd = clamp_speed(cmd, cfg.vmax_mps)
     margin = cfg.robot_radius_m
