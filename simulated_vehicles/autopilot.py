@@ -1,0 +1,440 @@
+"""One simulated vehicle's autopilot: an ArduPilot Copter as MAVLink tools see it.
+
+Messages in are dispatched through a dict of handlers; messages out are collected in `outbox` as
+pymavlink message objects for the host to pack and send. Time is an argument (`now_s`, simulation
+seconds since boot): nothing here reads a clock or a socket.
+
+What it implements (ArduCopter behaviour, custom_mode numbers from its mode table):
+* modes STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE; take-off only in GUIDED;
+  LAND descends and disarms on touch-down; RTL flies home and lands; the others hold position;
+* arming (armable modes, on the ground), disarming (on the ground, or forced with 21196);
+* SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED, type_mask bits marking what to IGNORE:
+  position or velocity targets, speed clamped to WPNAV_SPEED; NaN/inf or absurd values refused;
+* failsafes: velocity setpoints stale for GUID_TIMEOUT s -> brake and hold (ArduPilot's guided
+  timeout); controller heartbeat lost for FS_GCS_TIMEOUT s -> FS_GCS_ENABLE action (5 land, 7 brake);
+* the PARAM protocol over the real parameters above; mission download answers MISSION_COUNT 0.
+Everything a peer gets wrong is counted in `counters`, never raised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from .geo import Home
+
+# ArduCopter custom_mode numbers (ArduCopter/mode.h)
+STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 0, 2, 3, 4, 5, 6, 9, 17
+MODE_NAMES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",
+              RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
+ARMABLE = {STABILIZE, ALT_HOLD, GUIDED, LOITER, BRAKE}
+
+FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+FS_GCS_LAND = 5  # FS_GCS_ENABLE values (ArduCopter): 5 = land, 7 = brake (hold)
+FS_GCS_BRAKE = 7
+
+# type_mask bits (POSITION_TARGET_TYPEMASK): a set bit means IGNORE that field
+_POS_IGNORE = 0b0000_0000_0111
+_VEL_IGNORE = 0b0000_0011_1000
+
+# what a peer could sensibly ask: beyond this a setpoint is garbage, not a wish
+MAX_SANE_SPEED_MPS = 100.0
+MAX_SANE_DISTANCE_M = 100_000.0
+
+# Parameters: name -> (default, MAV_PARAM_TYPE, min, max); ArduCopter names and units.
+PARAMS: dict[str, tuple[float, int, float, float]] = {
+    "SYSID_THISMAV": (1, mav.MAV_PARAM_TYPE_INT16, 1, 250),
+    "WPNAV_SPEED": (500.0, mav.MAV_PARAM_TYPE_REAL32, 20.0, 2000.0),  # cm/s horizontal speed limit
+    "PILOT_SPEED_UP": (250, mav.MAV_PARAM_TYPE_INT16, 50, 500),  # cm/s climb rate
+    "LAND_SPEED": (100, mav.MAV_PARAM_TYPE_INT16, 30, 200),  # cm/s final descent
+    "GUID_TIMEOUT": (3.0, mav.MAV_PARAM_TYPE_REAL32, 0.1, 5.0),  # s without velocity setpoints -> brake
+    "FS_GCS_ENABLE": (FS_GCS_LAND, mav.MAV_PARAM_TYPE_INT8, 0, 7),  # 0 off, 5 land, 7 brake
+    "FS_GCS_TIMEOUT": (5.0, mav.MAV_PARAM_TYPE_REAL32, 2.0, 120.0),  # s of controller silence
+    "FENCE_ENABLE": (1, mav.MAV_PARAM_TYPE_INT8, 0, 1),  # stop at the area's edge
+    "DISARM_DELAY": (10, mav.MAV_PARAM_TYPE_INT8, 0, 127),  # s armed on the ground before auto-disarm
+}
+
+SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
+           | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_GEOFENCE | mav.MAV_SYS_STATUS_AHRS
+           | mav.MAV_SYS_STATUS_PREARM_CHECK)
+
+CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official, as ArduCopter encodes it
+
+TAKEOFF_DEFAULT_ALT_M = 10.0
+AIRBORNE_ALT_M = 0.2
+POSITION_GAIN = 0.8  # 1/s: position target -> velocity (P controller), clamped to WPNAV_SPEED
+
+
+@dataclass
+class Counters:
+    rx_messages: int = 0
+    rx_bad_data: int = 0  # garbage, truncated frames, bad CRC, unknown message ids
+    rx_foreign: int = 0  # commands or setpoints for another system
+    rx_unhandled: int = 0  # valid messages we have no use for
+    setpoints_refused: int = 0  # NaN/inf, absurd, wrong frame, or not flying in GUIDED
+    fence_stops: int = 0
+    failsafes: int = 0
+
+
+@dataclass
+class Autopilot:
+    sysid: int
+    home: Home
+    start_x_m: float
+    start_y_m: float
+    now_s: float = 0.0
+    mode: int = STABILIZE
+    armed: bool = False
+    armed_at_s: float = 0.0
+    alt_m: float = 0.0
+    climb_target_m: float | None = None
+    landed_state: int = mav.MAV_LANDED_STATE_ON_GROUND
+    vel_target: tuple[float, float] | None = None  # (east, north) m/s
+    vz_target_mps: float = 0.0  # up positive
+    pos_target: tuple[float, float] | None = None  # (east, north) m
+    alt_target_m: float | None = None
+    last_velocity_setpoint_s: float = -1e9
+    last_controller_heartbeat_s: float | None = None
+    failsafe_active: bool = False
+    braked_by_timeout: bool = False
+    params: dict[str, float] = field(default_factory=dict)
+    counters: Counters = field(default_factory=Counters)
+    outbox: list[Any] = field(default_factory=list)
+    at_fence: bool = False
+
+    def __post_init__(self) -> None:
+        self.params = {k: float(v[0]) for k, v in PARAMS.items()}
+        self.params["SYSID_THISMAV"] = float(self.sysid)
+        self._handlers: dict[str, Callable[[Any], None]] = {
+            "HEARTBEAT": self._on_heartbeat,
+            "COMMAND_LONG": self._on_command_long,
+            "SET_MODE": self._on_set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "TIMESYNC": self._on_timesync,
+        }
+
+    # ---------------------------------------------------------------- inbound
+    def handle(self, msg: Any, now_s: float) -> None:
+        """One decoded message from a peer (any system). Never raises on peer input."""
+        self.now_s = now_s
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            self.counters.rx_bad_data += 1
+            return
+        self.counters.rx_messages += 1
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            self.counters.rx_foreign += 1
+            return
+        handler = self._handlers.get(kind)
+        if handler is None:
+            self.counters.rx_unhandled += 1
+            return
+        try:
+            handler(msg)
+        except (ValueError, TypeError, OverflowError):  # a field we cannot use: the peer's fault
+            self.counters.rx_bad_data += 1
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        if msg.get_srcSystem() != self.sysid:
+            self.last_controller_heartbeat_s = self.now_s
+
+    def _ack(self, command: int, result: int, msg: Any) -> None:
+        self.outbox.append(mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+                                                          msg.get_srcComponent()))
+
+    def _on_command_long(self, msg: Any) -> None:
+        cmd = msg.command
+        handlers: dict[int, Callable[[Any], int]] = {
+            mav.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            mav.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mav.MAV_CMD_NAV_LAND: self._cmd_land,
+            mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda m: self._set_mode(RTL),
+            mav.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mav.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
+            mav.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda m: self._send_once(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
+            mav.MAV_CMD_GET_HOME_POSITION: lambda m: self._send_once(mav.MAVLINK_MSG_ID_HOME_POSITION),
+        }
+        h = handlers.get(cmd)
+        mark = len(self.outbox)
+        result = h(msg) if h else mav.MAV_RESULT_UNSUPPORTED
+        replies = self.outbox[mark:]
+        del self.outbox[mark:]
+        self._ack(cmd, result, msg)  # the ACK first, then what the command produced, as ArduPilot does
+        self.outbox.extend(replies)
+
+    def _cmd_arm(self, msg: Any) -> int:
+        if msg.param1 == 1.0:
+            if self.armed:
+                return mav.MAV_RESULT_TEMPORARILY_REJECTED  # already armed: refuse, do not re-arm
+            if self.mode not in ARMABLE or self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
+                self._text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({MODE_NAMES[self.mode]})")
+                return mav.MAV_RESULT_FAILED
+            self.armed, self.armed_at_s = True, self.now_s
+            self._text(mav.MAV_SEVERITY_INFO, "Arming motors")
+            return mav.MAV_RESULT_ACCEPTED
+        if msg.param1 == 0.0:
+            if not self.armed:
+                return mav.MAV_RESULT_ACCEPTED
+            if self.flying and int(msg.param2) != FORCE_DISARM_MAGIC:
+                return mav.MAV_RESULT_FAILED
+            self._disarm()
+            return mav.MAV_RESULT_ACCEPTED
+        return mav.MAV_RESULT_DENIED
+
+    def _cmd_takeoff(self, msg: Any) -> int:
+        if self.mode != GUIDED:
+            self._text(mav.MAV_SEVERITY_WARNING, "Takeoff: not in GUIDED")
+            return mav.MAV_RESULT_FAILED
+        if not self.armed:
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.flying:
+            return mav.MAV_RESULT_FAILED
+        alt = float(msg.param7)
+        if not math.isfinite(alt) or alt < 0 or alt > 1000:
+            return mav.MAV_RESULT_DENIED
+        self.climb_target_m = alt if alt > 0 else TAKEOFF_DEFAULT_ALT_M
+        self.landed_state = mav.MAV_LANDED_STATE_TAKEOFF
+        self.vel_target = self.pos_target = None
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _cmd_land(self, msg: Any) -> int:
+        return self._set_mode(LAND)
+
+    def _cmd_set_mode(self, msg: Any) -> int:
+        if not int(msg.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mav.MAV_RESULT_DENIED
+        return self._set_mode(int(msg.param2))
+
+    def _on_set_mode(self, msg: Any) -> None:  # legacy SET_MODE: ArduPilot answers with a COMMAND_ACK too
+        ok = msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        result = self._set_mode(int(msg.custom_mode)) if ok else mav.MAV_RESULT_DENIED
+        self._ack(mav.MAVLINK_MSG_ID_SET_MODE, result, msg)
+
+    def _set_mode(self, mode: int) -> int:
+        if mode not in MODE_NAMES:
+            return mav.MAV_RESULT_DENIED
+        if mode == AUTO:
+            self._text(mav.MAV_SEVERITY_WARNING, "AUTO: no mission")
+            return mav.MAV_RESULT_FAILED
+        if mode != self.mode:
+            self.mode = mode
+            self.vel_target = self.pos_target = None
+            self.braked_by_timeout = False
+            if mode != LAND and mode != RTL:
+                self.failsafe_active = False
+            self._text(mav.MAV_SEVERITY_INFO, f"Mode {MODE_NAMES[mode]}")
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _cmd_message_interval(self, msg: Any) -> int:
+        msg_id, interval_us = int(msg.param1), float(msg.param2)
+        if msg_id not in STREAMABLE:
+            return mav.MAV_RESULT_DENIED
+        if interval_us == -1:
+            self.intervals_s[msg_id] = None
+        elif interval_us == 0:
+            self.intervals_s[msg_id] = DEFAULT_INTERVALS_S.get(msg_id)
+        elif interval_us > 0 and math.isfinite(interval_us):
+            self.intervals_s[msg_id] = max(interval_us * 1e-6, MIN_INTERVAL_S)
+        else:
+            return mav.MAV_RESULT_DENIED
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_message(self, msg: Any) -> int:
+        return self._send_once(int(msg.param1))
+
+    def _send_once(self, msg_id: int) -> int:
+        builder = self.builders.get(msg_id)
+        if builder is None:
+            return mav.MAV_RESULT_DENIED
+        self.outbox.append(builder())
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _on_setpoint(self, msg: Any) -> None:
+        c = self.counters
+        if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED:
+            c.setpoints_refused += 1
+            return
+        mask = int(msg.type_mask)
+        use_pos = (mask & _POS_IGNORE) != _POS_IGNORE
+        use_vel = (mask & _VEL_IGNORE) != _VEL_IGNORE
+        vals = [msg.x, msg.y, msg.z] if use_pos else [msg.vx, msg.vy, msg.vz]
+        if not (use_pos or use_vel) or not all(math.isfinite(v) for v in vals):
+            c.setpoints_refused += 1
+            return
+        limit = MAX_SANE_DISTANCE_M if use_pos else MAX_SANE_SPEED_MPS
+        if any(abs(v) > limit for v in vals):
+            c.setpoints_refused += 1
+            return
+        if self.mode != GUIDED or not self.armed or self.landed_state != mav.MAV_LANDED_STATE_IN_AIR:
+            c.setpoints_refused += 1
+            return
+        if use_pos:
+            # local NED (origin: this vehicle's home, its start point) -> world: east = x, north = y
+            self.pos_target = (self.start_x_m + float(msg.y), self.start_y_m + float(msg.x))
+            self.alt_target_m = -float(msg.z) if not mask & 0b100 else None
+            self.vel_target = None
+        else:
+            self.vel_target = (float(msg.vy), float(msg.vx))
+            self.vz_target_mps = -float(msg.vz) if not mask & 0b100000 else 0.0
+            self.pos_target = None
+            self.last_velocity_setpoint_s = self.now_s
+            self.braked_by_timeout = False
+
+    def _on_param_request_list(self, msg: Any) -> None:
+        for i, name in enumerate(PARAMS):
+            self.outbox.append(self._param_value(name, i))
+
+    def _on_param_request_read(self, msg: Any) -> None:
+        names = list(PARAMS)
+        if msg.param_index >= 0:
+            if msg.param_index < len(names):
+                self.outbox.append(self._param_value(names[msg.param_index], msg.param_index))
+            return
+        name = _param_name(msg.param_id)
+        if name in PARAMS:
+            self.outbox.append(self._param_value(name, names.index(name)))
+
+    def _on_param_set(self, msg: Any) -> None:
+        name = _param_name(msg.param_id)
+        if name not in PARAMS:
+            return  # ArduPilot ignores unknown names
+        _, ptype, lo, hi = PARAMS[name]
+        v = float(msg.param_value)
+        if math.isfinite(v) and lo <= v <= hi and name != "SYSID_THISMAV":
+            self.params[name] = float(round(v)) if ptype != mav.MAV_PARAM_TYPE_REAL32 else v
+        self.outbox.append(self._param_value(name, list(PARAMS).index(name)))  # echo (old value if refused)
+
+    def _param_value(self, name: str, index: int) -> Any:
+        return mav.MAVLink_param_value_message(name.encode(), self.params[name], PARAMS[name][1], len(PARAMS), index)
+
+    def _on_mission_request_list(self, msg: Any) -> None:
+        self.outbox.append(mav.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                             getattr(msg, "mission_type", 0)))
+
+    def _on_timesync(self, msg: Any) -> None:
+        if msg.tc1 == 0:  # a request: answer with our clock, echoing theirs
+            self.outbox.append(mav.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
+
+    def _text(self, severity: int, text: str) -> None:
+        self.outbox.append(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self.vel_target = self.pos_target = None
+        self.climb_target_m = None
+        self._text(mav.MAV_SEVERITY_INFO, "Disarming motors")
+
+    # ---------------------------------------------------------------- state
+    @property
+    def flying(self) -> bool:
+        return self.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_TAKEOFF,
+                                     mav.MAV_LANDED_STATE_LANDING)
+
+    @property
+    def speed_limit_mps(self) -> float:
+        return self.params["WPNAV_SPEED"] / 100.0
+
+    def horizontal_command(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """Velocity setpoint (east, north) for the world's point-mass physics this tick."""
+        if self.landed_state != mav.MAV_LANDED_STATE_IN_AIR:
+            return 0.0, 0.0
+        v = self.speed_limit_mps
+        if self.mode == GUIDED and self.vel_target is not None:
+            return _clamp(self.vel_target, v)
+        if self.mode == GUIDED and self.pos_target is not None:
+            return _clamp((POSITION_GAIN * (self.pos_target[0] - x_m), POSITION_GAIN * (self.pos_target[1] - y_m)), v)
+        if self.mode == RTL:
+            hx, hy = self.start_x_m, self.start_y_m
+            if math.hypot(hx - x_m, hy - y_m) < 1.0:
+                self.mode = LAND
+                return 0.0, 0.0
+            return _clamp((POSITION_GAIN * (hx - x_m), POSITION_GAIN * (hy - y_m)), v)
+        return 0.0, 0.0  # LOITER, BRAKE, LAND, ALT_HOLD, STABILIZE: hold position
+
+    def tick(self, now_s: float, dt_s: float) -> None:
+        """Timers, failsafes and the vertical axis; called once per physics tick."""
+        self.now_s = now_s
+        p = self.params
+        if self.armed and self.mode == GUIDED and self.vel_target is not None \
+                and now_s - self.last_velocity_setpoint_s > p["GUID_TIMEOUT"]:
+            self.vel_target = None  # ArduPilot's guided timeout: brake and hold
+            self.braked_by_timeout = True
+        hb = self.last_controller_heartbeat_s
+        if (self.armed and self.flying and not self.failsafe_active and p["FS_GCS_ENABLE"] > 0 and hb is not None
+                and now_s - hb > p["FS_GCS_TIMEOUT"]):
+            self.failsafe_active = True
+            self.counters.failsafes += 1
+            action = LAND if int(p["FS_GCS_ENABLE"]) == FS_GCS_LAND else BRAKE
+            self.mode = action
+            self.vel_target = self.pos_target = None
+            self._text(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: controller lost, {MODE_NAMES[action]}")
+        if self.armed and not self.flying and p["DISARM_DELAY"] > 0 and now_s - self.armed_at_s > p["DISARM_DELAY"]:
+            self._disarm()
+        self._vertical(dt_s)
+
+    def _vertical(self, dt: float) -> None:
+        up = self.params["PILOT_SPEED_UP"] / 100.0
+        if self.landed_state == mav.MAV_LANDED_STATE_TAKEOFF and self.climb_target_m is not None:
+            self.alt_m = min(self.climb_target_m, self.alt_m + up * dt)
+            if self.alt_m >= self.climb_target_m - 0.05:
+                self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+                self.climb_target_m = None
+        elif self.landed_state == mav.MAV_LANDED_STATE_IN_AIR:
+            if self.mode == LAND:
+                self.landed_state = mav.MAV_LANDED_STATE_LANDING
+            elif self.mode == GUIDED and self.pos_target is not None and self.alt_target_m is not None:
+                err = self.alt_target_m - self.alt_m
+                self.alt_m += max(-up * dt, min(up * dt, POSITION_GAIN * err * dt))
+            elif self.mode == GUIDED and self.vel_target is not None:
+                self.alt_m = max(AIRBORNE_ALT_M, self.alt_m + max(-up, min(up, self.vz_target_mps)) * dt)
+        if self.landed_state == mav.MAV_LANDED_STATE_LANDING:
+            self.alt_m = max(0.0, self.alt_m - max(self.params["LAND_SPEED"] / 100.0, min(up, self.alt_m)) * dt)
+            if self.alt_m <= 0.0:
+                self.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
+                self.alt_m = 0.0
+                if self.armed:
+                    self._disarm()  # ArduCopter disarms on landing
+                self.armed_at_s = self.now_s
+
+    # Filled in by the host: builders of every streamable message, and their intervals.
+    builders: dict[int, Callable[[], Any]] = field(default_factory=dict)
+    intervals_s: dict[int, float | None] = field(default_factory=dict)
+
+
+def _param_name(raw: Any) -> str:
+    s = raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)
+    return s.split("\x00", 1)[0].strip()
+
+
+def _clamp(v: tuple[float, float], limit: float) -> tuple[float, float]:
+    s = math.hypot(v[0], v[1])
+    return v if s <= limit else (v[0] * limit / s, v[1] * limit / s)
+
+
+# Streams and their default intervals (simulation seconds); SET_MESSAGE_INTERVAL changes them.
+DEFAULT_INTERVALS_S: dict[int, float | None] = {
+    mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.25,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 0.25,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
+    mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,  # the signal sensor: one sample per control step
+}
+STREAMABLE = set(DEFAULT_INTERVALS_S) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+MIN_INTERVAL_S = 0.02

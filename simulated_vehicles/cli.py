@@ -1,0 +1,78 @@
+"""`swarm-vehicles`: start N simulated ArduCopter vehicles over one world and run until Ctrl-C."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from typing import NoReturn, Sequence
+
+from swarmctl.config import ConfigError, SwarmConfig, load_scenario
+
+from .host import DEFAULT_BASE_PORT, HostError, VehicleHost
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def parse_udp(text: str) -> tuple[str, int]:
+    """'udp:HOST:PORT' (or 'HOST:PORT') -> (host, port)."""
+    body = text[4:] if text.startswith("udp:") else text
+    host, sep, port = body.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="swarm-vehicles", description="Simulated MAVLink 2 (ArduCopter) vehicles over one world.")
+    p.add_argument("--count", type=int, required=True, help="number of vehicles (system ids 1..N)")
+    p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="vehicle k listens on base+k")
+    p.add_argument("--world", type=Path, help="TOML scenario (area, targets, signal, ...)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--speedup", type=float, default=1.0, help="simulation time / wall time")
+    p.add_argument("--gcs", type=parse_udp, default=("127.0.0.1", 14550), help="udp:HOST:PORT for the GCS copy")
+    p.add_argument("--no-gcs", action="store_true", help="do not copy streams to a ground station")
+    p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = load_scenario(args.world) if args.world else SwarmConfig()
+        host = VehicleHost(cfg, args.count, args.base_port, args.seed, args.speedup,
+                           None if args.no_gcs else args.gcs, args.truth)
+        host.open()
+    except (ConfigError, HostError, ValueError) as exc:
+        print(f"swarm-vehicles: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"swarm-vehicles: error: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    for line in host.endpoints():
+        print(line)
+    gcs = "none" if args.no_gcs else f"udp:{args.gcs[0]}:{args.gcs[1]}"
+    print(f"ground-station copy: {gcs}; speed-up {args.speedup:g}; targets {host.ic.target_pos_m.tolist()}",
+          flush=True)
+
+    def _stop(signum: int, frame: object) -> None:
+        host.stop()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    try:
+        host.run()
+    finally:
+        host.close()
+    s = host.stats
+    print(f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late, "
+          f"{s.sent} datagrams sent, {s.received} received", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,418 @@
+"""The vehicle host: N simulated ArduCopter vehicles over one shared world, each its own MAVLink 2
+endpoint, plus a copy of every stream to a ground-station endpoint.
+
+* Vehicle k (from 0) has system id k + 1 and listens on UDP 127.0.0.1:(base_port + k). It streams to
+  every address that has sent it a valid MAVLink frame (as ArduPilot SITL's serial-over-UDP does).
+* Every message a vehicle sends is also sent to the GCS endpoint (default udp:127.0.0.1:14550) from
+  one shared socket, vehicles told apart by system id, as a multi-vehicle telemetry radio gives;
+  what the GCS sends back to that socket is dispatched by target system.
+* One loop on a simulation clock: drain sockets, tick every autopilot, fly the world one physics tick
+  (20 Hz by default), sample the signal sensor once per control step, send due streams. `speedup`
+  scales simulation time against wall time; ticks that start late are counted.
+* The signal sensor (Eq. 1 from the world, nothing beyond Rmax) is reported with standard messages,
+  so unmodified tools can graph it: each sample is one NAMED_VALUE_FLOAT "SIG<k>" per detected target
+  frequency k, then NAMED_VALUE_INT "SIGSEQ" = the sample number, all with the same time_boot_ms.
+* Ground truth (true positions, contacts, what each vehicle sensed) is written as JSON lines.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarmctl.config import SwarmConfig
+
+from .autopilot import (
+    CAPABILITIES, DEFAULT_INTERVALS_S, FLIGHT_SW_VERSION, SENSORS, Autopilot,
+)
+from .geo import Home
+from .kinematics import fly_step
+from .world import World, initial_conditions
+
+DEFAULT_BASE_PORT = 14560  # vehicle k on base + k (SITL's 14550 + 10, clear of the GCS port)
+DEFAULT_GCS = ("127.0.0.1", 14550)  # QGroundControl / MAVProxy listen here by default
+PHYSICS_HZ = 20.0  # >= 10 Hz inside a control step (DESIGN)
+MAX_PEERS = 4
+RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
+UID_BASE = 0x53574D4300000000  # "SWMC" + system id: a stable AUTOPILOT_VERSION uid
+
+
+class HostError(RuntimeError):
+    """Misuse of the host (busy port, bad arguments): one clear line for the user."""
+
+
+@dataclass
+class HostStats:
+    ticks: int = 0
+    late_ticks: int = 0
+    sent: int = 0
+    received: int = 0
+    max_lag_s: float = 0.0
+
+
+@dataclass
+class SimVehicle:
+    index: int
+    ap: Autopilot
+    sock: socket.socket
+    encoder: Any
+    peers: dict[tuple[str, int], float] = field(default_factory=dict)
+    due_s: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def sysid(self) -> int:
+        return self.index + 1
+
+
+def parse_datagram(data: bytes) -> list[Any]:
+    """Decode one UDP datagram with a fresh parser: a truncated frame must not poison the next one."""
+    p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
+    p.robust_parsing = True
+    try:
+        return p.parse_buffer(data) or []
+    except Exception:  # pymavlink raises assorted errors on hostile input; the datagram is just bad
+        return [mav.MAVLink_bad_data(data, "unparseable")]
+
+
+def _warm_up_physics() -> None:
+    z = np.zeros((1, 1, 2))
+    fly_step(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((1, 1)), np.zeros((1, 1, 1), bool),
+             np.zeros((1, 1, 1), bool), np.zeros(1, np.int64), np.zeros(1, np.int64), 1, 0.05, 5.0, 10.0, 0.0, 0.0,
+             10.0, 10.0, 0.5, 1.0)
+
+
+class VehicleHost:
+    def __init__(self, cfg: SwarmConfig, count: int, base_port: int = DEFAULT_BASE_PORT, seed: int = 1,
+                 speedup: float = 1.0, gcs: tuple[str, int] | None = DEFAULT_GCS, truth_path: Path | None = None,
+                 home: Home = Home(), bind_host: str = "127.0.0.1", physics_hz: float = PHYSICS_HZ):
+        if count < 1 or count > 250:
+            raise HostError(f"--count must be 1..250 (MAVLink system ids), got {count}")
+        if not (speedup > 0 and math.isfinite(speedup)):
+            raise HostError(f"--speedup must be a positive number, got {speedup}")
+        if not 1 <= base_port <= 65535 - count:
+            raise HostError(f"--base-port {base_port} leaves no room for {count} vehicles")
+        self.cfg = cfg.replace(robots=count)
+        self.count, self.base_port, self.seed, self.speedup = count, base_port, seed, speedup
+        self.gcs, self.home, self.bind_host = gcs, home, bind_host
+        self.tick_s = 1.0 / physics_hz
+        self.sim_s = 0.0
+        self.stats = HostStats()
+        self.ic = initial_conditions(self.cfg, seed)
+        ic0 = type(self.ic)(self.ic.robot_pos_m, np.zeros_like(self.ic.robot_vel_mps), self.ic.target_pos_m)
+        self.world = World(self.cfg, [seed], [ic0])  # vehicles start at rest on the ground
+        self.sensor_seq = 0
+        self.next_sensor_s = 0.0
+        self.vehicles: list[SimVehicle] = []
+        self.gcs_sock: socket.socket | None = None
+        self.gcs_peers: dict[tuple[str, int], float] = {}
+        self._truth: IO[str] | None = None
+        self._truth_path = truth_path
+        self._running = False
+
+    # ------------------------------------------------------------ setup / teardown
+    def open(self) -> None:
+        try:
+            for k in range(self.count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+                try:
+                    s.bind((self.bind_host, self.base_port + k))
+                except OSError as exc:
+                    s.close()
+                    raise HostError(f"UDP port {self.base_port + k} on {self.bind_host} is not available: "
+                                    f"{exc.strerror}") from None
+                s.setblocking(False)
+                x, y = (float(v) for v in self.ic.robot_pos_m[k])
+                ap = Autopilot(sysid=k + 1, home=self.home, start_x_m=x, start_y_m=y)
+                veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=k + 1, srcComponent=1))
+                ap.intervals_s = dict(DEFAULT_INTERVALS_S)
+                ap.builders = self._builders(veh)
+                self.vehicles.append(veh)
+            if self.gcs is not None:
+                g = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                g.bind((self.bind_host, 0))
+                g.setblocking(False)
+                self.gcs_sock = g
+        except BaseException:
+            self.close()
+            raise
+        _warm_up_physics()  # load (or compile) the numba kernel now, not inside the first tick
+        if self._truth_path is not None:
+            self._truth = open(self._truth_path, "w", encoding="utf-8")
+            self._write_truth({"kind": "header", "targets_m": self.ic.target_pos_m.tolist(),
+                               "start_m": self.ic.robot_pos_m.tolist(), "seed": self.seed,
+                               "area_m": [self.cfg.area_width_m, self.cfg.area_height_m],
+                               "detect_range_m": self.cfg.detect_range_m, "signal_power": self.cfg.signal_power,
+                               "home": [self.home.lat_deg, self.home.lon_deg, self.home.alt_m]})
+
+    def close(self) -> None:
+        for v in self.vehicles:
+            v.sock.close()
+        self.vehicles = []
+        if self.gcs_sock is not None:
+            self.gcs_sock.close()
+            self.gcs_sock = None
+        if self._truth is not None:
+            self._truth.close()
+            self._truth = None
+
+    def endpoints(self) -> list[str]:
+        return [f"vehicle {v.index} (sysid {v.sysid}): udp:{self.bind_host}:{self.base_port + v.index}"
+                for v in self.vehicles]
+
+    # ------------------------------------------------------------ the loop
+    def stop(self) -> None:
+        self._running = False
+
+    def run(self, duration_sim_s: float | None = None) -> None:
+        """Run until stop() (or for a stretch of simulation time)."""
+        self._running = True
+        period = self.tick_s / self.speedup
+        next_wall = time.monotonic()
+        end = None if duration_sim_s is None else self.sim_s + duration_sim_s
+        socks = [v.sock for v in self.vehicles] + ([self.gcs_sock] if self.gcs_sock else [])
+        while self._running and (end is None or self.sim_s < end - 1e-9):
+            now = time.monotonic()
+            if now < next_wall:
+                readable, _, _ = select.select(socks, [], [], next_wall - now)
+                for s in readable:
+                    self._drain(s)
+                continue
+            lag = now - next_wall
+            self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
+            if lag > period:
+                self.stats.late_ticks += 1
+            for s in socks:
+                self._drain(s)
+            self.tick()
+            next_wall += period
+            if now - next_wall > 10 * period:  # hopelessly behind (debugger, suspend): do not sprint
+                next_wall = now
+
+    def _drain(self, s: socket.socket) -> None:
+        for _ in range(RECV_BUDGET_PER_TICK):
+            try:
+                data, addr = s.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from a vanished peer, etc.
+                return
+            self.stats.received += 1
+            msgs = parse_datagram(data)
+            if s is self.gcs_sock:
+                self._from_gcs(msgs, addr)
+            else:
+                veh = self.vehicles[self.socks_index[s.fileno()]]
+                self._from_peer(veh, msgs, addr)
+
+    @property
+    def socks_index(self) -> dict[int, int]:
+        idx = getattr(self, "_socks_index", None)
+        if idx is None:
+            idx = {v.sock.fileno(): v.index for v in self.vehicles}
+            self._socks_index = idx
+        return idx
+
+    def _from_peer(self, veh: SimVehicle, msgs: list[Any], addr: tuple[str, int]) -> None:
+        good = False
+        for m in msgs:
+            veh.ap.handle(m, self.sim_s)
+            good |= m.get_type() != "BAD_DATA"
+        if good:
+            veh.peers[addr] = self.sim_s
+            if len(veh.peers) > MAX_PEERS:
+                del veh.peers[min(veh.peers, key=veh.peers.__getitem__)]
+        self._flush(veh)
+
+    def _from_gcs(self, msgs: list[Any], addr: tuple[str, int]) -> None:
+        self.gcs_peers[addr] = self.sim_s
+        for m in msgs:
+            target = getattr(m, "target_system", None)
+            if m.get_type() == "BAD_DATA" or target is None:
+                continue  # the radio link carries no broadcast heartbeats into the failsafe
+            for v in self.vehicles:
+                if target in (0, v.sysid):
+                    v.ap.handle(m, self.sim_s)
+                    self._flush(v)
+
+    # ------------------------------------------------------------ one physics tick
+    def tick(self) -> None:
+        dt = self.tick_s
+        self.sim_s += dt
+        self.stats.ticks += 1
+        w = self.world
+        cmd = np.zeros((1, self.count, 2))
+        for v in self.vehicles:
+            v.ap.tick(self.sim_s, dt)
+            x, y = w.pos_m[0, v.index]
+            cmd[0, v.index] = v.ap.horizontal_command(float(x), float(y))
+        before = w.pos_m.copy()
+        hi_x, hi_y = self.cfg.area_width_m - self.cfg.robot_radius_m, self.cfg.area_height_m - self.cfg.robot_radius_m
+        lo = self.cfg.robot_radius_m
+        fly_step(w.pos_m, w.vel_mps, cmd, w.target_pos_m, w.path_m, w._rr_touch, w._rt_touch, w.robot_contacts,
+                 w.target_contacts, 1, dt, self.cfg.vmax_mps, self.cfg.max_accel_mps2, lo, lo, hi_x, hi_y,
+                 self.cfg.robot_radius_m, self.cfg.target_radius_m)
+        for v in self.vehicles:
+            i = v.index
+            if v.ap.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:  # on the ground nothing slides
+                w.pos_m[0, i] = before[0, i]
+                w.vel_mps[0, i] = 0.0
+            at_edge = bool(np.any((w.pos_m[0, i] <= lo + 1e-9) | (w.pos_m[0, i] >= np.array([hi_x, hi_y]) - 1e-9)))
+            pushing = at_edge and bool(np.any(np.abs(cmd[0, i]) > 0))
+            if pushing and not v.ap.at_fence:
+                v.ap.counters.fence_stops += 1
+                v.ap._text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
+            v.ap.at_fence = pushing
+        if self.sim_s + 1e-9 >= self.next_sensor_s:
+            self._sample_sensor()
+        for v in self.vehicles:
+            for msg_id, interval in v.ap.intervals_s.items():
+                if interval is None or msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+                    continue
+                if self.sim_s + 1e-9 >= v.due_s.get(msg_id, 0.0):
+                    v.ap.outbox.append(v.ap.builders[msg_id]())
+                    v.due_s[msg_id] = self.sim_s + interval
+            self._flush(v)
+
+    def _sample_sensor(self) -> None:
+        w = self.world
+        readings = w.sense(self.sensor_seq)[0]  # (N, M), NaN = not detected
+        t_ms = self._boot_ms()
+        sensed = []
+        for v in self.vehicles:
+            row = readings[v.index]
+            hits = [(k, float(row[k])) for k in range(row.shape[0]) if math.isfinite(row[k])]
+            if v.ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) is not None:
+                for k, val in hits:
+                    v.ap.outbox.append(mav.MAVLink_named_value_float_message(t_ms, f"SIG{k}".encode(), val))
+                v.ap.outbox.append(mav.MAVLink_named_value_int_message(t_ms, b"SIGSEQ", self.sensor_seq))
+            sensed.append(hits)
+        if self._truth is not None:
+            d = w.target_distance_m()[0]
+            self._write_truth({
+                "kind": "sample", "t_s": round(self.sim_s, 3), "seq": self.sensor_seq,
+                "pos_m": [[round(float(x), 3), round(float(y), 3), round(v.ap.alt_m, 2)]
+                          for (x, y), v in zip(w.pos_m[0], self.vehicles)],
+                "target_distance_m": np.round(d, 3).tolist(), "sensed": sensed,
+                "robot_contacts": int(w.robot_contacts[0]), "target_contacts": int(w.target_contacts[0]),
+                "modes": [v.ap.mode for v in self.vehicles], "armed": [v.ap.armed for v in self.vehicles],
+            })
+        self.sensor_seq += 1
+        period = self.vehicles[0].ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) or self.cfg.step_s
+        self.next_sensor_s = self.sim_s + period
+
+    def _write_truth(self, obj: dict[str, Any]) -> None:
+        assert self._truth is not None
+        self._truth.write(json.dumps(obj) + "\n")
+        self._truth.flush()
+
+    def _flush(self, v: SimVehicle) -> None:
+        if not v.ap.outbox:
+            return
+        out = v.ap.outbox
+        v.ap.outbox = []
+        for m in out:
+            data = m.pack(v.encoder)
+            for addr in list(v.peers):
+                self._send(v.sock, data, addr)
+            if self.gcs_sock is not None and self.gcs is not None:
+                self._send(self.gcs_sock, data, self.gcs)
+                for addr in self.gcs_peers:
+                    if addr != self.gcs:
+                        self._send(self.gcs_sock, data, addr)
+
+    def _send(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            s.sendto(data, addr)
+            self.stats.sent += 1
+        except OSError:  # nobody listening (ICMP refused) or buffer full: a radio would drop it too
+            pass
+
+    # ------------------------------------------------------------ message builders
+    def _boot_ms(self) -> int:
+        return int(self.sim_s * 1000) & 0xFFFFFFFF
+
+    def _builders(self, v: SimVehicle) -> dict[int, Callable[[], Any]]:
+        w, ap, i, home = self.world, v.ap, v.index, self.home
+
+        def state() -> tuple[float, float, float, float]:
+            x, y = w.pos_m[0, i]
+            vx, vy = w.vel_mps[0, i]
+            return float(x), float(y), float(vx), float(vy)
+
+        def heading_rad(vx: float, vy: float) -> float:
+            return math.atan2(vx, vy) % (2 * math.pi) if math.hypot(vx, vy) > 0.2 else 0.0
+
+        def heartbeat() -> Any:
+            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+            if ap.mode == 4:
+                base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
+            if ap.armed:
+                base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+            status = (mav.MAV_STATE_CRITICAL if ap.failsafe_active else
+                      mav.MAV_STATE_ACTIVE if ap.armed else mav.MAV_STATE_STANDBY)
+            return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                                 ap.mode, status, 3)
+
+        def sys_status() -> Any:
+            health = SENSORS & ~(mav.MAV_SYS_STATUS_GEOFENCE if ap.at_fence else 0)
+            remaining = max(0, 100 - int(self.sim_s / 60.0))
+            return mav.MAVLink_sys_status_message(SENSORS, SENSORS, health, 150, 12600 - 10 * (100 - remaining),
+                                                  1000 if ap.armed else 50, remaining, 0, 0, 0, 0, 0, 0)
+
+        def gps_raw() -> Any:
+            x, y, vx, vy = state()
+            lat, lon = home.to_global(x, y)
+            return mav.MAVLink_gps_raw_int_message(int(self.sim_s * 1e6), mav.GPS_FIX_TYPE_3D_FIX, int(lat * 1e7),
+                                                   int(lon * 1e7), int((home.alt_m + ap.alt_m) * 1000), 80, 120,
+                                                   int(math.hypot(vx, vy) * 100),
+                                                   int(math.degrees(heading_rad(vx, vy)) * 100), 14)
+
+        def global_pos() -> Any:
+            x, y, vx, vy = state()
+            lat, lon = home.to_global(x, y)
+            return mav.MAVLink_global_position_int_message(
+                self._boot_ms(), int(lat * 1e7), int(lon * 1e7), int((home.alt_m + ap.alt_m) * 1000),
+                int(ap.alt_m * 1000), int(vy * 100), int(vx * 100), 0, int(math.degrees(heading_rad(vx, vy)) * 100))
+
+        def local_pos() -> Any:
+            x, y, vx, vy = state()
+            return mav.MAVLink_local_position_ned_message(self._boot_ms(), y - ap.start_y_m, x - ap.start_x_m,
+                                                          -ap.alt_m, vy, vx, 0.0)
+
+        def attitude() -> Any:
+            x, y, vx, vy = state()
+            return mav.MAVLink_attitude_message(self._boot_ms(), 0.0, 0.0, heading_rad(vx, vy), 0.0, 0.0, 0.0)
+
+        def ext_state() -> Any:
+            return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, ap.landed_state)
+
+        def home_position() -> Any:
+            lat, lon = home.to_global(ap.start_x_m, ap.start_y_m)
+            return mav.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(home.alt_m * 1000), 0.0, 0.0,
+                                                     0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.sim_s * 1e6))
+
+        def autopilot_version() -> Any:
+            return mav.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
+                                                         [0] * 8, 0x1209, 0x5A01, UID_BASE | v.sysid)
+
+        return {
+            mav.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+            mav.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
+            mav.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw,
+            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_pos,
+            mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_pos,
+            mav.MAVLINK_MSG_ID_ATTITUDE: attitude,
+            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: ext_state,
+            mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+        }

@@ -1,0 +1,360 @@
+"""Protocol-level tests: raw MAVLink 2 over UDP against running simulated vehicles (speed-up 10, so
+one simulated second is 0.1 s of wall time)."""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import socket
+import struct
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from simulated_vehicles.autopilot import BRAKE, GUIDED, LAND, LOITER, STABILIZE
+from swarmctl.config import SwarmConfig
+from tests.integration.conftest import start_host, stop_host
+from tests.mavclient import MavClient
+
+SPEEDUP = 10.0
+
+
+def _fly(c: MavClient, alt: float = 10.0, target: int = 1) -> None:
+    assert c.set_mode(GUIDED, target) == mav.MAV_RESULT_ACCEPTED
+    assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=target) == mav.MAV_RESULT_ACCEPTED
+    assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt, target=target) == mav.MAV_RESULT_ACCEPTED
+    c.wait("EXTENDED_SYS_STATE", 5.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_IN_AIR, sysid=target)
+
+
+def _hold_velocity(c: MavClient, north: float, east: float, sim_s: float, target: int = 1) -> list:
+    """Stream a velocity setpoint at 5 Hz simulated for sim_s; returns LOCAL_POSITION_NED seen."""
+    seen = []
+    end = time.monotonic() + sim_s / SPEEDUP
+    while time.monotonic() < end:
+        c.velocity(north, east, target=target)
+        c.heartbeat()
+        seen += [m for m in c.pump(0.2 / SPEEDUP) if m.get_type() == "LOCAL_POSITION_NED"
+                 and m.get_srcSystem() == target]
+    return seen
+
+
+def test_heartbeat_is_1hz_from_component_1_with_its_own_sysid_as_an_ardupilot_quadrotor(vehicles):
+    c = vehicles.client(0)
+    c.pump(0.6)
+    hbs = [(t, m) for t, m in c.log if m.get_type() == "HEARTBEAT"]
+    assert len(hbs) >= 4
+    for _, m in hbs:
+        assert m.get_srcSystem() == 1 and m.get_srcComponent() == 1
+        assert m.type == mav.MAV_TYPE_QUADROTOR and m.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+        assert m.custom_mode == STABILIZE
+    gaps = [(b[0] - a[0]) * SPEEDUP for a, b in zip(hbs, hbs[1:])]
+    assert abs(sum(gaps) / len(gaps) - 1.0) < 0.15  # 1 Hz in simulated time
+
+
+def test_every_stream_a_ground_station_needs_is_there(vehicles):
+    c = vehicles.client(1)
+    got = {m.get_type(): m for m in c.pump(0.8) if m.get_srcSystem() == 2}
+    for kind in ("SYS_STATUS", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "GPS_RAW_INT",
+                 "EXTENDED_SYS_STATE", "HOME_POSITION"):
+        assert kind in got, kind
+    st = got["SYS_STATUS"]
+    assert st.onboard_control_sensors_present & mav.MAV_SYS_STATUS_PREARM_CHECK
+    assert st.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS
+    assert got["GPS_RAW_INT"].fix_type == mav.GPS_FIX_TYPE_3D_FIX
+    assert got["EXTENDED_SYS_STATE"].landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+    gp, hp = got["GLOBAL_POSITION_INT"], got["HOME_POSITION"]
+    assert abs(gp.lat - hp.latitude) < 20 and abs(gp.lon - hp.longitude) < 20  # on the ground at home
+
+
+def test_autopilot_version_claims_mavlink2_with_a_stable_uid_per_vehicle(vehicles):
+    a, b = vehicles.client(0), vehicles.client(1)
+    uids = []
+    for c, sysid in ((a, 1), (a, 1), (b, 2)):
+        assert c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=sysid) == \
+            mav.MAV_RESULT_ACCEPTED
+        v = c.wait("AUTOPILOT_VERSION", sysid=sysid)
+        assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        uids.append(v.uid)
+    assert uids[0] == uids[1] != uids[2]
+
+
+def test_takeoff_is_refused_outside_guided_and_arming_twice_is_refused(vehicles):
+    c = vehicles.client(0)
+    assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED  # STABILIZE is armable
+    assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == mav.MAV_RESULT_FAILED
+    assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_ACCEPTED
+    hb = c.wait("HEARTBEAT", where=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.custom_mode == STABILIZE
+
+
+def test_guided_arm_takeoff_climbs_to_the_requested_altitude_and_land_lands_and_disarms(vehicles):
+    c = vehicles.client(0)
+    _fly(c, alt=12.0)
+    hb = c.wait("HEARTBEAT")
+    assert hb.custom_mode == GUIDED and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    gp = c.wait("GLOBAL_POSITION_INT")
+    assert abs(gp.relative_alt / 1000 - 12.0) < 0.3
+    assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_FAILED  # not in flight
+    assert c.command(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
+    c.wait("EXTENDED_SYS_STATE", 4.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)
+    hb = c.wait("HEARTBEAT", where=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.custom_mode == LAND
+
+
+def test_mode_changes_by_command_and_by_legacy_set_mode_are_acknowledged(vehicles):
+    c = vehicles.client(0)
+    assert c.set_mode(LOITER) == mav.MAV_RESULT_ACCEPTED
+    assert c.wait("HEARTBEAT", where=lambda m: m.custom_mode == LOITER)
+    assert c.set_mode(99) == mav.MAV_RESULT_DENIED
+    assert c.command(mav.MAV_CMD_DO_SET_MODE, 0, GUIDED) == mav.MAV_RESULT_DENIED  # custom mode flag missing
+    c.send(mav.MAVLink_set_mode_message(1, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED))
+    ack = c.wait("COMMAND_ACK", where=lambda m: m.command == mav.MAVLINK_MSG_ID_SET_MODE)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    assert c.wait("HEARTBEAT", where=lambda m: m.custom_mode == GUIDED)
+
+
+def test_unknown_commands_get_unsupported_not_silence(vehicles):
+    c = vehicles.client(0)
+    assert c.command(mav.MAV_CMD_DO_DIGICAM_CONTROL) == mav.MAV_RESULT_UNSUPPORTED
+    assert c.command(mav.MAV_CMD_REQUEST_MESSAGE, 9999) == mav.MAV_RESULT_DENIED
+
+
+def test_velocity_setpoints_move_the_vehicle_at_the_commanded_speed(vehicles):
+    c = vehicles.client(0)
+    _fly(c)
+    seen = _hold_velocity(c, north=3.0, east=-1.0, sim_s=6.0)
+    late = [m for m in seen[len(seen) // 2:]]
+    assert late
+    for m in late:
+        assert abs(m.vx - 3.0) < 0.1 and abs(m.vy + 1.0) < 0.1
+    t = [(m.time_boot_ms / 1000, m.x, m.y) for m in late]
+    vx = (t[-1][1] - t[0][1]) / (t[-1][0] - t[0][0])
+    assert abs(vx - 3.0) < 0.15
+
+
+def test_speed_setpoints_beyond_the_limit_are_clamped_to_wpnav_speed(vehicles):
+    c = vehicles.client(0)
+    _fly(c)
+    seen = _hold_velocity(c, north=30.0, east=40.0, sim_s=5.0)
+    top = max(math.hypot(m.vx, m.vy) for m in seen)
+    assert 4.9 < top <= 5.0 + 1e-6
+    late = seen[-1]
+    assert abs(math.atan2(late.vy, late.vx) - math.atan2(40, 30)) < 0.02  # direction kept
+
+
+def test_stopping_velocity_setpoints_for_three_seconds_brakes_and_holds(vehicles):
+    c = vehicles.client(0)
+    _fly(c)
+    _hold_velocity(c, north=4.0, east=0.0, sim_s=3.0)
+    t0 = time.monotonic()
+    moving_until = None
+    stopped_at = None
+    while time.monotonic() - t0 < 6.0 / SPEEDUP:
+        c.heartbeat()
+        for m in c.pump(0.02):
+            if m.get_type() == "LOCAL_POSITION_NED":
+                dt = (time.monotonic() - t0) * SPEEDUP
+                if abs(m.vx) > 3.5:
+                    moving_until = dt
+                elif abs(m.vx) < 0.05 and stopped_at is None:
+                    stopped_at = dt
+    assert moving_until is not None and 2.3 < moving_until < 3.6  # kept going until GUID_TIMEOUT
+    assert stopped_at is not None and stopped_at < 4.6  # then braked (4 m/s at 10 m/s^2) and holds
+
+
+def test_losing_the_controllers_heartbeat_for_five_seconds_lands_or_holds_as_configured(vehicles):
+    for vehicle, fs, expect in ((0, 5, LAND), (1, 7, BRAKE)):
+        c = vehicles.client(vehicle)
+        sysid = vehicle + 1
+        c.send(mav.MAVLink_param_set_message(sysid, 1, b"FS_GCS_ENABLE", fs, mav.MAV_PARAM_TYPE_INT8))
+        c.wait("PARAM_VALUE", where=lambda m: m.param_id == "FS_GCS_ENABLE" and m.param_value == fs)
+        _fly(c, target=sysid)
+        c.heartbeat_every_s = None  # the controller falls silent
+        t0 = time.monotonic()
+        hb = c.wait("HEARTBEAT", 8.0 / SPEEDUP + 1.0, lambda m: m.custom_mode == expect, sysid=sysid)
+        elapsed = (time.monotonic() - t0) * SPEEDUP
+        assert 4.0 < elapsed < 7.5, elapsed
+        assert hb.system_status == mav.MAV_STATE_CRITICAL
+        assert vehicles.vehicle(vehicle).counters.failsafes == 1
+
+
+def test_the_vehicle_will_not_cross_the_geofence_at_the_area_edge(vehicles):
+    c = vehicles.client(0)
+    _fly(c)
+    start = vehicles.host.world.pos_m[0, 0].copy()
+    _hold_velocity(c, north=0.0, east=-5.0, sim_s=(start[0] + 20.0) / 5.0)  # fly west past x = 0
+    pos = vehicles.host.world.pos_m[0, 0]
+    assert abs(pos[0] - SwarmConfig().robot_radius_m) < 1e-6  # held at the edge
+    assert vehicles.vehicle(0).counters.fence_stops >= 1
+    texts = [m.text for _, m in c.log if m.get_type() == "STATUSTEXT"]
+    assert any("Fence" in t for t in texts)
+
+
+def test_set_message_interval_changes_and_disables_a_stream(vehicles):
+    c = vehicles.client(0)
+    gpi = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 100_000) == mav.MAV_RESULT_ACCEPTED  # 10 Hz
+    c.pump(0.1)
+    n = sum(m.get_type() == "GLOBAL_POSITION_INT" for m in c.pump(0.5))  # 5 s simulated
+    assert 45 <= n <= 55
+    assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, -1) == mav.MAV_RESULT_ACCEPTED
+    c.pump(0.05)
+    assert sum(m.get_type() == "GLOBAL_POSITION_INT" for m in c.pump(0.4)) == 0
+    assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 0) == mav.MAV_RESULT_ACCEPTED  # default again
+    assert c.wait("GLOBAL_POSITION_INT", 1.0)
+
+
+def test_parameters_list_read_and_set_with_echo_and_they_take_effect(vehicles):
+    c = vehicles.client(0)
+    c.send(mav.MAVLink_param_request_list_message(1, 1))
+    values = {}
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end and (not values or len(values) < next(iter(values.values())).param_count):
+        for m in c.pump(0.05):
+            if m.get_type() == "PARAM_VALUE":
+                values[m.param_id] = m
+    assert {"WPNAV_SPEED", "GUID_TIMEOUT", "FENCE_ENABLE", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT"} <= set(values)
+    assert sorted(v.param_index for v in values.values()) == list(range(len(values)))
+    c.send(mav.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1))
+    assert c.wait("PARAM_VALUE", where=lambda m: m.param_id == "GUID_TIMEOUT").param_value == 3.0
+    c.send(mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 300.0, mav.MAV_PARAM_TYPE_REAL32))
+    assert c.wait("PARAM_VALUE", where=lambda m: m.param_id == "WPNAV_SPEED").param_value == 300.0
+    c.send(mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 1e9, mav.MAV_PARAM_TYPE_REAL32))
+    assert c.wait("PARAM_VALUE", where=lambda m: m.param_id == "WPNAV_SPEED").param_value == 300.0  # refused
+    _fly(c)
+    seen = _hold_velocity(c, north=5.0, east=0.0, sim_s=3.0)
+    assert max(m.vx for m in seen) <= 3.0 + 1e-6
+
+
+def test_mission_download_answers_an_empty_mission_and_timesync_is_answered(vehicles):
+    c = vehicles.client(0)
+    c.send(mav.MAVLink_mission_request_list_message(1, 1, 0))
+    assert c.wait("MISSION_COUNT").count == 0
+    c.send(mav.MAVLink_timesync_message(0, 123456789))
+    ts = c.wait("TIMESYNC", where=lambda m: m.ts1 == 123456789)
+    assert ts.tc1 > 0
+
+
+def test_bad_setpoints_and_commands_for_another_system_are_dropped_and_counted(vehicles):
+    c = vehicles.client(0)
+    _fly(c)
+    ap = vehicles.vehicle(0)
+    before = ap.counters.setpoints_refused
+    c.velocity(float("nan"), 0.0)
+    c.velocity(float("inf"), 0.0)
+    c.velocity(500.0, 0.0)  # absurd, not a wish
+    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, mav.MAV_FRAME_BODY_NED, 0b110111000111,
+                                                             0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0))
+    c.pump(0.2)
+    assert ap.counters.setpoints_refused - before == 4
+    assert ap.vel_target is None
+    foreign = ap.counters.rx_foreign
+    c.send(mav.MAVLink_command_long_message(99, 1, mav.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert not [m for m in c.pump(0.3) if m.get_type() == "COMMAND_ACK"]
+    assert ap.counters.rx_foreign == foreign + 1
+    assert c.wait("HEARTBEAT").custom_mode == GUIDED  # the landing was for someone else
+
+
+def test_fuzzing_with_thousands_of_random_and_mutated_frames_never_stops_the_vehicle(vehicles):
+    c = vehicles.client(0)
+    rng = random.Random(7)
+    good = [mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+            mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 400.0, 9),
+            mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 1, 2, 0,
+                                                              0, 0, 0, 0, 0)]
+    frames = [g.pack(c.mav) for g in good]
+    for i in range(3000):
+        kind = i % 4
+        if kind == 0:
+            data = os.urandom(rng.randint(1, 300))
+        elif kind == 1:  # a valid frame with flipped bytes (bad CRC, bad lengths)
+            f = bytearray(rng.choice(frames))
+            for _ in range(rng.randint(1, 4)):
+                f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
+            data = bytes(f)
+        elif kind == 2:  # truncated
+            f = rng.choice(frames)
+            data = f[: rng.randrange(1, len(f))]
+        else:  # a well-formed frame with an unknown message id
+            payload = os.urandom(rng.randint(0, 40))
+            hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, rng.randrange(256), 245, 190,
+                              rng.randrange(20000, 60000) & 0xFFFF, 0x7F)
+            data = hdr + payload + b"\x00\x00"
+        c.send_raw(data)
+        if i % 200 == 0:
+            c.pump(0.005)
+    c.pump(0.2)
+    ap = vehicles.vehicle(0)
+    assert ap.counters.rx_bad_data > 1000
+    assert vehicles.thread.is_alive()
+    assert c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mav.MAV_RESULT_ACCEPTED
+
+
+def test_the_signal_sensor_reports_each_detected_frequency_as_named_value_float():
+    cfg = SwarmConfig(targets=((60.0, 60.0), (900.0, 900.0)), detect_range_m=150.0, noise_sigma=0.0)
+    rh = start_host(cfg, count=1)
+    try:
+        c = rh.client(0)
+        msgs = c.pump(0.5)
+        seqs = [m.value for m in msgs if m.get_type() == "NAMED_VALUE_INT" and m.name == "SIGSEQ"]
+        sig = [m for m in msgs if m.get_type() == "NAMED_VALUE_FLOAT"]
+        assert len(seqs) >= 3 and seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+        assert {m.name for m in sig} == {"SIG0"}  # the far target is beyond Rmax: nothing
+        x, y = rh.host.world.pos_m[0, 0]
+        d = math.hypot(x - 60.0, y - 60.0)
+        assert abs(sig[-1].value - 1000.0 / d**2) < 1e-4
+    finally:
+        stop_host(rh)
+
+
+def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command_any_of_them():
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.05)
+    port = gcs.getsockname()[1]
+    rh = start_host(count=3, gcs_port=port)
+    try:
+        seen: set[int] = set()
+        reply_to = None
+        end = time.monotonic() + 1.0
+        from simulated_vehicles.host import parse_datagram
+        while time.monotonic() < end and len(seen) < 3:
+            try:
+                data, reply_to = gcs.recvfrom(65535)
+            except socket.timeout:
+                continue
+            seen |= {m.get_srcSystem() for m in parse_datagram(data) if m.get_type() == "HEARTBEAT"}
+        assert seen == {1, 2, 3}
+        enc = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs.sendto(mav.MAVLink_command_long_message(2, 1, mav.MAV_CMD_DO_SET_MODE, 0,
+                                                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER, 0, 0, 0, 0,
+                                                    0).pack(enc), reply_to)
+        ack = None
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and ack is None:
+            try:
+                data, _ = gcs.recvfrom(65535)
+            except socket.timeout:
+                continue
+            ack = next((m for m in parse_datagram(data) if m.get_type() == "COMMAND_ACK"), None)
+        assert ack is not None and ack.get_srcSystem() == 2 and ack.result == mav.MAV_RESULT_ACCEPTED
+        assert rh.vehicle(1).mode == LOITER and rh.vehicle(0).mode == STABILIZE
+    finally:
+        stop_host(rh)
+        gcs.close()
+
+
+@pytest.mark.parametrize("bad", [["--count", "0"], ["--count", "3", "--speedup", "-1"], ["--count", "2", "--gcs", "x"]])
+def test_bad_cli_arguments_give_one_error_line(bad, capsys):
+    from simulated_vehicles.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        rc = main(bad)
+        raise SystemExit(rc)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("swarm-vehicles: error:")
