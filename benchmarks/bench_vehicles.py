@@ -1,0 +1,192 @@
+"""Vehicle host figures (issue targets in brackets).
+
+    python benchmarks/bench_vehicles.py
+
+1. CPU of one host flying 100 vehicles at speed-up 1, each fed by a controller (heartbeat 1 Hz,
+   velocity setpoints 4 Hz) and copying its stream to a GCS socket  [<= 25 % of one core].
+2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none].
+3. Setpoint-to-motion latency: wall time from sending a velocity setpoint to a hovering vehicle to
+   the first LOCAL_POSITION_NED (streamed every tick) that shows it moving  [<= one 50 ms tick].
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
+
+from simulated_vehicles.host import parse_datagram  # noqa: E402
+
+VEL_MASK = 0b0000_1111_1100_0111
+
+
+def free_base(count: int) -> int:
+    for _ in range(100):
+        base = random.randint(20000, 60000 - count)
+        socks = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free ports")
+
+
+def cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as fh:
+        f = fh.read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def start_host(count: int, speedup: float, sink_port: int) -> tuple[subprocess.Popen, int]:
+    base = free_base(count)
+    p = subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", "--count", str(count), "--base-port",
+                          str(base), "--speedup", str(speedup), "--gcs", f"udp:127.0.0.1:{sink_port}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for _ in range(count + 1):
+        p.stdout.readline()
+    return p, base
+
+
+def drive(base: int, count: int, seconds: float, speedup: float, sock: socket.socket) -> None:
+    """Controllers for every vehicle: take off, then stream setpoints (rates in simulated time)."""
+    enc = mav.MAVLink(None, srcSystem=245, srcComponent=190)
+    send = lambda k, m: sock.sendto(m.pack(enc), ("127.0.0.1", base + k))  # noqa: E731
+    for k in range(count):
+        send(k, mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        send(k, mav.MAVLink_command_long_message(k + 1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))
+        send(k, mav.MAVLink_command_long_message(k + 1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        send(k, mav.MAVLink_command_long_message(k + 1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 10))
+    t0 = time.monotonic()
+    n = 0
+    while time.monotonic() - t0 < seconds:
+        for k in range(count):
+            if n % 4 == 0:
+                send(k, mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            send(k, mav.MAVLink_set_position_target_local_ned_message(0, k + 1, 1, 1, VEL_MASK, 0, 0, 0, 1.0, 1.0, 0,
+                                                                      0, 0, 0, 0, 0))
+        n += 1
+        try:
+            while True:
+                sock.recv(65535)
+        except BlockingIOError:
+            pass
+        time.sleep(max(0.0, t0 + n * 0.25 / speedup - time.monotonic()))
+
+
+def stop(p: subprocess.Popen) -> str:
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=10)
+    return out
+
+
+def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setblocking(False)
+    ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ctl.bind(("127.0.0.1", 0))
+    ctl.setblocking(False)
+    p, base = start_host(count, speedup, sink.getsockname()[1])
+    time.sleep(1.0)
+    drive(base, count, 2.0, speedup, ctl)  # take-off and warm-up
+    c0, t0 = cpu_seconds(p.pid), time.monotonic()
+    import threading
+
+    def drain() -> None:
+        while p.poll() is None:
+            try:
+                sink.recv(65535)
+            except BlockingIOError:
+                time.sleep(0.001)
+            except OSError:
+                return
+
+    th = threading.Thread(target=drain, daemon=True)
+    th.start()
+    drive(base, count, seconds, speedup, ctl)
+    cpu = (cpu_seconds(p.pid) - c0) / (time.monotonic() - t0)
+    summary = stop(p).strip().splitlines()[-1]
+    sink.close()
+    ctl.close()
+    return cpu, summary
+
+
+def latency_test(samples: int = 30) -> list[float]:
+    base = free_base(1)
+    p = subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", "--count", "1", "--base-port", str(base),
+                          "--no-gcs"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.readline()
+    p.stdout.readline()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.01)
+    enc = mav.MAVLink(None, srcSystem=245, srcComponent=190)
+    dest = ("127.0.0.1", base)
+    send = lambda m: s.sendto(m.pack(enc), dest)  # noqa: E731
+
+    def recv_until(pred, timeout=5.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                data, _ = s.recvfrom(65535)
+            except socket.timeout:
+                continue
+            for m in parse_datagram(data):
+                if pred(m):
+                    return m, time.monotonic()
+        raise TimeoutError
+
+    send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    send(mav.MAVLink_command_long_message(1, 1, 511, 0, 32, 20_000, 0, 0, 0, 0, 0))  # LOCAL_POSITION_NED every tick
+    for cmd in ((176, 1, 4), (400, 1, 0), (22, 0, 0, 0, 0, 0, 0, 10)):
+        p_ = list(cmd[1:]) + [0] * (7 - len(cmd) + 1)
+        send(mav.MAVLink_command_long_message(1, 1, cmd[0], 0, *p_[:7]))
+        recv_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd[0])
+    recv_until(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 2, 10.0)
+    out = []
+    for i in range(samples):
+        send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        d = 1.0 if i % 2 == 0 else -1.0  # alternate direction; wait for the vehicle to settle first
+        send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, VEL_MASK, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        recv_until(lambda m: m.get_type() == "LOCAL_POSITION_NED" and abs(m.vx) < 1e-6)
+        time.sleep(0.05)
+        t_send = time.monotonic()
+        send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, VEL_MASK, 0, 0, 0, d, 0, 0, 0, 0, 0, 0, 0))
+        _, t_seen = recv_until(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.vx * d > 1e-3)
+        out.append(t_seen - t_send)
+    stop(p)
+    return out
+
+
+def main() -> int:
+    cpu, summary = load_test(100, 1.0, 20.0)
+    print(f"100 vehicles, speed-up 1, 20 s: host CPU {100 * cpu:.1f} % of one core   [target <= 25 %]; {summary}")
+    cpu12, summary12 = load_test(12, 20.0, 15.0)
+    late = re.search(r"(\d+) ticks, (\d+) late", summary12)
+    print(f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
+          f"{late.group(2)} late of {late.group(1)} ticks   [target: none late]")
+    lat = latency_test()
+    print(f"setpoint-to-motion latency over {len(lat)} setpoints: median {1000 * statistics.median(lat):.1f} ms, "
+          f"max {1000 * max(lat):.1f} ms   [target <= one 50 ms physics tick]")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
