@@ -147,7 +147,9 @@ class Autopilot:
             self.counters.rx_bad_data += 1
 
     def _on_heartbeat(self, msg: Any) -> None:
-        if msg.get_srcSystem() != self.sysid:
+        # Any other component speaking to us is our controller: a ground station (its own system
+        # id) or a companion computer (our system id, another component), as ArduPilot counts them.
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.sysid, 1):
             self.last_controller_heartbeat_s = self.now_s
 
     def _ack(self, command: int, result: int, msg: Any) -> None:

@@ -146,6 +146,18 @@ def test_speed_setpoints_beyond_the_limit_are_clamped_to_wpnav_speed(vehicles):
     assert abs(math.atan2(late.vy, late.vx) - math.atan2(40, 30)) < 0.02  # direction kept
 
 
+def test_position_setpoints_fly_the_vehicle_to_the_local_ned_point_at_the_speed_limit(vehicles):
+    c = vehicles.client(0)
+    _fly(c)
+    mask = 0b0000_1111_1111_1000  # use x, y, z only
+    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 40.0, -30.0,
+                                                             -15.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    m = c.wait("LOCAL_POSITION_NED", 4.0, lambda m: math.hypot(m.x - 40.0, m.y + 30.0) < 0.5 and abs(m.z + 15) < 0.5)
+    assert math.hypot(m.vx, m.vy) < 1.0
+    seen = [mm for _, mm in c.log if mm.get_type() == "LOCAL_POSITION_NED"]
+    assert max(math.hypot(mm.vx, mm.vy) for mm in seen) <= 5.0 + 1e-6
+
+
 def test_stopping_velocity_setpoints_for_three_seconds_brakes_and_holds(vehicles):
     c = vehicles.client(0)
     _fly(c)
