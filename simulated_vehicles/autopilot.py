@@ -24,7 +24,7 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .geo import Home
+from swarmctl.geo import Home
 
 # ArduCopter custom_mode numbers (ArduCopter/mode.h)
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 0, 2, 3, 4, 5, 6, 9, 17

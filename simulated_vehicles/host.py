@@ -34,7 +34,7 @@ from swarmctl.config import SwarmConfig
 from .autopilot import (
     CAPABILITIES, DEFAULT_INTERVALS_S, FLIGHT_SW_VERSION, SENSORS, Autopilot,
 )
-from .geo import Home
+from swarmctl.geo import Home
 from .kinematics import fly_step
 from .world import World, initial_conditions
 

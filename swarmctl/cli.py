@@ -42,6 +42,16 @@ def _seed(text: str) -> int:
     return v
 
 
+def _robot_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a robot id 0..249, got {text!r}") from None
+    if not 0 <= v <= 249:
+        raise argparse.ArgumentTypeError(f"expected a robot id 0..249, got {v}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="swarmctl", description="Cooperative multi-target search with a drone swarm.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -55,6 +65,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=1)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the robots' trajectories")
+
+    r = sub.add_parser("robot", help="one robot's controller process (started by launch)")
+    r.add_argument("--id", type=_robot_id, required=True)
+    r.add_argument("--vehicle", required=True, help="MAVLink connection string, e.g. udpout:127.0.0.1:14560")
+    r.add_argument("--zenoh", default="tcp/127.0.0.1:7447", help="Zenoh router endpoint")
+    r.add_argument("--scenario", type=Path)
+    r.add_argument("--swarm", default="default", help="swarm name (Zenoh key prefix) shared by one launch")
+    r.add_argument("--log-dir", type=Path, default=Path("runs/robots"))
+    r.add_argument("--seed", type=_seed, default=1)
+    r.add_argument("--sysid", type=int, help="the vehicle's MAVLink system id (default: id + 1)")
+
+    la = sub.add_parser("launch", help="a swarm of robot processes against simulated vehicles")
+    la.add_argument("--robots", type=_positive_int)
+    la.add_argument("--targets", type=_positive_int)
+    la.add_argument("--scenario", type=Path)
+    la.add_argument("--roaming", choices=ROAMING_CHOICES)
+    la.add_argument("--search", choices=SEARCH_CHOICES)
+    la.add_argument("--seed", type=_seed, default=1)
+    la.add_argument("--speedup", type=float, default=20.0, help="simulation time / wall time (default 20)")
+    la.add_argument("--gcs", action="store_true", help="copy vehicle streams to udp:127.0.0.1:14550")
+    la.add_argument("--json", action="store_true")
+    la.add_argument("--log-dir", type=Path, help="mission logs and ground truth (default runs/launch-<time>)")
+    la.add_argument("--no-progress", action="store_true")
 
     e = sub.add_parser("experiment", help="reproduce the paper's experiments (§5)")
     e.add_argument("which", choices=("exp1", "exp2", "paper"))
@@ -132,9 +165,54 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robot(args: argparse.Namespace) -> int:
+    import logging
+
+    from swarmctl.runtime.mavlink_link import LinkError
+    from swarmctl.runtime.robot import run_robot
+
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    cfg = load_scenario(args.scenario) if args.scenario else SwarmConfig()
+    try:
+        return run_robot(cfg, args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
+    except LinkError as exc:
+        print(f"swarmctl robot {args.id}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    import time
+
+    from swarmctl.runtime.launch import launch
+
+    cfg = _config(args)
+    log_dir = args.log_dir or Path("runs") / time.strftime("launch-%Y%m%d-%H%M%S")
+    try:
+        cfg.n_targets and __import__("simulated_vehicles.world").world.initial_conditions(cfg, args.seed)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    out = launch(cfg, args.seed, args.speedup, log_dir, gcs=args.gcs, progress=not args.no_progress)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        caps = ", ".join("-" if c is None else str(c) for c in out["capture_steps"])
+        print(f"{'completed' if out['completed'] else 'NOT completed'}: {out['targets_captured']}/"
+              f"{out['targets_total']} targets in {out['steps']} steps (first detection at step "
+              f"{out['first_detection_step']}; captures at {caps}); mean path {out['path_length_mean']:.0f} m per "
+              f"robot; {out['collisions']} contacts; {out['robots']} robot processes, seed {out['seed']}; "
+              f"{out['wall_s']:.1f} s wall; logs in {log_dir}")
+    if out["interrupted"]:
+        return 130
+    return 0 if out["completed"] else EXIT_INCOMPLETE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command == "robot":
+            return cmd_robot(args)
+        if args.command == "launch":
+            return cmd_launch(args)
         if args.command == "simulate":
             return cmd_simulate(args)
         if args.command == "experiment":

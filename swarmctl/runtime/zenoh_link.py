@@ -1,0 +1,147 @@
+"""Zenoh adapter: range-limited neighbour traffic for one robot (or a monitor).
+
+Keys (swarm = a name shared by one launch):
+    swarmctl/<swarm>/state/<cx>/<cy>/<robot_id>   state messages, under the sender's grid cell
+    swarmctl/<swarm>/alive/<robot_id>              liveliness token: present while the robot lives
+A robot subscribes to `state/<cx>/<cy>/*` for the cells its Rcom disc touches and re-declares as it
+moves. Callbacks never block: samples go into zenoh's RingChannel (newest kept) and the robot's loop
+drains them. The session is closed explicitly (an open session can hang the process at exit).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+
+import zenoh
+
+from .cells import cell_of, cells_touching_disc
+
+log = logging.getLogger("swarmctl.zenoh")
+RING_CAPACITY = 256  # per subscription; at one message per neighbour per step this is many steps
+
+
+def session_config(mode: str, endpoints: list[str], listen: bool = False) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")  # loopback, explicit endpoints only
+    conf.insert_json5("listen/endpoints" if listen else "connect/endpoints", json.dumps(endpoints))
+    return conf
+
+
+def open_router(endpoint: str) -> zenoh.Session:
+    """An embedded router (the Python package is one): no daemon to install."""
+    return zenoh.open(session_config("router", [endpoint], listen=True))
+
+
+def state_key(swarm: str, cell: tuple[int, int], robot_id: int) -> str:
+    return f"swarmctl/{swarm}/state/{cell[0]}/{cell[1]}/{robot_id}"
+
+
+def alive_key(swarm: str, robot_id: int | str) -> str:
+    return f"swarmctl/{swarm}/alive/{robot_id}"
+
+
+@dataclass
+class LinkCounters:
+    received: int = 0
+    published: int = 0
+    resubscribed: int = 0
+    joins: int = 0
+    leaves: int = 0
+
+
+@dataclass
+class ZenohLink:
+    swarm: str
+    robot_id: int
+    endpoint: str
+    cell_m: float
+    radius_m: float
+    counters: LinkCounters = field(default_factory=LinkCounters)
+
+    def __post_init__(self) -> None:
+        self.session = zenoh.open(session_config("client", [self.endpoint]))
+        self._subs: dict[tuple[int, int], zenoh.Subscriber] = {}
+        self._cell: tuple[int, int] | None = None
+        self._token = self.session.liveliness().declare_token(alive_key(self.swarm, self.robot_id))
+        self._alive = self.session.liveliness().declare_subscriber(
+            alive_key(self.swarm, "*"), zenoh.handlers.RingChannel(RING_CAPACITY), history=True)
+
+    def router_connected(self) -> bool:
+        """A wrong endpoint or password still opens a session, with nobody on it: check."""
+        return any(True for _ in self.session.info.routers_zid())
+
+    def follow(self, x_m: float, y_m: float) -> None:
+        """Subscribe to exactly the cells the Rcom disc around (x, y) touches."""
+        want = cells_touching_disc(x_m, y_m, self.radius_m, self.cell_m)
+        if want == set(self._subs):
+            return
+        for c in set(self._subs) - want:
+            self._subs.pop(c).undeclare()
+        for c in want - set(self._subs):
+            self._subs[c] = self.session.declare_subscriber(
+                f"swarmctl/{self.swarm}/state/{c[0]}/{c[1]}/*", zenoh.handlers.RingChannel(RING_CAPACITY))
+        self.counters.resubscribed += 1
+
+    def publish(self, x_m: float, y_m: float, payload: bytes) -> None:
+        self.session.put(state_key(self.swarm, cell_of(x_m, y_m, self.cell_m), self.robot_id), payload)
+        self.counters.published += 1
+
+    def drain(self) -> list[tuple[str, bytes]]:
+        out = []
+        for sub in self._subs.values():
+            while (s := sub.try_recv()) is not None:
+                out.append((str(s.key_expr), s.payload.to_bytes()))
+        self.counters.received += len(out)
+        return out
+
+    def liveliness_events(self) -> list[tuple[str, bool]]:
+        """(robot id as in the key, alive?) for every join and leave since the last call."""
+        out = []
+        while (s := self._alive.try_recv()) is not None:
+            rid = str(s.key_expr).rsplit("/", 1)[-1]
+            alive = s.kind == zenoh.SampleKind.PUT
+            out.append((rid, alive))
+            if alive:
+                self.counters.joins += 1
+            else:
+                self.counters.leaves += 1
+        return out
+
+    def close(self) -> None:
+        for s in self._subs.values():
+            s.undeclare()
+        self._subs.clear()
+        try:
+            self._token.undeclare()
+            self._alive.undeclare()
+        finally:
+            self.session.close()
+
+
+class Monitor:
+    """Everything the swarm says (a ground station's or a launcher's view)."""
+
+    def __init__(self, swarm: str, session: zenoh.Session):
+        self.swarm = swarm
+        self._sub = session.declare_subscriber(f"swarmctl/{swarm}/state/**", zenoh.handlers.FifoChannel(100_000))
+        self._alive = session.liveliness().declare_subscriber(alive_key(swarm, "*"),
+                                                              zenoh.handlers.FifoChannel(10_000), history=True)
+
+    def drain(self) -> list[tuple[str, bytes]]:
+        out = []
+        while (s := self._sub.try_recv()) is not None:
+            out.append((str(s.key_expr), s.payload.to_bytes()))
+        return out
+
+    def liveliness_events(self) -> list[tuple[str, bool]]:
+        out = []
+        while (s := self._alive.try_recv()) is not None:
+            out.append((str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT))
+        return out
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._alive.undeclare()
