@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--json", action="store_true")
     la.add_argument("--log-dir", type=Path, help="mission logs and ground truth (default runs/launch-<time>)")
     la.add_argument("--no-progress", action="store_true")
+    la.add_argument("--zenoh-port", type=int, help="TCP port of the embedded Zenoh router (default: a free one)")
+    la.add_argument("--base-port", type=int, help="UDP port of vehicle 0, then +1 each (default: free ones)")
 
     e = sub.add_parser("experiment", help="reproduce the paper's experiments (§5)")
     e.add_argument("which", choices=("exp1", "exp2", "paper"))
@@ -181,17 +183,26 @@ def cmd_robot(args: argparse.Namespace) -> int:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
+    import signal
     import time
+
+    def _terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt  # SIGTERM stops the swarm like Ctrl-C
+
+    signal.signal(signal.SIGTERM, _terminate)
 
     from swarmctl.runtime.launch import launch
 
     cfg = _config(args)
     log_dir = args.log_dir or Path("runs") / time.strftime("launch-%Y%m%d-%H%M%S")
+    from simulated_vehicles.world import initial_conditions
+
     try:
-        cfg.n_targets and __import__("simulated_vehicles.world").world.initial_conditions(cfg, args.seed)
+        initial_conditions(cfg, args.seed)  # fail here, in one line, if the targets cannot be placed
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    out = launch(cfg, args.seed, args.speedup, log_dir, gcs=args.gcs, progress=not args.no_progress)
+    out = launch(cfg, args.seed, args.speedup, log_dir, gcs=args.gcs, progress=not args.no_progress,
+                 zenoh_port=args.zenoh_port, base_port=args.base_port)
     if args.json:
         print(json.dumps(out))
     else:

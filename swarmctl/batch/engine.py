@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from simulated_vehicles.world import InitialConditions, World, initial_conditions
 from swarmctl.config import SwarmConfig
 from swarmctl.core.controller import decide
-from swarmctl.core.state import Inbox, RobotState, StateMessage, initial_state
+from swarmctl.core.state import Inbox, RobotState, StateMessage, empty_inbox, initial_state
 
 StopRule = Literal["all", "detect", "capture"]
 # A claimed capture counts in the ground truth only if the robot really was this close (a noisy
@@ -85,18 +85,6 @@ def build_inbox(
         return empty_inbox(e * n, m)
     valid = np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n)
     return Inbox(valid=valid, msg=_NeighbourView(msg, e, n))  # type: ignore[arg-type]
-
-
-def empty_inbox(b: int, m: int) -> Inbox:
-    """No neighbour heard yet: a (B, 0) table."""
-    def z(*s: int, dt: type = np.float64) -> NDArray:
-        return np.zeros((b, 0) + s, dt)
-
-    msg = StateMessage(robot_id=z(dt=np.int64), pos_m=z(2), vel_mps=z(2), mode=z(dt=np.int64), target=z(dt=np.int64),
-                       intensity=z(m), best_pos_m=z(m, 2), best_intensity=z(m), estimate_m=z(m, 2),
-                       estimate_step=z(m, dt=np.int64),
-                       captured=z(m, dt=bool))
-    return Inbox(valid=np.zeros((b, 0), bool), msg=msg)
 
 
 def run_episodes(

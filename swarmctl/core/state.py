@@ -129,3 +129,15 @@ def initial_state(
         hist_var=np.zeros((b, m, h)),
         hist_count=np.zeros((b, m), np.int64),
     )
+
+
+def empty_inbox(b: int, m: int) -> Inbox:
+    """No neighbour heard yet: a (B, 0) table."""
+    def z(*s: int, dt: type = np.float64) -> NDArray[np.generic]:
+        return np.zeros((b, 0) + s, dt)
+
+    msg = StateMessage(robot_id=z(dt=np.int64), pos_m=z(2), vel_mps=z(2), mode=z(dt=np.int64), target=z(dt=np.int64),
+                       intensity=z(m), best_pos_m=z(m, 2), best_intensity=z(m), estimate_m=z(m, 2),
+                       estimate_step=z(m, dt=np.int64),
+                       captured=z(m, dt=bool))
+    return Inbox(valid=np.zeros((b, 0), bool), msg=msg)

@@ -162,8 +162,29 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool = False, json_out: bool = False,
-           progress: bool = True) -> dict[str, Any]:
+def _check_tcp_free(port: int) -> None:
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+    except OSError as exc:
+        raise ConfigError(f"TCP port {port} for the Zenoh router is not available: {exc.strerror}") from None
+    finally:
+        s.close()
+
+
+def _check_udp_free(base: int, count: int) -> None:
+    for k in range(count):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", base + k))
+        except OSError as exc:
+            raise ConfigError(f"UDP port {base + k} for vehicle {k} is not available: {exc.strerror}") from None
+        finally:
+            s.close()
+
+
+def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool = False,
+           progress: bool = True, zenoh_port: int | None = None, base_port: int | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
     if not (speedup > 0 and math.isfinite(speedup)):
@@ -176,9 +197,13 @@ def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool
         truth_path.unlink()
     n = cfg.robots
     swarm = f"s{os.getpid()}"
-    zport = free_tcp_port()
+    if zenoh_port is not None:
+        _check_tcp_free(zenoh_port)
+    if base_port is not None:
+        _check_udp_free(base_port, n)
+    zport = zenoh_port if zenoh_port is not None else free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
-    base = free_udp_base(n)
+    base = base_port if base_port is not None else free_udp_base(n)
     t0 = time.monotonic()
     router = open_router(endpoint)
     monitor = Monitor(swarm, router)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import signal
 import time
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ import numpy as np
 
 from swarmctl.config import SwarmConfig
 from swarmctl.core.controller import decide
-from swarmctl.core.state import MODE_NAMES, NO_TARGET, Inbox, StateMessage, initial_state
+from swarmctl.core.state import MODE_NAMES, NO_TARGET, Inbox, StateMessage, empty_inbox, initial_state
 
 from . import messages
 from .mavlink_link import LinkError, VehicleLink
@@ -48,15 +49,9 @@ class RobotStats:
     decide_ms_max: float = 0.0
 
 
-def _empty_inbox(m: int) -> Inbox:
-    from swarmctl.batch.engine import empty_inbox
-
-    return empty_inbox(1, m)
-
-
 def stack_neighbours(rows: list[StateMessage], m: int) -> Inbox:
     if not rows:
-        return _empty_inbox(m)
+        return empty_inbox(1, m)
     fields = {f: np.concatenate([getattr(r, f) for r in rows])[None] for f in StateMessage.__dataclass_fields__}
     return Inbox(valid=np.ones((1, len(rows)), bool), msg=StateMessage(**fields))
 
@@ -76,10 +71,11 @@ class Robot:
         self.cmd = (0.0, 0.0)
         self.last_seq: int | None = None
         self.last_estimate: tuple[float, float] | None = None
+        self.heard: set[int] = set()
 
     # ------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        self.log.event("start", robot=self.id, vehicle=self.vehicle.url, seed=self.seed)
+        self.log.event("start", robot=self.id, vehicle=self.vehicle.url, seed=self.seed, pid=os.getpid())
         deadline = time.monotonic() + 10.0
         while not self.net.router_connected():
             if time.monotonic() > deadline:
@@ -188,6 +184,12 @@ class Robot:
         self.net.publish(t.x_m, t.y_m, messages.encode(dec.message, seq))
         self.net.follow(t.x_m, t.y_m)
         self._log_events(seq, dec)
+        # who the core actually listened to (within Rcom of us): logged as it changes
+        heard = {int(r.robot_id[0]) for r in fresh
+                 if math.dist((t.x_m, t.y_m), (float(r.pos_m[0, 0]), float(r.pos_m[0, 1]))) <= self.cfg.comm_range_m}
+        if heard != self.heard:
+            self.log.event("neighbours", seq, ids=sorted(heard))
+            self.heard = heard
         self.stats.steps += 1
         self.stats.decide_ms_max = max(self.stats.decide_ms_max, 1000 * (time.perf_counter() - t0))
 

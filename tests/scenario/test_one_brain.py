@@ -4,10 +4,10 @@ a robot process does) makes exactly the decisions the batch engine makes for it.
 import numpy as np
 
 from simulated_vehicles.world import World, initial_conditions
-from swarmctl.batch.engine import empty_inbox, run_episodes
+from swarmctl.batch.engine import run_episodes
 from swarmctl.config import SwarmConfig
 from swarmctl.core.controller import decide
-from swarmctl.core.state import Inbox, StateMessage, initial_state
+from swarmctl.core.state import Inbox, StateMessage, empty_inbox, initial_state
 
 
 def _stack(msgs: list[StateMessage], m: int) -> Inbox:
