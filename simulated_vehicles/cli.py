@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs", type=parse_udp, default=("127.0.0.1", 14550), help="udp:HOST:PORT for the GCS copy")
     p.add_argument("--no-gcs", action="store_true", help="do not copy streams to a ground station")
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
+    p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")
     return p
 
 
@@ -45,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg = load_scenario(args.world) if args.world else SwarmConfig()
         host = VehicleHost(cfg, args.count, args.base_port, args.seed, args.speedup,
-                           None if args.no_gcs else args.gcs, args.truth)
+                           None if args.no_gcs else args.gcs, args.truth, first_sysid=args.first_sysid)
         host.open()
     except (ConfigError, HostError, ValueError) as exc:
         print(f"swarm-vehicles: error: {exc}", file=sys.stderr)

@@ -70,7 +70,7 @@ class SimVehicle:
 
     @property
     def sysid(self) -> int:
-        return self.index + 1
+        return self.ap.sysid
 
 
 def parse_datagram(data: bytes) -> list[Any]:
@@ -93,9 +93,13 @@ def _warm_up_physics() -> None:
 class VehicleHost:
     def __init__(self, cfg: SwarmConfig, count: int, base_port: int = DEFAULT_BASE_PORT, seed: int = 1,
                  speedup: float = 1.0, gcs: tuple[str, int] | None = DEFAULT_GCS, truth_path: Path | None = None,
-                 home: Home = Home(), bind_host: str = "127.0.0.1", physics_hz: float = PHYSICS_HZ):
+                 home: Home = Home(), bind_host: str = "127.0.0.1", physics_hz: float = PHYSICS_HZ,
+                 first_sysid: int = 1):
         if count < 1 or count > 250:
             raise HostError(f"--count must be 1..250 (MAVLink system ids), got {count}")
+        if not 1 <= first_sysid <= 251 - count:
+            raise HostError(f"--first-sysid {first_sysid} leaves no room for {count} system ids (1..250)")
+        self.first_sysid = first_sysid
         if not (speedup > 0 and math.isfinite(speedup)):
             raise HostError(f"--speedup must be a positive number, got {speedup}")
         if not 1 <= base_port <= 65535 - count:
@@ -132,8 +136,9 @@ class VehicleHost:
                                     f"{exc.strerror}") from None
                 s.setblocking(False)
                 x, y = (float(v) for v in self.ic.robot_pos_m[k])
-                ap = Autopilot(sysid=k + 1, home=self.home, start_x_m=x, start_y_m=y)
-                veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=k + 1, srcComponent=1))
+                sysid = self.first_sysid + k
+                ap = Autopilot(sysid=sysid, home=self.home, start_x_m=x, start_y_m=y)
+                veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=1))
                 ap.intervals_s = dict(DEFAULT_INTERVALS_S)
                 ap.builders = self._builders(veh)
                 self.vehicles.append(veh)

@@ -84,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--search", choices=SEARCH_CHOICES)
     la.add_argument("--seed", type=_seed, default=1)
     la.add_argument("--speedup", type=float, default=20.0, help="simulation time / wall time (default 20)")
-    la.add_argument("--gcs", action="store_true", help="copy vehicle streams to udp:127.0.0.1:14550")
+    la.add_argument("--gcs", action="store_true",
+                    help="open the swarm-gcs dashboard beside the run (vehicle streams copied to udp:127.0.0.1:14550)")
     la.add_argument("--json", action="store_true")
     la.add_argument("--log-dir", type=Path, help="mission logs and ground truth (default runs/launch-<time>)")
     la.add_argument("--no-progress", action="store_true")
@@ -202,7 +203,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     out = launch(cfg, args.seed, args.speedup, log_dir, gcs=args.gcs, progress=not args.no_progress,
-                 zenoh_port=args.zenoh_port, base_port=args.base_port)
+                 zenoh_port=args.zenoh_port, base_port=args.base_port, dashboard=args.gcs)
     if args.json:
         print(json.dumps(out))
     else:

@@ -184,7 +184,8 @@ def _check_udp_free(base: int, count: int) -> None:
 
 
 def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool = False,
-           progress: bool = True, zenoh_port: int | None = None, base_port: int | None = None) -> dict[str, Any]:
+           progress: bool = True, zenoh_port: int | None = None, base_port: int | None = None,
+           gcs_port: int = 14550, dashboard: bool = False) -> dict[str, Any]:
     from tqdm import tqdm
 
     if not (speedup > 0 and math.isfinite(speedup)):
@@ -214,7 +215,7 @@ def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool
     bar = None
     startup_s: float | None = None
     try:
-        gcs_args = ["--gcs", "udp:127.0.0.1:14550"] if gcs else ["--no-gcs"]
+        gcs_args = ["--gcs", f"udp:127.0.0.1:{gcs_port}"] if gcs else ["--no-gcs"]
         host = subprocess.Popen(
             [sys.executable, "-m", "simulated_vehicles.cli", "--count", str(n), "--base-port", str(base), "--world",
              str(scenario), "--seed", str(seed), "--speedup", str(speedup), "--truth", str(truth_path), *gcs_args],
@@ -229,6 +230,11 @@ def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool
                  "--log-dir", str(log_dir), "--seed", str(seed)],
                 stdout=open(log_dir / f"robot_{i}.out", "w"), stderr=subprocess.STDOUT, env=_child_env(),
                 start_new_session=True))
+        if dashboard:  # the ground station takes the terminal; the progress bar steps aside
+            children.append(subprocess.Popen(
+                [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{gcs_port}", "--zenoh", endpoint,
+                 "--swarm", swarm, "--plot", str(log_dir / "gcs_map.png")], env=_child_env(), start_new_session=True))
+            progress = False
         bar = tqdm(total=cfg.n_targets, unit="target", desc="launch", disable=not progress, dynamic_ncols=True)
         last_bar = 0.0
         while True:

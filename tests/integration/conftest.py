@@ -30,11 +30,12 @@ class RunningHost:
 
 
 def start_host(cfg: SwarmConfig | None = None, count: int = 2, speedup: float = 10.0, gcs_port: int | None = None,
-               seed: int = 1) -> RunningHost:
+               seed: int = 1, first_sysid: int = 1) -> RunningHost:
     cfg = cfg or SwarmConfig()
     for _ in range(50):
         base = random.randint(20000, 60000)
-        h = VehicleHost(cfg, count, base, seed, speedup, ("127.0.0.1", gcs_port) if gcs_port else None)
+        h = VehicleHost(cfg, count, base, seed, speedup, ("127.0.0.1", gcs_port) if gcs_port else None,
+                        first_sysid=first_sysid)
         try:
             h.open()
         except HostError:

@@ -31,3 +31,9 @@ def test_no_core_module_imports_io_clocks_threads_or_global_random():
 def test_core_never_touches_numpys_global_random_state():
     for f in CORE.glob("*.py"):
         assert "np.random" not in f.read_text(), f.name
+
+
+def test_only_the_adapters_import_pymavlink_or_zenoh_on_the_controller_side():
+    root = CORE.parent
+    users = {str(f.relative_to(root)) for f in root.rglob("*.py") if _imports(f) & {"pymavlink", "zenoh"}}
+    assert users == {"runtime/mavlink_link.py", "runtime/zenoh_link.py"}

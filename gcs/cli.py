@@ -1,0 +1,156 @@
+"""`swarm-gcs`: watch the swarm (live dashboard, one JSON snapshot, a map) or stop it (land-all, hold-all).
+
+    swarm-gcs [--mavlink udp:0.0.0.0:14550] [--zenoh ENDPOINT] [--swarm NAME] [--once --json] [--plot FILE.png]
+    swarm-gcs land-all | hold-all [--mavlink ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import NoReturn, Sequence
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from .model import SwarmPicture
+
+BRAKE = 17
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _udp(text: str) -> tuple[str, int]:
+    body = text[4:] if text.startswith("udp:") else text
+    host, sep, port = body.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="swarm-gcs", description="Ground station for a swarmctl swarm.")
+    p.add_argument("action", nargs="?", choices=("watch", "land-all", "hold-all"), default="watch")
+    p.add_argument("--mavlink", type=_udp, default=("0.0.0.0", 14550), help="where vehicles send their GCS copy")
+    p.add_argument("--zenoh", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (omit: MAVLink only)")
+    p.add_argument("--swarm", default="*", help="swarm name to watch (default: all)")
+    p.add_argument("--once", action="store_true", help="collect for --listen seconds, print one snapshot, exit")
+    p.add_argument("--json", action="store_true", help="with --once: the snapshot as JSON")
+    p.add_argument("--listen", type=float, default=3.0, help="seconds to listen for --once and land/hold-all")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the map when the dashboard exits")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .mavlink_watch import MavlinkWatch
+
+    picture = SwarmPicture()
+    try:
+        mw = MavlinkWatch(picture, args.mavlink)
+    except OSError as exc:
+        print(f"swarm-gcs: error: cannot listen on udp:{args.mavlink[0]}:{args.mavlink[1]}: {exc.strerror}",
+              file=sys.stderr)
+        return 2
+    zw = None
+    if args.zenoh and args.action == "watch":
+        from .zenoh_watch import ZenohWatch
+
+        try:
+            zw = ZenohWatch(picture, args.zenoh, args.swarm)
+        except Exception as exc:  # zenoh raises ZError with a message
+            print(f"swarm-gcs: error: cannot open Zenoh session to {args.zenoh}: {exc}", file=sys.stderr)
+            mw.close()
+            return 2
+    try:
+        if args.action in ("land-all", "hold-all"):
+            return _command_all(mw, args)
+        if args.once:
+            _collect(mw, zw, args.listen)
+            snap = picture.snapshot()
+            print(json.dumps(snap) if args.json else _text(snap))
+            return 0
+        return _live(mw, zw, picture)
+    finally:
+        if args.plot is not None:
+            from .plot import draw_map
+
+            draw_map(picture, args.plot)
+        if zw is not None:
+            zw.close()
+        mw.close()
+
+
+def _collect(mw, zw, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        mw.poll()
+        if zw is not None:
+            zw.poll()
+        mw.picture.tick_rates()
+        time.sleep(0.02)
+    mw.check_links()
+
+
+def _text(snap: dict) -> str:
+    lines = [f"step {snap['step']}, captured {snap['captured']}/{snap['targets_total']}"]
+    for r in snap["robots"]:
+        lines.append(f"robot {r['robot_id']} sysid {r['sysid']}: {r['flight_mode']} armed={r['armed']} "
+                     f"{r['search_mode']} at {r['position_m']} link {r['link']}")
+    return "\n".join(lines)
+
+
+def _live(mw, zw, picture) -> int:
+    from rich.live import Live
+
+    from .dashboard import render
+
+    stop = {"now": False}
+
+    def _stop(signum, frame) -> None:
+        stop["now"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    with Live(render(picture), refresh_per_second=4, screen=False) as live:
+        last = 0.0
+        while not stop["now"]:
+            mw.poll()
+            if zw is not None:
+                zw.poll()
+            now = time.monotonic()
+            if now - last >= 0.25:
+                picture.tick_rates()
+                mw.check_links()
+                live.update(render(picture))
+                last = now
+            time.sleep(0.01)
+    return 0
+
+
+def _command_all(mw, args) -> int:
+    _collect(mw, None, args.listen)
+    if not mw.addr:
+        print("swarm-gcs: error: no vehicle heard within the listening time", file=sys.stderr)
+        return 1
+    if args.action == "land-all":
+        results = mw.command_all(mav.MAV_CMD_NAV_LAND, [])
+    else:
+        results = mw.command_all(mav.MAV_CMD_DO_SET_MODE, [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, BRAKE])
+    names = {v: k[len("MAV_RESULT_"):] for k, v in vars(mav).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)}
+    ok = True
+    for sysid in sorted(results):
+        r = results[sysid]
+        ok &= r == mav.MAV_RESULT_ACCEPTED
+        print(f"vehicle {sysid}: {'no COMMAND_ACK' if r is None else names.get(r, str(r))}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""MAVLink side of the ground station: listens where vehicles send their GCS copy (UDP 14550 by
+default), keeps every vehicle's health, and sends operator commands back to where each was heard."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarmctl.geo import Home
+
+from .model import COPTER_MODES, SwarmPicture
+
+GCS_SYSID = 255  # a ground station's conventional id (the vehicles are 1..250)
+GCS_COMPONENT = mav.MAV_COMP_ID_MISSIONPLANNER
+
+
+def parse(data: bytes) -> list[Any]:
+    p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
+    p.robust_parsing = True
+    try:
+        return p.parse_buffer(data) or []
+    except Exception:  # hostile bytes: nothing usable
+        return []
+
+
+class MavlinkWatch:
+    def __init__(self, picture: SwarmPicture, bind: tuple[str, int], home: Home = Home()):
+        self.picture, self.home = picture, home
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.enc = mav.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPONENT)
+        self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
+        self.acks: list[tuple[int, int, int]] = []  # (sysid, command, result)
+        self.bad = 0
+
+    def poll(self) -> None:
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            for m in parse(data):
+                if m.get_type() == "BAD_DATA":
+                    self.bad += 1
+                    continue
+                self._handle(m, addr)
+
+    def _handle(self, m: Any, addr: tuple[str, int]) -> None:
+        sysid = m.get_srcSystem()
+        if not 1 <= sysid <= 250 or m.get_srcComponent() != 1:
+            return  # not an autopilot
+        self.picture.mavlink_count += 1
+        self.addr[sysid] = addr
+        v = self.picture.vehicle(sysid)
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            v.flight_mode = COPTER_MODES.get(int(m.custom_mode), str(m.custom_mode))
+            v.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            v.last_heartbeat = self.picture.clock()
+            crit = m.system_status == mav.MAV_STATE_CRITICAL
+            if crit and not v.critical:
+                self.picture.alert(f"vehicle {sysid}: CRITICAL (failsafe)")
+            v.critical = crit
+        elif kind == "GLOBAL_POSITION_INT":
+            v.x_m, v.y_m = self.home.to_local(m.lat * 1e-7, m.lon * 1e-7)
+            v.alt_m = m.relative_alt / 1000.0
+            v.speed_mps = math.hypot(m.vx, m.vy) / 100.0
+            if not v.track or math.dist(v.track[-1], (v.x_m, v.y_m)) > 1.0:
+                v.track.append((v.x_m, v.y_m))
+        elif kind == "STATUSTEXT":
+            text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+            if any(w in text for w in ("Fence", "Failsafe", "failsafe")):
+                self.picture.alert(f"vehicle {sysid}: {text}")
+        elif kind == "COMMAND_ACK":
+            self.acks.append((sysid, int(m.command), int(m.result)))
+
+    def check_links(self) -> None:
+        now = self.picture.clock()
+        for v in self.picture.vehicles.values():
+            lost = v.link(now) == "LOST"
+            if lost and not getattr(v, "_lost_alerted", False):
+                self.picture.alert(f"vehicle {v.sysid}: link LOST")
+            v._lost_alerted = lost  # type: ignore[attr-defined]
+
+    def command_all(self, cmd: int, params: list[float], tries: int = 3, timeout_s: float = 1.0) -> dict[int, int | None]:
+        """Send a COMMAND_LONG to every vehicle heard; retry until each COMMAND_ACK. sysid -> result."""
+        results: dict[int, int | None] = {s: None for s in self.addr}
+        p = params + [0.0] * (7 - len(params))
+        for attempt in range(tries):
+            pending = [s for s, r in results.items() if r is None]
+            if not pending:
+                break
+            self.acks.clear()
+            for s in pending:
+                self.sock.sendto(mav.MAVLink_command_long_message(s, 1, cmd, attempt, *p).pack(self.enc), self.addr[s])
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and any(results[s] is None for s in pending):
+                self.poll()
+                for s, c, r in self.acks:
+                    if c == cmd and s in results and results[s] is None:
+                        results[s] = r
+                time.sleep(0.01)
+        return results
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,157 @@
+"""What the operator sees, as plain data: built from MAVLink and Zenoh traffic, never from ground truth."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+LINK_LOST_AFTER_S = 5.0
+COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
+                17: "BRAKE"}
+SEARCH_MODES = ("roaming", "search", "capture", "done")
+
+
+@dataclass
+class VehicleView:
+    sysid: int
+    flight_mode: str = "?"
+    armed: bool = False
+    x_m: float = math.nan
+    y_m: float = math.nan
+    alt_m: float = math.nan
+    speed_mps: float = math.nan
+    last_heartbeat: float = 0.0
+    critical: bool = False
+    track: deque = field(default_factory=lambda: deque(maxlen=20000))  # (x, y)
+
+    def heartbeat_age_s(self, now: float) -> float:
+        return now - self.last_heartbeat if self.last_heartbeat else math.inf
+
+    def link(self, now: float) -> str:
+        return "OK" if self.heartbeat_age_s(now) <= LINK_LOST_AFTER_S else "LOST"
+
+
+@dataclass
+class RobotView:
+    robot_id: int
+    step: int = -1
+    mode: str = "?"
+    target: int = -1
+    x_m: float = math.nan
+    y_m: float = math.nan
+    estimate: tuple[float, float] | None = None
+    alive: bool = True
+    captured: list[bool] = field(default_factory=list)
+    search_points: list[tuple[float, float, int]] = field(default_factory=list)  # (x, y, target) while searching
+    estimates: list[tuple[float, float, int]] = field(default_factory=list)
+    captures: list[tuple[float, float, int]] = field(default_factory=list)
+
+
+class SwarmPicture:
+    """The aggregate the dashboard, --once --json and --plot all read."""
+
+    def __init__(self, clock=time.monotonic):
+        self.clock = clock
+        self.vehicles: dict[int, VehicleView] = {}
+        self.robots: dict[int, RobotView] = {}
+        self.alerts: deque = deque(maxlen=50)
+        self.n_targets = 0
+        self.mavlink_count = 0
+        self.zenoh_count = 0
+        self.bad_zenoh = 0
+        self._rate_marks: deque = deque(maxlen=400)  # (t, mavlink_count, zenoh_count)
+
+    # ---- feeding
+    def vehicle(self, sysid: int) -> VehicleView:
+        return self.vehicles.setdefault(sysid, VehicleView(sysid))
+
+    def alert(self, text: str) -> None:
+        stamp = time.strftime("%H:%M:%S")
+        if not self.alerts or self.alerts[-1][1] != text:
+            self.alerts.append((stamp, text))
+
+    def robot_state(self, step: int, rid: int, mode: int, target: int, pos: tuple[float, float],
+                    estimate: tuple[float, float] | None, captured: list[bool]) -> None:
+        r = self.robots.setdefault(rid, RobotView(rid))
+        if step < r.step:
+            return
+        self.n_targets = max(self.n_targets, len(captured))
+        name = SEARCH_MODES[mode] if 0 <= mode < 4 else "?"
+        if name == "capture" and r.mode != "capture":
+            r.captures.append((pos[0], pos[1], target))
+            self.alert(f"robot {rid} captured target {target}")
+        r.step, r.mode, r.target, (r.x_m, r.y_m) = step, name, target, pos
+        if name == "search":
+            r.search_points.append((pos[0], pos[1], target))
+        if estimate is not None and (r.estimate is None or math.dist(estimate, r.estimate) > 1.0):
+            r.estimates.append((estimate[0], estimate[1], target))
+        r.estimate = estimate
+        r.captured = captured
+
+    def tick_rates(self) -> None:
+        self._rate_marks.append((self.clock(), self.mavlink_count, self.zenoh_count))
+
+    # ---- reading
+    def rates(self) -> tuple[float, float]:
+        now = self.clock()
+        old = next((m for m in self._rate_marks if now - m[0] <= 5.0), None)
+        if old is None or now - old[0] < 0.5:
+            return 0.0, 0.0
+        dt = now - old[0]
+        return (self.mavlink_count - old[1]) / dt, (self.zenoh_count - old[2]) / dt
+
+    def step(self) -> int:
+        return max((r.step for r in self.robots.values()), default=-1)
+
+    def captured(self) -> list[bool]:
+        out = [False] * self.n_targets
+        for r in self.robots.values():
+            for k, c in enumerate(r.captured[: self.n_targets]):
+                out[k] |= c
+        return out
+
+    def targets(self) -> list[dict[str, Any]]:
+        caps = self.captured()
+        out = []
+        for k in range(self.n_targets):
+            members = sorted(r.robot_id for r in self.robots.values() if r.mode == "search" and r.target == k)
+            ests = [r.estimate for r in self.robots.values() if r.target == k and r.estimate is not None]
+            est = None if not ests else (round(sum(e[0] for e in ests) / len(ests), 1),
+                                        round(sum(e[1] for e in ests) / len(ests), 1))
+            out.append({"frequency": k, "found": caps[k], "alliance": members, "estimate_m": est})
+        return out
+
+    def snapshot(self) -> dict[str, Any]:
+        now = self.clock()
+        mav_rate, zen_rate = self.rates()
+        rows = []
+        ids = sorted(set(self.robots) | {s - 1 for s in self.vehicles})
+        for rid in ids:
+            r = self.robots.get(rid)
+            v = self.vehicles.get(rid + 1)
+            rows.append({
+                "robot_id": rid, "sysid": rid + 1,
+                "flight_mode": v.flight_mode if v else None, "armed": v.armed if v else None,
+                "search_mode": r.mode if r else None,
+                "position_m": [round(v.x_m, 1), round(v.y_m, 1)] if v and math.isfinite(v.x_m) else
+                (None if r is None or not math.isfinite(r.x_m) else [round(r.x_m, 1), round(r.y_m, 1)]),
+                "alt_m": None if v is None or not math.isfinite(v.alt_m) else round(v.alt_m, 1),
+                "speed_mps": None if v is None or not math.isfinite(v.speed_mps) else round(v.speed_mps, 2),
+                "heartbeat_age_s": None if v is None or not math.isfinite(v.heartbeat_age_s(now))
+                else round(v.heartbeat_age_s(now), 2),
+                "link": v.link(now) if v else "UNSEEN",
+                "target": None if r is None or r.target < 0 else r.target,
+                "alliance": None if r is None or r.mode != "search" else r.target,
+                "estimate_m": None if r is None or r.estimate is None else [round(c, 1) for c in r.estimate],
+                "alive": r.alive if r else None,
+            })
+        caps = self.captured()
+        return {
+            "step": self.step(), "captured": sum(caps), "targets_total": self.n_targets, "robots": rows,
+            "targets": self.targets(), "mavlink_msgs_per_s": round(mav_rate, 1),
+            "zenoh_msgs_per_s": round(zen_rate, 1), "alerts": [f"{t} {a}" for t, a in self.alerts],
+            "bad_zenoh_messages": self.bad_zenoh,
+        }

@@ -1,0 +1,133 @@
+"""The ground station against live vehicles and a live launch."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.mavlink_watch import MavlinkWatch
+from gcs.model import SwarmPicture
+from swarmctl.runtime.launch import free_tcp_port, launch
+from swarmctl.runtime.mission_log import read_log
+from tests.integration.conftest import start_host, stop_host
+from tests.integration.test_runtime import SMALL
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _gcs(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes(tmp_path):
+    gport, zport = _free_udp_port(), free_tcp_port()
+    cfg = SMALL.replace(targets=((480.0, 480.0),), max_steps=400)  # far: still searching when we look
+    th = threading.Thread(target=launch, args=(cfg, 3, 20.0, tmp_path), daemon=True,
+                          kwargs=dict(progress=False, gcs=True, gcs_port=gport, zenoh_port=zport))
+    th.start()
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        logs = [read_log(p) for p in tmp_path.glob("robot_*.jsonl")]
+        if len(logs) == 6 and all(any(e["event"] == "airborne" for e in ev) for ev in logs):
+            break
+        time.sleep(0.2)
+    time.sleep(1.0)
+    plot = tmp_path / "map.png"
+    r = _gcs("--once", "--json", "--mavlink", f"udp:127.0.0.1:{gport}", "--zenoh", f"tcp/127.0.0.1:{zport}",
+             "--listen", "3", "--plot", str(plot))
+    assert r.returncode == 0, r.stderr
+    snap = json.loads(r.stdout)
+    assert [row["robot_id"] for row in snap["robots"]] == list(range(6))
+    for row in snap["robots"]:
+        assert row["flight_mode"] == "GUIDED" and row["armed"] is True and row["link"] == "OK"
+        assert row["search_mode"] in ("roaming", "search")
+        assert row["heartbeat_age_s"] < 1.5 and row["position_m"] is not None
+    assert snap["step"] > 0 and snap["targets_total"] == 1 and snap["mavlink_msgs_per_s"] > 0
+    assert snap["zenoh_msgs_per_s"] > 0
+    assert plot.exists() and plot.stat().st_size > 10_000
+    th.join(timeout=120)
+
+
+def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_stay_ok():
+    gport = _free_udp_port()
+    picture = SwarmPicture()
+    watch = MavlinkWatch(picture, ("127.0.0.1", gport))
+    a = start_host(count=1, speedup=1.0, gcs_port=gport, first_sysid=1)
+    b = start_host(count=1, speedup=1.0, gcs_port=gport, first_sysid=2)
+    try:
+        end = time.monotonic() + 5
+        while time.monotonic() < end and len(picture.vehicles) < 2:
+            watch.poll()
+            time.sleep(0.02)
+        assert sorted(picture.vehicles) == [1, 2]
+        stop_host(b)  # vehicle 2 goes silent
+        t0 = time.monotonic()
+        lost_after = None
+        while time.monotonic() - t0 < 8:
+            watch.poll()
+            now = picture.clock()
+            if picture.vehicles[2].link(now) == "LOST" and lost_after is None:
+                lost_after = time.monotonic() - t0
+                assert picture.vehicles[1].link(now) == "OK"
+                break
+            time.sleep(0.05)
+        assert lost_after is not None and lost_after <= 6.0  # 5 s of silence (+1 s heartbeat period)
+        watch.check_links()
+        assert any("vehicle 2: link LOST" in a for _, a in picture.alerts)
+    finally:
+        stop_host(a)
+        watch.close()
+
+
+def test_land_all_lands_every_vehicle_it_hears_and_reports_each_ack():
+    gport = _free_udp_port()
+    rh = start_host(count=3, speedup=10.0, gcs_port=gport)
+    clients = [rh.client(k) for k in range(3)]
+    try:
+        for k, c in enumerate(clients):
+            s = k + 1
+            assert c.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, target=s) == 0
+            assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=s) == 0
+            assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10, target=s) == 0
+        end = time.monotonic() + 5
+        while time.monotonic() < end and not all(rh.vehicle(k).landed_state == 2 for k in range(3)):
+            for c in clients:
+                c.pump(0.01)
+        assert all(rh.vehicle(k).landed_state == mav.MAV_LANDED_STATE_IN_AIR for k in range(3))
+        r = _gcs("land-all", "--mavlink", f"udp:127.0.0.1:{gport}", "--listen", "1.0")
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip().splitlines() == [f"vehicle {k}: ACCEPTED" for k in (1, 2, 3)]
+        end = time.monotonic() + 5
+        while time.monotonic() < end and not all(rh.vehicle(k).landed_state == 1 for k in range(3)):
+            for c in clients:
+                c.pump(0.01)
+        assert all(rh.vehicle(k).landed_state == mav.MAV_LANDED_STATE_ON_GROUND for k in range(3))
+        assert all(not rh.vehicle(k).armed for k in range(3))
+    finally:
+        stop_host(rh)
+
+
+def test_hold_all_brakes_every_vehicle_and_no_vehicle_is_an_error(tmp_path):
+    gport = _free_udp_port()
+    rh = start_host(count=2, speedup=10.0, gcs_port=gport)
+    try:
+        r = _gcs("hold-all", "--mavlink", f"udp:127.0.0.1:{gport}", "--listen", "1.0")
+        assert r.returncode == 0 and r.stdout.strip().splitlines() == ["vehicle 1: ACCEPTED", "vehicle 2: ACCEPTED"]
+        assert rh.vehicle(0).mode == 17 and rh.vehicle(1).mode == 17
+    finally:
+        stop_host(rh)
+    r = _gcs("land-all", "--mavlink", f"udp:127.0.0.1:{_free_udp_port()}", "--listen", "0.5")
+    assert r.returncode == 1 and r.stderr.strip() == "swarm-gcs: error: no vehicle heard within the listening time"
