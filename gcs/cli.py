@@ -51,6 +51,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .mavlink_watch import MavlinkWatch
 
+    if args.plot is not None:
+        from . import plot  # noqa: F401  (load matplotlib now: on exit there is only drawing left to do)
+
     picture = SwarmPicture()
     try:
         mw = MavlinkWatch(picture, args.mavlink)

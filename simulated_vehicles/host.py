@@ -271,8 +271,10 @@ class VehicleHost:
             if v.ap.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:  # on the ground nothing slides
                 w.pos_m[0, i] = before[0, i]
                 w.vel_mps[0, i] = 0.0
-            at_edge = bool(np.any((w.pos_m[0, i] <= lo + 1e-9) | (w.pos_m[0, i] >= np.array([hi_x, hi_y]) - 1e-9)))
-            pushing = at_edge and bool(np.any(np.abs(cmd[0, i]) > 0))
+            p, c = w.pos_m[0, i], cmd[0, i]
+            # held by the fence: at an edge with a command pointing out of the area (not sliding along it)
+            pushing = bool(((p[0] <= lo + 1e-9) and c[0] < 0) or ((p[0] >= hi_x - 1e-9) and c[0] > 0)
+                           or ((p[1] <= lo + 1e-9) and c[1] < 0) or ((p[1] >= hi_y - 1e-9) and c[1] > 0))
             if pushing and not v.ap.at_fence:
                 v.ap.counters.fence_stops += 1
                 v.ap._text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
