@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import os
-import random
 import re
 import signal
 import socket
@@ -26,26 +25,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from simulated_vehicles.host import parse_datagram  # noqa: E402
+from swarmctl.netutil import free_udp_base  # noqa: E402
 
 VEL_MASK = 0b0000_1111_1100_0111
-
-
-def free_base(count: int) -> int:
-    for _ in range(100):
-        base = random.randint(20000, 60000 - count)
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ports")
 
 
 def cpu_seconds(pid: int) -> float:
@@ -55,7 +37,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def start_host(count: int, speedup: float, sink_port: int) -> tuple[subprocess.Popen, int]:
-    base = free_base(count)
+    base = free_udp_base(count)
     p = subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", "--count", str(count), "--base-port",
                           str(base), "--speedup", str(speedup), "--gcs", f"udp:127.0.0.1:{sink_port}"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -129,7 +111,7 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
 
 
 def latency_test(samples: int = 30) -> list[float]:
-    base = free_base(1)
+    base = free_udp_base(1)
     p = subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", "--count", "1", "--base-port", str(base),
                           "--no-gcs"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     p.stdout.readline()

@@ -12,32 +12,21 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import NoReturn, Sequence
+from typing import Sequence
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarmctl.cliutil import OneLineErrorParser, parse_udp
 
 from .model import SwarmPicture
 
 BRAKE = 17
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _udp(text: str) -> tuple[str, int]:
-    body = text[4:] if text.startswith("udp:") else text
-    host, sep, port = body.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
-    return host, int(port)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="swarm-gcs", description="Ground station for a swarmctl swarm.")
+    p = OneLineErrorParser(prog="swarm-gcs", description="Ground station for a swarmctl swarm.")
     p.add_argument("action", nargs="?", choices=("watch", "land-all", "hold-all"), default="watch")
-    p.add_argument("--mavlink", type=_udp, default=("0.0.0.0", 14550), help="where vehicles send their GCS copy")
+    p.add_argument("--mavlink", type=parse_udp, default=("0.0.0.0", 14550), help="where vehicles send their GCS copy")
     p.add_argument("--zenoh", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (omit: MAVLink only)")
     p.add_argument("--swarm", default="*", help="swarm name to watch (default: all)")
     p.add_argument("--once", action="store_true", help="collect for --listen seconds, print one snapshot, exit")
@@ -52,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .mavlink_watch import MavlinkWatch
 
     if args.plot is not None:
-        from . import plot  # noqa: F401  (load matplotlib now: on exit there is only drawing left to do)
+        from . import plot  # noqa: F401  # load matplotlib now: on exit there is only drawing left to do
 
     picture = SwarmPicture()
     try:

@@ -6,29 +6,16 @@ import argparse
 import signal
 import sys
 from pathlib import Path
-from typing import NoReturn, Sequence
+from typing import Sequence
 
+from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, SwarmConfig, load_scenario
 
 from .host import DEFAULT_BASE_PORT, HostError, VehicleHost
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def parse_udp(text: str) -> tuple[str, int]:
-    """'udp:HOST:PORT' (or 'HOST:PORT') -> (host, port)."""
-    body = text[4:] if text.startswith("udp:") else text
-    host, sep, port = body.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
-    return host, int(port)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="swarm-vehicles", description="Simulated MAVLink 2 (ArduCopter) vehicles over one world.")
+    p = OneLineErrorParser(prog="swarm-vehicles", description="Simulated MAVLink 2 (ArduCopter) vehicles over one world.")
     p.add_argument("--count", type=int, required=True, help="number of vehicles (system ids 1..N)")
     p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="vehicle k listens on base+k")
     p.add_argument("--world", type=Path, help="TOML scenario (area, targets, signal, ...)")

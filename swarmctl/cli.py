@@ -9,17 +9,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, NoReturn, Sequence
+from typing import Any, Sequence
 
+from swarmctl.cliutil import OneLineErrorParser
 from swarmctl.config import ROAMING_CHOICES, SEARCH_CHOICES, ConfigError, SwarmConfig, load_scenario
 
 EXIT_USAGE = 2
 EXIT_INCOMPLETE = 1
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, not usage + line
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
 def _positive_int(text: str) -> int:
@@ -53,8 +49,8 @@ def _robot_id(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="swarmctl", description="Cooperative multi-target search with a drone swarm.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = OneLineErrorParser(prog="swarmctl", description="Cooperative multi-target search with a drone swarm.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineErrorParser)
 
     s = sub.add_parser("simulate", help="run one episode in the batch engine")
     s.add_argument("--scenario", type=Path, help="TOML scenario file (any SwarmConfig field)")

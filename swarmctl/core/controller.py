@@ -156,7 +156,6 @@ def decide(
     cfg: SwarmConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int
 ) -> Decision:
     b, m = readings.shape
-    rows = np.arange(b)
     area = (cfg.area_width_m, cfg.area_height_m)
     # The exact Rcom check on receipt (the transport only narrows traffic down to nearby cells):
     # a message counts only if its sender was within Rcom when it spoke.

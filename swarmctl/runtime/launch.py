@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import signal
 import socket
 import subprocess
@@ -26,6 +25,8 @@ from typing import IO, Any
 import numpy as np
 
 from swarmctl.config import ConfigError, SwarmConfig, config_to_mapping
+from swarmctl.netutil import free_tcp_port
+from swarmctl.netutil import free_udp_base as _free_udp_base
 
 from . import messages
 from .zenoh_link import Monitor, open_router
@@ -34,30 +35,11 @@ CAPTURE_TRUTH_SLACK = 1.05  # as the batch engine's
 STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
 
 
-def free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def free_udp_base(count: int) -> int:
-    for _ in range(200):
-        base = random.randint(20000, 60000 - count)
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise ConfigError(f"no {count} consecutive free UDP ports on 127.0.0.1")
+    try:
+        return _free_udp_base(count)
+    except OSError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def write_scenario(cfg: SwarmConfig, path: Path) -> None:

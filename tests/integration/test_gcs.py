@@ -8,13 +8,13 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.mavlink_watch import MavlinkWatch
 from gcs.model import SwarmPicture
-from swarmctl.runtime.launch import free_tcp_port, launch
+from swarmctl.netutil import free_tcp_port
+from swarmctl.runtime.launch import launch
 from swarmctl.runtime.mission_log import read_log
 from tests.integration.conftest import start_host, stop_host
 from tests.integration.test_runtime import SMALL

@@ -10,27 +10,8 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from swarmctl.netutil import free_udp_base
 from tests.mavclient import MavClient
-
-
-def _free_udp_base(count: int) -> int:
-    import random
-
-    for _ in range(100):
-        base = random.randint(20000, 60000)
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ports")
 
 
 def _start(*args: str) -> subprocess.Popen:
@@ -39,7 +20,7 @@ def _start(*args: str) -> subprocess.Popen:
 
 
 def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(tmp_path):
-    base = _free_udp_base(3)
+    base = free_udp_base(3)
     truth = tmp_path / "truth.jsonl"
     p = _start("--count", "3", "--base-port", str(base), "--speedup", "5", "--no-gcs", "--truth", str(truth))
     try:
@@ -64,7 +45,7 @@ def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(
 
 
 def test_a_busy_port_gives_one_clear_error_line():
-    base = _free_udp_base(2)
+    base = free_udp_base(2)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", base + 1))
     try:
