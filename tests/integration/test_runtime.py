@@ -3,6 +3,7 @@ Zenoh on loopback through the embedded router, at speed-up 20."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -162,7 +163,9 @@ def test_ctrl_c_stops_every_child_within_five_seconds(tmp_path):
             os.kill(pid, 0)
 
 
-def test_a_robot_holds_through_a_vehicle_link_loss_and_resumes_when_the_vehicle_returns(tmp_path):
+@contextlib.contextmanager
+def _lone_robot(tmp_path: Path):
+    """One robot process flying one in-process vehicle (speed-up 10) through an embedded router."""
     from swarmctl.netutil import free_tcp_port
     from swarmctl.runtime.launch import write_scenario
     from swarmctl.runtime.zenoh_link import open_router
@@ -177,11 +180,26 @@ def test_a_robot_holds_through_a_vehicle_link_loss_and_resumes_when_the_vehicle_
     p = subprocess.Popen([sys.executable, "-m", "swarmctl.cli", "robot", "--id", "0", "--vehicle",
                           f"udpout:127.0.0.1:{rh.host.base_port}", "--zenoh", endpoint, "--scenario", str(scenario),
                           "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ap = rh.vehicle(0)
     try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end and ap.last_velocity_setpoint_s < 5.0 + ap.armed_at_s:
-            time.sleep(0.05)
+        yield rh, p
+    finally:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGCONT)
+            p.kill()
+        stop_host(rh)
+        router.close()
+
+
+def _wait(cond, timeout_s: float) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not cond():
+        time.sleep(0.05)
+
+
+def test_a_robot_holds_through_a_vehicle_link_loss_and_resumes_when_the_vehicle_returns(tmp_path):
+    with _lone_robot(tmp_path) as (rh, p):
+        ap = rh.vehicle(0)
+        _wait(lambda: ap.last_velocity_setpoint_s > 5.0 + ap.armed_at_s, 30)
         assert ap.vel_target is not None  # searching: streaming velocity setpoints
         rh.host.stop()  # the vehicle falls silent (its clock stops with it)
         rh.thread.join(timeout=5)
@@ -189,19 +207,12 @@ def test_a_robot_holds_through_a_vehicle_link_loss_and_resumes_when_the_vehicle_
         time.sleep(4.0)  # > 3 s: the robot must notice
         rh.thread = threading.Thread(target=rh.host.run, daemon=True)
         rh.thread.start()
-        end = time.monotonic() + 10
-        while time.monotonic() < end and ap.last_velocity_setpoint_s <= paused_at + 2.0:
-            time.sleep(0.05)
+        _wait(lambda: ap.last_velocity_setpoint_s > paused_at + 2.0, 10)
         assert ap.last_velocity_setpoint_s > paused_at + 2.0  # commanding again after the outage
         assert ap.mode == 4 and ap.armed and not ap.failsafe_active
         p.send_signal(signal.SIGINT)
         p.communicate(timeout=10)
         assert p.returncode == 0
-    finally:
-        if p.poll() is None:
-            p.kill()
-        stop_host(rh)
-        router.close()
     events = read_log(tmp_path / "robot_0.jsonl")
     kinds = [e["event"] for e in events]
     assert "link_lost" in kinds and kinds.index("link_lost") > kinds.index("airborne")
@@ -209,42 +220,16 @@ def test_a_robot_holds_through_a_vehicle_link_loss_and_resumes_when_the_vehicle_
 
 
 def test_a_robot_takes_off_again_after_its_vehicles_controller_loss_failsafe_landed_it(tmp_path):
-    from swarmctl.netutil import free_tcp_port
-    from swarmctl.runtime.launch import write_scenario
-    from swarmctl.runtime.zenoh_link import open_router
-    from tests.integration.conftest import start_host, stop_host
-
-    cfg = SMALL.replace(robots=1, targets=((480.0, 480.0),))
-    scenario = tmp_path / "scenario.toml"
-    write_scenario(cfg, scenario)
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    router = open_router(endpoint)
-    rh = start_host(cfg, count=1, speedup=10.0)
-    p = subprocess.Popen([sys.executable, "-m", "swarmctl.cli", "robot", "--id", "0", "--vehicle",
-                          f"udpout:127.0.0.1:{rh.host.base_port}", "--zenoh", endpoint, "--scenario", str(scenario),
-                          "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ap = rh.vehicle(0)
-    try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end and ap.vel_target is None:
-            time.sleep(0.05)
+    with _lone_robot(tmp_path) as (rh, p):
+        ap = rh.vehicle(0)
+        _wait(lambda: ap.vel_target is not None, 30)
         os.kill(p.pid, signal.SIGSTOP)  # the controller freezes: no heartbeat for > 5 s of vehicle time
-        end = time.monotonic() + 5
-        while time.monotonic() < end and not ap.failsafe_active:
-            time.sleep(0.05)
+        _wait(lambda: ap.failsafe_active, 5)
         assert ap.failsafe_active and ap.mode == 9  # FS_GCS_ENABLE = 5: land
         os.kill(p.pid, signal.SIGCONT)
-        end = time.monotonic() + 30
-        while time.monotonic() < end and not (ap.mode == 4 and ap.landed_state == 2 and ap.vel_target is not None):
-            time.sleep(0.05)
+        _wait(lambda: ap.mode == 4 and ap.landed_state == 2 and ap.vel_target is not None, 30)
         assert ap.mode == 4 and ap.armed and ap.landed_state == 2 and ap.vel_target is not None
         p.send_signal(signal.SIGINT)
         p.communicate(timeout=10)
-    finally:
-        if p.poll() is None:
-            os.kill(p.pid, signal.SIGCONT)
-            p.kill()
-        stop_host(rh)
-        router.close()
     kinds = [e["event"] for e in read_log(tmp_path / "robot_0.jsonl")]
     assert "recover" in kinds and "resumed" in kinds
