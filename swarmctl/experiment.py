@@ -169,9 +169,11 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
         pb = np.array([b.path_length_mean for _, b in pairs])
         sp = float(stats.ttest_rel(sa, sb).pvalue) if len(pairs) > 1 else math.nan
         pp = float(stats.ttest_rel(pa, pb).pvalue) if len(pairs) > 1 else math.nan
+        def mean(a: np.ndarray) -> float:  # no episode completed on both sides: nothing to compare
+            return float(a.mean()) if a.size else math.nan
+
         out.append(Comparison(g.experiment, g.figure, g.robots, g.detect_range_m, TARGET_POSITIONS[p], g.algorithm,
-                              other[0].algorithm, (float(sa.mean()), float(sb.mean())),
-                              (float(pa.mean()), float(pb.mean())), sp, pp))
+                              other[0].algorithm, (mean(sa), mean(sb)), (mean(pa), mean(pb)), sp, pp))
     out.sort(key=lambda c: (c.figure, c.target))
     return out
 
