@@ -47,6 +47,7 @@ class Telemetry:
     landed_state: int = 0
     vehicle_time_s: float = 0.0  # the vehicle's clock (time_boot_ms)
     last_heartbeat_wall: float = 0.0
+    failsafe: bool = False  # HEARTBEAT system_status CRITICAL: the autopilot acted on a failsafe
 
 
 @dataclass
@@ -109,6 +110,7 @@ class VehicleLink:
         if kind == "HEARTBEAT" and m.get_srcComponent() == 1:
             t.mode = int(m.custom_mode)
             t.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.failsafe = m.system_status == mav.MAV_STATE_CRITICAL
             t.last_heartbeat_wall = time.monotonic()
             if self.lost:
                 self.lost = False

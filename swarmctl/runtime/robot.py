@@ -72,6 +72,9 @@ class Robot:
         self.last_seq: int | None = None
         self.last_estimate: tuple[float, float] | None = None
         self.heard: set[int] = set()
+        self.overridden = False
+        self.recovering = False
+        self._last_idle_hb = 0.0
 
     # ------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -113,9 +116,17 @@ class Robot:
                 self.log.event("link_lost")
             if self.vehicle.lost:
                 continue
-            if self.vehicle.telemetry.mode not in (-1, 4) or not self.vehicle.telemetry.armed:
-                self._recover()
+            t = self.vehicle.telemetry
+            if t.mode not in (-1, 4) or not t.armed:
+                if t.failsafe or self.recovering:
+                    # our own silence tripped the vehicle's failsafe: fly again (until airborne,
+                    # though setting GUIDED clears the vehicle's failsafe flag on the way)
+                    self.recovering = True
+                    self._recover()
+                else:
+                    self._yield_to_operator()  # someone (a GCS hold-all / land-all) took over
                 continue
+            self.overridden = False
             while self.vehicle.samples:
                 seq, sample = self.vehicle.samples.pop(0)
                 if self.vehicle.samples:  # a newer sample is already here: this one is stale
@@ -131,12 +142,26 @@ class Robot:
                 self.vehicle.heartbeat()
                 last_hb_vt = vt
 
+    def _yield_to_operator(self) -> None:
+        """A mode change we did not make and no failsafe: the operator rules. Stop commanding and
+        wait until the vehicle is handed back (GUIDED, armed) before deciding again."""
+        if not self.overridden:
+            t = self.vehicle.telemetry
+            self.log.event("operator_override", mode=t.mode, armed=t.armed)
+            self.overridden = True
+        self.vehicle.samples.clear()
+        now = time.monotonic()
+        if now - self._last_idle_hb > 0.2:  # stay visible to the vehicle while we wait
+            self.vehicle.heartbeat()
+            self._last_idle_hb = now
+
     def _recover(self) -> None:
         """The vehicle left GUIDED or disarmed (failsafe, operator): hold, then take off again."""
         t = self.vehicle.telemetry
         self.log.event("recover", mode=t.mode, armed=t.armed, landed_state=t.landed_state)
         try:
             self.vehicle.take_off(self.altitude_m)
+            self.recovering = False
             self.log.event("resumed")
         except LinkError as exc:
             self.log.event("recover_failed", error=str(exc))

@@ -233,3 +233,25 @@ def test_a_robot_takes_off_again_after_its_vehicles_controller_loss_failsafe_lan
         p.communicate(timeout=10)
     kinds = [e["event"] for e in read_log(tmp_path / "robot_0.jsonl")]
     assert "recover" in kinds and "resumed" in kinds
+
+
+def test_a_robot_yields_when_an_operator_takes_over_its_vehicle_and_never_overrides_the_hold(tmp_path):
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from tests.mavclient import MavClient
+
+    with _lone_robot(tmp_path) as (rh, p):
+        ap = rh.vehicle(0)
+        _wait(lambda: ap.vel_target is not None, 30)
+        operator = MavClient(rh.host.base_port, sysid=255)
+        assert operator.set_mode(17) == mav.MAV_RESULT_ACCEPTED  # hold-all: BRAKE
+        time.sleep(2.0)  # 20 s of vehicle time
+        assert ap.mode == 17 and ap.vel_target is None  # still holding: the robot did not take it back
+        assert operator.set_mode(4) == mav.MAV_RESULT_ACCEPTED  # handed back to the swarm
+        _wait(lambda: ap.vel_target is not None, 10)
+        assert ap.vel_target is not None
+        operator.close()
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=10)
+    kinds = [e["event"] for e in read_log(tmp_path / "robot_0.jsonl")]
+    assert "operator_override" in kinds and "recover" not in kinds
