@@ -32,7 +32,9 @@ from . import messages
 from .zenoh_link import Monitor, open_router
 
 CAPTURE_TRUTH_SLACK = 1.05  # as the batch engine's
-STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
+STOP_GRACE_S = 4.0
+# Start-up (imports, take-off) of 100 robot processes takes ~65 s on two cores; beyond this, give up.
+START_TIMEOUT_S = 240.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
 
 
 def free_udp_base(count: int) -> int:
@@ -205,13 +207,15 @@ def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool
             start_new_session=True)
         children.append(host)
         _wait_for(lambda: truth_path.exists() and truth_path.stat().st_size > 0, 30.0, host, "vehicle host")
+        robots: list[subprocess.Popen] = []
         for i in range(n):
-            children.append(subprocess.Popen(
+            robots.append(subprocess.Popen(
                 [sys.executable, "-m", "swarmctl.cli", "robot", "--id", str(i), "--vehicle",
                  f"udpout:127.0.0.1:{base + i}", "--zenoh", endpoint, "--scenario", str(scenario), "--swarm", swarm,
                  "--log-dir", str(log_dir), "--seed", str(seed)],
                 stdout=open(log_dir / f"robot_{i}.out", "w"), stderr=subprocess.STDOUT, env=_child_env(),
                 start_new_session=True))
+        children.extend(robots)
         if dashboard:  # the ground station takes the terminal; the progress bar steps aside
             children.append(subprocess.Popen(
                 [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{gcs_port}", "--zenoh", endpoint,
@@ -236,11 +240,14 @@ def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool
                 break
             if ref.start_seq is not None and truth.last_seq - ref.start_seq >= cfg.max_steps:
                 break
-            dead = [c for c in children if c.poll() is not None]
-            if host in dead:
+            if host.poll() is not None:
                 raise ConfigError(f"the vehicle host exited early (see {log_dir / 'vehicles.out'})")
-            if len(dead) == len(children) - 1 and ref.start_seq is None:
-                raise ConfigError(f"every robot exited before the search started (see {log_dir}/robot_0.out)")
+            if all(c.poll() is not None for c in robots):
+                if ref.start_seq is None:
+                    raise ConfigError(f"every robot exited before the search started (see {log_dir}/robot_0.out)")
+                break  # nobody left to search: report what was achieved
+            if ref.start_seq is None and time.monotonic() - t0 > START_TIMEOUT_S:
+                raise ConfigError(f"no robot started searching within {START_TIMEOUT_S:.0f} s (see {log_dir})")
             time.sleep(0.02)
     except KeyboardInterrupt:
         interrupted = True
