@@ -333,6 +333,13 @@ class Autopilot:
     def _text(self, severity: int, text: str) -> None:
         self.outbox.append(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
 
+    def set_fence_hold(self, held: bool) -> None:
+        """The host reports whether the fence is holding the vehicle back this tick."""
+        if held and not self.at_fence:
+            self.counters.fence_stops += 1
+            self._text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
+        self.at_fence = held
+
     def _disarm(self) -> None:
         self.armed = False
         self.vel_target = self.pos_target = None

@@ -35,7 +35,7 @@ from .autopilot import (
     CAPABILITIES, DEFAULT_INTERVALS_S, FLIGHT_SW_VERSION, SENSORS, Autopilot,
 )
 from swarmctl.geo import Home
-from .kinematics import fly_step
+from .kinematics import warm_up
 from .world import World, initial_conditions
 
 DEFAULT_BASE_PORT = 14560  # vehicle k on base + k (SITL's 14550 + 10, clear of the GCS port)
@@ -83,13 +83,6 @@ def parse_datagram(data: bytes) -> list[Any]:
         return [mav.MAVLink_bad_data(data, "unparseable")]
 
 
-def _warm_up_physics() -> None:
-    z = np.zeros((1, 1, 2))
-    fly_step(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((1, 1)), np.zeros((1, 1, 1), bool),
-             np.zeros((1, 1, 1), bool), np.zeros(1, np.int64), np.zeros(1, np.int64), 1, 0.05, 5.0, 10.0, 0.0, 0.0,
-             10.0, 10.0, 0.5, 1.0)
-
-
 class VehicleHost:
     def __init__(self, cfg: SwarmConfig, count: int, base_port: int = DEFAULT_BASE_PORT, seed: int = 1,
                  speedup: float = 1.0, gcs: tuple[str, int] | None = DEFAULT_GCS, truth_path: Path | None = None,
@@ -119,6 +112,7 @@ class VehicleHost:
         self.gcs_sock: socket.socket | None = None
         self.gcs_peers: dict[tuple[str, int], float] = {}
         self._truth: IO[str] | None = None
+        self._by_fd: dict[int, SimVehicle] = {}
         self._truth_path = truth_path
         self._running = False
 
@@ -150,7 +144,8 @@ class VehicleHost:
         except BaseException:
             self.close()
             raise
-        _warm_up_physics()  # load (or compile) the numba kernel now, not inside the first tick
+        warm_up()  # load (or compile) the numba kernel now, not inside the first tick
+        self._by_fd = {v.sock.fileno(): v for v in self.vehicles}
         if self._truth_path is not None:
             self._truth = open(self._truth_path, "w", encoding="utf-8")
             self._write_truth({"kind": "header", "targets_m": self.ic.target_pos_m.tolist(),
@@ -216,16 +211,8 @@ class VehicleHost:
             if s is self.gcs_sock:
                 self._from_gcs(msgs, addr)
             else:
-                veh = self.vehicles[self.socks_index[s.fileno()]]
+                veh = self._by_fd[s.fileno()]
                 self._from_peer(veh, msgs, addr)
-
-    @property
-    def socks_index(self) -> dict[int, int]:
-        idx = getattr(self, "_socks_index", None)
-        if idx is None:
-            idx = {v.sock.fileno(): v.index for v in self.vehicles}
-            self._socks_index = idx
-        return idx
 
     def _from_peer(self, veh: SimVehicle, msgs: list[Any], addr: tuple[str, int]) -> None:
         good = False
@@ -261,11 +248,9 @@ class VehicleHost:
             x, y = w.pos_m[0, v.index]
             cmd[0, v.index] = v.ap.horizontal_command(float(x), float(y))
         before = w.pos_m.copy()
-        hi_x, hi_y = self.cfg.area_width_m - self.cfg.robot_radius_m, self.cfg.area_height_m - self.cfg.robot_radius_m
+        w.advance(cmd, dt_s=dt, segments=1)
         lo = self.cfg.robot_radius_m
-        fly_step(w.pos_m, w.vel_mps, cmd, w.target_pos_m, w.path_m, w._rr_touch, w._rt_touch, w.robot_contacts,
-                 w.target_contacts, 1, dt, self.cfg.vmax_mps, self.cfg.max_accel_mps2, lo, lo, hi_x, hi_y,
-                 self.cfg.robot_radius_m, self.cfg.target_radius_m)
+        hi = np.array([self.cfg.area_width_m, self.cfg.area_height_m]) - lo
         for v in self.vehicles:
             i = v.index
             if v.ap.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:  # on the ground nothing slides
@@ -273,12 +258,7 @@ class VehicleHost:
                 w.vel_mps[0, i] = 0.0
             p, c = w.pos_m[0, i], cmd[0, i]
             # held by the fence: at an edge with a command pointing out of the area (not sliding along it)
-            pushing = bool(((p[0] <= lo + 1e-9) and c[0] < 0) or ((p[0] >= hi_x - 1e-9) and c[0] > 0)
-                           or ((p[1] <= lo + 1e-9) and c[1] < 0) or ((p[1] >= hi_y - 1e-9) and c[1] > 0))
-            if pushing and not v.ap.at_fence:
-                v.ap.counters.fence_stops += 1
-                v.ap._text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
-            v.ap.at_fence = pushing
+            v.ap.set_fence_hold(bool(np.any(((p <= lo + 1e-9) & (c < 0)) | ((p >= hi - 1e-9) & (c > 0)))))
         if self.sim_s + 1e-9 >= self.next_sensor_s:
             self._sample_sensor()
         for v in self.vehicles:

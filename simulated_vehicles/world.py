@@ -83,7 +83,6 @@ class World:
         self.seeds = np.array(seeds, dtype=np.int64)
         self.pos_m = np.stack([ic.robot_pos_m for ic in inits])  # (E, N, 2)
         self.vel_mps = np.stack([ic.robot_vel_mps for ic in inits])
-        self.start_pos_m = self.pos_m.copy()
         self.target_pos_m = np.stack([ic.target_pos_m for ic in inits])  # (E, M, 2)
         e, n, _ = self.pos_m.shape
         m = self.target_pos_m.shape[1]
@@ -92,7 +91,6 @@ class World:
         self.target_contacts = np.zeros(e, np.int64)
         self._rr_touch = np.zeros((e, n, n), bool)
         self._rt_touch = np.zeros((e, n, m), bool)
-        self.robot_index = np.broadcast_to(np.arange(n), (e, n))
         self._size = np.array([cfg.area_width_m, cfg.area_height_m])
 
     @property
@@ -102,10 +100,9 @@ class World:
 
     def take(self, idx: NDArray[np.intp]) -> None:
         """Keep only the episodes `idx` (the engine drops finished episodes to save work)."""
-        for name in ("seeds", "pos_m", "vel_mps", "start_pos_m", "target_pos_m", "path_m", "robot_contacts",
-                     "target_contacts", "_rr_touch", "_rt_touch"):
+        for name in ("seeds", "pos_m", "vel_mps", "target_pos_m", "path_m", "robot_contacts", "target_contacts",
+                     "_rr_touch", "_rt_touch"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
-        self.robot_index = self.robot_index[idx]
 
     def target_distance_m(self) -> F64:
         """(E, N, M) true distances. Ground truth: the controllers never see this."""
@@ -117,16 +114,19 @@ class World:
         cfg = self.cfg
         d = self.target_distance_m()
         e, n, m = d.shape
-        eta = cfg.noise_sigma * rng.normal(self.seeds[:, None], self.robot_index, step, (m,))
+        eta = cfg.noise_sigma * rng.normal(self.seeds[:, None], np.arange(n)[None, :], step, (m,))
         reading = expected_intensity(cfg.signal_power, d, cfg.target_radius_m) + eta
         return np.where(d <= cfg.detect_range_m, reading, np.nan)
 
-    def advance(self, cmd_mps: F64) -> None:
-        """Fly one step under velocity setpoints (E, N, 2): see kinematics.fly_step for the model."""
+    def advance(self, cmd_mps: F64, dt_s: float | None = None, segments: int | None = None) -> None:
+        """Fly under velocity setpoints (E, N, 2) for one control step in `physics_substeps` segments,
+        or for dt_s in `segments` (the vehicle host's physics tick). Model: kinematics.fly_step."""
         cfg = self.cfg
+        seg = cfg.physics_substeps if segments is None else segments
+        dt = (cfg.step_s if dt_s is None else dt_s) / seg
         lo = cfg.robot_radius_m
         hi = self._size - cfg.robot_radius_m
         fly_step(self.pos_m, self.vel_mps, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m,
                  self.path_m, self._rr_touch, self._rt_touch, self.robot_contacts, self.target_contacts,
-                 cfg.physics_substeps, cfg.step_s / cfg.physics_substeps, cfg.vmax_mps, cfg.max_accel_mps2,
-                 lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m, cfg.target_radius_m)
+                 seg, dt, cfg.vmax_mps, cfg.max_accel_mps2, lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m,
+                 cfg.target_radius_m)

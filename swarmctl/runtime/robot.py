@@ -130,8 +130,7 @@ class Robot:
             while self.vehicle.samples:
                 seq, sample = self.vehicle.samples.pop(0)
                 if self.vehicle.samples:  # a newer sample is already here: this one is stale
-                    self.stats.missed_samples += 1
-                    continue
+                    continue  # (counted as missed by the gap _step sees)
                 self._step(seq, sample)
                 last_sent_vt = -1e9
             vt = self.vehicle.telemetry.vehicle_time_s

@@ -245,7 +245,7 @@ def test_a_robot_yields_when_an_operator_takes_over_its_vehicle_and_never_overri
         _wait(lambda: ap.vel_target is not None, 30)
         operator = MavClient(rh.host.base_port, sysid=255)
         assert operator.set_mode(17) == mav.MAV_RESULT_ACCEPTED  # hold-all: BRAKE
-        time.sleep(2.0)  # 20 s of vehicle time
+        operator.pump(2.0)  # 20 s of vehicle time, reading the stream as a ground station does
         assert ap.mode == 17 and ap.vel_target is None  # still holding: the robot did not take it back
         assert operator.set_mode(4) == mav.MAV_RESULT_ACCEPTED  # handed back to the swarm
         _wait(lambda: ap.vel_target is not None, 10)
