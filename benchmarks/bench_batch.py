@@ -40,15 +40,35 @@ def main() -> int:
         tot_eps += len(eps)
         tot_rs += rs
         tot_wall += wall
-    print(f"{'all 16 configurations (one core)':44} {tot_eps:>8.0f} {tot_wall:>7.2f} {tot_eps / tot_wall:>7.1f} "
-          f"{tot_rs / tot_wall:>14,.0f}")
+    print(
+        f"{'all 16 configurations (one core)':44} {tot_eps:>8.0f} {tot_wall:>7.2f} {tot_eps / tot_wall:>7.1f} "
+        f"{tot_rs / tot_wall:>14,.0f}"
+    )
     if args.full:
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "swarmctl.cli", "experiment", "paper", "--reps", "120", "--jobs", "2",
-                            "--out", str(Path(d)), "--no-progress"], check=True, stdout=subprocess.DEVNULL)
-            print(f"swarmctl experiment paper --reps 120 --jobs 2: {time.perf_counter() - t0:.1f} s wall "
-                  f"(9,600 episodes; target <= 60 s)")
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "swarmctl.cli",
+                    "experiment",
+                    "paper",
+                    "--reps",
+                    "120",
+                    "--jobs",
+                    "2",
+                    "--out",
+                    str(Path(d)),
+                    "--no-progress",
+                ],
+                check=True,
+                stdout=subprocess.DEVNULL,
+            )
+            print(
+                f"swarmctl experiment paper --reps 120 --jobs 2: {time.perf_counter() - t0:.1f} s wall "
+                f"(9,600 episodes; target <= 60 s)"
+            )
     return 0
 
 

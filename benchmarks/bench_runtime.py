@@ -75,31 +75,48 @@ def run(n: int, area_m: float, steps: int, speedup: float, spread: bool = False)
         heard = []
         for f in Path(d).glob("robot_*.jsonl"):
             heard += [len(e["ids"]) for e in read_log(f) if e["event"] == "neighbours"]
-    return {"n": n, "startup_s": out["startup_s"], "wall_s": out["wall_s"], "steps": out["steps"],
-            "late_pct": 100.0 * missed / max(steps_total, 1), "pss_mib": peak["pss"] / 1024,
-            "msgs_per_step": recv / max(steps_total, 1), "neighbours_mean": sum(heard) / max(len(heard), 1)}
+    return {
+        "n": n,
+        "startup_s": out["startup_s"],
+        "wall_s": out["wall_s"],
+        "steps": out["steps"],
+        "late_pct": 100.0 * missed / max(steps_total, 1),
+        "pss_mib": peak["pss"] / 1024,
+        "msgs_per_step": recv / max(steps_total, 1),
+        "neighbours_mean": sum(heard) / max(len(heard), 1),
+    }
 
 
 def main() -> int:
-    print(f"{'robots':>6} {'start-up s':>10} {'late %':>7} {'PSS MiB':>8} {'msgs/robot/step':>16} "
-          f"{'neighbours heard':>16}")
+    print(
+        f"{'robots':>6} {'start-up s':>10} {'late %':>7} {'PSS MiB':>8} {'msgs/robot/step':>16} "
+        f"{'neighbours heard':>16}"
+    )
     for n, area in ((12, 1000.0), (50, 1500.0), (100, 2000.0)):
         r = run(n, area, 40 if n < 100 else 60, 1.0)
-        print(f"{n:>6} {r['startup_s']:>10.1f} {r['late_pct']:>7.2f} {r['pss_mib']:>8.0f} {r['msgs_per_step']:>16.1f} "
-              f"{r['neighbours_mean']:>16.1f}", flush=True)
+        print(
+            f"{n:>6} {r['startup_s']:>10.1f} {r['late_pct']:>7.2f} {r['pss_mib']:>8.0f} {r['msgs_per_step']:>16.1f} "
+            f"{r['neighbours_mean']:>16.1f}",
+            flush=True,
+        )
     print("released over the whole area at equal density (side 2000 m x sqrt(N/100)):")
     for n in (12, 50, 100):
         r = run(n, 2000.0 * (n / 100) ** 0.5, 20, 1.0, spread=True)
-        print(f"{n:>6} {r['startup_s']:>10.1f} {r['late_pct']:>7.2f} {r['pss_mib']:>8.0f} {r['msgs_per_step']:>16.1f} "
-              f"{r['neighbours_mean']:>16.1f}", flush=True)
+        print(
+            f"{n:>6} {r['startup_s']:>10.1f} {r['late_pct']:>7.2f} {r['pss_mib']:>8.0f} {r['msgs_per_step']:>16.1f} "
+            f"{r['neighbours_mean']:>16.1f}",
+            flush=True,
+        )
     cfg = SwarmConfig()
     with tempfile.TemporaryDirectory() as d:
         out = launch(cfg, 1, 20.0, Path(d), progress=False)
     search_wall = out["wall_s"] - (out["startup_s"] or 0)
-    print(f"default launch (12 robots, 3 targets, speed-up 20): {'completed' if out['completed'] else 'NOT completed'} "
-          f"in {out['steps']} steps, {out['wall_s']:.1f} s wall ({out['startup_s']:.1f} s start-up): "
-          f"{out['steps'] / out['wall_s']:.1f}x real time overall, {out['steps'] / search_wall:.1f}x during the "
-          f"search   [target >= 10x]")
+    print(
+        f"default launch (12 robots, 3 targets, speed-up 20): {'completed' if out['completed'] else 'NOT completed'} "
+        f"in {out['steps']} steps, {out['wall_s']:.1f} s wall ({out['startup_s']:.1f} s start-up): "
+        f"{out['steps'] / out['wall_s']:.1f}x real time overall, {out['steps'] / search_wall:.1f}x during the "
+        f"search   [target >= 10x]"
+    )
     return 0
 
 

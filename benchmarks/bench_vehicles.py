@@ -38,9 +38,24 @@ def cpu_seconds(pid: int) -> float:
 
 def start_host(count: int, speedup: float, sink_port: int) -> tuple[subprocess.Popen, int]:
     base = free_udp_base(count)
-    p = subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", "--count", str(count), "--base-port",
-                          str(base), "--speedup", str(speedup), "--gcs", f"udp:127.0.0.1:{sink_port}"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "simulated_vehicles.cli",
+            "--count",
+            str(count),
+            "--base-port",
+            str(base),
+            "--speedup",
+            str(speedup),
+            "--gcs",
+            f"udp:127.0.0.1:{sink_port}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     for _ in range(count + 1):
         p.stdout.readline()
     return p, base
@@ -61,8 +76,12 @@ def drive(base: int, count: int, seconds: float, speedup: float, sock: socket.so
         for k in range(count):
             if n % 4 == 0:
                 send(k, mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
-            send(k, mav.MAVLink_set_position_target_local_ned_message(0, k + 1, 1, 1, VEL_MASK, 0, 0, 0, 1.0, 1.0, 0,
-                                                                      0, 0, 0, 0, 0))
+            send(
+                k,
+                mav.MAVLink_set_position_target_local_ned_message(
+                    0, k + 1, 1, 1, VEL_MASK, 0, 0, 0, 1.0, 1.0, 0, 0, 0, 0, 0, 0
+                ),
+            )
         n += 1
         try:
             while True:
@@ -112,8 +131,12 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
 
 def latency_test(samples: int = 30) -> list[float]:
     base = free_udp_base(1)
-    p = subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", "--count", "1", "--base-port", str(base),
-                          "--no-gcs"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "simulated_vehicles.cli", "--count", "1", "--base-port", str(base), "--no-gcs"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     p.stdout.readline()
     p.stdout.readline()
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -128,7 +151,7 @@ def latency_test(samples: int = 30) -> list[float]:
         while time.monotonic() < end:
             try:
                 data, _ = s.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             for m in parse_datagram(data):
                 if pred(m):
@@ -162,11 +185,15 @@ def main() -> int:
     print(f"100 vehicles, speed-up 1, 20 s: host CPU {100 * cpu:.1f} % of one core   [target <= 25 %]; {summary}")
     cpu12, summary12 = load_test(12, 20.0, 15.0)
     late = re.search(r"(\d+) ticks, (\d+) late", summary12)
-    print(f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
-          f"{late.group(2)} late of {late.group(1)} ticks   [target: none late]")
+    print(
+        f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
+        f"{late.group(2)} late of {late.group(1)} ticks   [target: none late]"
+    )
     lat = latency_test()
-    print(f"setpoint-to-motion latency over {len(lat)} setpoints: median {1000 * statistics.median(lat):.1f} ms, "
-          f"max {1000 * max(lat):.1f} ms   [target <= one 50 ms physics tick]")
+    print(
+        f"setpoint-to-motion latency over {len(lat)} setpoints: median {1000 * statistics.median(lat):.1f} ms, "
+        f"max {1000 * max(lat):.1f} ms   [target <= one 50 ms physics tick]"
+    )
     return 0
 
 

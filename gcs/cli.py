@@ -1,7 +1,7 @@
 """`swarm-gcs`: watch the swarm (live dashboard, one JSON snapshot, a map) or stop it (land-all, hold-all).
 
-    swarm-gcs [--mavlink udp:0.0.0.0:14550] [--zenoh ENDPOINT] [--swarm NAME] [--once --json] [--plot FILE.png]
-    swarm-gcs land-all | hold-all [--mavlink ...]
+swarm-gcs [--mavlink udp:0.0.0.0:14550] [--zenoh ENDPOINT] [--swarm NAME] [--once --json] [--plot FILE.png]
+swarm-gcs land-all | hold-all [--mavlink ...]
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -47,8 +47,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         mw = MavlinkWatch(picture, args.mavlink)
     except OSError as exc:
-        print(f"swarm-gcs: error: cannot listen on udp:{args.mavlink[0]}:{args.mavlink[1]}: {exc.strerror}",
-              file=sys.stderr)
+        print(
+            f"swarm-gcs: error: cannot listen on udp:{args.mavlink[0]}:{args.mavlink[1]}: {exc.strerror}",
+            file=sys.stderr,
+        )
         return 2
     zw = None
     if args.zenoh and args.action == "watch":
@@ -93,8 +95,10 @@ def _collect(mw, zw, seconds: float) -> None:
 def _text(snap: dict) -> str:
     lines = [f"step {snap['step']}, captured {snap['captured']}/{snap['targets_total']}"]
     for r in snap["robots"]:
-        lines.append(f"robot {r['robot_id']} sysid {r['sysid']}: {r['flight_mode']} armed={r['armed']} "
-                     f"{r['search_mode']} at {r['position_m']} link {r['link']}")
+        lines.append(
+            f"robot {r['robot_id']} sysid {r['sysid']}: {r['flight_mode']} armed={r['armed']} "
+            f"{r['search_mode']} at {r['position_m']} link {r['link']}"
+        )
     return "\n".join(lines)
 
 
@@ -135,7 +139,9 @@ def _command_all(mw, args) -> int:
         results = mw.command_all(mav.MAV_CMD_NAV_LAND, [])
     else:
         results = mw.command_all(mav.MAV_CMD_DO_SET_MODE, [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, BRAKE])
-    names = {v: k[len("MAV_RESULT_"):] for k, v in vars(mav).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)}
+    names = {
+        v: k[len("MAV_RESULT_") :] for k, v in vars(mav).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)
+    }
     ok = True
     for sysid in sorted(results):
         r = results[sysid]

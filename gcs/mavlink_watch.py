@@ -90,7 +90,9 @@ class MavlinkWatch:
                 self.picture.alert(f"vehicle {v.sysid}: link LOST")
             v._lost_alerted = lost  # type: ignore[attr-defined]
 
-    def command_all(self, cmd: int, params: list[float], tries: int = 3, timeout_s: float = 1.0) -> dict[int, int | None]:
+    def command_all(
+        self, cmd: int, params: list[float], tries: int = 3, timeout_s: float = 1.0
+    ) -> dict[int, int | None]:
         """Send a COMMAND_LONG to every vehicle heard; retry until each COMMAND_ACK. sysid -> result."""
         results: dict[int, int | None] = {s: None for s in self.addr}
         p = params + [0.0] * (7 - len(params))

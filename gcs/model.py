@@ -9,8 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 LINK_LOST_AFTER_S = 5.0
-COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
-                17: "BRAKE"}
+COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 17: "BRAKE"}
 SEARCH_MODES = ("roaming", "search", "capture", "done")
 
 
@@ -73,8 +72,16 @@ class SwarmPicture:
         if not self.alerts or self.alerts[-1][1] != text:
             self.alerts.append((stamp, text))
 
-    def robot_state(self, step: int, rid: int, mode: int, target: int, pos: tuple[float, float],
-                    estimate: tuple[float, float] | None, captured: list[bool]) -> None:
+    def robot_state(
+        self,
+        step: int,
+        rid: int,
+        mode: int,
+        target: int,
+        pos: tuple[float, float],
+        estimate: tuple[float, float] | None,
+        captured: list[bool],
+    ) -> None:
         r = self.robots.setdefault(rid, RobotView(rid))
         if step < r.step:
             return
@@ -119,8 +126,11 @@ class SwarmPicture:
         for k in range(self.n_targets):
             members = sorted(r.robot_id for r in self.robots.values() if r.mode == "search" and r.target == k)
             ests = [r.estimate for r in self.robots.values() if r.target == k and r.estimate is not None]
-            est = None if not ests else (round(sum(e[0] for e in ests) / len(ests), 1),
-                                        round(sum(e[1] for e in ests) / len(ests), 1))
+            est = (
+                None
+                if not ests
+                else (round(sum(e[0] for e in ests) / len(ests), 1), round(sum(e[1] for e in ests) / len(ests), 1))
+            )
             out.append({"frequency": k, "found": caps[k], "alliance": members, "estimate_m": est})
         return out
 
@@ -132,26 +142,37 @@ class SwarmPicture:
         for rid in ids:
             r = self.robots.get(rid)
             v = self.vehicles.get(rid + 1)
-            rows.append({
-                "robot_id": rid, "sysid": rid + 1,
-                "flight_mode": v.flight_mode if v else None, "armed": v.armed if v else None,
-                "search_mode": r.mode if r else None,
-                "position_m": [round(v.x_m, 1), round(v.y_m, 1)] if v and math.isfinite(v.x_m) else
-                (None if r is None or not math.isfinite(r.x_m) else [round(r.x_m, 1), round(r.y_m, 1)]),
-                "alt_m": None if v is None or not math.isfinite(v.alt_m) else round(v.alt_m, 1),
-                "speed_mps": None if v is None or not math.isfinite(v.speed_mps) else round(v.speed_mps, 2),
-                "heartbeat_age_s": None if v is None or not math.isfinite(v.heartbeat_age_s(now))
-                else round(v.heartbeat_age_s(now), 2),
-                "link": v.link(now) if v else "UNSEEN",
-                "target": None if r is None or r.target < 0 else r.target,
-                "alliance": None if r is None or r.mode != "search" else r.target,
-                "estimate_m": None if r is None or r.estimate is None else [round(c, 1) for c in r.estimate],
-                "alive": r.alive if r else None,
-            })
+            rows.append(
+                {
+                    "robot_id": rid,
+                    "sysid": rid + 1,
+                    "flight_mode": v.flight_mode if v else None,
+                    "armed": v.armed if v else None,
+                    "search_mode": r.mode if r else None,
+                    "position_m": [round(v.x_m, 1), round(v.y_m, 1)]
+                    if v and math.isfinite(v.x_m)
+                    else (None if r is None or not math.isfinite(r.x_m) else [round(r.x_m, 1), round(r.y_m, 1)]),
+                    "alt_m": None if v is None or not math.isfinite(v.alt_m) else round(v.alt_m, 1),
+                    "speed_mps": None if v is None or not math.isfinite(v.speed_mps) else round(v.speed_mps, 2),
+                    "heartbeat_age_s": None
+                    if v is None or not math.isfinite(v.heartbeat_age_s(now))
+                    else round(v.heartbeat_age_s(now), 2),
+                    "link": v.link(now) if v else "UNSEEN",
+                    "target": None if r is None or r.target < 0 else r.target,
+                    "alliance": None if r is None or r.mode != "search" else r.target,
+                    "estimate_m": None if r is None or r.estimate is None else [round(c, 1) for c in r.estimate],
+                    "alive": r.alive if r else None,
+                }
+            )
         caps = self.captured()
         return {
-            "step": self.step(), "captured": sum(caps), "targets_total": self.n_targets, "robots": rows,
-            "targets": self.targets(), "mavlink_msgs_per_s": round(mav_rate, 1),
-            "zenoh_msgs_per_s": round(zen_rate, 1), "alerts": [f"{t} {a}" for t, a in self.alerts],
+            "step": self.step(),
+            "captured": sum(caps),
+            "targets_total": self.n_targets,
+            "robots": rows,
+            "targets": self.targets(),
+            "mavlink_msgs_per_s": round(mav_rate, 1),
+            "zenoh_msgs_per_s": round(zen_rate, 1),
+            "alerts": [f"{t} {a}" for t, a in self.alerts],
             "bad_zenoh_messages": self.bad_zenoh,
         }

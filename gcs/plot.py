@@ -31,8 +31,11 @@ def draw_map(p: SwarmPicture, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, east)")
     ax.set_ylabel("y (m, north)")
-    ax.set_title(f"swarm-gcs: tracks (grey), alliance points by target (.), estimates (x), captures (*)\n"
-                 f"step {p.step()}, {sum(p.captured())}/{p.n_targets} captured", fontsize=9)
+    ax.set_title(
+        f"swarm-gcs: tracks (grey), alliance points by target (.), estimates (x), captures (*)\n"
+        f"step {p.step()}, {sum(p.captured())}/{p.n_targets} captured",
+        fontsize=9,
+    )
     f.tight_layout()
     f.savefig(path, dpi=110)
     plt.close(f)

@@ -18,7 +18,8 @@ class ZenohWatch:
         self.session = zenoh.open(session_config("client", [endpoint]))
         self._sub = self.session.declare_subscriber(f"swarmctl/{swarm}/state/**", zenoh.handlers.RingChannel(10_000))
         self._alive = self.session.liveliness().declare_subscriber(
-            f"swarmctl/{swarm}/alive/*", zenoh.handlers.RingChannel(10_000), history=True)
+            f"swarmctl/{swarm}/alive/*", zenoh.handlers.RingChannel(10_000), history=True
+        )
 
     def poll(self) -> None:
         while (s := self._sub.try_recv()) is not None:
@@ -34,9 +35,15 @@ class ZenohWatch:
             est = None
             if tgt >= 0 and row.estimate_m[0, tgt, 0] == row.estimate_m[0, tgt, 0]:  # not NaN
                 est = (float(row.estimate_m[0, tgt, 0]), float(row.estimate_m[0, tgt, 1]))
-            self.picture.robot_state(step, int(row.robot_id[0]), int(row.mode[0]), tgt,
-                                     (float(row.pos_m[0, 0]), float(row.pos_m[0, 1])), est,
-                                     [bool(c) for c in row.captured[0]])
+            self.picture.robot_state(
+                step,
+                int(row.robot_id[0]),
+                int(row.mode[0]),
+                tgt,
+                (float(row.pos_m[0, 0]), float(row.pos_m[0, 1])),
+                est,
+                [bool(c) for c in row.captured[0]],
+            )
         while (s := self._alive.try_recv()) is not None:
             rid = str(s.key_expr).rsplit("/", 1)[-1]
             if rid.isdigit():

@@ -19,8 +19,9 @@ Everything a peer gets wrong is counted in `counters`, never raised.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -28,8 +29,16 @@ from swarmctl.geo import Home
 
 # ArduCopter custom_mode numbers (ArduCopter/mode.h)
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 0, 2, 3, 4, 5, 6, 9, 17
-MODE_NAMES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",
-              RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
+MODE_NAMES = {
+    STABILIZE: "STABILIZE",
+    ALT_HOLD: "ALT_HOLD",
+    AUTO: "AUTO",
+    GUIDED: "GUIDED",
+    LOITER: "LOITER",
+    RTL: "RTL",
+    LAND: "LAND",
+    BRAKE: "BRAKE",
+}
 ARMABLE = {STABILIZE, ALT_HOLD, GUIDED, LOITER, BRAKE}
 
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
@@ -57,14 +66,25 @@ PARAMS: dict[str, tuple[float, int, float, float]] = {
     "DISARM_DELAY": (10, mav.MAV_PARAM_TYPE_INT8, 0, 127),  # s armed on the ground before auto-disarm
 }
 
-SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-           | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
-           | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_GEOFENCE | mav.MAV_SYS_STATUS_AHRS
-           | mav.MAV_SYS_STATUS_PREARM_CHECK)
+SENSORS = (
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mav.MAV_SYS_STATUS_GEOFENCE
+    | mav.MAV_SYS_STATUS_AHRS
+    | mav.MAV_SYS_STATUS_PREARM_CHECK
+)
 
-CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+)
 FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official, as ArduCopter encodes it
 
 TAKEOFF_DEFAULT_ALT_M = 10.0
@@ -153,8 +173,9 @@ class Autopilot:
             self.last_controller_heartbeat_s = self.now_s
 
     def _ack(self, command: int, result: int, msg: Any) -> None:
-        self.outbox.append(mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
-                                                          msg.get_srcComponent()))
+        self.outbox.append(
+            mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     def _on_command_long(self, msg: Any) -> None:
         cmd = msg.command
@@ -323,8 +344,11 @@ class Autopilot:
         return mav.MAVLink_param_value_message(name.encode(), self.params[name], PARAMS[name][1], len(PARAMS), index)
 
     def _on_mission_request_list(self, msg: Any) -> None:
-        self.outbox.append(mav.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                             getattr(msg, "mission_type", 0)))
+        self.outbox.append(
+            mav.MAVLink_mission_count_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)
+            )
+        )
 
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock, echoing theirs
@@ -349,8 +373,11 @@ class Autopilot:
     # ---------------------------------------------------------------- state
     @property
     def flying(self) -> bool:
-        return self.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_TAKEOFF,
-                                     mav.MAV_LANDED_STATE_LANDING)
+        return self.landed_state in (
+            mav.MAV_LANDED_STATE_IN_AIR,
+            mav.MAV_LANDED_STATE_TAKEOFF,
+            mav.MAV_LANDED_STATE_LANDING,
+        )
 
     @property
     def speed_limit_mps(self) -> float:
@@ -377,13 +404,23 @@ class Autopilot:
         """Timers, failsafes and the vertical axis; called once per physics tick."""
         self.now_s = now_s
         p = self.params
-        if self.armed and self.mode == GUIDED and self.vel_target is not None \
-                and now_s - self.last_velocity_setpoint_s > p["GUID_TIMEOUT"]:
+        if (
+            self.armed
+            and self.mode == GUIDED
+            and self.vel_target is not None
+            and now_s - self.last_velocity_setpoint_s > p["GUID_TIMEOUT"]
+        ):
             self.vel_target = None  # ArduPilot's guided timeout: brake and hold
             self.braked_by_timeout = True
         hb = self.last_controller_heartbeat_s
-        if (self.armed and self.flying and not self.failsafe_active and p["FS_GCS_ENABLE"] > 0 and hb is not None
-                and now_s - hb > p["FS_GCS_TIMEOUT"]):
+        if (
+            self.armed
+            and self.flying
+            and not self.failsafe_active
+            and p["FS_GCS_ENABLE"] > 0
+            and hb is not None
+            and now_s - hb > p["FS_GCS_TIMEOUT"]
+        ):
             self.failsafe_active = True
             self.counters.failsafes += 1
             action = LAND if int(p["FS_GCS_ENABLE"]) == FS_GCS_LAND else BRAKE

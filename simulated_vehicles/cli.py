@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, SwarmConfig, load_scenario
@@ -15,7 +15,9 @@ from .host import DEFAULT_BASE_PORT, HostError, VehicleHost
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = OneLineErrorParser(prog="swarm-vehicles", description="Simulated MAVLink 2 (ArduCopter) vehicles over one world.")
+    p = OneLineErrorParser(
+        prog="swarm-vehicles", description="Simulated MAVLink 2 (ArduCopter) vehicles over one world."
+    )
     p.add_argument("--count", type=int, required=True, help="number of vehicles (system ids 1..N)")
     p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="vehicle k listens on base+k")
     p.add_argument("--world", type=Path, help="TOML scenario (area, targets, signal, ...)")
@@ -32,8 +34,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = load_scenario(args.world) if args.world else SwarmConfig()
-        host = VehicleHost(cfg, args.count, args.base_port, args.seed, args.speedup,
-                           None if args.no_gcs else args.gcs, args.truth, first_sysid=args.first_sysid)
+        host = VehicleHost(
+            cfg,
+            args.count,
+            args.base_port,
+            args.seed,
+            args.speedup,
+            None if args.no_gcs else args.gcs,
+            args.truth,
+            first_sysid=args.first_sysid,
+        )
         host.open()
     except (ConfigError, HostError, ValueError) as exc:
         print(f"swarm-vehicles: error: {exc}", file=sys.stderr)
@@ -44,8 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for line in host.endpoints():
         print(line)
     gcs = "none" if args.no_gcs else f"udp:{args.gcs[0]}:{args.gcs[1]}"
-    print(f"ground-station copy: {gcs}; speed-up {args.speedup:g}; targets {host.ic.target_pos_m.tolist()}",
-          flush=True)
+    print(f"ground-station copy: {gcs}; speed-up {args.speedup:g}; targets {host.ic.target_pos_m.tolist()}", flush=True)
 
     def _stop(signum: int, frame: object) -> None:
         host.stop()
@@ -57,8 +66,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         host.close()
     s = host.stats
-    print(f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late, "
-          f"{s.sent} datagrams sent, {s.received} received", flush=True)
+    print(
+        f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late, "
+        f"{s.sent} datagrams sent, {s.received} received",
+        flush=True,
+    )
     return 0
 
 

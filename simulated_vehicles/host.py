@@ -22,19 +22,24 @@ import math
 import select
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Callable
+from typing import IO, Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.config import SwarmConfig
+from swarmctl.geo import Home
 
 from .autopilot import (
-    CAPABILITIES, DEFAULT_INTERVALS_S, FLIGHT_SW_VERSION, SENSORS, Autopilot,
+    CAPABILITIES,
+    DEFAULT_INTERVALS_S,
+    FLIGHT_SW_VERSION,
+    SENSORS,
+    Autopilot,
 )
-from swarmctl.geo import Home
 from .kinematics import warm_up
 from .world import World, initial_conditions
 
@@ -84,10 +89,20 @@ def parse_datagram(data: bytes) -> list[Any]:
 
 
 class VehicleHost:
-    def __init__(self, cfg: SwarmConfig, count: int, base_port: int = DEFAULT_BASE_PORT, seed: int = 1,
-                 speedup: float = 1.0, gcs: tuple[str, int] | None = DEFAULT_GCS, truth_path: Path | None = None,
-                 home: Home = Home(), bind_host: str = "127.0.0.1", physics_hz: float = PHYSICS_HZ,
-                 first_sysid: int = 1):
+    def __init__(
+        self,
+        cfg: SwarmConfig,
+        count: int,
+        base_port: int = DEFAULT_BASE_PORT,
+        seed: int = 1,
+        speedup: float = 1.0,
+        gcs: tuple[str, int] | None = DEFAULT_GCS,
+        truth_path: Path | None = None,
+        home: Home = Home(),
+        bind_host: str = "127.0.0.1",
+        physics_hz: float = PHYSICS_HZ,
+        first_sysid: int = 1,
+    ):
         if count < 1 or count > 250:
             raise HostError(f"--count must be 1..250 (MAVLink system ids), got {count}")
         if not 1 <= first_sysid <= 251 - count:
@@ -126,8 +141,9 @@ class VehicleHost:
                     s.bind((self.bind_host, self.base_port + k))
                 except OSError as exc:
                     s.close()
-                    raise HostError(f"UDP port {self.base_port + k} on {self.bind_host} is not available: "
-                                    f"{exc.strerror}") from None
+                    raise HostError(
+                        f"UDP port {self.base_port + k} on {self.bind_host} is not available: {exc.strerror}"
+                    ) from None
                 s.setblocking(False)
                 x, y = (float(v) for v in self.ic.robot_pos_m[k])
                 sysid = self.first_sysid + k
@@ -148,11 +164,18 @@ class VehicleHost:
         self._by_fd = {v.sock.fileno(): v for v in self.vehicles}
         if self._truth_path is not None:
             self._truth = open(self._truth_path, "w", encoding="utf-8")
-            self._write_truth({"kind": "header", "targets_m": self.ic.target_pos_m.tolist(),
-                               "start_m": self.ic.robot_pos_m.tolist(), "seed": self.seed,
-                               "area_m": [self.cfg.area_width_m, self.cfg.area_height_m],
-                               "detect_range_m": self.cfg.detect_range_m, "signal_power": self.cfg.signal_power,
-                               "home": [self.home.lat_deg, self.home.lon_deg, self.home.alt_m]})
+            self._write_truth(
+                {
+                    "kind": "header",
+                    "targets_m": self.ic.target_pos_m.tolist(),
+                    "start_m": self.ic.robot_pos_m.tolist(),
+                    "seed": self.seed,
+                    "area_m": [self.cfg.area_width_m, self.cfg.area_height_m],
+                    "detect_range_m": self.cfg.detect_range_m,
+                    "signal_power": self.cfg.signal_power,
+                    "home": [self.home.lat_deg, self.home.lon_deg, self.home.alt_m],
+                }
+            )
 
     def close(self) -> None:
         for v in self.vehicles:
@@ -166,8 +189,10 @@ class VehicleHost:
             self._truth = None
 
     def endpoints(self) -> list[str]:
-        return [f"vehicle {v.index} (sysid {v.sysid}): udp:{self.bind_host}:{self.base_port + v.index}"
-                for v in self.vehicles]
+        return [
+            f"vehicle {v.index} (sysid {v.sysid}): udp:{self.bind_host}:{self.base_port + v.index}"
+            for v in self.vehicles
+        ]
 
     # ------------------------------------------------------------ the loop
     def stop(self) -> None:
@@ -285,14 +310,23 @@ class VehicleHost:
             sensed.append(hits)
         if self._truth is not None:
             d = w.target_distance_m()[0]
-            self._write_truth({
-                "kind": "sample", "t_s": round(self.sim_s, 3), "seq": self.sensor_seq,
-                "pos_m": [[round(float(x), 3), round(float(y), 3), round(v.ap.alt_m, 2)]
-                          for (x, y), v in zip(w.pos_m[0], self.vehicles)],
-                "target_distance_m": np.round(d, 3).tolist(), "sensed": sensed,
-                "robot_contacts": int(w.robot_contacts[0]), "target_contacts": int(w.target_contacts[0]),
-                "modes": [v.ap.mode for v in self.vehicles], "armed": [v.ap.armed for v in self.vehicles],
-            })
+            self._write_truth(
+                {
+                    "kind": "sample",
+                    "t_s": round(self.sim_s, 3),
+                    "seq": self.sensor_seq,
+                    "pos_m": [
+                        [round(float(x), 3), round(float(y), 3), round(v.ap.alt_m, 2)]
+                        for (x, y), v in zip(w.pos_m[0], self.vehicles)
+                    ],
+                    "target_distance_m": np.round(d, 3).tolist(),
+                    "sensed": sensed,
+                    "robot_contacts": int(w.robot_contacts[0]),
+                    "target_contacts": int(w.target_contacts[0]),
+                    "modes": [v.ap.mode for v in self.vehicles],
+                    "armed": [v.ap.armed for v in self.vehicles],
+                }
+            )
         self.sensor_seq += 1
         period = self.vehicles[0].ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) or self.cfg.step_s
         self.next_sensor_s = self.sim_s + period
@@ -345,36 +379,72 @@ class VehicleHost:
                 base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
             if ap.armed:
                 base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-            status = (mav.MAV_STATE_CRITICAL if ap.failsafe_active else
-                      mav.MAV_STATE_ACTIVE if ap.armed else mav.MAV_STATE_STANDBY)
-            return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                                 ap.mode, status, 3)
+            status = (
+                mav.MAV_STATE_CRITICAL
+                if ap.failsafe_active
+                else mav.MAV_STATE_ACTIVE
+                if ap.armed
+                else mav.MAV_STATE_STANDBY
+            )
+            return mav.MAVLink_heartbeat_message(
+                mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base, ap.mode, status, 3
+            )
 
         def sys_status() -> Any:
             health = SENSORS & ~(mav.MAV_SYS_STATUS_GEOFENCE if ap.at_fence else 0)
             remaining = max(0, 100 - int(self.sim_s / 60.0))
-            return mav.MAVLink_sys_status_message(SENSORS, SENSORS, health, 150, 12600 - 10 * (100 - remaining),
-                                                  1000 if ap.armed else 50, remaining, 0, 0, 0, 0, 0, 0)
+            return mav.MAVLink_sys_status_message(
+                SENSORS,
+                SENSORS,
+                health,
+                150,
+                12600 - 10 * (100 - remaining),
+                1000 if ap.armed else 50,
+                remaining,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
 
         def gps_raw() -> Any:
             x, y, vx, vy = state()
             lat, lon = home.to_global(x, y)
-            return mav.MAVLink_gps_raw_int_message(int(self.sim_s * 1e6), mav.GPS_FIX_TYPE_3D_FIX, int(lat * 1e7),
-                                                   int(lon * 1e7), int((home.alt_m + ap.alt_m) * 1000), 80, 120,
-                                                   int(math.hypot(vx, vy) * 100),
-                                                   int(math.degrees(heading_rad(vx, vy)) * 100), 14)
+            return mav.MAVLink_gps_raw_int_message(
+                int(self.sim_s * 1e6),
+                mav.GPS_FIX_TYPE_3D_FIX,
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int((home.alt_m + ap.alt_m) * 1000),
+                80,
+                120,
+                int(math.hypot(vx, vy) * 100),
+                int(math.degrees(heading_rad(vx, vy)) * 100),
+                14,
+            )
 
         def global_pos() -> Any:
             x, y, vx, vy = state()
             lat, lon = home.to_global(x, y)
             return mav.MAVLink_global_position_int_message(
-                self._boot_ms(), int(lat * 1e7), int(lon * 1e7), int((home.alt_m + ap.alt_m) * 1000),
-                int(ap.alt_m * 1000), int(vy * 100), int(vx * 100), 0, int(math.degrees(heading_rad(vx, vy)) * 100))
+                self._boot_ms(),
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int((home.alt_m + ap.alt_m) * 1000),
+                int(ap.alt_m * 1000),
+                int(vy * 100),
+                int(vx * 100),
+                0,
+                int(math.degrees(heading_rad(vx, vy)) * 100),
+            )
 
         def local_pos() -> Any:
             x, y, vx, vy = state()
-            return mav.MAVLink_local_position_ned_message(self._boot_ms(), y - ap.start_y_m, x - ap.start_x_m,
-                                                          -ap.alt_m, vy, vx, 0.0)
+            return mav.MAVLink_local_position_ned_message(
+                self._boot_ms(), y - ap.start_y_m, x - ap.start_x_m, -ap.alt_m, vy, vx, 0.0
+            )
 
         def attitude() -> Any:
             x, y, vx, vy = state()
@@ -385,12 +455,24 @@ class VehicleHost:
 
         def home_position() -> Any:
             lat, lon = home.to_global(ap.start_x_m, ap.start_y_m)
-            return mav.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(home.alt_m * 1000), 0.0, 0.0,
-                                                     0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.sim_s * 1e6))
+            return mav.MAVLink_home_position_message(
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int(home.alt_m * 1000),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(self.sim_s * 1e6),
+            )
 
         def autopilot_version() -> Any:
-            return mav.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
-                                                         [0] * 8, 0x1209, 0x5A01, UID_BASE | v.sysid)
+            return mav.MAVLink_autopilot_version_message(
+                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x1209, 0x5A01, UID_BASE | v.sysid
+            )
 
         return {
             mav.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,

@@ -147,6 +147,24 @@ def fly_step(
 def warm_up() -> None:
     """Load (or compile) the kernel now, so the first real step is not the slow one."""
     z = np.zeros((1, 1, 2))
-    fly_step(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((1, 1)), np.zeros((1, 1, 1), np.bool_),
-             np.zeros((1, 1, 1), np.bool_), np.zeros(1, np.int64), np.zeros(1, np.int64), 1, 0.05, 5.0, 10.0, 0.0, 0.0,
-             10.0, 10.0, 0.5, 1.0)
+    fly_step(
+        z.copy(),
+        z.copy(),
+        z.copy(),
+        z.copy(),
+        np.zeros((1, 1)),
+        np.zeros((1, 1, 1), np.bool_),
+        np.zeros((1, 1, 1), np.bool_),
+        np.zeros(1, np.int64),
+        np.zeros(1, np.int64),
+        1,
+        0.05,
+        5.0,
+        10.0,
+        0.0,
+        0.0,
+        10.0,
+        10.0,
+        0.5,
+        1.0,
+    )

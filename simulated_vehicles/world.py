@@ -100,8 +100,17 @@ class World:
 
     def take(self, idx: NDArray[np.intp]) -> None:
         """Keep only the episodes `idx` (the engine drops finished episodes to save work)."""
-        for name in ("seeds", "pos_m", "vel_mps", "target_pos_m", "path_m", "robot_contacts", "target_contacts",
-                     "_rr_touch", "_rt_touch"):
+        for name in (
+            "seeds",
+            "pos_m",
+            "vel_mps",
+            "target_pos_m",
+            "path_m",
+            "robot_contacts",
+            "target_contacts",
+            "_rr_touch",
+            "_rt_touch",
+        ):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
 
     def target_distance_m(self) -> F64:
@@ -126,7 +135,24 @@ class World:
         dt = (cfg.step_s if dt_s is None else dt_s) / seg
         lo = cfg.robot_radius_m
         hi = self._size - cfg.robot_radius_m
-        fly_step(self.pos_m, self.vel_mps, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m,
-                 self.path_m, self._rr_touch, self._rt_touch, self.robot_contacts, self.target_contacts,
-                 seg, dt, cfg.vmax_mps, cfg.max_accel_mps2, lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m,
-                 cfg.target_radius_m)
+        fly_step(
+            self.pos_m,
+            self.vel_mps,
+            np.ascontiguousarray(cmd_mps, dtype=np.float64),
+            self.target_pos_m,
+            self.path_m,
+            self._rr_touch,
+            self._rt_touch,
+            self.robot_contacts,
+            self.target_contacts,
+            seg,
+            dt,
+            cfg.vmax_mps,
+            cfg.max_accel_mps2,
+            lo,
+            lo,
+            float(hi[0]),
+            float(hi[1]),
+            cfg.robot_radius_m,
+            cfg.target_radius_m,
+        )

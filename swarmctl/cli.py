@@ -8,8 +8,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from swarmctl.cliutil import OneLineErrorParser
 from swarmctl.config import ROAMING_CHOICES, SEARCH_CHOICES, ConfigError, SwarmConfig, load_scenario
@@ -80,8 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--search", choices=SEARCH_CHOICES)
     la.add_argument("--seed", type=_seed, default=1)
     la.add_argument("--speedup", type=float, default=20.0, help="simulation time / wall time (default 20)")
-    la.add_argument("--gcs", action="store_true",
-                    help="open the swarm-gcs dashboard beside the run (vehicle streams copied to udp:127.0.0.1:14550)")
+    la.add_argument(
+        "--gcs",
+        action="store_true",
+        help="open the swarm-gcs dashboard beside the run (vehicle streams copied to udp:127.0.0.1:14550)",
+    )
     la.add_argument("--json", action="store_true")
     la.add_argument("--log-dir", type=Path, help="mission logs and ground truth (default runs/launch-<time>)")
     la.add_argument("--no-progress", action="store_true")
@@ -131,17 +135,24 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from swarmctl.plots import episode_map
 
         assert res.trajectory_m is not None
-        episode_map(res.trajectory_m, ic.target_pos_m.tolist(), (cfg.area_width_m, cfg.area_height_m), args.plot,
-                    f"{cfg.robots} robots, {cfg.roaming} + {cfg.search}, seed {args.seed}: "
-                    f"{res.targets_captured}/{res.targets_total} in {res.steps} steps")
+        episode_map(
+            res.trajectory_m,
+            ic.target_pos_m.tolist(),
+            (cfg.area_width_m, cfg.area_height_m),
+            args.plot,
+            f"{cfg.robots} robots, {cfg.roaming} + {cfg.search}, seed {args.seed}: "
+            f"{res.targets_captured}/{res.targets_total} in {res.steps} steps",
+        )
     if args.json:
         print(json.dumps(out))
     else:
         caps = ", ".join("-" if c is None else str(c) for c in res.capture_steps)
-        print(f"{'completed' if res.completed else 'NOT completed'}: {res.targets_captured}/{res.targets_total} "
-              f"targets in {res.steps} steps (first detection at step {res.first_detection_step}; captures at "
-              f"{caps}); mean path {res.path_length_mean:.0f} m per robot; {res.collisions} contacts; "
-              f"{cfg.robots} robots, {cfg.roaming} + {cfg.search}, seed {args.seed}; {res.wall_s:.2f} s")
+        print(
+            f"{'completed' if res.completed else 'NOT completed'}: {res.targets_captured}/{res.targets_total} "
+            f"targets in {res.steps} steps (first detection at step {res.first_detection_step}; captures at "
+            f"{caps}); mean path {res.path_length_mean:.0f} m per robot; {res.collisions} contacts; "
+            f"{cfg.robots} robots, {cfg.roaming} + {cfg.search}, seed {args.seed}; {res.wall_s:.2f} s"
+        )
     return 0 if res.completed else EXIT_INCOMPLETE
 
 
@@ -154,13 +165,16 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"cannot create output folder {args.out}: {exc.strerror}") from None
-    rows, comps, wall = run_experiment(args.which, args.reps, args.seed, args.jobs or default_jobs(), args.out, base,
-                                       progress=not args.no_progress)
+    rows, comps, wall = run_experiment(
+        args.which, args.reps, args.seed, args.jobs or default_jobs(), args.out, base, progress=not args.no_progress
+    )
     print(format_table(rows))
     print()
     print(format_comparison(comps))
-    print(f"\n{len(rows)} points, {len(rows) * args.reps} episodes in {wall:.1f} s; wrote {args.out / 'results.csv'}, "
-          f"{args.out / 'comparison.csv'} and figures in {args.out}/")
+    print(
+        f"\n{len(rows)} points, {len(rows) * args.reps} episodes in {wall:.1f} s; wrote {args.out / 'results.csv'}, "
+        f"{args.out / 'comparison.csv'} and figures in {args.out}/"
+    )
     return 0
 
 
@@ -198,17 +212,28 @@ def cmd_launch(args: argparse.Namespace) -> int:
         initial_conditions(cfg, args.seed)  # fail here, in one line, if the targets cannot be placed
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    out = launch(cfg, args.seed, args.speedup, log_dir, gcs=args.gcs, progress=not args.no_progress,
-                 zenoh_port=args.zenoh_port, base_port=args.base_port, dashboard=args.gcs)
+    out = launch(
+        cfg,
+        args.seed,
+        args.speedup,
+        log_dir,
+        gcs=args.gcs,
+        progress=not args.no_progress,
+        zenoh_port=args.zenoh_port,
+        base_port=args.base_port,
+        dashboard=args.gcs,
+    )
     if args.json:
         print(json.dumps(out))
     else:
         caps = ", ".join("-" if c is None else str(c) for c in out["capture_steps"])
-        print(f"{'completed' if out['completed'] else 'NOT completed'}: {out['targets_captured']}/"
-              f"{out['targets_total']} targets in {out['steps']} steps (first detection at step "
-              f"{out['first_detection_step']}; captures at {caps}); mean path {out['path_length_mean']:.0f} m per "
-              f"robot; {out['collisions']} contacts; {out['robots']} robot processes, seed {out['seed']}; "
-              f"{out['wall_s']:.1f} s wall; logs in {log_dir}")
+        print(
+            f"{'completed' if out['completed'] else 'NOT completed'}: {out['targets_captured']}/"
+            f"{out['targets_total']} targets in {out['steps']} steps (first detection at step "
+            f"{out['first_detection_step']}; captures at {caps}); mean path {out['path_length_mean']:.0f} m per "
+            f"robot; {out['collisions']} contacts; {out['robots']} robot processes, seed {out['seed']}; "
+            f"{out['wall_s']:.1f} s wall; logs in {log_dir}"
+        )
     if out["interrupted"]:
         return 130
     return 0 if out["completed"] else EXIT_INCOMPLETE

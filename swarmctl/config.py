@@ -11,9 +11,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 
 class ConfigError(ValueError):
@@ -153,7 +154,7 @@ class SwarmConfig:
     def n_targets(self) -> int:
         return len(self.targets) if self.targets else self.targets_count
 
-    def replace(self, **changes: Any) -> "SwarmConfig":
+    def replace(self, **changes: Any) -> SwarmConfig:
         try:
             return dataclasses.replace(self, **changes)
         except TypeError as exc:  # unknown field name
@@ -161,16 +162,44 @@ class SwarmConfig:
 
 
 _POSITIVE = {
-    "area_width_m", "area_height_m", "vmax_mps", "signal_power", "detect_range_m", "capture_gain",
-    "comm_range_m", "step_s", "max_accel_mps2", "apf_r1_m", "apf_r2_m", "apf_r3_m", "avoid_range_m",
-    "robot_radius_m", "target_radius_m", "spiral_pitch_fraction", "kalman_process_var_abs",
+    "area_width_m",
+    "area_height_m",
+    "vmax_mps",
+    "signal_power",
+    "detect_range_m",
+    "capture_gain",
+    "comm_range_m",
+    "step_s",
+    "max_accel_mps2",
+    "apf_r1_m",
+    "apf_r2_m",
+    "apf_r3_m",
+    "avoid_range_m",
+    "robot_radius_m",
+    "target_radius_m",
+    "spiral_pitch_fraction",
+    "kalman_process_var_abs",
     "kalman_process_var_rel",
-    "kalman_init_rate_var", "response_threshold_factor", "ao_choice_tolerance_m", "ao_estimate_max_sigma_m",
+    "kalman_init_rate_var",
+    "response_threshold_factor",
+    "ao_choice_tolerance_m",
+    "ao_estimate_max_sigma_m",
 }
 _NON_NEGATIVE = {
-    "noise_sigma", "apf_gravity", "apf_mass", "apf_attraction_k", "avoid_gain", "pso_inertia",
-    "pso_personal_weight", "pso_social_weight", "indirect_stimulus_gain", "start_radius_min_m",
-    "ao_min_baseline_m", "ao_probe_turn_rad", "target_min_start_distance_m", "start_speed_min_mps",
+    "noise_sigma",
+    "apf_gravity",
+    "apf_mass",
+    "apf_attraction_k",
+    "avoid_gain",
+    "pso_inertia",
+    "pso_personal_weight",
+    "pso_social_weight",
+    "indirect_stimulus_gain",
+    "start_radius_min_m",
+    "ao_min_baseline_m",
+    "ao_probe_turn_rad",
+    "target_min_start_distance_m",
+    "start_speed_min_mps",
 }
 _POSITIVE_INT = {"robots", "max_steps", "physics_substeps", "alliance_max", "history_len"}
 _NON_NEGATIVE_INT = {"targets_count", "exit_patience_steps", "punishment_steps", "ao_estimate_ttl_steps"}
@@ -256,6 +285,11 @@ def config_to_mapping(cfg: SwarmConfig) -> dict[str, Any]:
 
 
 __all__ = [
-    "ConfigError", "SwarmConfig", "ROAMING_CHOICES", "SEARCH_CHOICES", "config_from_mapping",
-    "load_scenario", "config_to_mapping",
+    "ConfigError",
+    "SwarmConfig",
+    "ROAMING_CHOICES",
+    "SEARCH_CHOICES",
+    "config_from_mapping",
+    "load_scenario",
+    "config_to_mapping",
 ]

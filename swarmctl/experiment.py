@@ -18,10 +18,10 @@ import csv
 import math
 import os
 import time
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -47,8 +47,12 @@ class Group:
 
     @property
     def algorithm(self) -> str:
-        table = {("exp1", "spiral"): "algorithm 1", ("exp1", "apf-spiral"): "M1",
-                 ("exp2", "pso"): "algorithm 2", ("exp2", "ao-pso"): "M2"}
+        table = {
+            ("exp1", "spiral"): "algorithm 1",
+            ("exp1", "apf-spiral"): "M1",
+            ("exp2", "pso"): "algorithm 2",
+            ("exp2", "ao-pso"): "M2",
+        }
         return table[(self.experiment, self.roaming if self.experiment == "exp1" else self.search)]
 
 
@@ -73,8 +77,13 @@ def episode_seed(base: int, group: Group, position: int, rep: int) -> int:
 
 
 def _run_group(base_cfg: SwarmConfig, group: Group, reps: int, seed: int) -> tuple[Group, list[list[EpisodeResult]]]:
-    cfg = base_cfg.replace(roaming=group.roaming, search=group.search, robots=group.robots,
-                           detect_range_m=group.detect_range_m, targets=(TARGET_POSITIONS[0],))
+    cfg = base_cfg.replace(
+        roaming=group.roaming,
+        search=group.search,
+        robots=group.robots,
+        detect_range_m=group.detect_range_m,
+        targets=(TARGET_POSITIONS[0],),
+    )
     seeds, inits = [], []
     for p, tgt in enumerate(TARGET_POSITIONS):
         pcfg = cfg.replace(targets=(tgt,))
@@ -83,7 +92,7 @@ def _run_group(base_cfg: SwarmConfig, group: Group, reps: int, seed: int) -> tup
             seeds.append(s)
             inits.append(initial_conditions(pcfg, s))
     res = run_episodes(cfg, seeds, stop=group.stop, inits=inits)
-    return group, [res[p * reps:(p + 1) * reps] for p in range(len(TARGET_POSITIONS))]
+    return group, [res[p * reps : (p + 1) * reps] for p in range(len(TARGET_POSITIONS))]
 
 
 def mean_ci95(x: Sequence[float]) -> tuple[float, float]:
@@ -100,13 +109,33 @@ def mean_ci95(x: Sequence[float]) -> tuple[float, float]:
 
 
 RESULT_COLUMNS = [
-    "experiment", "figure", "algorithm", "roaming", "search", "robots", "detect_range_m", "target_x", "target_y",
-    "reps", "success_rate", "steps_mean", "steps_ci95", "path_mean", "path_ci95", "pso_steps_mean",
-    "pso_steps_ci95", "travel_bound_steps", "steps_ratio", "collisions_mean", "false_captures",
+    "experiment",
+    "figure",
+    "algorithm",
+    "roaming",
+    "search",
+    "robots",
+    "detect_range_m",
+    "target_x",
+    "target_y",
+    "reps",
+    "success_rate",
+    "steps_mean",
+    "steps_ci95",
+    "path_mean",
+    "path_ci95",
+    "pso_steps_mean",
+    "pso_steps_ci95",
+    "travel_bound_steps",
+    "steps_ratio",
+    "collisions_mean",
+    "false_captures",
 ]
 
 
-def summarise(base_cfg: SwarmConfig, group: Group, pos: tuple[float, float], eps: list[EpisodeResult]) -> dict[str, object]:
+def summarise(
+    base_cfg: SwarmConfig, group: Group, pos: tuple[float, float], eps: list[EpisodeResult]
+) -> dict[str, object]:
     ok = [e for e in eps if e.completed]
     steps_m, steps_h = mean_ci95([e.steps for e in ok])
     path_m, path_h = mean_ci95([e.path_length_mean for e in ok])
@@ -115,12 +144,26 @@ def summarise(base_cfg: SwarmConfig, group: Group, pos: tuple[float, float], eps
     d = math.hypot(pos[0] - base_cfg.start_x_m, pos[1] - base_cfg.start_y_m)
     bound = d / base_cfg.vmax_mps / base_cfg.step_s
     return {
-        "experiment": group.experiment, "figure": group.figure, "algorithm": group.algorithm,
-        "roaming": group.roaming, "search": group.search, "robots": group.robots,
-        "detect_range_m": group.detect_range_m, "target_x": pos[0], "target_y": pos[1], "reps": len(eps),
-        "success_rate": len(ok) / len(eps), "steps_mean": steps_m, "steps_ci95": steps_h, "path_mean": path_m,
-        "path_ci95": path_h, "pso_steps_mean": pso_m, "pso_steps_ci95": pso_h, "travel_bound_steps": bound,
-        "steps_ratio": steps_m / bound, "collisions_mean": float(np.mean([e.collisions for e in eps])),
+        "experiment": group.experiment,
+        "figure": group.figure,
+        "algorithm": group.algorithm,
+        "roaming": group.roaming,
+        "search": group.search,
+        "robots": group.robots,
+        "detect_range_m": group.detect_range_m,
+        "target_x": pos[0],
+        "target_y": pos[1],
+        "reps": len(eps),
+        "success_rate": len(ok) / len(eps),
+        "steps_mean": steps_m,
+        "steps_ci95": steps_h,
+        "path_mean": path_m,
+        "path_ci95": path_h,
+        "pso_steps_mean": pso_m,
+        "pso_steps_ci95": pso_h,
+        "travel_bound_steps": bound,
+        "steps_ratio": steps_m / bound,
+        "collisions_mean": float(np.mean([e.collisions for e in eps])),
         "false_captures": sum(e.false_captures for e in eps),
     }
 
@@ -157,8 +200,18 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
     for (g, p), base_eps in raw.items():
         if g.algorithm not in ("algorithm 1", "algorithm 2"):
             continue
-        other = next(((h, q) for (h, q) in raw if q == p and h.experiment == g.experiment and h.robots == g.robots
-                      and h.detect_range_m == g.detect_range_m and h.algorithm != g.algorithm), None)
+        other = next(
+            (
+                (h, q)
+                for (h, q) in raw
+                if q == p
+                and h.experiment == g.experiment
+                and h.robots == g.robots
+                and h.detect_range_m == g.detect_range_m
+                and h.algorithm != g.algorithm
+            ),
+            None,
+        )
         if other is None:
             continue
         prop_eps = raw[other]
@@ -169,17 +222,36 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
         pb = np.array([b.path_length_mean for _, b in pairs])
         sp = float(stats.ttest_rel(sa, sb).pvalue) if len(pairs) > 1 else math.nan
         pp = float(stats.ttest_rel(pa, pb).pvalue) if len(pairs) > 1 else math.nan
+
         def mean(a: np.ndarray) -> float:  # no episode completed on both sides: nothing to compare
             return float(a.mean()) if a.size else math.nan
 
-        out.append(Comparison(g.experiment, g.figure, g.robots, g.detect_range_m, TARGET_POSITIONS[p], g.algorithm,
-                              other[0].algorithm, (mean(sa), mean(sb)), (mean(pa), mean(pb)), sp, pp))
+        out.append(
+            Comparison(
+                g.experiment,
+                g.figure,
+                g.robots,
+                g.detect_range_m,
+                TARGET_POSITIONS[p],
+                g.algorithm,
+                other[0].algorithm,
+                (mean(sa), mean(sb)),
+                (mean(pa), mean(pb)),
+                sp,
+                pp,
+            )
+        )
     out.sort(key=lambda c: (c.figure, c.target))
     return out
 
 
 def run_experiment(
-    which: str, reps: int, seed: int, jobs: int, out_dir: Path, base_cfg: SwarmConfig | None = None,
+    which: str,
+    reps: int,
+    seed: int,
+    jobs: int,
+    out_dir: Path,
+    base_cfg: SwarmConfig | None = None,
     progress: bool = True,
 ) -> tuple[list[dict[str, object]], list[Comparison], float]:
     from tqdm import tqdm
@@ -208,8 +280,9 @@ def run_experiment(
                 bar.update(len(TARGET_POSITIONS) * reps)
     bar.close()
     wall = time.perf_counter() - t0
-    rows = [summarise(base_cfg, g, TARGET_POSITIONS[p], raw[(g, p)])
-            for g in groups for p in range(len(TARGET_POSITIONS))]
+    rows = [
+        summarise(base_cfg, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))
+    ]
     comps = compare(raw)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / "results.csv", rows, RESULT_COLUMNS)
@@ -221,19 +294,43 @@ def run_experiment(
 
 
 COMPARISON_COLUMNS = [
-    "experiment", "figure", "robots", "detect_range_m", "target_x", "target_y", "baseline", "proposal",
-    "steps_baseline", "steps_proposal", "steps_p", "steps_better", "path_baseline", "path_proposal", "path_p",
+    "experiment",
+    "figure",
+    "robots",
+    "detect_range_m",
+    "target_x",
+    "target_y",
+    "baseline",
+    "proposal",
+    "steps_baseline",
+    "steps_proposal",
+    "steps_p",
+    "steps_better",
+    "path_baseline",
+    "path_proposal",
+    "path_p",
     "path_better",
 ]
 
 
 def comparison_row(c: Comparison) -> dict[str, object]:
     return {
-        "experiment": c.experiment, "figure": c.figure, "robots": c.robots, "detect_range_m": c.detect_range_m,
-        "target_x": c.target[0], "target_y": c.target[1], "baseline": c.baseline, "proposal": c.proposal,
-        "steps_baseline": c.steps[0], "steps_proposal": c.steps[1], "steps_p": c.steps_p,
-        "steps_better": c.steps_better, "path_baseline": c.path[0], "path_proposal": c.path[1],
-        "path_p": c.path_p, "path_better": c.path_better,
+        "experiment": c.experiment,
+        "figure": c.figure,
+        "robots": c.robots,
+        "detect_range_m": c.detect_range_m,
+        "target_x": c.target[0],
+        "target_y": c.target[1],
+        "baseline": c.baseline,
+        "proposal": c.proposal,
+        "steps_baseline": c.steps[0],
+        "steps_proposal": c.steps[1],
+        "steps_p": c.steps_p,
+        "steps_better": c.steps_better,
+        "path_baseline": c.path[0],
+        "path_proposal": c.path[1],
+        "path_p": c.path_p,
+        "path_better": c.path_better,
     }
 
 
@@ -246,8 +343,10 @@ def write_csv(path: Path, rows: list[dict[str, object]], columns: list[str]) -> 
 
 
 def format_table(rows: list[dict[str, object]]) -> str:
-    head = f"{'exp':4} {'fig':>3} {'algorithm':12} {'N':>3} {'Rmax':>5} {'target':>10} {'ok%':>5} " \
-           f"{'steps':>14} {'xD/V':>5} {'path/robot':>16} {'pso steps':>9}"
+    head = (
+        f"{'exp':4} {'fig':>3} {'algorithm':12} {'N':>3} {'Rmax':>5} {'target':>10} {'ok%':>5} "
+        f"{'steps':>14} {'xD/V':>5} {'path/robot':>16} {'pso steps':>9}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         pso = "" if math.isnan(float(r["pso_steps_mean"])) else f"{r['pso_steps_mean']:.0f}"  # type: ignore[arg-type]
@@ -269,8 +368,10 @@ def format_comparison(comps: list[Comparison]) -> str:
             f"{c.path[0]:7.1f}→{c.path[1]:<7.1f}{'✓' if c.path_better else '✗'} {c.path_p:8.1e}"
         )
     n = len(comps)
-    lines.append(f"proposal better (p<0.05) in steps at {sum(c.steps_better for c in comps)}/{n} points, "
-                 f"in path at {sum(c.path_better for c in comps)}/{n} points")
+    lines.append(
+        f"proposal better (p<0.05) in steps at {sum(c.steps_better for c in comps)}/{n} points, "
+        f"in path at {sum(c.path_better for c in comps)}/{n} points"
+    )
     return "\n".join(lines)
 
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import matplotlib
 
@@ -22,10 +23,12 @@ def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Pa
         for alg in sorted({r["algorithm"] for r in sel}, key=lambda a: (a.startswith("M"), a)):
             rs = sorted((r for r in sel if r["algorithm"] == alg), key=lambda r: r["target_x"])
             xs = [r["target_x"] for r in rs]
-            ax1.errorbar(xs, [r["steps_mean"] for r in rs], yerr=[r["steps_ci95"] for r in rs], marker="o",
-                         capsize=3, label=alg)
-            ax2.errorbar(xs, [r["path_mean"] for r in rs], yerr=[r["path_ci95"] for r in rs], marker="o",
-                         capsize=3, label=alg)
+            ax1.errorbar(
+                xs, [r["steps_mean"] for r in rs], yerr=[r["steps_ci95"] for r in rs], marker="o", capsize=3, label=alg
+            )
+            ax2.errorbar(
+                xs, [r["path_mean"] for r in rs], yerr=[r["path_ci95"] for r in rs], marker="o", capsize=3, label=alg
+            )
         rs = sorted(sel, key=lambda r: r["target_x"])
         ax1.plot([r["target_x"] for r in rs], [r["travel_bound_steps"] for r in rs], "k--", lw=1, label="D / Vmax")
         stop = "first detection" if first["experiment"] == "exp1" else "capture"
@@ -35,8 +38,10 @@ def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Pa
             ax.set_xlabel("target position (x = y, m)")
             ax.grid(alpha=0.3)
             ax.legend()
-        f.suptitle(f"Fig. {fig}: {first['experiment']}, {first['robots']} robots, detect range "
-                   f"{first['detect_range_m']:.0f} m ({first['reps']} reps per point)")
+        f.suptitle(
+            f"Fig. {fig}: {first['experiment']}, {first['robots']} robots, detect range "
+            f"{first['detect_range_m']:.0f} m ({first['reps']} reps per point)"
+        )
         f.tight_layout()
         p = out_dir / f"fig{fig}_{first['experiment']}_{first['robots']}robots_R{first['detect_range_m']:.0f}.png"
         f.savefig(p, dpi=110)
@@ -45,8 +50,13 @@ def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Pa
     return paths
 
 
-def episode_map(trajectory: Sequence[Sequence[Sequence[float]]], targets: Sequence[Sequence[float]],
-                area: tuple[float, float], path: Path, title: str = "") -> Path:
+def episode_map(
+    trajectory: Sequence[Sequence[Sequence[float]]],
+    targets: Sequence[Sequence[float]],
+    area: tuple[float, float],
+    path: Path,
+    title: str = "",
+) -> Path:
     """Trajectories of every robot of one episode, start (o) and end (x), targets (*)."""
     f, ax = plt.subplots(figsize=(6.5, 6.5))
     n = len(trajectory[0])

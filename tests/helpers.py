@@ -7,8 +7,17 @@ import numpy as np
 from swarmctl.core.state import NO_TARGET, ROAMING, Inbox, StateMessage
 
 
-def inbox(positions, m: int = 1, modes=None, targets=None, intensities=None, ids=None, captured=None,
-          estimates=None, best=None) -> Inbox:
+def inbox(
+    positions,
+    m: int = 1,
+    modes=None,
+    targets=None,
+    intensities=None,
+    ids=None,
+    captured=None,
+    estimates=None,
+    best=None,
+) -> Inbox:
     k = len(positions)
     pos = np.array(positions, float).reshape(1, k, 2)
     modes = np.array(modes if modes is not None else [ROAMING] * k, np.int64).reshape(1, k)
@@ -22,7 +31,17 @@ def inbox(positions, m: int = 1, modes=None, targets=None, intensities=None, ids
     else:
         best_i = np.array([b[0] for b in best], float).reshape(1, k, m)
         best_p = np.array([b[1] for b in best], float).reshape(1, k, m, 2)
-    msg = StateMessage(robot_id=ids, pos_m=pos, vel_mps=np.zeros_like(pos), mode=modes, target=targets, intensity=inten, best_pos_m=best_p,
-                       best_intensity=best_i, estimate_m=est, estimate_step=np.zeros((1, k, m), np.int64),
-                       captured=cap)
+    msg = StateMessage(
+        robot_id=ids,
+        pos_m=pos,
+        vel_mps=np.zeros_like(pos),
+        mode=modes,
+        target=targets,
+        intensity=inten,
+        best_pos_m=best_p,
+        best_intensity=best_i,
+        estimate_m=est,
+        estimate_step=np.zeros((1, k, m), np.int64),
+        captured=cap,
+    )
     return Inbox(valid=np.ones((1, k), bool), msg=msg)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import socket
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -47,7 +48,7 @@ class MavClient:
                 self._last_hb = time.monotonic()
             try:
                 data, _ = self.sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             now = time.monotonic()
             for m in parse_datagram(data):
@@ -56,15 +57,16 @@ class MavClient:
                     out.append(m)
         return out
 
-    def wait(self, kind: str, timeout: float = 3.0, where: Callable[[Any], bool] = lambda m: True,
-             sysid: int | None = None) -> Any:
+    def wait(
+        self, kind: str, timeout: float = 3.0, where: Callable[[Any], bool] = lambda m: True, sysid: int | None = None
+    ) -> Any:
         """Consume the stream up to the first matching message; later ones stay for the next call."""
         end = time.monotonic() + timeout
         while True:
             batch = self.pump(0.02)
             for i, m in enumerate(batch):
                 if m.get_type() == kind and where(m) and (sysid is None or m.get_srcSystem() == sysid):
-                    self._pending = batch[i + 1:]
+                    self._pending = batch[i + 1 :]
                     return m
             if time.monotonic() >= end:
                 raise TimeoutError(f"no {kind} within {timeout} s")
@@ -80,5 +82,8 @@ class MavClient:
 
     def velocity(self, north: float, east: float, down: float = 0.0, target: int = 1) -> None:
         mask = 0b0000_1111_1100_0111  # ignore position, acceleration, yaw, yaw rate
-        self.send(mav.MAVLink_set_position_target_local_ned_message(0, target, 1, mav.MAV_FRAME_LOCAL_NED, mask,
-                                                                   0, 0, 0, north, east, down, 0, 0, 0, 0, 0))
+        self.send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, target, 1, mav.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, north, east, down, 0, 0, 0, 0, 0
+            )
+        )

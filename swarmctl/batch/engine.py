@@ -9,8 +9,9 @@ episodes are dropped from the batch so the last slow episodes do not pay for the
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,9 +77,7 @@ class _NeighbourView:
         return out
 
 
-def build_inbox(
-    msg: StateMessage | None, e: int, n: int, m: int
-) -> Inbox:
+def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
     """Every robot's neighbour slots: all other robots of its episode. The exact Rcom check is the
     receiving robot's (core), as it is over a real network."""
     if msg is None:
@@ -119,12 +118,18 @@ def run_episodes(
             k = int(alive[r])
             caps = [int(c) if c >= 0 else None for c in capture_step[k]]
             results[k] = EpisodeResult(
-                seed=int(seeds[k]), completed=bool(completed[r]), steps=steps,
+                seed=int(seeds[k]),
+                completed=bool(completed[r]),
+                steps=steps,
                 first_detection_step=int(first_detect[k]) if first_detect[k] >= 0 else None,
-                capture_steps=caps, targets_total=m, targets_captured=sum(c is not None for c in caps),
+                capture_steps=caps,
+                targets_total=m,
+                targets_captured=sum(c is not None for c in caps),
                 path_length_mean=float(world.path_m[r].mean()),
-                collisions=int(world.robot_contacts[r] + world.target_contacts[r]), robots=n,
-                wall_s=0.0, false_captures=int(false_caps[k]),
+                collisions=int(world.robot_contacts[r] + world.target_contacts[r]),
+                robots=n,
+                wall_s=0.0,
+                false_captures=int(false_caps[k]),
                 capture_distance_m=[None if np.isnan(x) else float(x) for x in capture_dist[k]],
                 trajectory_m=[p.tolist() for p in traj[k]] if record else None,
             )

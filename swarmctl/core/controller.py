@@ -38,8 +38,13 @@ class Decision:
 
 
 def _kalman_params(cfg: SwarmConfig) -> KalmanParams:
-    return KalmanParams(cfg.step_s, cfg.kalman_process_var_abs, cfg.kalman_process_var_rel,
-                        max(cfg.noise_sigma, 1e-6) ** 2, cfg.kalman_init_rate_var)
+    return KalmanParams(
+        cfg.step_s,
+        cfg.kalman_process_var_abs,
+        cfg.kalman_process_var_rel,
+        max(cfg.noise_sigma, 1e-6) ** 2,
+        cfg.kalman_init_rate_var,
+    )
 
 
 def _column(a: NDArray, tgt: NDArray[np.int64]) -> NDArray:
@@ -50,7 +55,9 @@ def _column(a: NDArray, tgt: NDArray[np.int64]) -> NDArray:
     return np.take_along_axis(a, idx, axis=2)[:, :, 0]
 
 
-def _plausible(cfg: SwarmConfig, est: F64, pos: F64, own_i: F64, own_var: F64, on: NDArray[np.bool_]) -> NDArray[np.bool_]:
+def _plausible(
+    cfg: SwarmConfig, est: F64, pos: F64, own_i: F64, own_var: F64, on: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
     """Can the source be at `est` given what the robot senses now? While it detects the target, the
     estimate must lie within Rmax and match the range of Eq. 7 within 3 sigma (from the Kalman
     variance) plus h. Without a detection nothing contradicts it. NaN estimates are not plausible."""
@@ -63,7 +70,13 @@ def _plausible(cfg: SwarmConfig, est: F64, pos: F64, own_i: F64, own_var: F64, o
 
 
 def _social_targets(
-    cfg: SwarmConfig, st: RobotState, pos: F64, own_i: F64, own_var: F64, inbox: Inbox, rows: NDArray[np.intp],
+    cfg: SwarmConfig,
+    st: RobotState,
+    pos: F64,
+    own_i: F64,
+    own_var: F64,
+    inbox: Inbox,
+    rows: NDArray[np.intp],
     step: int,
 ) -> tuple[F64, F64, F64, NDArray[np.bool_], NDArray[np.bool_]]:
     """For each robot and its target: the sub-swarm best x*_n, the AO estimate x_sz (NaN if none),
@@ -119,8 +132,11 @@ def _social_targets(
         has_est = np.isfinite(n_est[..., 0])
         nk = np.where(has_est, np.where(np.isfinite(n_best_i), n_best_i, 0.0), -np.inf)
         pick = np.argmax(nk, axis=1) if nk.shape[1] else np.zeros(rows.size, np.intp)
-        heard = (np.where(np.isfinite(nk[rows, pick])[:, None], n_est[rows, pick], np.nan) if nk.shape[1]
-                 else np.full((rows.size, 2), np.nan))
+        heard = (
+            np.where(np.isfinite(nk[rows, pick])[:, None], n_est[rows, pick], np.nan)
+            if nk.shape[1]
+            else np.full((rows.size, 2), np.nan)
+        )
         own = st.estimate_m[rows, tgt]
         single = np.where(np.isfinite(own[:, :1]), own, heard)
         on_t = np.isfinite(own_i[rows, tgt])
@@ -152,9 +168,7 @@ def _orbit(v: F64, turn_rad: float, speed_mps: float) -> F64:
     return rot * speed_mps
 
 
-def decide(
-    cfg: SwarmConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int
-) -> Decision:
+def decide(cfg: SwarmConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int) -> Decision:
     b, m = readings.shape
     area = (cfg.area_width_m, cfg.area_height_m)
     # The exact Rcom check on receipt (the transport only narrows traffic down to nearby cells):
@@ -188,8 +202,15 @@ def decide(
     est_step = st.estimate_step.copy()
     if r_idx.size:
         hv = np.arange(h)[None, :] < np.minimum(hist_count[r_idx, t_idx], h)[:, None]
-        fresh = history_estimate(hist_pos[r_idx, t_idx], hist_i[r_idx, t_idx], hist_v[r_idx, t_idx], hv,
-                                 cfg.signal_power, cfg.ao_estimate_max_sigma_m, cfg.detect_range_m)
+        fresh = history_estimate(
+            hist_pos[r_idx, t_idx],
+            hist_i[r_idx, t_idx],
+            hist_v[r_idx, t_idx],
+            hv,
+            cfg.signal_power,
+            cfg.ao_estimate_max_sigma_m,
+            cfg.detect_range_m,
+        )
         # A track that has straightened out says nothing new: keep the last good estimate.
         ok = np.isfinite(fresh[:, 0])
         single_est[r_idx, t_idx] = np.where(ok[:, None], fresh, single_est[r_idx, t_idx])
@@ -210,17 +231,45 @@ def decide(
     u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (m,))
     responds = (s > 0) & (u < response_probability(s, theta))
     rules = ModeRules(cfg.alliance_max, cfg.exit_patience_steps, cfg.punishment_steps)
-    mu = next_modes(rules, step, st.robot_id, st.mode, st.target, own_i, captured, captured_now, last_improve,
-                    st.punished_until, responds, s, inbox)
+    mu = next_modes(
+        rules,
+        step,
+        st.robot_id,
+        st.mode,
+        st.target,
+        own_i,
+        captured,
+        captured_now,
+        last_improve,
+        st.punished_until,
+        responds,
+        s,
+        inbox,
+    )
     mode, target = mu.mode, mu.target
 
     new = RobotState(
-        robot_id=st.robot_id, seed=st.seed, mode=mode, target=target, vel_mps=st.vel_mps,
-        spiral_center_m=st.spiral_center_m, spiral_phi=st.spiral_phi, kf_x=kf_x, kf_p=kf_p, kf_on=kf_on,
-        best_pos_m=best_pos, best_intensity=best_intensity, last_improve_step=mu.last_improve_step,
-        punished_until=mu.punished_until, captured=captured, estimate_m=single_est, estimate_step=est_step,
+        robot_id=st.robot_id,
+        seed=st.seed,
+        mode=mode,
+        target=target,
+        vel_mps=st.vel_mps,
+        spiral_center_m=st.spiral_center_m,
+        spiral_phi=st.spiral_phi,
+        kf_x=kf_x,
+        kf_p=kf_p,
+        kf_on=kf_on,
+        best_pos_m=best_pos,
+        best_intensity=best_intensity,
+        last_improve_step=mu.last_improve_step,
+        punished_until=mu.punished_until,
+        captured=captured,
+        estimate_m=single_est,
+        estimate_step=est_step,
         hist_pos_m=hist_pos,
-        hist_intensity=hist_i, hist_var=hist_v, hist_count=hist_count,
+        hist_intensity=hist_i,
+        hist_var=hist_v,
+        hist_count=hist_count,
     )
 
     # 5. Velocity by mode.
@@ -233,13 +282,21 @@ def decide(
     phi = np.where(restart, 0.0, st.spiral_phi)
     if roam.any():
         if cfg.roaming == "apf-spiral":
-            f = roaming_force(delta, dist, cfg.apf_gravity * cfg.apf_mass**2, cfg.apf_r1_m, cfg.apf_r2_m,
-                              cfg.apf_r3_m, cfg.apf_attraction_k)
+            f = roaming_force(
+                delta,
+                dist,
+                cfg.apf_gravity * cfg.apf_mass**2,
+                cfg.apf_r1_m,
+                cfg.apf_r2_m,
+                cfg.apf_r3_m,
+                cfg.apf_attraction_k,
+            )
             # Eq. 6: the field's velocity increment displaces the robot's spiral with it.
             center = np.where(roam[:, None], center + clamp_speed(f, cfg.vmax_mps) * cfg.step_s, center)
             center = np.clip(center, 0.0, np.array(area))
-        c2, p2, carrot = spiral_advance(center, phi, pos_m, cfg.spiral_pitch_m, cfg.spiral_start_angle_rad,
-                                        vmax_step, area)
+        c2, p2, carrot = spiral_advance(
+            center, phi, pos_m, cfg.spiral_pitch_m, cfg.spiral_start_angle_rad, vmax_step, area
+        )
         center = np.where(roam[:, None], c2, center)
         phi = np.where(roam, p2, phi)
         cmd = np.where(roam[:, None], (carrot - pos_m) / cfg.step_s, cmd)
@@ -253,12 +310,22 @@ def decide(
         sub = new.take(sr)
         sub_inbox = Inbox(valid=inbox.valid[sr], msg=_RowView(inbox.msg, sr))  # type: ignore[arg-type]
         r12 = rng.uniform(sub.seed, sub.robot_id, step, rng.STREAM_PSO, (2, 2))
-        gbest, est, pbest, det, from3 = _social_targets(cfg, sub, pos_m[sr], own_i[sr], kf_p[sr, :, 0], sub_inbox,
-                                                        np.arange(sr.size), step)
+        gbest, est, pbest, det, from3 = _social_targets(
+            cfg, sub, pos_m[sr], own_i[sr], kf_p[sr, :, 0], sub_inbox, np.arange(sr.size), step
+        )
         social = np.where(np.isfinite(est[:, :1]), est, gbest)
         r2 = np.where(det[:, None], 1.0, r12[:, 1])
-        v = pso_velocity(sub.vel_mps, pos_m[sr], pbest, social, cfg.pso_inertia, cfg.pso_personal_weight,
-                         cfg.pso_social_weight, r12[:, 0], r2)
+        v = pso_velocity(
+            sub.vel_mps,
+            pos_m[sr],
+            pbest,
+            social,
+            cfg.pso_inertia,
+            cfg.pso_personal_weight,
+            cfg.pso_social_weight,
+            r12[:, 0],
+            r2,
+        )
         tgt = sub.target
         if cfg.search == "ao-pso":
             # §4.3: a lone direct detector with no estimate yet orbits to scatter its readings.
@@ -291,8 +358,16 @@ def decide(
     new.vel_mps = cmd
 
     msg = StateMessage(
-        robot_id=st.robot_id, pos_m=pos_m.copy(), vel_mps=cmd, mode=mode, target=target, intensity=own_i,
-        best_pos_m=best_pos, best_intensity=best_intensity, estimate_m=new.estimate_m,
-        estimate_step=new.estimate_step, captured=captured,
+        robot_id=st.robot_id,
+        pos_m=pos_m.copy(),
+        vel_mps=cmd,
+        mode=mode,
+        target=target,
+        intensity=own_i,
+        best_pos_m=best_pos,
+        best_intensity=best_intensity,
+        estimate_m=new.estimate_m,
+        estimate_step=new.estimate_step,
+        captured=captured,
     )
     return Decision(new, cmd, msg, mu.events)

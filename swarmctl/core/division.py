@@ -20,7 +20,11 @@ F64 = NDArray[np.float64]
 def stimulus(own_intensity: F64, inbox: Inbox, indirect_gain: float) -> F64:
     """(B, M) stimulus; 0 where the robot knows nothing of a target."""
     heard = np.where(inbox.valid[..., None], inbox.msg.intensity, np.nan)
-    indirect = np.nanmax(np.where(np.isfinite(heard), heard, -np.inf), axis=1) if heard.shape[1] else np.full(own_intensity.shape, -np.inf)
+    indirect = (
+        np.nanmax(np.where(np.isfinite(heard), heard, -np.inf), axis=1)
+        if heard.shape[1]
+        else np.full(own_intensity.shape, -np.inf)
+    )
     indirect = np.where(np.isfinite(indirect), np.maximum(indirect, 0.0) * indirect_gain, 0.0)
     direct = np.where(np.isfinite(own_intensity), np.maximum(own_intensity, 0.0), 0.0)
     return np.where(np.isfinite(own_intensity), direct, indirect)

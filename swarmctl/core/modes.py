@@ -1,12 +1,12 @@
 """The robot's mode machine (§2.2). Every mode transition lives in this module and nowhere else.
 
-    ROAMING --responds to a stimulus, fewer than Nmax better robots on it--> SEARCH(j)
-    SEARCH(j) --target j known captured--> ROAMING
-    SEARCH(j) --best reading not improved for K steps--> ROAMING, punished for j for T steps (exit)
-    SEARCH(j) --Nmax better robots on j--> ROAMING (displaced by the ranking of §2.7)
-    any --own reading reaches P/lambda^2--> CAPTURE(j)  (announced by gossip of the captured set)
-    CAPTURE --next step--> ROAMING, on to the remaining targets
-    any --every target known captured--> DONE
+ROAMING --responds to a stimulus, fewer than Nmax better robots on it--> SEARCH(j)
+SEARCH(j) --target j known captured--> ROAMING
+SEARCH(j) --best reading not improved for K steps--> ROAMING, punished for j for T steps (exit)
+SEARCH(j) --Nmax better robots on j--> ROAMING (displaced by the ranking of §2.7)
+any --own reading reaches P/lambda^2--> CAPTURE(j)  (announced by gossip of the captured set)
+CAPTURE --next step--> ROAMING, on to the remaining targets
+any --every target known captured--> DONE
 """
 
 from __future__ import annotations

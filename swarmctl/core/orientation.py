@@ -58,8 +58,15 @@ def three_robot_estimate(p: F64, d: F64, tolerance_m: float) -> F64:
     return np.where(ok[..., None], est, np.nan)
 
 
-def history_estimate(pos: F64, intensity: F64, variance: F64, valid: NDArray[np.bool_], power: float,
-                     max_sigma_m: float, max_range_m: float) -> F64:
+def history_estimate(
+    pos: F64,
+    intensity: F64,
+    variance: F64,
+    valid: NDArray[np.bool_],
+    power: float,
+    max_sigma_m: float,
+    max_range_m: float,
+) -> F64:
     """§4.3 single-robot estimate by weighted linear least-squares multilateration.
 
     pos (..., H, 2), intensity and variance (..., H) are stored filtered readings (Kalman mean and

@@ -42,7 +42,9 @@ def _u64(x: ArrayLike) -> NDArray[np.uint64]:
     return np.asarray(int(a) & _MASK64, dtype=np.uint64)
 
 
-def uniform(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...] = ()) -> NDArray[np.float64]:
+def uniform(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...] = ()
+) -> NDArray[np.float64]:
     """Uniform [0, 1) draws of shape broadcast(seed, robot, step) + lanes."""
     h = _mix(_u64(seed))
     with np.errstate(over="ignore"):

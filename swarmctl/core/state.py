@@ -101,9 +101,7 @@ class Events:
     captured_now: B8  # (B, M) this robot's own capture this step
 
 
-def initial_state(
-    robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets: int, history_len: int
-) -> RobotState:
+def initial_state(robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets: int, history_len: int) -> RobotState:
     b = robot_id.shape[0]
     m, h = n_targets, history_len
     return RobotState(
@@ -133,11 +131,21 @@ def initial_state(
 
 def empty_inbox(b: int, m: int) -> Inbox:
     """No neighbour heard yet: a (B, 0) table."""
+
     def z(*s: int, dt: type = np.float64) -> NDArray[np.generic]:
         return np.zeros((b, 0) + s, dt)
 
-    msg = StateMessage(robot_id=z(dt=np.int64), pos_m=z(2), vel_mps=z(2), mode=z(dt=np.int64), target=z(dt=np.int64),
-                       intensity=z(m), best_pos_m=z(m, 2), best_intensity=z(m), estimate_m=z(m, 2),
-                       estimate_step=z(m, dt=np.int64),
-                       captured=z(m, dt=bool))
+    msg = StateMessage(
+        robot_id=z(dt=np.int64),
+        pos_m=z(2),
+        vel_mps=z(2),
+        mode=z(dt=np.int64),
+        target=z(dt=np.int64),
+        intensity=z(m),
+        best_pos_m=z(m, 2),
+        best_intensity=z(m),
+        estimate_m=z(m, 2),
+        estimate_step=z(m, dt=np.int64),
+        captured=z(m, dt=bool),
+    )
     return Inbox(valid=np.zeros((b, 0), bool), msg=msg)

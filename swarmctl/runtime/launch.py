@@ -167,9 +167,18 @@ def _check_udp_free(base: int, count: int) -> None:
             s.close()
 
 
-def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool = False,
-           progress: bool = True, zenoh_port: int | None = None, base_port: int | None = None,
-           gcs_port: int = 14550, dashboard: bool = False) -> dict[str, Any]:
+def launch(
+    cfg: SwarmConfig,
+    seed: int,
+    speedup: float,
+    log_dir: Path,
+    gcs: bool = False,
+    progress: bool = True,
+    zenoh_port: int | None = None,
+    base_port: int | None = None,
+    gcs_port: int = 14550,
+    dashboard: bool = False,
+) -> dict[str, Any]:
     from tqdm import tqdm
 
     if not (speedup > 0 and math.isfinite(speedup)):
@@ -201,25 +210,82 @@ def launch(cfg: SwarmConfig, seed: int, speedup: float, log_dir: Path, gcs: bool
     try:
         gcs_args = ["--gcs", f"udp:127.0.0.1:{gcs_port}"] if gcs else ["--no-gcs"]
         host = subprocess.Popen(
-            [sys.executable, "-m", "simulated_vehicles.cli", "--count", str(n), "--base-port", str(base), "--world",
-             str(scenario), "--seed", str(seed), "--speedup", str(speedup), "--truth", str(truth_path), *gcs_args],
-            stdout=open(log_dir / "vehicles.out", "w"), stderr=subprocess.STDOUT, env=_child_env(),
-            start_new_session=True)
+            [
+                sys.executable,
+                "-m",
+                "simulated_vehicles.cli",
+                "--count",
+                str(n),
+                "--base-port",
+                str(base),
+                "--world",
+                str(scenario),
+                "--seed",
+                str(seed),
+                "--speedup",
+                str(speedup),
+                "--truth",
+                str(truth_path),
+                *gcs_args,
+            ],
+            stdout=open(log_dir / "vehicles.out", "w"),
+            stderr=subprocess.STDOUT,
+            env=_child_env(),
+            start_new_session=True,
+        )
         children.append(host)
         _wait_for(lambda: truth_path.exists() and truth_path.stat().st_size > 0, 30.0, host, "vehicle host")
         robots: list[subprocess.Popen] = []
         for i in range(n):
-            robots.append(subprocess.Popen(
-                [sys.executable, "-m", "swarmctl.cli", "robot", "--id", str(i), "--vehicle",
-                 f"udpout:127.0.0.1:{base + i}", "--zenoh", endpoint, "--scenario", str(scenario), "--swarm", swarm,
-                 "--log-dir", str(log_dir), "--seed", str(seed)],
-                stdout=open(log_dir / f"robot_{i}.out", "w"), stderr=subprocess.STDOUT, env=_child_env(),
-                start_new_session=True))
+            robots.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "swarmctl.cli",
+                        "robot",
+                        "--id",
+                        str(i),
+                        "--vehicle",
+                        f"udpout:127.0.0.1:{base + i}",
+                        "--zenoh",
+                        endpoint,
+                        "--scenario",
+                        str(scenario),
+                        "--swarm",
+                        swarm,
+                        "--log-dir",
+                        str(log_dir),
+                        "--seed",
+                        str(seed),
+                    ],
+                    stdout=open(log_dir / f"robot_{i}.out", "w"),
+                    stderr=subprocess.STDOUT,
+                    env=_child_env(),
+                    start_new_session=True,
+                )
+            )
         children.extend(robots)
         if dashboard:  # the ground station takes the terminal; the progress bar steps aside
-            children.append(subprocess.Popen(
-                [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{gcs_port}", "--zenoh", endpoint,
-                 "--swarm", swarm, "--plot", str(log_dir / "gcs_map.png")], env=_child_env(), start_new_session=True))
+            children.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "gcs.cli",
+                        "--mavlink",
+                        f"udp:127.0.0.1:{gcs_port}",
+                        "--zenoh",
+                        endpoint,
+                        "--swarm",
+                        swarm,
+                        "--plot",
+                        str(log_dir / "gcs_map.png"),
+                    ],
+                    env=_child_env(),
+                    start_new_session=True,
+                )
+            )
             progress = False
         bar = tqdm(total=cfg.n_targets, unit="target", desc="launch", disable=not progress, dynamic_ncols=True)
         last_bar = 0.0
@@ -297,8 +363,15 @@ def _stop_all(children: list[subprocess.Popen]) -> None:
                 c.wait()
 
 
-def summarise(cfg: SwarmConfig, seed: int, ref: Referee, truth: TruthReader, wall: float, interrupted: bool,
-              startup_s: float | None) -> dict[str, Any]:
+def summarise(
+    cfg: SwarmConfig,
+    seed: int,
+    ref: Referee,
+    truth: TruthReader,
+    wall: float,
+    interrupted: bool,
+    startup_s: float | None,
+) -> dict[str, Any]:
     start = ref.start_seq
     caps = [None if (c is None or start is None) else c - start for c in ref.capture_seq]
     done = all(c is not None for c in caps)
@@ -313,11 +386,22 @@ def summarise(cfg: SwarmConfig, seed: int, ref: Referee, truth: TruthReader, wal
         path += np.hypot(*(pb - pa).T)
     last = truth.samples[seqs[-1]] if seqs else {"robot_contacts": 0, "target_contacts": 0}
     return {
-        "completed": bool(done), "steps": int(end_seq - start) if start is not None else 0,
-        "first_detection_step": first, "capture_steps": caps, "targets_total": cfg.n_targets,
-        "targets_captured": sum(c is not None for c in caps), "path_length_mean": float(path.mean()),
-        "collisions": int(last["robot_contacts"] + last["target_contacts"]), "robots": cfg.robots, "seed": seed,
-        "wall_s": round(wall, 2), "false_captures": ref.false_captures, "interrupted": interrupted,
-        "startup_s": None if startup_s is None else round(startup_s, 2), "messages_seen": ref.messages,
-        "bad_messages": ref.bad_messages, "roaming": cfg.roaming, "search": cfg.search,
+        "completed": bool(done),
+        "steps": int(end_seq - start) if start is not None else 0,
+        "first_detection_step": first,
+        "capture_steps": caps,
+        "targets_total": cfg.n_targets,
+        "targets_captured": sum(c is not None for c in caps),
+        "path_length_mean": float(path.mean()),
+        "collisions": int(last["robot_contacts"] + last["target_contacts"]),
+        "robots": cfg.robots,
+        "seed": seed,
+        "wall_s": round(wall, 2),
+        "false_captures": ref.false_captures,
+        "interrupted": interrupted,
+        "startup_s": None if startup_s is None else round(startup_s, 2),
+        "messages_seen": ref.messages,
+        "bad_messages": ref.bad_messages,
+        "roaming": cfg.roaming,
+        "search": cfg.search,
     }

@@ -69,8 +69,9 @@ class VehicleLink:
 
     def __post_init__(self) -> None:
         try:
-            self.conn = mavutil.mavlink_connection(self.url, source_system=self.sysid,
-                                                   source_component=COMPANION_COMPONENT, robust_parsing=True)
+            self.conn = mavutil.mavlink_connection(
+                self.url, source_system=self.sysid, source_component=COMPANION_COMPONENT, robust_parsing=True
+            )
         except Exception as exc:  # pymavlink raises bare Exceptions for bad URLs
             raise LinkError(f"cannot open MAVLink connection {self.url!r}: {exc}") from None
         self._sample: dict[int, float] = {}
@@ -138,8 +139,11 @@ class VehicleLink:
 
     def check_link(self) -> bool:
         """True if the link has just been lost (no vehicle heartbeat for LINK_LOST_AFTER_S)."""
-        if not self.lost and self.telemetry.last_heartbeat_wall and \
-                time.monotonic() - self.telemetry.last_heartbeat_wall > LINK_LOST_AFTER_S:
+        if (
+            not self.lost
+            and self.telemetry.last_heartbeat_wall
+            and time.monotonic() - self.telemetry.last_heartbeat_wall > LINK_LOST_AFTER_S
+        ):
             self.lost = True
             self.counters.link_losses += 1
             return True
@@ -147,12 +151,14 @@ class VehicleLink:
 
     # ------------------------------------------------------------ outbound
     def heartbeat(self) -> None:
-        self.conn.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
-                                     mav.MAV_STATE_ACTIVE)
+        self.conn.mav.heartbeat_send(
+            mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE
+        )
 
     def velocity(self, east_mps: float, north_mps: float) -> None:
-        self.conn.mav.set_position_target_local_ned_send(0, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, VEL_ONLY_MASK,
-                                                        0, 0, 0, north_mps, east_mps, 0.0, 0, 0, 0, 0, 0)
+        self.conn.mav.set_position_target_local_ned_send(
+            0, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, VEL_ONLY_MASK, 0, 0, 0, north_mps, east_mps, 0.0, 0, 0, 0, 0, 0
+        )
 
     def command(self, cmd: int, *params: float, tries: int = 5, timeout_s: float = 1.0) -> int:
         """COMMAND_LONG, retried (confirmation field counting up) until its COMMAND_ACK."""
@@ -185,7 +191,9 @@ class VehicleLink:
         t = self.telemetry
         if t.landed_state == mav.MAV_LANDED_STATE_IN_AIR and t.armed:
             if t.mode != GUIDED:
-                self._expect(self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), "GUIDED")
+                self._expect(
+                    self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), "GUIDED"
+                )
             return
         self._expect(self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), "GUIDED")
         if not t.armed:

@@ -40,8 +40,13 @@ def encode(msg: StateMessage, step: int) -> bytes:
     """Row 0 of a (1, ...) StateMessage -> bytes."""
     m = msg.intensity.shape[-1]
     obj = {
-        "v": SCHEMA_VERSION, "id": int(msg.robot_id[0]), "step": int(step),
-        "pos": _xy(msg.pos_m[0]), "vel": _xy(msg.vel_mps[0]), "mode": int(msg.mode[0]), "target": int(msg.target[0]),
+        "v": SCHEMA_VERSION,
+        "id": int(msg.robot_id[0]),
+        "step": int(step),
+        "pos": _xy(msg.pos_m[0]),
+        "vel": _xy(msg.vel_mps[0]),
+        "mode": int(msg.mode[0]),
+        "target": int(msg.target[0]),
         "I": [_f(msg.intensity[0, k]) for k in range(m)],
         "best_pos": [_xy(msg.best_pos_m[0, k]) for k in range(m)],
         "best_I": [_f(msg.best_intensity[0, k]) for k in range(m)],
@@ -99,8 +104,11 @@ def decode(data: bytes, n_targets: int) -> tuple[int, StateMessage]:
     if not all(isinstance(c, bool) for c in obj["captured"]):
         raise BadMessage("captured must be booleans")
     row = StateMessage(
-        robot_id=np.array([rid], np.int64), pos_m=np.array([pos]),
-        vel_mps=np.nan_to_num(np.array([vel])), mode=np.array([mode], np.int64), target=np.array([target], np.int64),
+        robot_id=np.array([rid], np.int64),
+        pos_m=np.array([pos]),
+        vel_mps=np.nan_to_num(np.array([vel])),
+        mode=np.array([mode], np.int64),
+        target=np.array([target], np.int64),
         intensity=np.array([[_num(x, "I") for x in obj["I"]]]),
         best_pos_m=np.array([[_pair(x, "best_pos") for x in obj["best_pos"]]]).reshape(1, m, 2),
         best_intensity=np.array([[_num(x, "best_I") for x in obj["best_I"]]]),

@@ -57,8 +57,18 @@ def stack_neighbours(rows: list[StateMessage], m: int) -> Inbox:
 
 
 class Robot:
-    def __init__(self, cfg: SwarmConfig, robot_id: int, vehicle_url: str, zenoh_endpoint: str, swarm: str,
-                 log_dir: Path, seed: int, sysid: int | None = None, altitude_m: float = DEFAULT_ALTITUDE_M):
+    def __init__(
+        self,
+        cfg: SwarmConfig,
+        robot_id: int,
+        vehicle_url: str,
+        zenoh_endpoint: str,
+        swarm: str,
+        log_dir: Path,
+        seed: int,
+        sysid: int | None = None,
+        altitude_m: float = DEFAULT_ALTITUDE_M,
+    ):
         self.cfg, self.id, self.seed, self.altitude_m = cfg, robot_id, seed, altitude_m
         self.m = cfg.n_targets
         self.log = MissionLog(log_dir / f"robot_{robot_id}.jsonl")
@@ -88,17 +98,29 @@ class Robot:
         self.vehicle.take_off(self.altitude_m)
         t = self.vehicle.telemetry
         self.log.event("airborne", alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
-        self.state = initial_state(np.array([self.id]), np.array([self.seed]), np.array([[t.x_m, t.y_m]]),
-                                   np.zeros((1, 2)), self.m, self.cfg.history_len)
+        self.state = initial_state(
+            np.array([self.id]),
+            np.array([self.seed]),
+            np.array([[t.x_m, t.y_m]]),
+            np.zeros((1, 2)),
+            self.m,
+            self.cfg.history_len,
+        )
         self.vehicle.samples.clear()  # decide on samples taken in the air only
 
     def stop(self) -> None:
         self.running = False
 
     def close(self, land: bool = True) -> None:
-        self.log.event("stop", steps=self.stats.steps, missed_samples=self.stats.missed_samples,
-                       bad_messages=self.stats.bad_messages, decide_ms_max=round(self.stats.decide_ms_max, 2),
-                       zenoh=vars(self.net.counters), mavlink=vars(self.vehicle.counters))
+        self.log.event(
+            "stop",
+            steps=self.stats.steps,
+            missed_samples=self.stats.missed_samples,
+            bad_messages=self.stats.bad_messages,
+            decide_ms_max=round(self.stats.decide_ms_max, 2),
+            zenoh=vars(self.net.counters),
+            mavlink=vars(self.vehicle.counters),
+        )
         if land:
             self.vehicle.land()
         self.net.close()
@@ -209,8 +231,11 @@ class Robot:
         self.net.follow(t.x_m, t.y_m)
         self._log_events(seq, dec)
         # who the core actually listened to (within Rcom of us): logged as it changes
-        heard = {int(r.robot_id[0]) for r in fresh
-                 if math.dist((t.x_m, t.y_m), (float(r.pos_m[0, 0]), float(r.pos_m[0, 1]))) <= self.cfg.comm_range_m}
+        heard = {
+            int(r.robot_id[0])
+            for r in fresh
+            if math.dist((t.x_m, t.y_m), (float(r.pos_m[0, 0]), float(r.pos_m[0, 1]))) <= self.cfg.comm_range_m
+        }
         if heard != self.heard:
             self.log.event("neighbours", seq, ids=sorted(heard))
             self.heard = heard
@@ -221,13 +246,15 @@ class Robot:
         ev, st = dec.events, dec.state
         mode_before, mode = int(ev.mode_before[0]), int(st.mode[0])
         if mode != mode_before:
-            self.log.event("mode", seq, **{"from": MODE_NAMES[mode_before], "to": MODE_NAMES[mode],
-                                           "target": int(st.target[0])})
+            self.log.event(
+                "mode", seq, **{"from": MODE_NAMES[mode_before], "to": MODE_NAMES[mode], "target": int(st.target[0])}
+            )
         if ev.joined[0] != NO_TARGET:
             self.log.event("join", seq, target=int(ev.joined[0]))
         if ev.exited[0] != NO_TARGET:
-            self.log.event("exit", seq, target=int(ev.exited[0]),
-                           punished_until=int(st.punished_until[0, ev.exited[0]]))
+            self.log.event(
+                "exit", seq, target=int(ev.exited[0]), punished_until=int(st.punished_until[0, ev.exited[0]])
+            )
         if ev.displaced[0] != NO_TARGET:
             self.log.event("displaced", seq, target=int(ev.displaced[0]))
         for k in np.nonzero(ev.captured_now[0])[0]:
@@ -241,8 +268,16 @@ class Robot:
                 self.last_estimate = e
 
 
-def run_robot(cfg: SwarmConfig, robot_id: int, vehicle_url: str, zenoh_endpoint: str, swarm: str, log_dir: Path,
-              seed: int, sysid: int | None = None) -> int:
+def run_robot(
+    cfg: SwarmConfig,
+    robot_id: int,
+    vehicle_url: str,
+    zenoh_endpoint: str,
+    swarm: str,
+    log_dir: Path,
+    seed: int,
+    sysid: int | None = None,
+) -> int:
     robot = Robot(cfg, robot_id, vehicle_url, zenoh_endpoint, swarm, log_dir, seed, sysid)
 
     def _stop(signum: int, frame: object) -> None:

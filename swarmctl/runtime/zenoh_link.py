@@ -67,7 +67,8 @@ class ZenohLink:
         self._cell: tuple[int, int] | None = None
         self._token = self.session.liveliness().declare_token(alive_key(self.swarm, self.robot_id))
         self._alive = self.session.liveliness().declare_subscriber(
-            alive_key(self.swarm, "*"), zenoh.handlers.RingChannel(RING_CAPACITY), history=True)
+            alive_key(self.swarm, "*"), zenoh.handlers.RingChannel(RING_CAPACITY), history=True
+        )
 
     def router_connected(self) -> bool:
         """A wrong endpoint or password still opens a session, with nobody on it: check."""
@@ -82,7 +83,8 @@ class ZenohLink:
             self._subs.pop(c).undeclare()
         for c in want - set(self._subs):
             self._subs[c] = self.session.declare_subscriber(
-                f"swarmctl/{self.swarm}/state/{c[0]}/{c[1]}/*", zenoh.handlers.RingChannel(RING_CAPACITY))
+                f"swarmctl/{self.swarm}/state/{c[0]}/{c[1]}/*", zenoh.handlers.RingChannel(RING_CAPACITY)
+            )
         self.counters.resubscribed += 1
 
     def publish(self, x_m: float, y_m: float, payload: bytes) -> None:
@@ -127,8 +129,9 @@ class Monitor:
     def __init__(self, swarm: str, session: zenoh.Session):
         self.swarm = swarm
         self._sub = session.declare_subscriber(f"swarmctl/{swarm}/state/**", zenoh.handlers.FifoChannel(100_000))
-        self._alive = session.liveliness().declare_subscriber(alive_key(swarm, "*"),
-                                                              zenoh.handlers.FifoChannel(10_000), history=True)
+        self._alive = session.liveliness().declare_subscriber(
+            alive_key(swarm, "*"), zenoh.handlers.FifoChannel(10_000), history=True
+        )
 
     def drain(self) -> list[tuple[str, bytes]]:
         out = []

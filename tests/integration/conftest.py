@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import random
 import threading
-from typing import Iterator
+from collections.abc import Iterator
 
 import pytest
 
@@ -29,13 +29,20 @@ class RunningHost:
         return self.host.vehicles[k].ap
 
 
-def start_host(cfg: SwarmConfig | None = None, count: int = 2, speedup: float = 10.0, gcs_port: int | None = None,
-               seed: int = 1, first_sysid: int = 1) -> RunningHost:
+def start_host(
+    cfg: SwarmConfig | None = None,
+    count: int = 2,
+    speedup: float = 10.0,
+    gcs_port: int | None = None,
+    seed: int = 1,
+    first_sysid: int = 1,
+) -> RunningHost:
     cfg = cfg or SwarmConfig()
     for _ in range(50):
         base = random.randint(20000, 60000)
-        h = VehicleHost(cfg, count, base, seed, speedup, ("127.0.0.1", gcs_port) if gcs_port else None,
-                        first_sysid=first_sysid)
+        h = VehicleHost(
+            cfg, count, base, seed, speedup, ("127.0.0.1", gcs_port) if gcs_port else None, first_sysid=first_sysid
+        )
         try:
             h.open()
         except HostError:

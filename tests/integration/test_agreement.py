@@ -30,8 +30,10 @@ def test_launch_and_the_batch_engine_agree_on_completion_and_mean_steps_over_20_
     steps_l = np.array([r["steps"] for r in launched if r["completed"]], float)
     steps_b = np.array([r.steps for r in batch if r.completed], float)
     p_steps = stats.ttest_ind(steps_l, steps_b, equal_var=False).pvalue
-    report = (f"completion {sum(ok_l)}/20 vs {sum(ok_b)}/20 (Fisher p={p_completion:.3f}); mean steps "
-              f"{steps_l.mean():.1f} vs {steps_b.mean():.1f} (Welch p={p_steps:.3f})")
+    report = (
+        f"completion {sum(ok_l)}/20 vs {sum(ok_b)}/20 (Fisher p={p_completion:.3f}); mean steps "
+        f"{steps_l.mean():.1f} vs {steps_b.mean():.1f} (Welch p={p_steps:.3f})"
+    )
     print(report)
     assert sum(ok_l) >= 18 and sum(ok_b) >= 18, report
     assert p_completion > ALPHA, report

@@ -35,8 +35,12 @@ def _gcs(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
 def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes(tmp_path):
     gport, zport = _free_udp_port(), free_tcp_port()
     cfg = SMALL.replace(targets=((480.0, 480.0),), max_steps=400)  # far: still searching when we look
-    th = threading.Thread(target=launch, args=(cfg, 3, 20.0, tmp_path), daemon=True,
-                          kwargs=dict(progress=False, gcs=True, gcs_port=gport, zenoh_port=zport))
+    th = threading.Thread(
+        target=launch,
+        args=(cfg, 3, 20.0, tmp_path),
+        daemon=True,
+        kwargs=dict(progress=False, gcs=True, gcs_port=gport, zenoh_port=zport),
+    )
     th.start()
     end = time.monotonic() + 60
     while time.monotonic() < end:
@@ -46,8 +50,18 @@ def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes
         time.sleep(0.2)
     time.sleep(1.0)
     plot = tmp_path / "map.png"
-    r = _gcs("--once", "--json", "--mavlink", f"udp:127.0.0.1:{gport}", "--zenoh", f"tcp/127.0.0.1:{zport}",
-             "--listen", "3", "--plot", str(plot))
+    r = _gcs(
+        "--once",
+        "--json",
+        "--mavlink",
+        f"udp:127.0.0.1:{gport}",
+        "--zenoh",
+        f"tcp/127.0.0.1:{zport}",
+        "--listen",
+        "3",
+        "--plot",
+        str(plot),
+    )
     assert r.returncode == 0, r.stderr
     snap = json.loads(r.stdout)
     assert [row["robot_id"] for row in snap["robots"]] == list(range(6))

@@ -29,6 +29,7 @@ async def _first(stream, pred=lambda x: True, timeout: float = 20.0):
         async for item in stream:
             if pred(item):
                 return item
+
     return await asyncio.wait_for(go(), timeout)
 
 

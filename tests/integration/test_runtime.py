@@ -21,8 +21,7 @@ from swarmctl.config import SwarmConfig
 from swarmctl.runtime.launch import launch
 from swarmctl.runtime.mission_log import read_log
 
-SMALL = SwarmConfig(robots=6, area_width_m=500.0, area_height_m=500.0, detect_range_m=120.0,
-                    targets=((260.0, 240.0),))
+SMALL = SwarmConfig(robots=6, area_width_m=500.0, area_height_m=500.0, detect_range_m=120.0, targets=((260.0, 240.0),))
 
 
 def _logs(d: Path) -> dict[int, list[dict]]:
@@ -51,8 +50,9 @@ def test_a_six_robot_one_target_launch_completes_and_the_truth_confirms_the_capt
 
 
 def test_a_robot_beyond_rcom_is_never_heard(tmp_path):
-    cfg = SMALL.replace(comm_range_m=60.0, apf_r1_m=55.0, apf_r2_m=50.0, apf_r3_m=30.0, targets=((450.0, 450.0),),
-                        max_steps=120)
+    cfg = SMALL.replace(
+        comm_range_m=60.0, apf_r1_m=55.0, apf_r2_m=50.0, apf_r3_m=30.0, targets=((450.0, 450.0),), max_steps=120
+    )
     launch(cfg, 5, 20.0, tmp_path, progress=False)
     truth = {r["seq"]: r for r in _truth(tmp_path) if r["kind"] == "sample"}
     heard_pairs = checked = beyond = 0
@@ -95,8 +95,13 @@ def test_a_killed_robot_drops_out_of_its_neighbours_tables_and_the_alliance_carr
     th.join(timeout=120)
     assert victim is not None, "no robot ever joined an alliance"
     logs = _logs(tmp_path)
-    left = [(rid, e) for rid, ev in logs.items() if rid != victim for e in ev
-            if e["event"] == "peer_left" and e["peer"] == victim]
+    left = [
+        (rid, e)
+        for rid, ev in logs.items()
+        if rid != victim
+        for e in ev
+        if e["event"] == "peer_left" and e["peer"] == victim
+    ]
     assert len(left) >= 3  # the other robots saw its liveliness token go
     assert all(e["t_wall"] - killed_at < 2.0 for _, e in left)
     assert result["completed"]  # the rest of the alliance captured the target
@@ -109,14 +114,18 @@ def test_a_killed_robot_drops_out_of_its_neighbours_tables_and_the_alliance_carr
 
 
 def _run_cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "swarmctl.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "swarmctl.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_bad_scenario_files_give_one_clear_error_line(tmp_path):
     bad = tmp_path / "bad.toml"
-    for text, needle in (("robots = -3\n", "robots must be >= 1"), ("nonsense = 1\n", "unknown scenario key"),
-                         ("robots = [\n", "not valid TOML")):
+    for text, needle in (
+        ("robots = -3\n", "robots must be >= 1"),
+        ("nonsense = 1\n", "unknown scenario key"),
+        ("robots = [\n", "not valid TOML"),
+    ):
         bad.write_text(text)
         r = _run_cli("launch", "--scenario", str(bad), "--no-progress")
         lines = r.stderr.strip().splitlines()
@@ -134,19 +143,26 @@ def test_busy_ports_give_one_clear_error_line(tmp_path):
     try:
         r = _run_cli("launch", "--zenoh-port", str(busy), "--no-progress", "--log-dir", str(tmp_path))
         assert r.returncode == 2 and r.stderr.strip().splitlines() == [
-            f"swarmctl: error: TCP port {busy} for the Zenoh router is not available: Address already in use"]
-        r = _run_cli("launch", "--robots", "2", "--base-port", str(ubusy - 1), "--no-progress", "--log-dir",
-                     str(tmp_path))
+            f"swarmctl: error: TCP port {busy} for the Zenoh router is not available: Address already in use"
+        ]
+        r = _run_cli(
+            "launch", "--robots", "2", "--base-port", str(ubusy - 1), "--no-progress", "--log-dir", str(tmp_path)
+        )
         assert r.returncode == 2 and r.stderr.strip().splitlines() == [
-            f"swarmctl: error: UDP port {ubusy} for vehicle 1 is not available: Address already in use"]
+            f"swarmctl: error: UDP port {ubusy} for vehicle 1 is not available: Address already in use"
+        ]
     finally:
         s.close()
         u.close()
 
 
 def test_ctrl_c_stops_every_child_within_five_seconds(tmp_path):
-    p = subprocess.Popen([sys.executable, "-m", "swarmctl.cli", "launch", "--robots", "4", "--no-progress",
-                          "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "swarmctl.cli", "launch", "--robots", "4", "--no-progress", "--log-dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     end = time.monotonic() + 60
     while time.monotonic() < end and len(list(tmp_path.glob("robot_*.jsonl"))) < 4:
         time.sleep(0.2)
@@ -177,9 +193,27 @@ def _lone_robot(tmp_path: Path):
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     router = open_router(endpoint)
     rh = start_host(cfg, count=1, speedup=10.0)
-    p = subprocess.Popen([sys.executable, "-m", "swarmctl.cli", "robot", "--id", "0", "--vehicle",
-                          f"udpout:127.0.0.1:{rh.host.base_port}", "--zenoh", endpoint, "--scenario", str(scenario),
-                          "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarmctl.cli",
+            "robot",
+            "--id",
+            "0",
+            "--vehicle",
+            f"udpout:127.0.0.1:{rh.host.base_port}",
+            "--zenoh",
+            endpoint,
+            "--scenario",
+            str(scenario),
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         yield rh, p
     finally:

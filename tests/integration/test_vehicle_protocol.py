@@ -35,8 +35,9 @@ def _hold_velocity(c: MavClient, north: float, east: float, sim_s: float, target
     while time.monotonic() < end:
         c.velocity(north, east, target=target)
         c.heartbeat()
-        seen += [m for m in c.pump(0.2 / SPEEDUP) if m.get_type() == "LOCAL_POSITION_NED"
-                 and m.get_srcSystem() == target]
+        seen += [
+            m for m in c.pump(0.2 / SPEEDUP) if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == target
+        ]
     return seen
 
 
@@ -57,8 +58,15 @@ def test_heartbeat_is_1hz_from_component_1_with_its_own_sysid_as_an_ardupilot_qu
 def test_every_stream_a_ground_station_needs_is_there(vehicles):
     c = vehicles.client(1)
     got = {m.get_type(): m for m in c.pump(0.8) if m.get_srcSystem() == 2}
-    for kind in ("SYS_STATUS", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "GPS_RAW_INT",
-                 "EXTENDED_SYS_STATE", "HOME_POSITION"):
+    for kind in (
+        "SYS_STATUS",
+        "GLOBAL_POSITION_INT",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE",
+        "GPS_RAW_INT",
+        "EXTENDED_SYS_STATE",
+        "HOME_POSITION",
+    ):
         assert kind in got, kind
     st = got["SYS_STATUS"]
     assert st.onboard_control_sensors_present & mav.MAV_SYS_STATUS_PREARM_CHECK
@@ -73,8 +81,10 @@ def test_autopilot_version_claims_mavlink2_with_a_stable_uid_per_vehicle(vehicle
     a, b = vehicles.client(0), vehicles.client(1)
     uids = []
     for c, sysid in ((a, 1), (a, 1), (b, 2)):
-        assert c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=sysid) == \
-            mav.MAV_RESULT_ACCEPTED
+        assert (
+            c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=sysid)
+            == mav.MAV_RESULT_ACCEPTED
+        )
         v = c.wait("AUTOPILOT_VERSION", sysid=sysid)
         assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         uids.append(v.uid)
@@ -127,7 +137,7 @@ def test_velocity_setpoints_move_the_vehicle_at_the_commanded_speed(vehicles):
     c = vehicles.client(0)
     _fly(c)
     seen = _hold_velocity(c, north=3.0, east=-1.0, sim_s=6.0)
-    late = [m for m in seen[len(seen) // 2:]]
+    late = [m for m in seen[len(seen) // 2 :]]
     assert late
     for m in late:
         assert abs(m.vx - 3.0) < 0.1 and abs(m.vy + 1.0) < 0.1
@@ -150,8 +160,11 @@ def test_position_setpoints_fly_the_vehicle_to_the_local_ned_point_at_the_speed_
     c = vehicles.client(0)
     _fly(c)
     mask = 0b0000_1111_1111_1000  # use x, y, z only
-    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 40.0, -30.0,
-                                                             -15.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 40.0, -30.0, -15.0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
     m = c.wait("LOCAL_POSITION_NED", 4.0, lambda m: math.hypot(m.x - 40.0, m.y + 30.0) < 0.5 and abs(m.z + 15) < 0.5)
     assert math.hypot(m.vx, m.vy) < 1.0
     seen = [mm for _, mm in c.log if mm.get_type() == "LOCAL_POSITION_NED"]
@@ -259,8 +272,11 @@ def test_bad_setpoints_and_commands_for_another_system_are_dropped_and_counted(v
     c.velocity(float("nan"), 0.0)
     c.velocity(float("inf"), 0.0)
     c.velocity(500.0, 0.0)  # absurd, not a wish
-    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, mav.MAV_FRAME_BODY_NED, 0b110111000111,
-                                                             0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0))
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, mav.MAV_FRAME_BODY_NED, 0b110111000111, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
     c.pump(0.2)
     assert ap.counters.setpoints_refused - before == 4
     assert ap.vel_target is None
@@ -274,10 +290,11 @@ def test_bad_setpoints_and_commands_for_another_system_are_dropped_and_counted(v
 def test_fuzzing_with_thousands_of_random_and_mutated_frames_never_stops_the_vehicle(vehicles):
     c = vehicles.client(0)
     rng = random.Random(7)
-    good = [mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
-            mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 400.0, 9),
-            mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 1, 2, 0,
-                                                              0, 0, 0, 0, 0)]
+    good = [
+        mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+        mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 400.0, 9),
+        mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 1, 2, 0, 0, 0, 0, 0, 0),
+    ]
     frames = [g.pack(c.mav) for g in good]
     for i in range(3000):
         kind = i % 4
@@ -293,8 +310,18 @@ def test_fuzzing_with_thousands_of_random_and_mutated_frames_never_stops_the_veh
             data = f[: rng.randrange(1, len(f))]
         else:  # a well-formed frame with an unknown message id
             payload = os.urandom(rng.randint(0, 40))
-            hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, rng.randrange(256), 245, 190,
-                              rng.randrange(20000, 60000) & 0xFFFF, 0x7F)
+            hdr = struct.pack(
+                "<BBBBBBBHB",
+                0xFD,
+                len(payload),
+                0,
+                0,
+                rng.randrange(256),
+                245,
+                190,
+                rng.randrange(20000, 60000) & 0xFFFF,
+                0x7F,
+            )
             data = hdr + payload + b"\x00\x00"
         c.send_raw(data)
         if i % 200 == 0:
@@ -334,23 +361,27 @@ def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command
         reply_to = None
         end = time.monotonic() + 1.0
         from simulated_vehicles.host import parse_datagram
+
         while time.monotonic() < end and len(seen) < 3:
             try:
                 data, reply_to = gcs.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             seen |= {m.get_srcSystem() for m in parse_datagram(data) if m.get_type() == "HEARTBEAT"}
         assert seen == {1, 2, 3}
         enc = mav.MAVLink(None, srcSystem=255, srcComponent=190)
-        gcs.sendto(mav.MAVLink_command_long_message(2, 1, mav.MAV_CMD_DO_SET_MODE, 0,
-                                                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER, 0, 0, 0, 0,
-                                                    0).pack(enc), reply_to)
+        gcs.sendto(
+            mav.MAVLink_command_long_message(
+                2, 1, mav.MAV_CMD_DO_SET_MODE, 0, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER, 0, 0, 0, 0, 0
+            ).pack(enc),
+            reply_to,
+        )
         ack = None
         end = time.monotonic() + 1.0
         while time.monotonic() < end and ack is None:
             try:
                 data, _ = gcs.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             ack = next((m for m in parse_datagram(data) if m.get_type() == "COMMAND_ACK"), None)
         assert ack is not None and ack.get_srcSystem() == 2 and ack.result == mav.MAV_RESULT_ACCEPTED

@@ -15,8 +15,12 @@ from tests.mavclient import MavClient
 
 
 def _start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "simulated_vehicles.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "simulated_vehicles.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(tmp_path):
@@ -54,5 +58,6 @@ def test_a_busy_port_gives_one_clear_error_line():
     finally:
         s.close()
     assert p.returncode == 2
-    assert err.strip().splitlines() == [f"swarm-vehicles: error: UDP port {base + 1} on 127.0.0.1 is not available: "
-                                        "Address already in use"]
+    assert err.strip().splitlines() == [
+        f"swarm-vehicles: error: UDP port {base + 1} on 127.0.0.1 is not available: Address already in use"
+    ]

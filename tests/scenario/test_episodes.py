@@ -7,8 +7,9 @@ from simulated_vehicles.world import initial_conditions
 from swarmctl.batch.engine import run_episodes
 from swarmctl.config import SwarmConfig
 
-SMALL = SwarmConfig(robots=8, targets_count=2, area_width_m=700.0, area_height_m=700.0, detect_range_m=120.0,
-                    max_steps=1500)
+SMALL = SwarmConfig(
+    robots=8, targets_count=2, area_width_m=700.0, area_height_m=700.0, detect_range_m=120.0, max_steps=1500
+)
 
 
 def test_the_default_proposal_captures_every_target_on_a_fixed_seed():

@@ -7,19 +7,38 @@ import sys
 from swarmctl.config import SwarmConfig
 from swarmctl.experiment import RESULT_COLUMNS, run_experiment
 
-CONTRACT = ["experiment", "roaming", "search", "robots", "detect_range_m", "target_x", "target_y", "reps",
-            "success_rate", "steps_mean", "steps_ci95", "path_mean", "path_ci95", "pso_steps_mean"]
+CONTRACT = [
+    "experiment",
+    "roaming",
+    "search",
+    "robots",
+    "detect_range_m",
+    "target_x",
+    "target_y",
+    "reps",
+    "success_rate",
+    "steps_mean",
+    "steps_ci95",
+    "path_mean",
+    "path_ci95",
+    "pso_steps_mean",
+]
 
 
 def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tmp_path):
-    rows, comps, _ = run_experiment("exp1", 3, 7, 1, tmp_path, SwarmConfig(targets_count=1, max_steps=400),
-                                    progress=False)
+    rows, comps, _ = run_experiment(
+        "exp1", 3, 7, 1, tmp_path, SwarmConfig(targets_count=1, max_steps=400), progress=False
+    )
     assert set(CONTRACT) <= set(RESULT_COLUMNS)
     with open(tmp_path / "results.csv") as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == 40 and set(CONTRACT) <= set(table[0])
-    assert {(r["robots"], r["detect_range_m"]) for r in table} == {("6", "100"), ("12", "100"), ("6", "150"),
-                                                                  ("12", "150")}
+    assert {(r["robots"], r["detect_range_m"]) for r in table} == {
+        ("6", "100"),
+        ("12", "100"),
+        ("6", "150"),
+        ("12", "150"),
+    }
     assert {r["algorithm"] for r in table} == {"algorithm 1", "M1"}
     for r in table:
         assert r["reps"] == "3" and 0.0 <= float(r["success_rate"]) <= 1.0
@@ -32,9 +51,27 @@ def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tm
 def test_the_experiment_command_prints_the_table_and_exits_zero(tmp_path):
     scen = tmp_path / "short.toml"
     scen.write_text("max_steps = 300\n")
-    r = subprocess.run([sys.executable, "-m", "swarmctl.cli", "experiment", "exp2", "--reps", "2", "--jobs", "2",
-                        "--scenario", str(scen), "--out", str(tmp_path / "out"), "--no-progress"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "swarmctl.cli",
+            "experiment",
+            "exp2",
+            "--reps",
+            "2",
+            "--jobs",
+            "2",
+            "--scenario",
+            str(scen),
+            "--out",
+            str(tmp_path / "out"),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert "algorithm 2 → M2" in r.stdout and "40 points, 80 episodes" in r.stdout
     assert "Warning" not in r.stderr  # nothing completes in 300 steps: the comparison says so, quietly

@@ -9,8 +9,10 @@ from swarmctl.config import SwarmConfig
 SEEDS = list(range(100, 116))
 
 
-@pytest.mark.parametrize("roaming, search, stop", [("spiral", "pso", "capture"), ("apf-spiral", "ao-pso", "capture"),
-                                                   ("apf-spiral", "pso", "detect")])
+@pytest.mark.parametrize(
+    "roaming, search, stop",
+    [("spiral", "pso", "capture"), ("apf-spiral", "ao-pso", "capture"), ("apf-spiral", "pso", "detect")],
+)
 def test_no_robot_outruns_vmax_leaves_the_area_or_beats_the_travel_bound(roaming, search, stop):
     cfg = SwarmConfig(robots=10, targets=((520.0, 480.0),), detect_range_m=150.0, roaming=roaming, search=search)
     worst = {"speed": 0.0, "out": 0}

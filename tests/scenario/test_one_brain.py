@@ -21,8 +21,12 @@ def _per_robot_episode(cfg: SwarmConfig, seed: int, steps: int) -> np.ndarray:
     ic = initial_conditions(cfg, seed)
     world = World(cfg, [seed], [ic])
     n, m = cfg.robots, cfg.n_targets
-    robots = [initial_state(np.array([i]), np.array([seed]), ic.robot_pos_m[i:i + 1], ic.robot_vel_mps[i:i + 1], m,
-                            cfg.history_len) for i in range(n)]
+    robots = [
+        initial_state(
+            np.array([i]), np.array([seed]), ic.robot_pos_m[i : i + 1], ic.robot_vel_mps[i : i + 1], m, cfg.history_len
+        )
+        for i in range(n)
+    ]
     last: list[StateMessage | None] = [None] * n
     traj = [world.pos_m[0].copy()]
     for step in range(steps):
@@ -30,9 +34,12 @@ def _per_robot_episode(cfg: SwarmConfig, seed: int, steps: int) -> np.ndarray:
         pos = world.pos_m[0]
         cmds, sent = [], []
         for i in range(n):
-            heard = [last[j] for j in range(n) if j != i and last[j] is not None
-                     and np.linalg.norm(pos[i] - last[j].pos_m[0]) <= cfg.comm_range_m]
-            d = decide(cfg, robots[i], pos[i:i + 1], readings[i:i + 1], _stack(heard, m), step)
+            heard = [
+                last[j]
+                for j in range(n)
+                if j != i and last[j] is not None and np.linalg.norm(pos[i] - last[j].pos_m[0]) <= cfg.comm_range_m
+            ]
+            d = decide(cfg, robots[i], pos[i : i + 1], readings[i : i + 1], _stack(heard, m), step)
             robots[i] = d.state
             cmds.append(d.command_mps[0])
             sent.append(d.message)
@@ -43,8 +50,9 @@ def _per_robot_episode(cfg: SwarmConfig, seed: int, steps: int) -> np.ndarray:
 
 
 def test_robots_deciding_one_by_one_fly_the_batch_engines_trajectories():
-    cfg = SwarmConfig(robots=6, targets=((330.0, 300.0),), area_width_m=600.0, area_height_m=600.0,
-                      detect_range_m=120.0)
+    cfg = SwarmConfig(
+        robots=6, targets=((330.0, 300.0),), area_width_m=600.0, area_height_m=600.0, detect_range_m=120.0
+    )
     batch = run_episodes(cfg, [4], stop="capture", record=True)[0]
     assert batch.completed
     steps = batch.steps

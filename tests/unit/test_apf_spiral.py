@@ -26,8 +26,9 @@ def test_apf_rings_repel_inside_r3_ignore_between_r3_and_r2_attract_between_r2_a
 
 
 def test_ring_factor_weights_attraction_by_k():
-    np.testing.assert_array_equal(ring_factor(np.array([10.0, 200.0, 290.0, 400.0]), R1, R2, R3, 0.5),
-                                  [1.0, 0.0, -0.5, 0.0])
+    np.testing.assert_array_equal(
+        ring_factor(np.array([10.0, 200.0, 290.0, 400.0]), R1, R2, R3, 0.5), [1.0, 0.0, -0.5, 0.0]
+    )
 
 
 def test_forces_of_several_neighbours_add_up_eq5_and_invalid_slots_count_nothing():

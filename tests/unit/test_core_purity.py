@@ -5,8 +5,20 @@ from pathlib import Path
 
 import swarmctl.core
 
-FORBIDDEN = {"pymavlink", "zenoh", "socket", "time", "threading", "asyncio", "subprocess", "random", "os",
-             "multiprocessing", "selectors", "datetime"}
+FORBIDDEN = {
+    "pymavlink",
+    "zenoh",
+    "socket",
+    "time",
+    "threading",
+    "asyncio",
+    "subprocess",
+    "random",
+    "os",
+    "multiprocessing",
+    "selectors",
+    "datetime",
+}
 CORE = Path(swarmctl.core.__file__).parent
 
 

@@ -27,10 +27,13 @@ def test_response_threshold_is_one_half_at_the_threshold_and_grows_with_the_stim
 
 
 def test_a_robot_outranked_by_six_alliance_members_stays_out():
-    six = inbox([[410.0 + i, 420.0] for i in range(6)], modes=[SEARCH] * 6, targets=[0] * 6,
-                intensities=[[0.5]] * 6)
-    five = inbox([[410.0 + i, 420.0] for i in range(6)], modes=[SEARCH] * 5 + [ROAMING], targets=[0] * 5 + [-1],
-                 intensities=[[0.5]] * 6)
+    six = inbox([[410.0 + i, 420.0] for i in range(6)], modes=[SEARCH] * 6, targets=[0] * 6, intensities=[[0.5]] * 6)
+    five = inbox(
+        [[410.0 + i, 420.0] for i in range(6)],
+        modes=[SEARCH] * 5 + [ROAMING],
+        targets=[0] * 5 + [-1],
+        intensities=[[0.5]] * 6,
+    )
     me = _robot()
     strong = _reading(20.0)  # 2.5: detects directly and certainly responds
     weak = _reading(90.0)  # 0.12 < 0.5: ranks below all six

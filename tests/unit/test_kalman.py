@@ -26,7 +26,7 @@ def test_batched_filter_matches_filterpy_step_by_step():
     ref = _filterpy(z[0])
     for k in range(1, z.size):
         ref.Q = Q_discrete_white_noise(dim=2, dt=1.0, var=float(PRM.process_var(x[0, 0])))
-        x, p, on = kalman_step(x, p, on, z[k:k + 1], PRM)
+        x, p, on = kalman_step(x, p, on, z[k : k + 1], PRM)
         ref.predict()
         ref.update(np.array([[z[k]]]))
         np.testing.assert_allclose(x[0], ref.x[:, 0], rtol=1e-10, atol=1e-14)
@@ -43,7 +43,7 @@ def test_filtering_shrinks_the_noise_of_a_ramping_reading():
         x, p, on = np.zeros((1, 2)), np.zeros((1, 3)), np.zeros(1, bool)
         est = []
         for k in range(z.size):
-            x, p, on = kalman_step(x, p, on, z[k:k + 1], PRM)
+            x, p, on = kalman_step(x, p, on, z[k : k + 1], PRM)
             est.append(x[0, 0])
         raw.append(z[20:] - truth[20:])
         filt.append(np.array(est)[20:] - truth[20:])

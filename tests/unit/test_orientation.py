@@ -3,7 +3,10 @@
 import numpy as np
 
 from swarmctl.core.orientation import (
-    choose_intersection, circle_intersections, history_estimate, three_robot_estimate,
+    choose_intersection,
+    circle_intersections,
+    history_estimate,
+    three_robot_estimate,
 )
 from swarmctl.core.signal import distance_from_intensity
 
