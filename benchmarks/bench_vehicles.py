@@ -26,8 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from simulated_vehicles.host import parse_datagram  # noqa: E402
 from swarmctl.netutil import free_udp_base  # noqa: E402
-
-VEL_MASK = 0b0000_1111_1100_0111
+from swarmctl.protocol.mavlink import VELOCITY_ONLY  # noqa: E402
 
 
 def cpu_seconds(pid: int) -> float:
@@ -79,7 +78,7 @@ def drive(base: int, count: int, seconds: float, speedup: float, sock: socket.so
             send(
                 k,
                 mav.MAVLink_set_position_target_local_ned_message(
-                    0, k + 1, 1, 1, VEL_MASK, 0, 0, 0, 1.0, 1.0, 0, 0, 0, 0, 0, 0
+                    0, k + 1, 1, 1, VELOCITY_ONLY, 0, 0, 0, 1.0, 1.0, 0, 0, 0, 0, 0, 0
                 ),
             )
         n += 1
@@ -169,11 +168,19 @@ def latency_test(samples: int = 30) -> list[float]:
     for i in range(samples):
         send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         d = 1.0 if i % 2 == 0 else -1.0  # alternate direction; wait for the vehicle to settle first
-        send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, VEL_MASK, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 1, VELOCITY_ONLY, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
         recv_until(lambda m: m.get_type() == "LOCAL_POSITION_NED" and abs(m.vx) < 1e-6)
         time.sleep(0.05)
         t_send = time.monotonic()
-        send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, VEL_MASK, 0, 0, 0, d, 0, 0, 0, 0, 0, 0, 0))
+        send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 1, VELOCITY_ONLY, 0, 0, 0, d, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
         _, t_seen = recv_until(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.vx * d > 1e-3)
         out.append(t_seen - t_send)
     stop(p)

@@ -17,10 +17,10 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
+from swarmctl.protocol.ardupilot import HOLD_MODE
+from swarmctl.protocol.mavlink import CommandResult, ModeFlag, result_name
 
 from .model import SwarmPicture
-
-BRAKE = 17
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -138,15 +138,12 @@ def _command_all(mw, args) -> int:
     if args.action == "land-all":
         results = mw.command_all(mav.MAV_CMD_NAV_LAND, [])
     else:
-        results = mw.command_all(mav.MAV_CMD_DO_SET_MODE, [mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, BRAKE])
-    names = {
-        v: k[len("MAV_RESULT_") :] for k, v in vars(mav).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)
-    }
+        results = mw.command_all(mav.MAV_CMD_DO_SET_MODE, [float(ModeFlag.CUSTOM_MODE_ENABLED), float(HOLD_MODE)])
     ok = True
     for sysid in sorted(results):
         r = results[sysid]
-        ok &= r == mav.MAV_RESULT_ACCEPTED
-        print(f"vehicle {sysid}: {'no COMMAND_ACK' if r is None else names.get(r, str(r))}")
+        ok &= r == CommandResult.ACCEPTED
+        print(f"vehicle {sysid}: {'no COMMAND_ACK' if r is None else result_name(r)}")
     return 0 if ok else 1
 
 

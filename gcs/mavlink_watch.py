@@ -11,11 +11,16 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.geo import Home
+from swarmctl.protocol.ardupilot import mode_name
+from swarmctl.protocol.mavlink import (
+    AUTOPILOT_COMPONENT,
+    GCS_COMPONENT,
+    GCS_SYSTEM_ID,
+    MAX_VEHICLE_SYSTEM_ID,
+    SystemStatus,
+)
 
-from .model import COPTER_MODES, SwarmPicture
-
-GCS_SYSID = 255  # a ground station's conventional id (the vehicles are 1..250)
-GCS_COMPONENT = mav.MAV_COMP_ID_MISSIONPLANNER
+from .model import SwarmPicture
 
 
 def parse(data: bytes) -> list[Any]:
@@ -34,7 +39,7 @@ class MavlinkWatch:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(bind)
         self.sock.setblocking(False)
-        self.enc = mav.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPONENT)
+        self.enc = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT)
         self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
         self.acks: list[tuple[int, int, int]] = []  # (sysid, command, result)
         self.bad = 0
@@ -55,17 +60,17 @@ class MavlinkWatch:
 
     def _handle(self, m: Any, addr: tuple[str, int]) -> None:
         sysid = m.get_srcSystem()
-        if not 1 <= sysid <= 250 or m.get_srcComponent() != 1:
+        if not 1 <= sysid <= MAX_VEHICLE_SYSTEM_ID or m.get_srcComponent() != AUTOPILOT_COMPONENT:
             return  # not an autopilot
         self.picture.mavlink_count += 1
         self.addr[sysid] = addr
         v = self.picture.vehicle(sysid)
         kind = m.get_type()
         if kind == "HEARTBEAT":
-            v.flight_mode = COPTER_MODES.get(int(m.custom_mode), str(m.custom_mode))
+            v.flight_mode = mode_name(int(m.custom_mode))
             v.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             v.last_heartbeat = self.picture.clock()
-            crit = m.system_status == mav.MAV_STATE_CRITICAL
+            crit = m.system_status == SystemStatus.CRITICAL
             if crit and not v.critical:
                 self.picture.alert(f"vehicle {sysid}: CRITICAL (failsafe)")
             v.critical = crit

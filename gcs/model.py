@@ -8,9 +8,14 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-LINK_LOST_AFTER_S = 5.0
-COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 17: "BRAKE"}
-SEARCH_MODES = ("roaming", "search", "capture", "done")
+from swarmctl.protocol.ardupilot import FS_GCS_TIMEOUT_DEFAULT_S
+from swarmctl.protocol.mavlink import robot_id_of, vehicle_system_id
+from swarmctl.protocol.state import SearchMode, StateRecord
+
+# The operator's display marks a vehicle LOST after this much heartbeat silence: longer than a robot's own
+# link-loss timeout (3 s, RuntimeSettings), as long as the vehicle's GCS failsafe (FS_GCS_TIMEOUT), so a
+# vehicle shown LOST is one whose failsafe has had time to act.
+GCS_LINK_LOST_AFTER_S = FS_GCS_TIMEOUT_DEFAULT_S
 
 
 @dataclass
@@ -30,7 +35,7 @@ class VehicleView:
         return now - self.last_heartbeat if self.last_heartbeat else math.inf
 
     def link(self, now: float) -> str:
-        return "OK" if self.heartbeat_age_s(now) <= LINK_LOST_AFTER_S else "LOST"
+        return "OK" if self.heartbeat_age_s(now) <= GCS_LINK_LOST_AFTER_S else "LOST"
 
 
 @dataclass
@@ -72,31 +77,32 @@ class SwarmPicture:
         if not self.alerts or self.alerts[-1][1] != text:
             self.alerts.append((stamp, text))
 
-    def robot_state(
-        self,
-        step: int,
-        rid: int,
-        mode: int,
-        target: int,
-        pos: tuple[float, float],
-        estimate: tuple[float, float] | None,
-        captured: list[bool],
-    ) -> None:
-        r = self.robots.setdefault(rid, RobotView(rid))
-        if step < r.step:
+    def robot_state(self, rec: StateRecord) -> None:
+        r = self.robots.setdefault(rec.robot_id, RobotView(rec.robot_id))
+        if rec.step < r.step:
             return
-        self.n_targets = max(self.n_targets, len(captured))
-        name = SEARCH_MODES[mode] if 0 <= mode < 4 else "?"
-        if name == "capture" and r.mode != "capture":
+        self.n_targets = max(self.n_targets, rec.n_targets)
+        name = rec.mode.label
+        target = -1 if rec.target is None else rec.target
+        pos = rec.pos_m
+        if rec.mode == SearchMode.CAPTURE and r.mode != name:
             r.captures.append((pos[0], pos[1], target))
-            self.alert(f"robot {rid} captured target {target}")
-        r.step, r.mode, r.target, (r.x_m, r.y_m) = step, name, target, pos
-        if name == "search":
+            self.alert(f"robot {rec.robot_id} captured target {target}")
+        r.step, r.mode, r.target, (r.x_m, r.y_m) = rec.step, name, target, pos
+        if rec.mode == SearchMode.SEARCH:
             r.search_points.append((pos[0], pos[1], target))
+        estimate = rec.estimate_for_target()
         if estimate is not None and (r.estimate is None or math.dist(estimate, r.estimate) > 1.0):
             r.estimates.append((estimate[0], estimate[1], target))
         r.estimate = estimate
-        r.captured = captured
+        r.captured = list(rec.captured)
+
+    def robot_alive(self, robot_id: int, alive: bool) -> None:
+        r = self.robots.get(robot_id)
+        if r is not None:
+            r.alive = alive
+        if not alive:
+            self.alert(f"robot {robot_id} left the swarm")
 
     def tick_rates(self) -> None:
         self._rate_marks.append((self.clock(), self.mavlink_count, self.zenoh_count))
@@ -138,14 +144,14 @@ class SwarmPicture:
         now = self.clock()
         mav_rate, zen_rate = self.rates()
         rows = []
-        ids = sorted(set(self.robots) | {s - 1 for s in self.vehicles})
+        ids = sorted(set(self.robots) | {robot_id_of(s) for s in self.vehicles})
         for rid in ids:
             r = self.robots.get(rid)
-            v = self.vehicles.get(rid + 1)
+            v = self.vehicles.get(vehicle_system_id(rid))
             rows.append(
                 {
                     "robot_id": rid,
-                    "sysid": rid + 1,
+                    "sysid": vehicle_system_id(rid),
                     "flight_mode": v.flight_mode if v else None,
                     "armed": v.armed if v else None,
                     "search_mode": r.mode if r else None,

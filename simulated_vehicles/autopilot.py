@@ -26,28 +26,24 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.geo import Home
-
-# ArduCopter custom_mode numbers (ArduCopter/mode.h)
-STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 0, 2, 3, 4, 5, 6, 9, 17
-MODE_NAMES = {
-    STABILIZE: "STABILIZE",
-    ALT_HOLD: "ALT_HOLD",
-    AUTO: "AUTO",
-    GUIDED: "GUIDED",
-    LOITER: "LOITER",
-    RTL: "RTL",
-    LAND: "LAND",
-    BRAKE: "BRAKE",
-}
-ARMABLE = {STABILIZE, ALT_HOLD, GUIDED, LOITER, BRAKE}
-
-FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
-FS_GCS_LAND = 5  # FS_GCS_ENABLE values (ArduCopter): 5 = land, 7 = brake (hold)
-FS_GCS_BRAKE = 7
-
-# type_mask bits (POSITION_TARGET_TYPEMASK): a set bit means IGNORE that field
-_POS_IGNORE = 0b0000_0000_0111
-_VEL_IGNORE = 0b0000_0011_1000
+from swarmctl.protocol.ardupilot import (
+    ARMABLE_MODES,
+    FORCE_DISARM_MAGIC,
+    FS_GCS_TIMEOUT_DEFAULT_S,
+    GUID_TIMEOUT_DEFAULT_S,
+    WPNAV_SPEED_DEFAULT_CMPS,
+    CopterMode,
+    GcsFailsafe,
+    flight_sw_version,
+)
+from swarmctl.protocol.mavlink import (
+    AUTOPILOT_COMPONENT,
+    FRAME_LOCAL_NED,
+    IGNORE_POSITION,
+    IGNORE_VELOCITY,
+    IGNORE_VZ,
+    IGNORE_Z,
+)
 
 # what a peer could sensibly ask: beyond this a setpoint is garbage, not a wish
 MAX_SANE_SPEED_MPS = 100.0
@@ -56,12 +52,17 @@ MAX_SANE_DISTANCE_M = 100_000.0
 # Parameters: name -> (default, MAV_PARAM_TYPE, min, max); ArduCopter names and units.
 PARAMS: dict[str, tuple[float, int, float, float]] = {
     "SYSID_THISMAV": (1, mav.MAV_PARAM_TYPE_INT16, 1, 250),
-    "WPNAV_SPEED": (500.0, mav.MAV_PARAM_TYPE_REAL32, 20.0, 2000.0),  # cm/s horizontal speed limit
+    "WPNAV_SPEED": (WPNAV_SPEED_DEFAULT_CMPS, mav.MAV_PARAM_TYPE_REAL32, 20.0, 2000.0),  # cm/s horizontal speed limit
     "PILOT_SPEED_UP": (250, mav.MAV_PARAM_TYPE_INT16, 50, 500),  # cm/s climb rate
     "LAND_SPEED": (100, mav.MAV_PARAM_TYPE_INT16, 30, 200),  # cm/s final descent
-    "GUID_TIMEOUT": (3.0, mav.MAV_PARAM_TYPE_REAL32, 0.1, 5.0),  # s without velocity setpoints -> brake
-    "FS_GCS_ENABLE": (FS_GCS_LAND, mav.MAV_PARAM_TYPE_INT8, 0, 7),  # 0 off, 5 land, 7 brake
-    "FS_GCS_TIMEOUT": (5.0, mav.MAV_PARAM_TYPE_REAL32, 2.0, 120.0),  # s of controller silence
+    "GUID_TIMEOUT": (
+        GUID_TIMEOUT_DEFAULT_S,
+        mav.MAV_PARAM_TYPE_REAL32,
+        0.1,
+        5.0,
+    ),  # s without velocity setpoints -> brake
+    "FS_GCS_ENABLE": (GcsFailsafe.LAND, mav.MAV_PARAM_TYPE_INT8, 0, 7),  # 0 off, 5 land, 7 brake
+    "FS_GCS_TIMEOUT": (FS_GCS_TIMEOUT_DEFAULT_S, mav.MAV_PARAM_TYPE_REAL32, 2.0, 120.0),  # s of controller silence
     "FENCE_ENABLE": (1, mav.MAV_PARAM_TYPE_INT8, 0, 1),  # stop at the area's edge
     "DISARM_DELAY": (10, mav.MAV_PARAM_TYPE_INT8, 0, 127),  # s armed on the ground before auto-disarm
 }
@@ -85,7 +86,7 @@ CAPABILITIES = (
     | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
 )
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official, as ArduCopter encodes it
+FLIGHT_SW_VERSION = flight_sw_version(4, 5, 7)  # we claim to behave as ArduCopter 4.5.7
 
 TAKEOFF_DEFAULT_ALT_M = 10.0
 AIRBORNE_ALT_M = 0.2
@@ -110,7 +111,7 @@ class Autopilot:
     start_x_m: float
     start_y_m: float
     now_s: float = 0.0
-    mode: int = STABILIZE
+    mode: CopterMode = CopterMode.STABILIZE
     armed: bool = False
     armed_at_s: float = 0.0
     alt_m: float = 0.0
@@ -169,7 +170,7 @@ class Autopilot:
     def _on_heartbeat(self, msg: Any) -> None:
         # Any other component speaking to us is our controller: a ground station (its own system
         # id) or a companion computer (our system id, another component), as ArduPilot counts them.
-        if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.sysid, 1):
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.sysid, AUTOPILOT_COMPONENT):
             self.last_controller_heartbeat_s = self.now_s
 
     def _ack(self, command: int, result: int, msg: Any) -> None:
@@ -183,7 +184,7 @@ class Autopilot:
             mav.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
             mav.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
             mav.MAV_CMD_NAV_LAND: self._cmd_land,
-            mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda m: self._set_mode(RTL),
+            mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda m: self._set_mode(CopterMode.RTL),
             mav.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
             mav.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
             mav.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
@@ -202,8 +203,8 @@ class Autopilot:
         if msg.param1 == 1.0:
             if self.armed:
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED  # already armed: refuse, do not re-arm
-            if self.mode not in ARMABLE or self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
-                self._text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({MODE_NAMES[self.mode]})")
+            if self.mode not in ARMABLE_MODES or self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
+                self._text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({CopterMode(self.mode).name})")
                 return mav.MAV_RESULT_FAILED
             self.armed, self.armed_at_s = True, self.now_s
             self._text(mav.MAV_SEVERITY_INFO, "Arming motors")
@@ -218,7 +219,7 @@ class Autopilot:
         return mav.MAV_RESULT_DENIED
 
     def _cmd_takeoff(self, msg: Any) -> int:
-        if self.mode != GUIDED:
+        if self.mode != CopterMode.GUIDED:
             self._text(mav.MAV_SEVERITY_WARNING, "Takeoff: not in GUIDED")
             return mav.MAV_RESULT_FAILED
         if not self.armed:
@@ -234,7 +235,7 @@ class Autopilot:
         return mav.MAV_RESULT_ACCEPTED
 
     def _cmd_land(self, msg: Any) -> int:
-        return self._set_mode(LAND)
+        return self._set_mode(CopterMode.LAND)
 
     def _cmd_set_mode(self, msg: Any) -> int:
         if not int(msg.param1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -246,19 +247,21 @@ class Autopilot:
         result = self._set_mode(int(msg.custom_mode)) if ok else mav.MAV_RESULT_DENIED
         self._ack(mav.MAVLINK_MSG_ID_SET_MODE, result, msg)
 
-    def _set_mode(self, mode: int) -> int:
-        if mode not in MODE_NAMES:
+    def _set_mode(self, requested: int) -> int:
+        try:
+            mode = CopterMode(requested)
+        except ValueError:  # a mode number ArduCopter has but we do not simulate, or garbage
             return mav.MAV_RESULT_DENIED
-        if mode == AUTO:
+        if mode == CopterMode.AUTO:
             self._text(mav.MAV_SEVERITY_WARNING, "AUTO: no mission")
             return mav.MAV_RESULT_FAILED
         if mode != self.mode:
             self.mode = mode
             self.vel_target = self.pos_target = None
             self.braked_by_timeout = False
-            if mode != LAND and mode != RTL:
+            if mode != CopterMode.LAND and mode != CopterMode.RTL:
                 self.failsafe_active = False
-            self._text(mav.MAV_SEVERITY_INFO, f"Mode {MODE_NAMES[mode]}")
+            self._text(mav.MAV_SEVERITY_INFO, f"Mode {mode.name}")
         return mav.MAV_RESULT_ACCEPTED
 
     def _cmd_message_interval(self, msg: Any) -> int:
@@ -287,12 +290,12 @@ class Autopilot:
 
     def _on_setpoint(self, msg: Any) -> None:
         c = self.counters
-        if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED:
+        if msg.coordinate_frame != FRAME_LOCAL_NED:
             c.setpoints_refused += 1
             return
         mask = int(msg.type_mask)
-        use_pos = (mask & _POS_IGNORE) != _POS_IGNORE
-        use_vel = (mask & _VEL_IGNORE) != _VEL_IGNORE
+        use_pos = (mask & IGNORE_POSITION) != IGNORE_POSITION
+        use_vel = (mask & IGNORE_VELOCITY) != IGNORE_VELOCITY
         vals = [msg.x, msg.y, msg.z] if use_pos else [msg.vx, msg.vy, msg.vz]
         if not (use_pos or use_vel) or not all(math.isfinite(v) for v in vals):
             c.setpoints_refused += 1
@@ -301,17 +304,17 @@ class Autopilot:
         if any(abs(v) > limit for v in vals):
             c.setpoints_refused += 1
             return
-        if self.mode != GUIDED or not self.armed or self.landed_state != mav.MAV_LANDED_STATE_IN_AIR:
+        if self.mode != CopterMode.GUIDED or not self.armed or self.landed_state != mav.MAV_LANDED_STATE_IN_AIR:
             c.setpoints_refused += 1
             return
         if use_pos:
             # local NED (origin: this vehicle's home, its start point) -> world: east = x, north = y
             self.pos_target = (self.start_x_m + float(msg.y), self.start_y_m + float(msg.x))
-            self.alt_target_m = -float(msg.z) if not mask & 0b100 else None
+            self.alt_target_m = -float(msg.z) if not mask & IGNORE_Z else None
             self.vel_target = None
         else:
             self.vel_target = (float(msg.vy), float(msg.vx))
-            self.vz_target_mps = -float(msg.vz) if not mask & 0b100000 else 0.0
+            self.vz_target_mps = -float(msg.vz) if not mask & IGNORE_VZ else 0.0
             self.pos_target = None
             self.last_velocity_setpoint_s = self.now_s
             self.braked_by_timeout = False
@@ -388,14 +391,14 @@ class Autopilot:
         if self.landed_state != mav.MAV_LANDED_STATE_IN_AIR:
             return 0.0, 0.0
         v = self.speed_limit_mps
-        if self.mode == GUIDED and self.vel_target is not None:
+        if self.mode == CopterMode.GUIDED and self.vel_target is not None:
             return _clamp(self.vel_target, v)
-        if self.mode == GUIDED and self.pos_target is not None:
+        if self.mode == CopterMode.GUIDED and self.pos_target is not None:
             return _clamp((POSITION_GAIN * (self.pos_target[0] - x_m), POSITION_GAIN * (self.pos_target[1] - y_m)), v)
-        if self.mode == RTL:
+        if self.mode == CopterMode.RTL:
             hx, hy = self.start_x_m, self.start_y_m
             if math.hypot(hx - x_m, hy - y_m) < 1.0:
-                self.mode = LAND
+                self.mode = CopterMode.LAND
                 return 0.0, 0.0
             return _clamp((POSITION_GAIN * (hx - x_m), POSITION_GAIN * (hy - y_m)), v)
         return 0.0, 0.0  # LOITER, BRAKE, LAND, ALT_HOLD, STABILIZE: hold position
@@ -406,7 +409,7 @@ class Autopilot:
         p = self.params
         if (
             self.armed
-            and self.mode == GUIDED
+            and self.mode == CopterMode.GUIDED
             and self.vel_target is not None
             and now_s - self.last_velocity_setpoint_s > p["GUID_TIMEOUT"]
         ):
@@ -423,10 +426,10 @@ class Autopilot:
         ):
             self.failsafe_active = True
             self.counters.failsafes += 1
-            action = LAND if int(p["FS_GCS_ENABLE"]) == FS_GCS_LAND else BRAKE
+            action = CopterMode.LAND if int(p["FS_GCS_ENABLE"]) == GcsFailsafe.LAND else CopterMode.BRAKE
             self.mode = action
             self.vel_target = self.pos_target = None
-            self._text(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: controller lost, {MODE_NAMES[action]}")
+            self._text(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: controller lost, {action.name}")
         if self.armed and not self.flying and p["DISARM_DELAY"] > 0 and now_s - self.armed_at_s > p["DISARM_DELAY"]:
             self._disarm()
         self._vertical(dt_s)
@@ -439,12 +442,12 @@ class Autopilot:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
                 self.climb_target_m = None
         elif self.landed_state == mav.MAV_LANDED_STATE_IN_AIR:
-            if self.mode == LAND:
+            if self.mode == CopterMode.LAND:
                 self.landed_state = mav.MAV_LANDED_STATE_LANDING
-            elif self.mode == GUIDED and self.pos_target is not None and self.alt_target_m is not None:
+            elif self.mode == CopterMode.GUIDED and self.pos_target is not None and self.alt_target_m is not None:
                 err = self.alt_target_m - self.alt_m
                 self.alt_m += max(-up * dt, min(up * dt, POSITION_GAIN * err * dt))
-            elif self.mode == GUIDED and self.vel_target is not None:
+            elif self.mode == CopterMode.GUIDED and self.vel_target is not None:
                 self.alt_m = max(AIRBORNE_ALT_M, self.alt_m + max(-up, min(up, self.vz_target_mps)) * dt)
         if self.landed_state == mav.MAV_LANDED_STATE_LANDING:
             self.alt_m = max(0.0, self.alt_m - max(self.params["LAND_SPEED"] / 100.0, min(up, self.alt_m)) * dt)

@@ -17,7 +17,6 @@ endpoint, plus a copy of every stream to a ground-station endpoint.
 
 from __future__ import annotations
 
-import json
 import math
 import select
 import socket
@@ -32,6 +31,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.config import SwarmConfig
 from swarmctl.geo import Home
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, signal_name
+from swarmctl.protocol.truth import TruthHeader, TruthSample
 
 from .autopilot import (
     CAPABILITIES,
@@ -165,16 +167,15 @@ class VehicleHost:
         if self._truth_path is not None:
             self._truth = open(self._truth_path, "w", encoding="utf-8")
             self._write_truth(
-                {
-                    "kind": "header",
-                    "targets_m": self.ic.target_pos_m.tolist(),
-                    "start_m": self.ic.robot_pos_m.tolist(),
-                    "seed": self.seed,
-                    "area_m": [self.cfg.area_width_m, self.cfg.area_height_m],
-                    "detect_range_m": self.cfg.detect_range_m,
-                    "signal_power": self.cfg.signal_power,
-                    "home": [self.home.lat_deg, self.home.lon_deg, self.home.alt_m],
-                }
+                TruthHeader(
+                    targets_m=self.ic.target_pos_m.tolist(),
+                    start_m=self.ic.robot_pos_m.tolist(),
+                    seed=self.seed,
+                    area_m=[self.cfg.area_width_m, self.cfg.area_height_m],
+                    detect_range_m=self.cfg.detect_range_m,
+                    signal_power=self.cfg.signal_power,
+                    home=[self.home.lat_deg, self.home.lon_deg, self.home.alt_m],
+                ).to_line()
             )
 
     def close(self) -> None:
@@ -305,35 +306,34 @@ class VehicleHost:
             hits = [(k, float(row[k])) for k in range(row.shape[0]) if math.isfinite(row[k])]
             if v.ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) is not None:
                 for k, val in hits:
-                    v.ap.outbox.append(mav.MAVLink_named_value_float_message(t_ms, f"SIG{k}".encode(), val))
-                v.ap.outbox.append(mav.MAVLink_named_value_int_message(t_ms, b"SIGSEQ", self.sensor_seq))
+                    v.ap.outbox.append(mav.MAVLink_named_value_float_message(t_ms, signal_name(k).encode(), val))
+                v.ap.outbox.append(mav.MAVLink_named_value_int_message(t_ms, SAMPLE_SEQ_NAME.encode(), self.sensor_seq))
             sensed.append(hits)
         if self._truth is not None:
             d = w.target_distance_m()[0]
             self._write_truth(
-                {
-                    "kind": "sample",
-                    "t_s": round(self.sim_s, 3),
-                    "seq": self.sensor_seq,
-                    "pos_m": [
+                TruthSample(
+                    t_s=round(self.sim_s, 3),
+                    seq=self.sensor_seq,
+                    pos_m=[
                         [round(float(x), 3), round(float(y), 3), round(v.ap.alt_m, 2)]
-                        for (x, y), v in zip(w.pos_m[0], self.vehicles)
+                        for (x, y), v in zip(w.pos_m[0], self.vehicles, strict=True)
                     ],
-                    "target_distance_m": np.round(d, 3).tolist(),
-                    "sensed": sensed,
-                    "robot_contacts": int(w.robot_contacts[0]),
-                    "target_contacts": int(w.target_contacts[0]),
-                    "modes": [v.ap.mode for v in self.vehicles],
-                    "armed": [v.ap.armed for v in self.vehicles],
-                }
+                    target_distance_m=np.round(d, 3).tolist(),
+                    sensed=sensed,
+                    robot_contacts=int(w.robot_contacts[0]),
+                    target_contacts=int(w.target_contacts[0]),
+                    modes=[int(v.ap.mode) for v in self.vehicles],
+                    armed=[v.ap.armed for v in self.vehicles],
+                ).to_line()
             )
         self.sensor_seq += 1
         period = self.vehicles[0].ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) or self.cfg.step_s
         self.next_sensor_s = self.sim_s + period
 
-    def _write_truth(self, obj: dict[str, Any]) -> None:
+    def _write_truth(self, line: str) -> None:
         assert self._truth is not None
-        self._truth.write(json.dumps(obj) + "\n")
+        self._truth.write(line + "\n")
         self._truth.flush()
 
     def _flush(self, v: SimVehicle) -> None:
@@ -375,7 +375,7 @@ class VehicleHost:
 
         def heartbeat() -> Any:
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-            if ap.mode == 4:
+            if ap.mode == CopterMode.GUIDED:
                 base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
             if ap.armed:
                 base |= mav.MAV_MODE_FLAG_SAFETY_ARMED

@@ -11,6 +11,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from simulated_vehicles.host import parse_datagram
+from swarmctl.protocol.mavlink import FRAME_LOCAL_NED, VELOCITY_ONLY
 
 
 class MavClient:
@@ -81,9 +82,8 @@ class MavClient:
         return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode, target=target)
 
     def velocity(self, north: float, east: float, down: float = 0.0, target: int = 1) -> None:
-        mask = 0b0000_1111_1100_0111  # ignore position, acceleration, yaw, yaw rate
         self.send(
             mav.MAVLink_set_position_target_local_ned_message(
-                0, target, 1, mav.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, north, east, down, 0, 0, 0, 0, 0
+                0, target, 1, FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, north, east, down, 0, 0, 0, 0, 0
             )
         )

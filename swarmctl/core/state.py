@@ -14,17 +14,15 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from swarmctl.protocol.state import NO_TARGET, SearchMode
+
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B8 = NDArray[np.bool_]
 
-# Robot modes (§2.2). The transitions between them live in modes.py and nowhere else.
-ROAMING = 0
-SEARCH = 1  # particle swarm (alliance) search for `target`
-CAPTURE = 2  # reached the standard this step; announces and then moves on
-DONE = 3  # every target is known captured: hold position
-MODE_NAMES = ("roaming", "search", "capture", "done")
-NO_TARGET = -1
+# Robot modes (§2.2) are the protocol's SearchMode: the transitions between them live in modes.py and
+# nowhere else. In the core's arrays "no target" is NO_TARGET (-1), as on the wire.
+ROAMING, SEARCH, CAPTURE, DONE = SearchMode.ROAMING, SearchMode.SEARCH, SearchMode.CAPTURE, SearchMode.DONE
 
 T = TypeVar("T")
 

@@ -27,8 +27,8 @@ import numpy as np
 from swarmctl.config import ConfigError, SwarmConfig, config_to_mapping
 from swarmctl.netutil import free_tcp_port
 from swarmctl.netutil import free_udp_base as _free_udp_base
+from swarmctl.protocol.state import BadMessage, SearchMode, decode
 
-from . import messages
 from .zenoh_link import Monitor, open_router
 
 CAPTURE_TRUTH_SLACK = 1.05  # as the batch engine's
@@ -108,17 +108,17 @@ class Referee:
 
     def on_message(self, payload: bytes) -> None:
         try:
-            step, row = messages.decode(payload, self.n_targets)
-        except messages.BadMessage:
+            rec = decode(payload, self.n_targets)
+        except BadMessage:
             self.bad_messages += 1
             return
         self.messages += 1
-        rid = int(row.robot_id[0])
+        step, rid = rec.step, rec.robot_id
         self.latest_step[rid] = max(step, self.latest_step.get(rid, step))
         if self.start_seq is None or step < self.start_seq:
             self.start_seq = step if self.start_seq is None else min(self.start_seq, step)
-        if int(row.mode[0]) == 2:  # CAPTURE
-            self.claims.append((step, rid, int(row.target[0])))
+        if rec.mode == SearchMode.CAPTURE and rec.target is not None:
+            self.claims.append((step, rid, rec.target))
 
     def check(self, truth: TruthReader) -> None:
         keep = []

@@ -22,11 +22,10 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from swarmctl.geo import Home  # noqa: E402
+from swarmctl.protocol.ardupilot import CopterMode  # noqa: E402
+from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, COMPANION_COMPONENT, FRAME_LOCAL_NED, VELOCITY_ONLY  # noqa: E402
+from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, frequency_of  # noqa: E402
 
-GUIDED = 4  # ArduCopter custom_mode numbers
-LAND = 9
-COMPANION_COMPONENT = mav.MAV_COMP_ID_ONBOARD_COMPUTER
-VEL_ONLY_MASK = 0b0000_1111_1100_0111  # SET_POSITION_TARGET_LOCAL_NED: use vx, vy, vz only
 LINK_LOST_AFTER_S = 3.0  # wall seconds without a vehicle heartbeat
 POSITION_INTERVAL_US = 100_000  # GLOBAL_POSITION_INT at 10 Hz (vehicle time)
 
@@ -108,7 +107,7 @@ class VehicleLink:
             return
         self.counters.received += 1
         t = self.telemetry
-        if kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+        if kind == "HEARTBEAT" and m.get_srcComponent() == AUTOPILOT_COMPONENT:
             t.mode = int(m.custom_mode)
             t.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             t.failsafe = m.system_status == mav.MAV_STATE_CRITICAL
@@ -124,11 +123,12 @@ class VehicleLink:
             t.landed_state = int(m.landed_state)
         elif kind == "NAMED_VALUE_FLOAT":
             name = m.name.rstrip("\x00") if isinstance(m.name, str) else m.name.decode(errors="replace")
-            if name.startswith("SIG") and name[3:].isdigit() and math.isfinite(m.value):
-                self._sample[int(name[3:])] = float(m.value)
+            k = frequency_of(name)
+            if k is not None and math.isfinite(m.value):
+                self._sample[k] = float(m.value)
         elif kind == "NAMED_VALUE_INT":
             name = m.name.rstrip("\x00") if isinstance(m.name, str) else m.name.decode(errors="replace")
-            if name == "SIGSEQ":
+            if name == SAMPLE_SEQ_NAME:
                 self.samples.append((int(m.value), self._sample))
                 self._sample = {}
                 t.vehicle_time_s = max(t.vehicle_time_s, m.time_boot_ms / 1000.0)
@@ -157,7 +157,7 @@ class VehicleLink:
 
     def velocity(self, east_mps: float, north_mps: float) -> None:
         self.conn.mav.set_position_target_local_ned_send(
-            0, self.sysid, 1, mav.MAV_FRAME_LOCAL_NED, VEL_ONLY_MASK, 0, 0, 0, north_mps, east_mps, 0.0, 0, 0, 0, 0, 0
+            0, self.sysid, 1, FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, north_mps, east_mps, 0.0, 0, 0, 0, 0, 0
         )
 
     def command(self, cmd: int, *params: float, tries: int = 5, timeout_s: float = 1.0) -> int:
@@ -190,12 +190,15 @@ class VehicleLink:
         self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, POSITION_INTERVAL_US)
         t = self.telemetry
         if t.landed_state == mav.MAV_LANDED_STATE_IN_AIR and t.armed:
-            if t.mode != GUIDED:
+            if t.mode != CopterMode.GUIDED:
                 self._expect(
-                    self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), "GUIDED"
+                    self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.GUIDED),
+                    "GUIDED",
                 )
             return
-        self._expect(self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), "GUIDED")
+        self._expect(
+            self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.GUIDED), "GUIDED"
+        )
         if not t.armed:
             result = self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             if result not in (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_TEMPORARILY_REJECTED):

@@ -25,11 +25,14 @@ import numpy as np
 
 from swarmctl.config import SwarmConfig
 from swarmctl.core.controller import decide
-from swarmctl.core.state import MODE_NAMES, NO_TARGET, Inbox, StateMessage, empty_inbox, initial_state
+from swarmctl.core.state import NO_TARGET, initial_state
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import vehicle_system_id
+from swarmctl.protocol.state import BadMessage, SearchMode, StateRecord, decode, encode
 
-from . import messages
 from .mavlink_link import LinkError, VehicleLink
 from .mission_log import MissionLog
+from .neighbours import record_of, stack
 from .zenoh_link import ZenohLink
 
 log = logging.getLogger("swarmctl.robot")
@@ -47,13 +50,6 @@ class RobotStats:
     missed_samples: int = 0
     bad_messages: int = 0
     decide_ms_max: float = 0.0
-
-
-def stack_neighbours(rows: list[StateMessage], m: int) -> Inbox:
-    if not rows:
-        return empty_inbox(1, m)
-    fields = {f: np.concatenate([getattr(r, f) for r in rows])[None] for f in StateMessage.__dataclass_fields__}
-    return Inbox(valid=np.ones((1, len(rows)), bool), msg=StateMessage(**fields))
 
 
 class Robot:
@@ -74,9 +70,9 @@ class Robot:
         self.log = MissionLog(log_dir / f"robot_{robot_id}.jsonl")
         self.stats = RobotStats()
         self.running = True
-        self.vehicle = VehicleLink(vehicle_url, sysid if sysid is not None else robot_id + 1)
+        self.vehicle = VehicleLink(vehicle_url, sysid if sysid is not None else vehicle_system_id(robot_id))
         self.net = ZenohLink(swarm, robot_id, zenoh_endpoint, cell_m=cfg.comm_range_m, radius_m=cfg.comm_range_m)
-        self.neighbours: dict[int, tuple[int, StateMessage]] = {}
+        self.neighbours: dict[int, StateRecord] = {}
         self.state = None
         self.cmd = (0.0, 0.0)
         self.last_seq: int | None = None
@@ -139,7 +135,7 @@ class Robot:
             if self.vehicle.lost:
                 continue
             t = self.vehicle.telemetry
-            if t.mode not in (-1, 4) or not t.armed:
+            if t.mode not in (-1, CopterMode.GUIDED) or not t.armed:
                 if t.failsafe or self.recovering:
                     # our own silence tripped the vehicle's failsafe: fly again (until airborne,
                     # though setting GUIDED clears the vehicle's failsafe flag on the way)
@@ -197,19 +193,18 @@ class Robot:
             self.log.event("peer_joined" if alive else "peer_left", peer=int(rid))
         for key, payload in self.net.drain():
             try:
-                step, row = messages.decode(payload, self.m)
-            except messages.BadMessage as exc:
+                rec = decode(payload, self.m)
+            except BadMessage as exc:
                 self.stats.bad_messages += 1
                 log.warning("dropped a bad message on %s: %s", key, exc)
                 if self.stats.bad_messages <= 20:
                     self.log.event("bad_message", key=key, error=str(exc))
                 continue
-            rid = int(row.robot_id[0])
-            if rid == self.id:
+            if rec.robot_id == self.id:
                 continue
-            prev = self.neighbours.get(rid)
-            if prev is None or step >= prev[0]:
-                self.neighbours[rid] = (step, row)
+            prev = self.neighbours.get(rec.robot_id)
+            if prev is None or rec.step >= prev.step:
+                self.neighbours[rec.robot_id] = rec
 
     def _step(self, seq: int, sample: dict[int, float]) -> None:
         t0 = time.perf_counter()
@@ -222,20 +217,16 @@ class Robot:
         for k, v in sample.items():
             if 0 <= k < self.m:
                 readings[0, k] = v
-        fresh = [row for (step, row) in self.neighbours.values() if step >= seq - FRESH_STEPS]
-        dec = decide(self.cfg, self.state, pos, readings, stack_neighbours(fresh, self.m), seq)
+        fresh = [r for r in self.neighbours.values() if r.step >= seq - FRESH_STEPS]
+        dec = decide(self.cfg, self.state, pos, readings, stack(fresh, self.m), seq)
         self.state = dec.state
         self.cmd = (float(dec.command_mps[0, 0]), float(dec.command_mps[0, 1]))
         self.vehicle.velocity(*self.cmd)
-        self.net.publish(t.x_m, t.y_m, messages.encode(dec.message, seq))
+        self.net.publish(t.x_m, t.y_m, encode(record_of(dec.message, seq)))
         self.net.follow(t.x_m, t.y_m)
         self._log_events(seq, dec)
         # who the core actually listened to (within Rcom of us): logged as it changes
-        heard = {
-            int(r.robot_id[0])
-            for r in fresh
-            if math.dist((t.x_m, t.y_m), (float(r.pos_m[0, 0]), float(r.pos_m[0, 1]))) <= self.cfg.comm_range_m
-        }
+        heard = {r.robot_id for r in fresh if math.dist((t.x_m, t.y_m), r.pos_m) <= self.cfg.comm_range_m}
         if heard != self.heard:
             self.log.event("neighbours", seq, ids=sorted(heard))
             self.heard = heard
@@ -247,7 +238,9 @@ class Robot:
         mode_before, mode = int(ev.mode_before[0]), int(st.mode[0])
         if mode != mode_before:
             self.log.event(
-                "mode", seq, **{"from": MODE_NAMES[mode_before], "to": MODE_NAMES[mode], "target": int(st.target[0])}
+                "mode",
+                seq,
+                **{"from": SearchMode(mode_before).label, "to": SearchMode(mode).label, "target": int(st.target[0])},
             )
         if ev.joined[0] != NO_TARGET:
             self.log.event("join", seq, target=int(ev.joined[0]))

@@ -1,10 +1,7 @@
 """Zenoh adapter: range-limited neighbour traffic for one robot (or a monitor).
 
-Keys (swarm = a name shared by one launch):
-    swarmctl/<swarm>/state/<cx>/<cy>/<robot_id>   state messages, under the sender's grid cell
-    swarmctl/<swarm>/alive/<robot_id>              liveliness token: present while the robot lives
-A robot subscribes to `state/<cx>/<cy>/*` for the cells its Rcom disc touches and re-declares as it
-moves. Callbacks never block: samples go into zenoh's RingChannel (newest kept) and the robot's loop
+Keys are the protocol's (swarmctl.protocol.keys): a robot publishes under its grid cell, subscribes
+to the cells its Rcom disc touches (re-declared as it moves) and holds a liveliness token. Callbacks never block: samples go into zenoh's RingChannel (newest kept) and the robot's loop
 drains them. The session is closed explicitly (an open session can hang the process at exit).
 """
 
@@ -15,6 +12,8 @@ import logging
 from dataclasses import dataclass, field
 
 import zenoh
+
+from swarmctl.protocol import keys
 
 from .cells import cell_of, cells_touching_disc
 
@@ -33,14 +32,6 @@ def session_config(mode: str, endpoints: list[str], listen: bool = False) -> zen
 def open_router(endpoint: str) -> zenoh.Session:
     """An embedded router (the Python package is one): no daemon to install."""
     return zenoh.open(session_config("router", [endpoint], listen=True))
-
-
-def state_key(swarm: str, cell: tuple[int, int], robot_id: int) -> str:
-    return f"swarmctl/{swarm}/state/{cell[0]}/{cell[1]}/{robot_id}"
-
-
-def alive_key(swarm: str, robot_id: int | str) -> str:
-    return f"swarmctl/{swarm}/alive/{robot_id}"
 
 
 @dataclass
@@ -65,9 +56,9 @@ class ZenohLink:
         self.session = zenoh.open(session_config("client", [self.endpoint]))
         self._subs: dict[tuple[int, int], zenoh.Subscriber] = {}
         self._cell: tuple[int, int] | None = None
-        self._token = self.session.liveliness().declare_token(alive_key(self.swarm, self.robot_id))
+        self._token = self.session.liveliness().declare_token(keys.alive_key(self.swarm, self.robot_id))
         self._alive = self.session.liveliness().declare_subscriber(
-            alive_key(self.swarm, "*"), zenoh.handlers.RingChannel(RING_CAPACITY), history=True
+            keys.all_alive(self.swarm), zenoh.handlers.RingChannel(RING_CAPACITY), history=True
         )
 
     def router_connected(self) -> bool:
@@ -83,12 +74,12 @@ class ZenohLink:
             self._subs.pop(c).undeclare()
         for c in want - set(self._subs):
             self._subs[c] = self.session.declare_subscriber(
-                f"swarmctl/{self.swarm}/state/{c[0]}/{c[1]}/*", zenoh.handlers.RingChannel(RING_CAPACITY)
+                keys.cell_states(self.swarm, c), zenoh.handlers.RingChannel(RING_CAPACITY)
             )
         self.counters.resubscribed += 1
 
     def publish(self, x_m: float, y_m: float, payload: bytes) -> None:
-        self.session.put(state_key(self.swarm, cell_of(x_m, y_m, self.cell_m), self.robot_id), payload)
+        self.session.put(keys.state_key(self.swarm, cell_of(x_m, y_m, self.cell_m), self.robot_id), payload)
         self.counters.published += 1
 
     def drain(self) -> list[tuple[str, bytes]]:
@@ -128,9 +119,9 @@ class Monitor:
 
     def __init__(self, swarm: str, session: zenoh.Session):
         self.swarm = swarm
-        self._sub = session.declare_subscriber(f"swarmctl/{swarm}/state/**", zenoh.handlers.FifoChannel(100_000))
+        self._sub = session.declare_subscriber(keys.all_states(swarm), zenoh.handlers.FifoChannel(100_000))
         self._alive = session.liveliness().declare_subscriber(
-            alive_key(swarm, "*"), zenoh.handlers.FifoChannel(10_000), history=True
+            keys.all_alive(swarm), zenoh.handlers.FifoChannel(10_000), history=True
         )
 
     def drain(self) -> list[tuple[str, bytes]]:

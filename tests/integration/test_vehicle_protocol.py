@@ -13,8 +13,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from simulated_vehicles.autopilot import BRAKE, GUIDED, LAND, LOITER, STABILIZE
 from swarmctl.config import SwarmConfig
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import FRAME_LOCAL_NED, POSITION_ONLY, VELOCITY_ONLY
 from tests.integration.conftest import start_host, stop_host
 from tests.mavclient import MavClient
 
@@ -22,7 +23,7 @@ SPEEDUP = 10.0
 
 
 def _fly(c: MavClient, alt: float = 10.0, target: int = 1) -> None:
-    assert c.set_mode(GUIDED, target) == mav.MAV_RESULT_ACCEPTED
+    assert c.set_mode(CopterMode.GUIDED, target) == mav.MAV_RESULT_ACCEPTED
     assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=target) == mav.MAV_RESULT_ACCEPTED
     assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt, target=target) == mav.MAV_RESULT_ACCEPTED
     c.wait("EXTENDED_SYS_STATE", 5.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_IN_AIR, sysid=target)
@@ -50,7 +51,7 @@ def test_heartbeat_is_1hz_from_component_1_with_its_own_sysid_as_an_ardupilot_qu
         assert m.get_srcSystem() == 1 and m.get_srcComponent() == 1
         assert m.type == mav.MAV_TYPE_QUADROTOR and m.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
         assert m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
-        assert m.custom_mode == STABILIZE
+        assert m.custom_mode == CopterMode.STABILIZE
     gaps = [(b[0] - a[0]) * SPEEDUP for a, b in zip(hbs, hbs[1:])]
     assert abs(sum(gaps) / len(gaps) - 1.0) < 0.15  # 1 Hz in simulated time
 
@@ -98,33 +99,33 @@ def test_takeoff_is_refused_outside_guided_and_arming_twice_is_refused(vehicles)
     assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == mav.MAV_RESULT_FAILED
     assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_ACCEPTED
     hb = c.wait("HEARTBEAT", where=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-    assert hb.custom_mode == STABILIZE
+    assert hb.custom_mode == CopterMode.STABILIZE
 
 
 def test_guided_arm_takeoff_climbs_to_the_requested_altitude_and_land_lands_and_disarms(vehicles):
     c = vehicles.client(0)
     _fly(c, alt=12.0)
     hb = c.wait("HEARTBEAT")
-    assert hb.custom_mode == GUIDED and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.custom_mode == CopterMode.GUIDED and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
     gp = c.wait("GLOBAL_POSITION_INT")
     assert abs(gp.relative_alt / 1000 - 12.0) < 0.3
     assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_FAILED  # not in flight
     assert c.command(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
     c.wait("EXTENDED_SYS_STATE", 4.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)
     hb = c.wait("HEARTBEAT", where=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-    assert hb.custom_mode == LAND
+    assert hb.custom_mode == CopterMode.LAND
 
 
 def test_mode_changes_by_command_and_by_legacy_set_mode_are_acknowledged(vehicles):
     c = vehicles.client(0)
-    assert c.set_mode(LOITER) == mav.MAV_RESULT_ACCEPTED
-    assert c.wait("HEARTBEAT", where=lambda m: m.custom_mode == LOITER)
+    assert c.set_mode(CopterMode.LOITER) == mav.MAV_RESULT_ACCEPTED
+    assert c.wait("HEARTBEAT", where=lambda m: m.custom_mode == CopterMode.LOITER)
     assert c.set_mode(99) == mav.MAV_RESULT_DENIED
-    assert c.command(mav.MAV_CMD_DO_SET_MODE, 0, GUIDED) == mav.MAV_RESULT_DENIED  # custom mode flag missing
-    c.send(mav.MAVLink_set_mode_message(1, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED))
+    assert c.command(mav.MAV_CMD_DO_SET_MODE, 0, CopterMode.GUIDED) == mav.MAV_RESULT_DENIED  # custom mode flag missing
+    c.send(mav.MAVLink_set_mode_message(1, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.GUIDED))
     ack = c.wait("COMMAND_ACK", where=lambda m: m.command == mav.MAVLINK_MSG_ID_SET_MODE)
     assert ack.result == mav.MAV_RESULT_ACCEPTED
-    assert c.wait("HEARTBEAT", where=lambda m: m.custom_mode == GUIDED)
+    assert c.wait("HEARTBEAT", where=lambda m: m.custom_mode == CopterMode.GUIDED)
 
 
 def test_unknown_commands_get_unsupported_not_silence(vehicles):
@@ -159,7 +160,7 @@ def test_speed_setpoints_beyond_the_limit_are_clamped_to_wpnav_speed(vehicles):
 def test_position_setpoints_fly_the_vehicle_to_the_local_ned_point_at_the_speed_limit(vehicles):
     c = vehicles.client(0)
     _fly(c)
-    mask = 0b0000_1111_1111_1000  # use x, y, z only
+    mask = POSITION_ONLY
     c.send(
         mav.MAVLink_set_position_target_local_ned_message(
             0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 40.0, -30.0, -15.0, 0, 0, 0, 0, 0, 0, 0, 0
@@ -192,7 +193,7 @@ def test_stopping_velocity_setpoints_for_three_seconds_brakes_and_holds(vehicles
 
 
 def test_losing_the_controllers_heartbeat_for_five_seconds_lands_or_holds_as_configured(vehicles):
-    for vehicle, fs, expect in ((0, 5, LAND), (1, 7, BRAKE)):
+    for vehicle, fs, expect in ((0, 5, CopterMode.LAND), (1, 7, CopterMode.BRAKE)):
         c = vehicles.client(vehicle)
         sysid = vehicle + 1
         c.send(mav.MAVLink_param_set_message(sysid, 1, b"FS_GCS_ENABLE", fs, mav.MAV_PARAM_TYPE_INT8))
@@ -274,7 +275,7 @@ def test_bad_setpoints_and_commands_for_another_system_are_dropped_and_counted(v
     c.velocity(500.0, 0.0)  # absurd, not a wish
     c.send(
         mav.MAVLink_set_position_target_local_ned_message(
-            0, 1, 1, mav.MAV_FRAME_BODY_NED, 0b110111000111, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0
+            0, 1, 1, mav.MAV_FRAME_BODY_NED, VELOCITY_ONLY, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0
         )
     )
     c.pump(0.2)
@@ -284,7 +285,7 @@ def test_bad_setpoints_and_commands_for_another_system_are_dropped_and_counted(v
     c.send(mav.MAVLink_command_long_message(99, 1, mav.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0))
     assert not [m for m in c.pump(0.3) if m.get_type() == "COMMAND_ACK"]
     assert ap.counters.rx_foreign == foreign + 1
-    assert c.wait("HEARTBEAT").custom_mode == GUIDED  # the landing was for someone else
+    assert c.wait("HEARTBEAT").custom_mode == CopterMode.GUIDED  # the landing was for someone else
 
 
 def test_fuzzing_with_thousands_of_random_and_mutated_frames_never_stops_the_vehicle(vehicles):
@@ -293,7 +294,9 @@ def test_fuzzing_with_thousands_of_random_and_mutated_frames_never_stops_the_veh
     good = [
         mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
         mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 400.0, 9),
-        mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 1, 2, 0, 0, 0, 0, 0, 0),
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, 1, 2, 0, 0, 0, 0, 0, 0
+        ),
     ]
     frames = [g.pack(c.mav) for g in good]
     for i in range(3000):
@@ -372,7 +375,17 @@ def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command
         enc = mav.MAVLink(None, srcSystem=255, srcComponent=190)
         gcs.sendto(
             mav.MAVLink_command_long_message(
-                2, 1, mav.MAV_CMD_DO_SET_MODE, 0, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER, 0, 0, 0, 0, 0
+                2,
+                1,
+                mav.MAV_CMD_DO_SET_MODE,
+                0,
+                mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                CopterMode.LOITER,
+                0,
+                0,
+                0,
+                0,
+                0,
             ).pack(enc),
             reply_to,
         )
@@ -385,7 +398,7 @@ def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command
                 continue
             ack = next((m for m in parse_datagram(data) if m.get_type() == "COMMAND_ACK"), None)
         assert ack is not None and ack.get_srcSystem() == 2 and ack.result == mav.MAV_RESULT_ACCEPTED
-        assert rh.vehicle(1).mode == LOITER and rh.vehicle(0).mode == STABILIZE
+        assert rh.vehicle(1).mode == CopterMode.LOITER and rh.vehicle(0).mode == CopterMode.STABILIZE
     finally:
         stop_host(rh)
         gcs.close()

@@ -1,0 +1,174 @@
+"""The state message robots exchange over Zenoh: schema v1, one JSON object per message.
+
+    {"v": 1, "id": 3, "step": 120, "pos": [x_m, y_m], "vel": [vx_mps, vy_mps], "mode": 1, "target": 0,
+     "I": [I_0 | null, ...], "best_pos": [[x_m, y_m] | null, ...], "best_I": [I | null, ...],
+     "est": [[x_m, y_m] | null, ...], "est_step": [step, ...], "captured": [bool, ...]}
+
+One entry per target frequency in every list (M of them); null stands for "none" (not detected, no
+best yet, no estimate). `step` is the sensor sample the sender decided on; `mode` a `SearchMode`;
+`target` a frequency index or -1. Positions are metres in the swarm frame (x east, y north), rounded to
+0.1 mm; intensities to 1e-6. `decode` checks everything: a payload that does not fit raises
+`BadMessage` (the receiver counts, logs and drops it). Decoded values are plain Python, so a ground
+station or a test reads them without numpy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+SCHEMA_VERSION = 1
+MAX_ROBOT_ID = 10_000
+MAX_COORD_M = 1e7
+MAX_STEP = 2**40
+NO_TARGET = -1  # the wire's "no target"
+
+XY = tuple[float, float]
+
+
+class SearchMode(IntEnum):
+    """A robot's search mode (paper §2.2); the core's mode machine moves between them."""
+
+    ROAMING = 0
+    SEARCH = 1  # particle swarm (alliance) search for `target`
+    CAPTURE = 2  # reached the standard this step; announces and then moves on
+    DONE = 3  # every target is known captured: hold position
+
+    @property
+    def label(self) -> str:
+        """'roaming', 'search', 'capture', 'done': as logs and the ground station show it."""
+        return self.name.lower()
+
+
+class BadMessage(ValueError):
+    """A peer sent something that is not a valid v1 state message."""
+
+
+@dataclass(frozen=True)
+class StateRecord:
+    """One robot's state message. Tuples hold one entry per target frequency; None = none."""
+
+    robot_id: int
+    step: int
+    pos_m: XY
+    vel_mps: XY
+    mode: SearchMode
+    target: int | None
+    intensity: tuple[float | None, ...]
+    best_pos_m: tuple[XY | None, ...]
+    best_intensity: tuple[float | None, ...]
+    estimate_m: tuple[XY | None, ...]
+    estimate_step: tuple[int, ...]
+    captured: tuple[bool, ...]
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.captured)
+
+    def estimate_for_target(self) -> XY | None:
+        """The estimate of the target this robot is on, if it has one."""
+        return None if self.target is None else self.estimate_m[self.target]
+
+
+def _num(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(float(x), 6)
+
+
+def _xy(p: XY | None) -> list[float] | None:
+    if p is None or not (math.isfinite(p[0]) and math.isfinite(p[1])):
+        return None
+    return [round(float(p[0]), 4), round(float(p[1]), 4)]
+
+
+def encode(r: StateRecord) -> bytes:
+    obj = {
+        "v": SCHEMA_VERSION,
+        "id": r.robot_id,
+        "step": r.step,
+        "pos": _xy(r.pos_m),
+        "vel": _xy(r.vel_mps),
+        "mode": int(r.mode),
+        "target": NO_TARGET if r.target is None else r.target,
+        "I": [_num(x) for x in r.intensity],
+        "best_pos": [_xy(p) for p in r.best_pos_m],
+        "best_I": [_num(x) for x in r.best_intensity],
+        "est": [_xy(p) for p in r.estimate_m],
+        "est_step": list(r.estimate_step),
+        "captured": list(r.captured),
+    }
+    return json.dumps(obj, separators=(",", ":")).encode()
+
+
+def _read_num(x: Any, what: str) -> float | None:
+    if x is None:
+        return None
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) or abs(x) > MAX_COORD_M:
+        raise BadMessage(f"{what} is not a finite number")
+    return float(x)
+
+
+def _read_xy(x: Any, what: str) -> XY | None:
+    if x is None:
+        return None
+    if not isinstance(x, list) or len(x) != 2:
+        raise BadMessage(f"{what} is not [x, y]")
+    a, b = _read_num(x[0], what), _read_num(x[1], what)
+    if a is None or b is None:
+        raise BadMessage(f"{what} is not [x, y]")
+    return a, b
+
+
+def _read_int(x: Any, what: str, lo: int, hi: int) -> int:
+    if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
+        raise BadMessage(f"{what} must be an integer in {lo}..{hi}")
+    return x
+
+
+_LISTS = ("I", "best_pos", "best_I", "est", "est_step", "captured")
+
+
+def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
+    """bytes -> StateRecord. With `n_targets` every list must have that many entries; without it,
+    they must all have the same length. Raises BadMessage."""
+    try:
+        obj = json.loads(data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise BadMessage(f"not JSON: {exc}") from None
+    if not isinstance(obj, dict):
+        raise BadMessage("not a JSON object")
+    if obj.get("v") != SCHEMA_VERSION:
+        raise BadMessage(f"schema version {obj.get('v')!r}, expected {SCHEMA_VERSION}")
+    if n_targets is None:
+        first = obj.get("I")
+        n_targets = len(first) if isinstance(first, list) else -1
+    m = n_targets
+    for key in _LISTS:
+        if not isinstance(obj.get(key), list) or len(obj[key]) != m:
+            raise BadMessage(f"{key} must list {m} targets")
+    rid = _read_int(obj.get("id"), "id", 0, MAX_ROBOT_ID)
+    step = _read_int(obj.get("step"), "step", -MAX_STEP, MAX_STEP)
+    pos = _read_xy(obj.get("pos"), "pos")
+    if pos is None:
+        raise BadMessage("pos is required")
+    vel = _read_xy(obj.get("vel"), "vel") or (0.0, 0.0)
+    mode = SearchMode(_read_int(obj.get("mode"), "mode", 0, len(SearchMode) - 1))
+    target = _read_int(obj.get("target"), "target", NO_TARGET, m - 1)
+    if not all(isinstance(c, bool) for c in obj["captured"]):
+        raise BadMessage("captured must be booleans")
+    return StateRecord(
+        robot_id=rid,
+        step=step,
+        pos_m=pos,
+        vel_mps=vel,
+        mode=mode,
+        target=None if target == NO_TARGET else target,
+        intensity=tuple(_read_num(x, "I") for x in obj["I"]),
+        best_pos_m=tuple(_read_xy(x, "best_pos") for x in obj["best_pos"]),
+        best_intensity=tuple(_read_num(x, "best_I") for x in obj["best_I"]),
+        estimate_m=tuple(_read_xy(x, "est") for x in obj["est"]),
+        estimate_step=tuple(_read_int(x, "est_step", -MAX_STEP, MAX_STEP) for x in obj["est_step"]),
+        captured=tuple(obj["captured"]),
+    )
