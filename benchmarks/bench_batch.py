@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarmctl.config import SwarmConfig
-from swarmctl.experiment import _run_group, paper_groups
+from simulated_vehicles.batch.experiment import paper_groups, run_group
+from swarmctl.config import scenario
 
 
 def main() -> int:
@@ -25,13 +25,13 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=24, help="repetitions per target position (default 24)")
     ap.add_argument("--full", action="store_true", help="also time the whole paper reproduction (120 reps, 2 jobs)")
     args = ap.parse_args()
-    base = SwarmConfig(targets_count=1)
-    _run_group(base, paper_groups("exp1")[0], 1, 0)  # warm-up: numba compile / cache load
+    base = scenario(targets_count=1)
+    run_group(base, paper_groups("exp1")[0], 1, 0)  # warm-up: numba compile / cache load
     print(f"{'group':44} {'episodes':>8} {'wall s':>7} {'ep/s':>7} {'robot-steps/s':>14}")
     tot_eps = tot_rs = tot_wall = 0.0
     for g in paper_groups("paper"):
         t0 = time.perf_counter()
-        _, per_pos = _run_group(base, g, args.reps, 1)
+        _, per_pos = run_group(base, g, args.reps, 1)
         wall = time.perf_counter() - t0
         eps = [e for pos in per_pos for e in pos]
         rs = sum(e.steps * e.robots for e in eps)

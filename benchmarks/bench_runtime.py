@@ -19,11 +19,9 @@ import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from swarmctl.config import SwarmConfig  # noqa: E402
-from swarmctl.runtime.launch import launch  # noqa: E402
-from swarmctl.runtime.mission_log import read_log  # noqa: E402
+from simulated_vehicles.launch import LaunchOptions, launch
+from swarmctl.config import scenario
+from swarmctl.runtime.mission_log import read_log
 
 
 def pss_kib(pid: int) -> int:
@@ -51,7 +49,7 @@ def children_of(pid: int) -> list[int]:
 
 
 def run(n: int, area_m: float, steps: int, speedup: float, spread: bool = False) -> dict:
-    cfg = SwarmConfig(robots=n, area_width_m=area_m, area_height_m=area_m, targets_count=3, max_steps=steps)
+    cfg = scenario(robots=n, area_width_m=area_m, area_height_m=area_m, targets_count=3, max_steps=steps)
     if spread:  # released over the whole area at equal density: neighbours per robot stay ~constant
         cfg = cfg.replace(start_radius_min_m=0.0, start_radius_max_m=area_m * 1.41)
     with tempfile.TemporaryDirectory() as d:
@@ -66,15 +64,15 @@ def run(n: int, area_m: float, steps: int, speedup: float, spread: bool = False)
 
         th = threading.Thread(target=sample, daemon=True)
         th.start()
-        out = launch(cfg, 1, speedup, Path(d), progress=False)
+        out = launch(cfg, LaunchOptions(seed=1, speedup=speedup, run_dir=Path(d), progress=False))
         done.set()
-        stops = [e for f in Path(d).glob("robot_*.jsonl") for e in read_log(f) if e["event"] == "stop"]
+        stops = [e for f in (Path(d) / "robots").glob("robot_*.jsonl") for e in read_log(f) if e.event == "stop"]
         steps_total = sum(e["steps"] for e in stops)
         missed = sum(e["missed_samples"] for e in stops)
         recv = sum(e["zenoh"]["received"] for e in stops)
         heard = []
-        for f in Path(d).glob("robot_*.jsonl"):
-            heard += [len(e["ids"]) for e in read_log(f) if e["event"] == "neighbours"]
+        for f in (Path(d) / "robots").glob("robot_*.jsonl"):
+            heard += [len(e["ids"]) for e in read_log(f) if e.event == "neighbours"]
     return {
         "n": n,
         "startup_s": out["startup_s"],
@@ -107,9 +105,9 @@ def main() -> int:
             f"{r['neighbours_mean']:>16.1f}",
             flush=True,
         )
-    cfg = SwarmConfig()
+    cfg = scenario()
     with tempfile.TemporaryDirectory() as d:
-        out = launch(cfg, 1, 20.0, Path(d), progress=False)
+        out = launch(cfg, LaunchOptions(seed=1, speedup=20.0, run_dir=Path(d), progress=False))
     search_wall = out["wall_s"] - (out["startup_s"] or 0)
     print(
         f"default launch (12 robots, 3 targets, speed-up 20): {'completed' if out['completed'] else 'NOT completed'} "

@@ -19,14 +19,13 @@ import statistics
 import subprocess
 import sys
 import time
+from typing import Any
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
-
-from simulated_vehicles.host import parse_datagram  # noqa: E402
-from swarmctl.netutil import free_udp_base  # noqa: E402
-from swarmctl.protocol.mavlink import VELOCITY_ONLY  # noqa: E402
+from simulated_vehicles.host import parse_datagram
+from swarmctl.netutil import free_udp_base
+from swarmctl.protocol.mavlink import VELOCITY_ONLY
 
 
 def cpu_seconds(pid: int) -> float:
@@ -63,7 +62,10 @@ def start_host(count: int, speedup: float, sink_port: int) -> tuple[subprocess.P
 def drive(base: int, count: int, seconds: float, speedup: float, sock: socket.socket) -> None:
     """Controllers for every vehicle: take off, then stream setpoints (rates in simulated time)."""
     enc = mav.MAVLink(None, srcSystem=245, srcComponent=190)
-    send = lambda k, m: sock.sendto(m.pack(enc), ("127.0.0.1", base + k))  # noqa: E731
+
+    def send(k: int, m: Any) -> None:
+        sock.sendto(m.pack(enc), ("127.0.0.1", base + k))
+
     for k in range(count):
         send(k, mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         send(k, mav.MAVLink_command_long_message(k + 1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))
@@ -143,7 +145,9 @@ def latency_test(samples: int = 30) -> list[float]:
     s.settimeout(0.01)
     enc = mav.MAVLink(None, srcSystem=245, srcComponent=190)
     dest = ("127.0.0.1", base)
-    send = lambda m: s.sendto(m.pack(enc), dest)  # noqa: E731
+
+    def send(m: Any) -> None:
+        s.sendto(m.pack(enc), dest)
 
     def recv_until(pred, timeout=5.0):
         end = time.monotonic() + timeout
@@ -162,7 +166,7 @@ def latency_test(samples: int = 30) -> list[float]:
     for cmd in ((176, 1, 4), (400, 1, 0), (22, 0, 0, 0, 0, 0, 0, 10)):
         p_ = list(cmd[1:]) + [0] * (7 - len(cmd) + 1)
         send(mav.MAVLink_command_long_message(1, 1, cmd[0], 0, *p_[:7]))
-        recv_until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd[0])
+        recv_until(lambda m, c=cmd[0]: m.get_type() == "COMMAND_ACK" and m.command == c)
     recv_until(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 2, 10.0)
     out = []
     for i in range(samples):
@@ -181,7 +185,7 @@ def latency_test(samples: int = 30) -> list[float]:
                 0, 1, 1, 1, VELOCITY_ONLY, 0, 0, 0, d, 0, 0, 0, 0, 0, 0, 0
             )
         )
-        _, t_seen = recv_until(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.vx * d > 1e-3)
+        _, t_seen = recv_until(lambda m, d=d: m.get_type() == "LOCAL_POSITION_NED" and m.vx * d > 1e-3)
         out.append(t_seen - t_send)
     stop(p)
     return out

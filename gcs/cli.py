@@ -7,6 +7,7 @@ swarm-gcs land-all | hold-all [--mavlink ...]
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import signal
 import sys
@@ -41,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .mavlink_watch import MavlinkWatch
 
     if args.plot is not None:
-        from . import plot  # noqa: F401  # load matplotlib now: on exit there is only drawing left to do
+        importlib.import_module("gcs.plot")  # load matplotlib now: on exit there is only drawing left to do
 
     picture = SwarmPicture()
     try:

@@ -10,7 +10,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from swarmctl.geo import Home
+from swarmctl.geo import DEFAULT_HOME, Home
 from swarmctl.protocol.ardupilot import mode_name
 from swarmctl.protocol.mavlink import (
     AUTOPILOT_COMPONENT,
@@ -33,7 +33,7 @@ def parse(data: bytes) -> list[Any]:
 
 
 class MavlinkWatch:
-    def __init__(self, picture: SwarmPicture, bind: tuple[str, int], home: Home = Home()):
+    def __init__(self, picture: SwarmPicture, bind: tuple[str, int], home: Home = DEFAULT_HOME):
         self.picture, self.home = picture, home
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -91,9 +91,9 @@ class MavlinkWatch:
         now = self.picture.clock()
         for v in self.picture.vehicles.values():
             lost = v.link(now) == "LOST"
-            if lost and not getattr(v, "_lost_alerted", False):
+            if lost and not v.lost_alerted:
                 self.picture.alert(f"vehicle {v.sysid}: link LOST")
-            v._lost_alerted = lost  # type: ignore[attr-defined]
+            v.lost_alerted = lost
 
     def command_all(
         self, cmd: int, params: list[float], tries: int = 3, timeout_s: float = 1.0

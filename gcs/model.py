@@ -29,6 +29,7 @@ class VehicleView:
     speed_mps: float = math.nan
     last_heartbeat: float = 0.0
     critical: bool = False
+    lost_alerted: bool = False  # the LOST alert was raised for the current silence
     track: deque = field(default_factory=lambda: deque(maxlen=20000))  # (x, y)
 
     def heartbeat_age_s(self, now: float) -> float:

@@ -17,7 +17,7 @@ def draw_map(p: SwarmPicture, path: Path) -> Path:
     f, ax = plt.subplots(figsize=(7, 7))
     for v in p.vehicles.values():
         if v.track:
-            xs, ys = zip(*v.track)
+            xs, ys = zip(*v.track, strict=True)
             ax.plot(xs, ys, lw=0.8, color="0.55")
             ax.plot(xs[-1], ys[-1], "k.", ms=4)
     cmap = plt.get_cmap("tab10")

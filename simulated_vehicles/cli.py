@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
-from swarmctl.config import ConfigError, SwarmConfig, load_scenario
+from swarmctl.config import ConfigError, Scenario, load_scenario
 
 from .host import DEFAULT_BASE_PORT, HostError, VehicleHost
 
@@ -33,15 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        cfg = load_scenario(args.world) if args.world else SwarmConfig()
+        world = (load_scenario(args.world) if args.world else Scenario()).world
         host = VehicleHost(
-            cfg,
+            world,
             args.count,
-            args.base_port,
-            args.seed,
-            args.speedup,
-            None if args.no_gcs else args.gcs,
-            args.truth,
+            base_port=args.base_port,
+            seed=args.seed,
+            speedup=args.speedup,
+            gcs=None if args.no_gcs else args.gcs,
+            truth_path=args.truth,
             first_sysid=args.first_sysid,
         )
         host.open()

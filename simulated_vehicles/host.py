@@ -17,6 +17,7 @@ endpoint, plus a copy of every stream to a ground-station endpoint.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import socket
@@ -29,9 +30,10 @@ from typing import IO, Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from swarmctl.config import SwarmConfig
-from swarmctl.geo import Home
+from swarmctl.config import WorldConfig
+from swarmctl.geo import DEFAULT_HOME, Home
 from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
 from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, signal_name
 from swarmctl.protocol.truth import TruthHeader, TruthSample
 
@@ -93,28 +95,30 @@ def parse_datagram(data: bytes) -> list[Any]:
 class VehicleHost:
     def __init__(
         self,
-        cfg: SwarmConfig,
+        cfg: WorldConfig,
         count: int,
+        *,
         base_port: int = DEFAULT_BASE_PORT,
         seed: int = 1,
         speedup: float = 1.0,
         gcs: tuple[str, int] | None = DEFAULT_GCS,
         truth_path: Path | None = None,
-        home: Home = Home(),
+        home: Home = DEFAULT_HOME,
         bind_host: str = "127.0.0.1",
         physics_hz: float = PHYSICS_HZ,
         first_sysid: int = 1,
     ):
-        if count < 1 or count > 250:
-            raise HostError(f"--count must be 1..250 (MAVLink system ids), got {count}")
-        if not 1 <= first_sysid <= 251 - count:
-            raise HostError(f"--first-sysid {first_sysid} leaves no room for {count} system ids (1..250)")
+        top = MAX_VEHICLE_SYSTEM_ID
+        if count < 1 or count > top:
+            raise HostError(f"--count must be 1..{top} (MAVLink system ids), got {count}")
+        if not 1 <= first_sysid <= top + 1 - count:
+            raise HostError(f"--first-sysid {first_sysid} leaves no room for {count} system ids (1..{top})")
         self.first_sysid = first_sysid
         if not (speedup > 0 and math.isfinite(speedup)):
             raise HostError(f"--speedup must be a positive number, got {speedup}")
         if not 1 <= base_port <= 65535 - count:
             raise HostError(f"--base-port {base_port} leaves no room for {count} vehicles")
-        self.cfg = cfg.replace(robots=count)
+        self.cfg = dataclasses.replace(cfg, robots=count)
         self.count, self.base_port, self.seed, self.speedup = count, base_port, seed, speedup
         self.gcs, self.home, self.bind_host = gcs, home, bind_host
         self.tick_s = 1.0 / physics_hz

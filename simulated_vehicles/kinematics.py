@@ -16,34 +16,49 @@ bodies that were apart come within the sum of their radii.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 
+class Bodies(NamedTuple):
+    """The world's bodies and what their flight accumulates; every array is updated in place."""
+
+    pos: NDArray[np.float64]  # (E, N, 2)
+    vel: NDArray[np.float64]  # (E, N, 2)
+    path: NDArray[np.float64]  # (E, N) distance flown
+    rr_touch: NDArray[np.bool_]  # (E, N, N) robot pairs in contact now
+    rt_touch: NDArray[np.bool_]  # (E, N, M) robot-target pairs in contact now
+    robot_contacts: NDArray[np.int64]  # (E,) contacts counted so far
+    target_contacts: NDArray[np.int64]  # (E,)
+
+
+class Limits(NamedTuple):
+    dt: float  # one segment, s
+    vmax: float
+    amax: float
+    lo_x: float  # the fence (the area shrunk by the robot radius)
+    lo_y: float
+    hi_x: float
+    hi_y: float
+    robot_r: float
+    target_r: float
+
+
 @numba.njit(cache=True, fastmath=False)
 def fly_step(
-    pos: NDArray[np.float64],  # (E, N, 2) in/out
-    vel: NDArray[np.float64],  # (E, N, 2) in/out
-    cmd: NDArray[np.float64],  # (E, N, 2)
+    bodies: Bodies,
+    cmd: NDArray[np.float64],  # (E, N, 2) velocity setpoints
     targets: NDArray[np.float64],  # (E, M, 2)
-    path: NDArray[np.float64],  # (E, N) in/out
-    rr_touch: NDArray[np.bool_],  # (E, N, N) in/out
-    rt_touch: NDArray[np.bool_],  # (E, N, M) in/out
-    robot_contacts: NDArray[np.int64],  # (E,) in/out
-    target_contacts: NDArray[np.int64],  # (E,) in/out
+    lim: Limits,
     segments: int,
-    dt: float,
-    vmax: float,
-    amax: float,
-    lo_x: float,
-    lo_y: float,
-    hi_x: float,
-    hi_y: float,
-    robot_r: float,
-    target_r: float,
 ) -> None:
+    pos, vel, path, rr_touch, rt_touch = bodies.pos, bodies.vel, bodies.path, bodies.rr_touch, bodies.rt_touch
+    robot_contacts, target_contacts = bodies.robot_contacts, bodies.target_contacts
+    dt, vmax, amax, robot_r, target_r = lim.dt, lim.vmax, lim.amax, lim.robot_r, lim.target_r
+    lo_x, lo_y, hi_x, hi_y = lim.lo_x, lim.lo_y, lim.hi_x, lim.hi_y
     e_n, n, _ = pos.shape
     m = targets.shape[1]
     dvmax = amax * dt
@@ -147,24 +162,6 @@ def fly_step(
 def warm_up() -> None:
     """Load (or compile) the kernel now, so the first real step is not the slow one."""
     z = np.zeros((1, 1, 2))
-    fly_step(
-        z.copy(),
-        z.copy(),
-        z.copy(),
-        z.copy(),
-        np.zeros((1, 1)),
-        np.zeros((1, 1, 1), np.bool_),
-        np.zeros((1, 1, 1), np.bool_),
-        np.zeros(1, np.int64),
-        np.zeros(1, np.int64),
-        1,
-        0.05,
-        5.0,
-        10.0,
-        0.0,
-        0.0,
-        10.0,
-        10.0,
-        0.5,
-        1.0,
-    )
+    bodies = Bodies(z.copy(), z.copy(), np.zeros((1, 1)), np.zeros((1, 1, 1), np.bool_), np.zeros((1, 1, 1), np.bool_),
+                    np.zeros(1, np.int64), np.zeros(1, np.int64))  # fmt: skip
+    fly_step(bodies, z.copy(), z.copy(), Limits(0.05, 5.0, 10.0, 0.0, 0.0, 10.0, 10.0, 0.5, 1.0), 1)

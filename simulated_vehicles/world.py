@@ -18,11 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from swarmctl.config import SwarmConfig
+from swarmctl.config import WorldConfig
 from swarmctl.core import rng
 from swarmctl.core.signal import expected_intensity
 
-from .kinematics import fly_step
+from .kinematics import Bodies, Limits, fly_step
 
 F64 = NDArray[np.float64]
 
@@ -34,7 +34,7 @@ class InitialConditions:
     target_pos_m: F64  # (M, 2)
 
 
-def initial_conditions(cfg: SwarmConfig, seed: int) -> InitialConditions:
+def initial_conditions(cfg: WorldConfig, seed: int) -> InitialConditions:
     """Release the swarm 20-120 m from the start point with speed 1-5 and random heading (§5.1);
     place targets (fixed by the scenario, or uniformly at random away from the start)."""
     g = np.random.default_rng(seed)
@@ -58,7 +58,7 @@ def initial_conditions(cfg: SwarmConfig, seed: int) -> InitialConditions:
     return InitialConditions(pos, vel, tgt)
 
 
-def _random_targets(cfg: SwarmConfig, g: np.random.Generator, start: F64, size: F64) -> F64:
+def _random_targets(cfg: WorldConfig, g: np.random.Generator, start: F64, size: F64) -> F64:
     margin = cfg.capture_gain
     min_sep = 4.0 * cfg.capture_gain
     out: list[F64] = []
@@ -77,7 +77,7 @@ def _random_targets(cfg: SwarmConfig, g: np.random.Generator, start: F64, size: 
 class World:
     """E episodes x N vehicles x M targets."""
 
-    def __init__(self, cfg: SwarmConfig, seeds: list[int], inits: list[InitialConditions] | None = None):
+    def __init__(self, cfg: WorldConfig, seeds: list[int], inits: list[InitialConditions] | None = None):
         self.cfg = cfg
         inits = inits if inits is not None else [initial_conditions(cfg, s) for s in seeds]
         self.seeds = np.array(seeds, dtype=np.int64)
@@ -135,24 +135,8 @@ class World:
         dt = (cfg.step_s if dt_s is None else dt_s) / seg
         lo = cfg.robot_radius_m
         hi = self._size - cfg.robot_radius_m
-        fly_step(
-            self.pos_m,
-            self.vel_mps,
-            np.ascontiguousarray(cmd_mps, dtype=np.float64),
-            self.target_pos_m,
-            self.path_m,
-            self._rr_touch,
-            self._rt_touch,
-            self.robot_contacts,
-            self.target_contacts,
-            seg,
-            dt,
-            cfg.vmax_mps,
-            cfg.max_accel_mps2,
-            lo,
-            lo,
-            float(hi[0]),
-            float(hi[1]),
-            cfg.robot_radius_m,
-            cfg.target_radius_m,
-        )
+        bodies = Bodies(self.pos_m, self.vel_mps, self.path_m, self._rr_touch, self._rt_touch, self.robot_contacts,
+                        self.target_contacts)  # fmt: skip
+        lim = Limits(dt, cfg.vmax_mps, cfg.max_accel_mps2, lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m,
+                     cfg.target_radius_m)  # fmt: skip
+        fly_step(bodies, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)

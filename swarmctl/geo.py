@@ -27,3 +27,6 @@ class Home:
         y = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
         x = math.radians(lon_deg - self.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg))
         return x, y
+
+
+DEFAULT_HOME = Home()

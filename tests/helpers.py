@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmctl.core.state import NO_TARGET, ROAMING, Inbox, StateMessage
+from swarmctl.core.state import NO_TARGET, Inbox, SearchMode, StateMessage
 
 
 def inbox(
@@ -20,7 +20,7 @@ def inbox(
 ) -> Inbox:
     k = len(positions)
     pos = np.array(positions, float).reshape(1, k, 2)
-    modes = np.array(modes if modes is not None else [ROAMING] * k, np.int64).reshape(1, k)
+    modes = np.array(modes if modes is not None else [SearchMode.ROAMING] * k, np.int64).reshape(1, k)
     targets = np.array(targets if targets is not None else [NO_TARGET] * k, np.int64).reshape(1, k)
     inten = np.full((1, k, m), np.nan) if intensities is None else np.array(intensities, float).reshape(1, k, m)
     ids = np.array(ids if ids is not None else range(100, 100 + k), np.int64).reshape(1, k)

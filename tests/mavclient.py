@@ -72,6 +72,23 @@ class MavClient:
             if time.monotonic() >= end:
                 raise TimeoutError(f"no {kind} within {timeout} s")
 
+    def pump_vehicle_time(
+        self, sim_s: float, sysid: int = 1, clock: str = "ATTITUDE", timeout: float = 30.0
+    ) -> list[Any]:
+        """Receive until the vehicle's own clock (time_boot_ms of its `clock` stream) has advanced by sim_s:
+        what a vehicle does in simulated seconds, measured in its seconds, whatever the machine's load."""
+        out: list[Any] = []
+        start = None
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for m in self.pump(0.02):
+                out.append(m)
+                if m.get_type() == clock and m.get_srcSystem() == sysid:
+                    start = m.time_boot_ms if start is None else start
+                    if (m.time_boot_ms - start) / 1000.0 >= sim_s:
+                        return out
+        raise TimeoutError(f"the vehicle's clock did not advance {sim_s} s within {timeout} s")
+
     def command(self, cmd: int, *params: float, target: int = 1, timeout: float = 3.0) -> int:
         p = list(params) + [0.0] * (7 - len(params))
         self.send(mav.MAVLink_command_long_message(target, 1, cmd, 0, *p))

@@ -31,7 +31,7 @@ def pair_geometry(pos: F64, other: F64, mask: NDArray[np.bool_]) -> tuple[F64, F
     return delta, np.where(mask, r, np.inf)
 
 
-def roaming_force(delta: F64, r: F64, gm2: float, r1: float, r2: float, r3: float, k: float) -> F64:
+def roaming_force(delta: F64, r: F64, *, gm2: float, r1: float, r2: float, r3: float, k: float) -> F64:
     """Eq. 3 + 5: sum over neighbours of G m1 m2 / r^2 * ring_factor, directed away from each."""
     rr = np.maximum(r, 1.0)
     mag = np.where(np.isfinite(r), gm2 / (rr * rr * rr) * ring_factor(r, r1, r2, r3, k), 0.0)

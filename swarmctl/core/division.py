@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .state import SEARCH, Inbox
+from .state import Inbox, SearchMode
 
 F64 = NDArray[np.float64]
 
@@ -37,7 +37,12 @@ def response_probability(s: F64, theta: float) -> F64:
 
 def outranked_by(my_key: F64, my_id: NDArray[np.int64], target: NDArray[np.int64], inbox: Inbox) -> NDArray[np.int64]:
     """How many neighbours searching `target` rank above me (higher intensity; ties: lower id)."""
-    same = inbox.valid & (inbox.msg.mode == SEARCH) & (inbox.msg.target == target[:, None]) & (target[:, None] >= 0)
+    same = (
+        inbox.valid
+        & (inbox.msg.mode == SearchMode.SEARCH)
+        & (inbox.msg.target == target[:, None])
+        & (target[:, None] >= 0)
+    )
     count = np.zeros(target.shape[0], np.int64)
     rows = np.nonzero(same.any(axis=1))[0]
     if rows.size == 0:

@@ -14,14 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .division import outranked_by
-from .state import CAPTURE, DONE, NO_TARGET, ROAMING, SEARCH, Events, Inbox
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
-B8 = NDArray[np.bool_]
+from .state import B8, F64, I64, NO_TARGET, Events, Inbox, SearchMode
 
 
 @dataclass(frozen=True)
@@ -40,21 +35,32 @@ class ModeUpdate:
     events: Events
 
 
-def next_modes(
-    rules: ModeRules,
-    step: int,
-    robot_id: I64,
-    mode: I64,
-    target: I64,
-    own_intensity: F64,
-    captured: B8,
-    captured_now: B8,
-    last_improve_step: I64,
-    punished_until: I64,
-    responds: B8,
-    stimulus: F64,
-    inbox: Inbox,
-) -> ModeUpdate:
+@dataclass
+class ModeInputs:
+    """Everything the transitions depend on, for a batch of B robots (M target frequencies)."""
+
+    step: int
+    robot_id: I64  # (B,)
+    mode: I64  # (B,) SearchMode before this step
+    target: I64  # (B,)
+    own_intensity: F64  # (B, M) filtered, NaN where not detected: the ranking key of §2.7
+    captured: B8  # (B, M) known captured (own, gossip, or this step)
+    captured_now: B8  # (B, M) own capture this step
+    last_improve_step: I64  # (B, M)
+    punished_until: I64  # (B, M)
+    responds: B8  # (B, M) the response-threshold draw came up for this target
+    stimulus: F64  # (B, M)
+
+
+def next_modes(rules: ModeRules, x: ModeInputs, inbox: Inbox) -> ModeUpdate:
+    step, robot_id, mode, target = x.step, x.robot_id, x.mode, x.target
+    own_intensity, captured, captured_now = x.own_intensity, x.captured, x.captured_now
+    last_improve_step, punished_until, responds, stimulus = (
+        x.last_improve_step,
+        x.punished_until,
+        x.responds,
+        x.stimulus,
+    )
     b = mode.shape[0]
     rows = np.arange(b)
     mode0 = mode
@@ -67,11 +73,11 @@ def next_modes(
     my_key = own_intensity[rows, tgt]
 
     # CAPTURE lasts one step: then back to roaming for the remaining targets.
-    mode = np.where(mode0 == CAPTURE, ROAMING, mode)
-    target = np.where(mode0 == CAPTURE, NO_TARGET, target)
+    mode = np.where(mode0 == SearchMode.CAPTURE, SearchMode.ROAMING, mode)
+    target = np.where(mode0 == SearchMode.CAPTURE, NO_TARGET, target)
 
     # Members of an alliance.
-    searching = mode0 == SEARCH
+    searching = mode0 == SearchMode.SEARCH
     done_target = searching & captured[rows, tgt]
     stale = searching & ~done_target & (step - last_improve_step[rows, tgt] >= rules.exit_patience_steps)
     crowded = searching & ~done_target & ~stale & (outranked_by(my_key, robot_id, target, inbox) >= rules.alliance_max)
@@ -79,11 +85,11 @@ def next_modes(
     displaced = np.where(crowded, target, no)
     punished_until[rows[stale], tgt[stale]] = step + rules.punishment_steps
     leave = done_target | stale | crowded
-    mode = np.where(leave, ROAMING, mode)
+    mode = np.where(leave, SearchMode.ROAMING, mode)
     target = np.where(leave, NO_TARGET, target)
 
     # Roaming robots (not those that left this step) respond to stimuli.
-    roaming = mode0 == ROAMING
+    roaming = mode0 == SearchMode.ROAMING
     allowed = responds & ~captured & (punished_until <= step)
     cand_s = np.where(allowed, stimulus, -np.inf)
     choice = np.argmax(cand_s, axis=1)
@@ -91,18 +97,18 @@ def next_modes(
     key = own_intensity[rows, choice]
     room = outranked_by(key, robot_id, np.where(has, choice, NO_TARGET), inbox) < rules.alliance_max
     join = has & room
-    mode = np.where(join, SEARCH, mode)
+    mode = np.where(join, SearchMode.SEARCH, mode)
     target = np.where(join, choice, target)
     last_improve_step[rows[join], choice[join]] = step
     joined = np.where(join, choice, no)
 
     # Own capture overrides everything this step.
     cap_any = captured_now.any(axis=1)
-    mode = np.where(cap_any, CAPTURE, mode)
+    mode = np.where(cap_any, SearchMode.CAPTURE, mode)
     target = np.where(cap_any, np.argmax(captured_now, axis=1), target)
 
     all_done = captured.all(axis=1)
-    mode = np.where(all_done & ~cap_any, DONE, mode)
+    mode = np.where(all_done & ~cap_any, SearchMode.DONE, mode)
     target = np.where(all_done & ~cap_any, NO_TARGET, target)
 
     events = Events(mode_before=mode0, joined=joined, exited=exited, displaced=displaced, captured_now=captured_now)

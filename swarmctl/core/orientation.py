@@ -63,6 +63,7 @@ def history_estimate(
     intensity: F64,
     variance: F64,
     valid: NDArray[np.bool_],
+    *,
     power: float,
     max_sigma_m: float,
     max_range_m: float,

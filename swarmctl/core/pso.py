@@ -17,7 +17,9 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 
-def pso_velocity(v: F64, x: F64, personal: F64, social: F64, w: float, wp: float, wn: float, r1: F64, r2: F64) -> F64:
+def pso_velocity(
+    v: F64, x: F64, personal: F64, social: F64, *, w: float, wp: float, wn: float, r1: F64, r2: F64
+) -> F64:
     """Batched update; a NaN personal or social best contributes nothing (robot has none yet).
     r2 = 1 gives the deterministic social pull of Eq. 11's AO branches."""
     pt = np.where(np.isfinite(personal), personal - x, 0.0)

@@ -5,9 +5,9 @@ pitch (gap between turns, 2*pi*v/w) at <= 2*Rmax so the detection discs of succe
 (no gaps, DESIGN) and advance the angle by Vmax*dt / |ds/dphi| per step, so the carrot moves at Vmax.
 
 The robot pursues a carrot on the spiral. The carrot only runs ahead by what the robot can cover this
-step, so it waits while the robot is behind (after an APF push or a wall) and never runs away. Parts of the spiral that lie
-outside the area are skipped: a robot released in a corner would otherwise spend 3/4 of every turn
-pressed against the geofence. A spiral that has left the area entirely restarts at the robot.
+step, so it waits while the robot is behind (after an APF push or a wall) and never runs away. Parts
+of the spiral that lie outside the area are skipped: a robot released in a corner would otherwise
+spend 3/4 of every turn pressed against the geofence. A spiral that has left the area entirely restarts at the robot.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def _inside(p: F64, area: tuple[float, float]) -> NDArray[np.bool_]:
 
 
 def advance(
-    center: F64, phi: F64, pos: F64, pitch_m: float, start_angle: float, step_m: float, area: tuple[float, float]
+    center: F64, phi: F64, pos: F64, *, pitch_m: float, start_angle: float, step_m: float, area: tuple[float, float]
 ) -> tuple[F64, F64, F64]:
     """One step along the spiral. Returns (center, phi, carrot) for robots at `pos`."""
     a = pitch_m / (2.0 * np.pi)

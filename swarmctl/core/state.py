@@ -4,12 +4,17 @@ Every array has a leading batch shape: (B,) robots for state and outbound messag
 K neighbour slots a robot heard from. The batch engine decides for thousands of robots at once
 (B = episodes x robots); a robot process decides for B = 1 with its own neighbour table. M is the
 number of target frequencies, H the length of the §4.3 reading history.
+
+Robot modes are the protocol's `SearchMode` (the transitions live in modes.py and nowhere else); in
+the core's arrays "no target" is NO_TARGET (-1), as on the wire.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import TypeVar
+from functools import cached_property
+from typing import Any, ClassVar, Protocol, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,29 +24,31 @@ from swarmctl.protocol.state import NO_TARGET, SearchMode
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B8 = NDArray[np.bool_]
+Rows = NDArray[np.intp] | B8
 
-# Robot modes (§2.2) are the protocol's SearchMode: the transitions between them live in modes.py and
-# nowhere else. In the core's arrays "no target" is NO_TARGET (-1), as on the wire.
-ROAMING, SEARCH, CAPTURE, DONE = SearchMode.ROAMING, SearchMode.SEARCH, SearchMode.CAPTURE, SearchMode.DONE
+__all__ = [
+    "B8", "F64", "I64", "NO_TARGET", "Events", "Inbox", "MessageTable", "MessageView", "Observation", "RobotState",
+    "SearchMode", "StateMessage", "empty_inbox", "initial_state",
+]  # fmt: skip
 
-T = TypeVar("T")
 
+class _Rows:
+    """Row selection shared by the state and message records (both are dataclasses of arrays)."""
 
-class _Batch:
-    """Row selection shared by the state and message records."""
+    __dataclass_fields__: ClassVar[dict[str, Any]]
 
-    def take(self: T, idx: NDArray[np.intp] | B8) -> T:
-        return type(self)(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})  # type: ignore[arg-type]
+    def take(self, rows: Rows) -> Self:
+        return type(self)(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
-    def copy(self: T) -> T:
-        return type(self)(**{f.name: getattr(self, f.name).copy() for f in fields(self)})  # type: ignore[arg-type]
+    def copy(self) -> Self:
+        return type(self)(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
 
 
 @dataclass
-class RobotState(_Batch):
+class RobotState(_Rows):
     robot_id: I64  # (B,) unique id in the swarm; keys the robot's random stream
     seed: I64  # (B,) episode seed; keys the random stream
-    mode: I64  # (B,)
+    mode: I64  # (B,) SearchMode
     target: I64  # (B,) chosen target frequency index or NO_TARGET
     vel_mps: F64  # (B, 2) last commanded velocity: v(t) of Eq. 6 and Eq. 11
     spiral_center_m: F64  # (B, 2)
@@ -62,8 +69,36 @@ class RobotState(_Batch):
     hist_count: I64  # (B, M) readings ever stored (ring index = count % H)
 
 
+class MessageTable(Protocol):
+    """What a robot reads of its neighbours' messages: leading shape (B, K). `StateMessage` is one;
+    `MessageView` gathers the same fields lazily from another table."""
+
+    @property
+    def robot_id(self) -> I64: ...
+    @property
+    def pos_m(self) -> F64: ...  # (..., 2)
+    @property
+    def vel_mps(self) -> F64: ...  # (..., 2)
+    @property
+    def mode(self) -> I64: ...
+    @property
+    def target(self) -> I64: ...
+    @property
+    def intensity(self) -> F64: ...  # (..., M)
+    @property
+    def best_pos_m(self) -> F64: ...  # (..., M, 2)
+    @property
+    def best_intensity(self) -> F64: ...  # (..., M)
+    @property
+    def estimate_m(self) -> F64: ...  # (..., M, 2)
+    @property
+    def estimate_step(self) -> I64: ...  # (..., M)
+    @property
+    def captured(self) -> B8: ...  # (..., M)
+
+
 @dataclass
-class StateMessage(_Batch):
+class StateMessage(_Rows):
     """What a robot tells its neighbours each step (paper §2.3: position and sensed intensity; plus
     what PSO needs and the captured set that spreads by gossip). Leading shape (B,) or (B, K)."""
 
@@ -80,12 +115,75 @@ class StateMessage(_Batch):
     captured: B8  # (..., M)
 
 
+class MessageView:
+    """A message table gathered from another one field by field, on first use: a stage that never
+    reads a field (roaming reads no personal bests) never pays for gathering it. `gather` maps a
+    source array to the view's (the batch engine broadcasts an episode's messages to every robot of
+    it; the PSO stage takes the rows of the searching robots)."""
+
+    def __init__(self, source: MessageTable, gather: Callable[[NDArray[Any]], NDArray[Any]]):
+        self._source, self._gather = source, gather
+
+    @cached_property
+    def robot_id(self) -> I64:
+        return self._gather(self._source.robot_id)
+
+    @cached_property
+    def pos_m(self) -> F64:
+        return self._gather(self._source.pos_m)
+
+    @cached_property
+    def vel_mps(self) -> F64:
+        return self._gather(self._source.vel_mps)
+
+    @cached_property
+    def mode(self) -> I64:
+        return self._gather(self._source.mode)
+
+    @cached_property
+    def target(self) -> I64:
+        return self._gather(self._source.target)
+
+    @cached_property
+    def intensity(self) -> F64:
+        return self._gather(self._source.intensity)
+
+    @cached_property
+    def best_pos_m(self) -> F64:
+        return self._gather(self._source.best_pos_m)
+
+    @cached_property
+    def best_intensity(self) -> F64:
+        return self._gather(self._source.best_intensity)
+
+    @cached_property
+    def estimate_m(self) -> F64:
+        return self._gather(self._source.estimate_m)
+
+    @cached_property
+    def estimate_step(self) -> I64:
+        return self._gather(self._source.estimate_step)
+
+    @cached_property
+    def captured(self) -> B8:
+        return self._gather(self._source.captured)
+
+
 @dataclass
 class Inbox:
     """Neighbour slots of each robot: `valid` (B, K) marks a message within range; `msg` (B, K, ...)."""
 
     valid: B8
-    msg: StateMessage
+    msg: MessageTable
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a robot observes at one step: its own position (telemetry), its sensor readings, the step."""
+
+    pos_m: F64  # (B, 2)
+    readings: F64  # (B, M) raw intensities, NaN where nothing is detected
+    step: int
 
 
 @dataclass
@@ -105,7 +203,7 @@ def initial_state(robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets:
     return RobotState(
         robot_id=robot_id.astype(np.int64),
         seed=seed.astype(np.int64),
-        mode=np.full(b, ROAMING, np.int64),
+        mode=np.full(b, SearchMode.ROAMING, np.int64),
         target=np.full(b, NO_TARGET, np.int64),
         vel_mps=vel_mps.astype(np.float64).copy(),
         spiral_center_m=pos_m.astype(np.float64).copy(),
@@ -130,20 +228,20 @@ def initial_state(robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets:
 def empty_inbox(b: int, m: int) -> Inbox:
     """No neighbour heard yet: a (B, 0) table."""
 
-    def z(*s: int, dt: type = np.float64) -> NDArray[np.generic]:
-        return np.zeros((b, 0) + s, dt)
+    def z(*shape: int, dtype: type = np.float64) -> NDArray[Any]:
+        return np.zeros((b, 0, *shape), dtype)
 
     msg = StateMessage(
-        robot_id=z(dt=np.int64),
+        robot_id=z(dtype=np.int64),
         pos_m=z(2),
         vel_mps=z(2),
-        mode=z(dt=np.int64),
-        target=z(dt=np.int64),
+        mode=z(dtype=np.int64),
+        target=z(dtype=np.int64),
         intensity=z(m),
         best_pos_m=z(m, 2),
         best_intensity=z(m),
         estimate_m=z(m, 2),
-        estimate_step=z(m, dt=np.int64),
-        captured=z(m, dt=bool),
+        estimate_step=z(m, dtype=np.int64),
+        captured=z(m, dtype=bool),
     )
     return Inbox(valid=np.zeros((b, 0), bool), msg=msg)

@@ -37,9 +37,9 @@ class LogEvent(StrEnum):
     RECOVER = "recover"  # mode, armed, landed_state: a failsafe acted; take off again
     RESUMED = "resumed"  # airborne again after a recovery
     RECOVER_FAILED = "recover_failed"  # error: a recovery attempt failed (retried)
+    LANDING = "landing"  # reason: the robot was told to stop (or gave up) and commands a landing
     BAD_MESSAGE = "bad_message"  # key, error: a peer's message was dropped (first 20 logged)
-    SENSOR_SILENT = "sensor_silent"  # since_step: no sensor sample for a while
-    ERROR = "error"  # error: the robot gives up (e.g. the vehicle refuses to fly)
+    ERROR = "error"  # error: the robot gives up (no router, no vehicle, the vehicle refuses to fly)
     STOP = "stop"  # steps, missed_samples, bad_messages, decide_ms_max, zenoh{...}, mavlink{...}
 
 

@@ -1,29 +1,26 @@
-"""A robot's mission log: JSON lines, flushed and fsync'd at every event, so a robot killed at any
-moment loses nothing it logged (at worst a torn last line, which readers skip)."""
+"""A robot's mission log on disk (schema: swarmctl.protocol.mission_log): every record flushed and
+fsync'd as it is written, so a robot killed at any moment loses nothing it logged (at worst a torn
+last line, which readers skip)."""
 
 from __future__ import annotations
 
-import json
 import os
-import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
+
+from swarmctl.protocol.mission_log import LogRecord, decode_lines, encode_record
 
 
 class MissionLog:
     def __init__(self, path: Path):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._fh: IO[str] | None = open(path, "a", encoding="utf-8")
+        self._fh: IO[str] | None = open(path, "a", encoding="utf-8")  # open for the whole run
 
-    def event(self, kind: str, step: int | None = None, **fields: Any) -> None:
+    def write(self, rec: LogRecord) -> None:
         if self._fh is None:
             return
-        rec = {"t_wall": round(time.time(), 3), "event": kind}
-        if step is not None:
-            rec["step"] = step
-        rec.update(fields)
-        self._fh.write(json.dumps(rec, separators=(",", ":")) + "\n")
+        self._fh.write(encode_record(rec) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
 
@@ -33,12 +30,6 @@ class MissionLog:
             self._fh = None
 
 
-def read_log(path: Path) -> list[dict[str, Any]]:
-    """Every complete record; a torn last line (killed mid-write) is skipped."""
-    out = []
-    for line in path.read_text(encoding="utf-8").splitlines():
-        try:
-            out.append(json.loads(line))
-        except ValueError:
-            continue
-    return out
+def read_log(path: Path) -> list[LogRecord]:
+    """Every complete record of a mission log; a torn last line (killed mid-write) is skipped."""
+    return decode_lines(path.read_text(encoding="utf-8").splitlines())

@@ -1,23 +1,24 @@
 """Zenoh adapter: range-limited neighbour traffic for one robot (or a monitor).
 
 Keys are the protocol's (swarmctl.protocol.keys): a robot publishes under its grid cell, subscribes
-to the cells its Rcom disc touches (re-declared as it moves) and holds a liveliness token. Callbacks never block: samples go into zenoh's RingChannel (newest kept) and the robot's loop
-drains them. The session is closed explicitly (an open session can hang the process at exit).
+to the cells its Rcom disc touches (re-declared as it moves) and holds a liveliness token. Callbacks
+never block: samples go into zenoh's RingChannel (newest kept) and the robot's loop drains them as
+events. The session is closed explicitly (an open session can hang the process at exit).
 """
 
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import dataclass, field
 
 import zenoh
 
 from swarmctl.protocol import keys
+from swarmctl.protocol.state import BadMessage, StateRecord, decode, encode
 
 from .cells import cell_of, cells_touching_disc
+from .events import Event, PeerBad, PeerJoined, PeerLeft, PeerState
 
-log = logging.getLogger("swarmctl.zenoh")
 RING_CAPACITY = 256  # per subscription; at one message per neighbour per step this is many steps
 
 
@@ -43,6 +44,10 @@ class LinkCounters:
     leaves: int = 0
 
 
+class RouterUnreachable(RuntimeError):
+    """The session could not be opened (no router listening at the endpoint yet)."""
+
+
 @dataclass
 class ZenohLink:
     swarm: str
@@ -50,12 +55,15 @@ class ZenohLink:
     endpoint: str
     cell_m: float
     radius_m: float
+    n_targets: int  # every state message must list this many frequencies
     counters: LinkCounters = field(default_factory=LinkCounters)
 
     def __post_init__(self) -> None:
-        self.session = zenoh.open(session_config("client", [self.endpoint]))
+        try:
+            self.session = zenoh.open(session_config("client", [self.endpoint]))
+        except zenoh.ZError as exc:
+            raise RouterUnreachable(str(exc).split("  at ", 1)[0]) from None
         self._subs: dict[tuple[int, int], zenoh.Subscriber] = {}
-        self._cell: tuple[int, int] | None = None
         self._token = self.session.liveliness().declare_token(keys.alive_key(self.swarm, self.robot_id))
         self._alive = self.session.liveliness().declare_subscriber(
             keys.all_alive(self.swarm), zenoh.handlers.RingChannel(RING_CAPACITY), history=True
@@ -78,29 +86,32 @@ class ZenohLink:
             )
         self.counters.resubscribed += 1
 
-    def publish(self, x_m: float, y_m: float, payload: bytes) -> None:
-        self.session.put(keys.state_key(self.swarm, cell_of(x_m, y_m, self.cell_m), self.robot_id), payload)
+    def publish(self, x_m: float, y_m: float, record: StateRecord) -> None:
+        self.session.put(keys.state_key(self.swarm, cell_of(x_m, y_m, self.cell_m), self.robot_id), encode(record))
         self.counters.published += 1
 
-    def drain(self) -> list[tuple[str, bytes]]:
-        out = []
-        for sub in self._subs.values():
-            while (s := sub.try_recv()) is not None:
-                out.append((str(s.key_expr), s.payload.to_bytes()))
-        self.counters.received += len(out)
-        return out
-
-    def liveliness_events(self) -> list[tuple[str, bool]]:
-        """(robot id as in the key, alive?) for every join and leave since the last call."""
-        out = []
+    def events(self) -> list[Event]:
+        """Joins and leaves (liveliness), then every state message that arrived, as events: decoded and
+        checked here, at the edge (a payload that does not fit schema v1 becomes a PeerBad)."""
+        out: list[Event] = []
         while (s := self._alive.try_recv()) is not None:
-            rid = str(s.key_expr).rsplit("/", 1)[-1]
-            alive = s.kind == zenoh.SampleKind.PUT
-            out.append((rid, alive))
-            if alive:
+            rid = keys.robot_id_in(str(s.key_expr))
+            if rid is None:
+                continue
+            if s.kind == zenoh.SampleKind.PUT:
                 self.counters.joins += 1
+                out.append(PeerJoined(rid))
             else:
                 self.counters.leaves += 1
+                out.append(PeerLeft(rid))
+        n = len(out)
+        for sub in self._subs.values():
+            while (s := sub.try_recv()) is not None:
+                try:
+                    out.append(PeerState(decode(s.payload.to_bytes(), self.n_targets)))
+                except BadMessage as exc:
+                    out.append(PeerBad(str(s.key_expr), str(exc)))
+        self.counters.received += len(out) - n
         return out
 
     def close(self) -> None:

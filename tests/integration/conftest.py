@@ -9,7 +9,7 @@ from collections.abc import Iterator
 import pytest
 
 from simulated_vehicles.host import HostError, VehicleHost
-from swarmctl.config import SwarmConfig
+from swarmctl.config import WorldConfig
 from tests.mavclient import MavClient
 
 
@@ -30,19 +30,18 @@ class RunningHost:
 
 
 def start_host(
-    cfg: SwarmConfig | None = None,
+    world: WorldConfig | None = None,
     count: int = 2,
     speedup: float = 10.0,
     gcs_port: int | None = None,
     seed: int = 1,
     first_sysid: int = 1,
 ) -> RunningHost:
-    cfg = cfg or SwarmConfig()
     for _ in range(50):
         base = random.randint(20000, 60000)
-        h = VehicleHost(
-            cfg, count, base, seed, speedup, ("127.0.0.1", gcs_port) if gcs_port else None, first_sysid=first_sysid
-        )
+        gcs = ("127.0.0.1", gcs_port) if gcs_port else None
+        h = VehicleHost(world or WorldConfig(), count, base_port=base, seed=seed, speedup=speedup, gcs=gcs,
+                        first_sysid=first_sysid)  # fmt: skip
         try:
             h.open()
         except HostError:

@@ -13,7 +13,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from swarmctl.config import SwarmConfig
+from swarmctl.config import WorldConfig
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import FRAME_LOCAL_NED, POSITION_ONLY, VELOCITY_ONLY
 from tests.integration.conftest import start_host, stop_host
@@ -30,10 +30,11 @@ def _fly(c: MavClient, alt: float = 10.0, target: int = 1) -> None:
 
 
 def _hold_velocity(c: MavClient, north: float, east: float, sim_s: float, target: int = 1) -> list:
-    """Stream a velocity setpoint at 5 Hz simulated for sim_s; returns LOCAL_POSITION_NED seen."""
-    seen = []
-    end = time.monotonic() + sim_s / SPEEDUP
-    while time.monotonic() < end:
+    """Stream a velocity setpoint (about 5 Hz of vehicle time) for sim_s of the vehicle's own time;
+    returns the LOCAL_POSITION_NED seen meanwhile."""
+    seen: list = []
+    end = time.monotonic() + 30.0 + sim_s  # a bound for a broken run only
+    while time.monotonic() < end and (len(seen) < 2 or (seen[-1].time_boot_ms - seen[0].time_boot_ms) < sim_s * 1000):
         c.velocity(north, east, target=target)
         c.heartbeat()
         seen += [
@@ -44,21 +45,30 @@ def _hold_velocity(c: MavClient, north: float, east: float, sim_s: float, target
 
 def test_heartbeat_is_1hz_from_component_1_with_its_own_sysid_as_an_ardupilot_quadrotor(vehicles):
     c = vehicles.client(0)
-    c.pump(0.6)
-    hbs = [(t, m) for t, m in c.log if m.get_type() == "HEARTBEAT"]
-    assert len(hbs) >= 4
+    clock, hbs = None, []
+    for m in c.pump_vehicle_time(8.0, sysid=1):  # stamp each heartbeat with the vehicle's clock just before it
+        if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1:
+            clock = m.time_boot_ms / 1000.0
+        elif m.get_type() == "HEARTBEAT" and clock is not None:
+            hbs.append((clock, m))
+    assert 7 <= len(hbs) <= 9
     for _, m in hbs:
         assert m.get_srcSystem() == 1 and m.get_srcComponent() == 1
         assert m.type == mav.MAV_TYPE_QUADROTOR and m.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
         assert m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
         assert m.custom_mode == CopterMode.STABILIZE
-    gaps = [(b[0] - a[0]) * SPEEDUP for a, b in zip(hbs, hbs[1:])]
-    assert abs(sum(gaps) / len(gaps) - 1.0) < 0.15  # 1 Hz in simulated time
+    mean_gap = (hbs[-1][0] - hbs[0][0]) / (len(hbs) - 1)
+    assert abs(mean_gap - 1.0) < 0.1  # 1 Hz in the vehicle's time (stamps are 0.25 s apart)
 
 
 def test_every_stream_a_ground_station_needs_is_there(vehicles):
     c = vehicles.client(1)
-    got = {m.get_type(): m for m in c.pump(0.8) if m.get_srcSystem() == 2}
+    need = {"SYS_STATUS", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "GPS_RAW_INT",
+            "EXTENDED_SYS_STATE", "HOME_POSITION"}  # fmt: skip
+    got: dict = {}
+    end = time.monotonic() + 20.0
+    while time.monotonic() < end and not need <= set(got):
+        got.update({m.get_type(): m for m in c.pump(0.05) if m.get_srcSystem() == 2})
     for kind in (
         "SYS_STATUS",
         "GLOBAL_POSITION_INT",
@@ -175,21 +185,14 @@ def test_position_setpoints_fly_the_vehicle_to_the_local_ned_point_at_the_speed_
 def test_stopping_velocity_setpoints_for_three_seconds_brakes_and_holds(vehicles):
     c = vehicles.client(0)
     _fly(c)
-    _hold_velocity(c, north=4.0, east=0.0, sim_s=3.0)
-    t0 = time.monotonic()
-    moving_until = None
-    stopped_at = None
-    while time.monotonic() - t0 < 6.0 / SPEEDUP:
-        c.heartbeat()
-        for m in c.pump(0.02):
-            if m.get_type() == "LOCAL_POSITION_NED":
-                dt = (time.monotonic() - t0) * SPEEDUP
-                if abs(m.vx) > 3.5:
-                    moving_until = dt
-                elif abs(m.vx) < 0.05 and stopped_at is None:
-                    stopped_at = dt
-    assert moving_until is not None and 2.3 < moving_until < 3.6  # kept going until GUID_TIMEOUT
-    assert stopped_at is not None and stopped_at < 4.6  # then braked (4 m/s at 10 m/s^2) and holds
+    seen = _hold_velocity(c, north=4.0, east=0.0, sim_s=3.0)
+    t_last = seen[-1].time_boot_ms / 1000.0  # the vehicle's clock about when the last setpoint went out
+    after = [m for m in c.pump_vehicle_time(6.0, clock="LOCAL_POSITION_NED") if m.get_type() == "LOCAL_POSITION_NED"]
+    moving = [m.time_boot_ms / 1000.0 - t_last for m in after if abs(m.vx) > 3.5]
+    stopped = [m.time_boot_ms / 1000.0 - t_last for m in after if abs(m.vx) < 0.05]
+    assert moving and 2.3 < max(moving) < 3.6  # kept going until GUID_TIMEOUT (3 s of vehicle time)
+    assert stopped and min(stopped) < 4.6  # then braked (4 m/s at 10 m/s^2) and holds
+    assert all(abs(m.vx) < 0.05 for m in after if m.time_boot_ms / 1000.0 - t_last > 4.6)
 
 
 def test_losing_the_controllers_heartbeat_for_five_seconds_lands_or_holds_as_configured(vehicles):
@@ -197,13 +200,17 @@ def test_losing_the_controllers_heartbeat_for_five_seconds_lands_or_holds_as_con
         c = vehicles.client(vehicle)
         sysid = vehicle + 1
         c.send(mav.MAVLink_param_set_message(sysid, 1, b"FS_GCS_ENABLE", fs, mav.MAV_PARAM_TYPE_INT8))
-        c.wait("PARAM_VALUE", where=lambda m: m.param_id == "FS_GCS_ENABLE" and m.param_value == fs)
+        c.wait("PARAM_VALUE", where=lambda m, fs=fs: m.param_id == "FS_GCS_ENABLE" and m.param_value == fs)
         _fly(c, target=sysid)
-        c.heartbeat_every_s = None  # the controller falls silent
-        t0 = time.monotonic()
-        hb = c.wait("HEARTBEAT", 8.0 / SPEEDUP + 1.0, lambda m: m.custom_mode == expect, sysid=sysid)
-        elapsed = (time.monotonic() - t0) * SPEEDUP
-        assert 4.0 < elapsed < 7.5, elapsed
+        c.heartbeat_every_s = None  # the controller falls silent after one last heartbeat
+        c.pump(0.05)
+        c.heartbeat()
+        silent_from = c.wait("ATTITUDE", sysid=sysid).time_boot_ms / 1000.0  # the vehicle's clock just after it
+        hb = c.wait("HEARTBEAT", 30.0, lambda m, expect=expect: m.custom_mode == expect, sysid=sysid)
+        acted_at = c.wait("ATTITUDE", sysid=sysid).time_boot_ms / 1000.0
+        elapsed = acted_at - silent_from
+        # FS_GCS_TIMEOUT = 5 s of the vehicle's time, give or take one ATTITUDE period (0.25 s) each side
+        assert 4.7 < elapsed < 5.35, elapsed
         assert hb.system_status == mav.MAV_STATE_CRITICAL
         assert vehicles.vehicle(vehicle).counters.failsafes == 1
 
@@ -211,10 +218,16 @@ def test_losing_the_controllers_heartbeat_for_five_seconds_lands_or_holds_as_con
 def test_the_vehicle_will_not_cross_the_geofence_at_the_area_edge(vehicles):
     c = vehicles.client(0)
     _fly(c)
-    start = vehicles.host.world.pos_m[0, 0].copy()
-    _hold_velocity(c, north=0.0, east=-5.0, sim_s=(start[0] + 20.0) / 5.0)  # fly west past x = 0
-    pos = vehicles.host.world.pos_m[0, 0]
-    assert abs(pos[0] - SwarmConfig().robot_radius_m) < 1e-6  # held at the edge
+    edge = WorldConfig().robot_radius_m
+
+    def held() -> bool:
+        return abs(vehicles.host.world.pos_m[0, 0, 0] - edge) < 1e-6
+
+    end = time.monotonic() + 30.0
+    while time.monotonic() < end and not held():  # fly west, past x = 0, until the fence holds it
+        _hold_velocity(c, north=0.0, east=-5.0, sim_s=1.0)
+    _hold_velocity(c, north=0.0, east=-5.0, sim_s=2.0)  # and keep pushing
+    assert held() and vehicles.host.world.pos_m[0, 0, 0] >= edge - 1e-9
     assert vehicles.vehicle(0).counters.fence_stops >= 1
     texts = [m.text for _, m in c.log if m.get_type() == "STATUSTEXT"]
     assert any("Fence" in t for t in texts)
@@ -224,12 +237,12 @@ def test_set_message_interval_changes_and_disables_a_stream(vehicles):
     c = vehicles.client(0)
     gpi = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
     assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 100_000) == mav.MAV_RESULT_ACCEPTED  # 10 Hz
-    c.pump(0.1)
-    n = sum(m.get_type() == "GLOBAL_POSITION_INT" for m in c.pump(0.5))  # 5 s simulated
-    assert 45 <= n <= 55
+    c.pump_vehicle_time(0.5)
+    stamps = [m.time_boot_ms for m in c.pump_vehicle_time(6.0) if m.get_type() == "GLOBAL_POSITION_INT"]
+    n = sum(stamps[0] <= t < stamps[0] + 5000 for t in stamps)  # in 5 s of the vehicle's own time
+    assert 49 <= n <= 51
     assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, -1) == mav.MAV_RESULT_ACCEPTED
-    c.pump(0.05)
-    assert sum(m.get_type() == "GLOBAL_POSITION_INT" for m in c.pump(0.4)) == 0
+    assert sum(m.get_type() == "GLOBAL_POSITION_INT" for m in c.pump_vehicle_time(4.0)) == 0
     assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 0) == mav.MAV_RESULT_ACCEPTED  # default again
     assert c.wait("GLOBAL_POSITION_INT", 1.0)
 
@@ -337,7 +350,7 @@ def test_fuzzing_with_thousands_of_random_and_mutated_frames_never_stops_the_veh
 
 
 def test_the_signal_sensor_reports_each_detected_frequency_as_named_value_float():
-    cfg = SwarmConfig(targets=((60.0, 60.0), (900.0, 900.0)), detect_range_m=150.0, noise_sigma=0.0)
+    cfg = WorldConfig(targets=((60.0, 60.0), (900.0, 900.0)), detect_range_m=150.0, noise_sigma=0.0)
     rh = start_host(cfg, count=1)
     try:
         c = rh.client(0)

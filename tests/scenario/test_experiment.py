@@ -4,8 +4,8 @@ import csv
 import subprocess
 import sys
 
-from swarmctl.config import SwarmConfig
-from swarmctl.experiment import RESULT_COLUMNS, run_experiment
+from simulated_vehicles.batch.experiment import RESULT_COLUMNS, run_experiment
+from swarmctl.config import scenario
 
 CONTRACT = [
     "experiment",
@@ -27,7 +27,7 @@ CONTRACT = [
 
 def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tmp_path):
     rows, comps, _ = run_experiment(
-        "exp1", 3, 7, 1, tmp_path, SwarmConfig(targets_count=1, max_steps=400), progress=False
+        "exp1", reps=3, seed=7, jobs=1, out_dir=tmp_path, base=scenario(targets_count=1, max_steps=400), progress=False
     )
     assert set(CONTRACT) <= set(RESULT_COLUMNS)
     with open(tmp_path / "results.csv") as fh:
@@ -50,7 +50,7 @@ def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tm
 
 def test_the_experiment_command_prints_the_table_and_exits_zero(tmp_path):
     scen = tmp_path / "short.toml"
-    scen.write_text("max_steps = 300\n")
+    scen.write_text("[world]\nmax_steps = 300\n")
     r = subprocess.run(
         [
             sys.executable,

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from swarmctl.batch.engine import run_episodes
-from swarmctl.config import SwarmConfig
+from simulated_vehicles.batch.engine import run_episodes
+from swarmctl.config import scenario
 
 SEEDS = list(range(100, 116))
 
@@ -14,26 +14,28 @@ SEEDS = list(range(100, 116))
     [("spiral", "pso", "capture"), ("apf-spiral", "ao-pso", "capture"), ("apf-spiral", "pso", "detect")],
 )
 def test_no_robot_outruns_vmax_leaves_the_area_or_beats_the_travel_bound(roaming, search, stop):
-    cfg = SwarmConfig(robots=10, targets=((520.0, 480.0),), detect_range_m=150.0, roaming=roaming, search=search)
+    cfg = scenario(robots=10, targets=((520.0, 480.0),), detect_range_m=150.0, roaming=roaming, search=search)
     worst = {"speed": 0.0, "out": 0}
 
     def watch(step, world):
         sp = np.linalg.norm(world.vel_mps, axis=-1)
         worst["speed"] = max(worst["speed"], float(sp.max()))
         p = world.pos_m
-        worst["out"] += int(((p < 0) | (p[..., 0:1] > cfg.area_width_m) | (p[..., 1:2] > cfg.area_height_m)).sum())
+        worst["out"] += int(
+            ((p < 0) | (p[..., 0:1] > cfg.world.area_width_m) | (p[..., 1:2] > cfg.world.area_height_m)).sum()
+        )
 
     res = run_episodes(cfg, SEEDS, stop=stop, record=True, on_step=watch)
-    assert worst["speed"] <= cfg.vmax_mps + 1e-9
+    assert worst["speed"] <= cfg.world.vmax_mps + 1e-9
     assert worst["out"] == 0
     tgt = np.array([520.0, 480.0])
-    reach = cfg.capture_gain if stop == "capture" else cfg.detect_range_m
+    reach = cfg.world.capture_gain if stop == "capture" else cfg.world.detect_range_m
     for r in res:
         assert r.completed
         traj = np.array(r.trajectory_m)  # (steps+1, N, 2)
         step_len = np.linalg.norm(np.diff(traj, axis=0), axis=-1)
-        assert step_len.max() <= cfg.vmax_mps * cfg.step_s + 1e-9
-        assert r.path_length_mean <= cfg.vmax_mps * r.steps + 1e-6
+        assert step_len.max() <= cfg.world.vmax_mps * cfg.world.step_s + 1e-9
+        assert r.path_length_mean <= cfg.world.vmax_mps * r.steps + 1e-6
         # no robot can reach the target's disc faster than flying straight at Vmax from its release
-        bound = (np.linalg.norm(traj[0] - tgt, axis=1).min() - reach) / cfg.vmax_mps
+        bound = (np.linalg.norm(traj[0] - tgt, axis=1).min() - reach) / cfg.world.vmax_mps
         assert r.steps >= np.floor(bound)

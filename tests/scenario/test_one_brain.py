@@ -1,60 +1,71 @@
-"""One brain, two runtimes: a robot deciding alone (B = 1, hearing only its in-range neighbours, as
-a robot process does) makes exactly the decisions the batch engine makes for it."""
+"""One brain, two runtimes: robots run by the runtime's own state machine, each deciding alone on its
+telemetry, its readings and the records its neighbours published (stacked by the runtime's code),
+fly exactly the trajectories the batch engine flies for them."""
 
 import numpy as np
 
+from simulated_vehicles.batch.engine import StopRule, run_episodes
 from simulated_vehicles.world import World, initial_conditions
-from swarmctl.batch.engine import run_episodes
-from swarmctl.config import SwarmConfig
-from swarmctl.core.controller import decide
-from swarmctl.core.state import Inbox, StateMessage, empty_inbox, initial_state
+from swarmctl.config import RuntimeSettings, Scenario, scenario
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import LandedState
+from swarmctl.runtime.events import (
+    CommandAck,
+    PeerState,
+    Publish,
+    Request,
+    RouterStatus,
+    SensorSample,
+    VehicleHeartbeat,
+    VehicleLanded,
+    VehiclePosition,
+)
+from swarmctl.runtime.machine import Phase, RobotIdentity, RobotMachine
 
 
-def _stack(msgs: list[StateMessage], m: int) -> Inbox:
-    if not msgs:
-        return empty_inbox(1, m)
-    fields = {f: np.stack([getattr(x, f)[0] for x in msgs])[None] for f in StateMessage.__dataclass_fields__}
-    return Inbox(valid=np.ones((1, len(msgs)), bool), msg=StateMessage(**fields))
+def _airborne_machine(sc: Scenario, robot_id: int, seed: int, pos: np.ndarray) -> RobotMachine:
+    """A robot process's machine, brought up to SEARCHING over a vehicle already in the air."""
+    m = RobotMachine(sc.robot_config(), RuntimeSettings(), RobotIdentity(robot_id, "sim", "sim", seed=seed))
+    x, y = float(pos[0]), float(pos[1])
+    hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
+    m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0, 0, 0)], 0.0)
+    m.step([CommandAck(Request.SET_POSITION_RATE, 0)], 0.0)
+    assert m.phase == Phase.SEARCHING
+    return m
 
 
-def _per_robot_episode(cfg: SwarmConfig, seed: int, steps: int) -> np.ndarray:
-    ic = initial_conditions(cfg, seed)
-    world = World(cfg, [seed], [ic])
-    n, m = cfg.robots, cfg.n_targets
-    robots = [
-        initial_state(
-            np.array([i]), np.array([seed]), ic.robot_pos_m[i : i + 1], ic.robot_vel_mps[i : i + 1], m, cfg.history_len
-        )
-        for i in range(n)
-    ]
-    last: list[StateMessage | None] = [None] * n
+def _machine_episode(sc: Scenario, seed: int, steps: int) -> np.ndarray:
+    ic = initial_conditions(sc.world, seed)
+    world = World(sc.world, [seed], [ic])
+    n = sc.world.robots
+    robots = [_airborne_machine(sc, i, seed, ic.robot_pos_m[i]) for i in range(n)]
+    published: list[PeerState] = []
     traj = [world.pos_m[0].copy()]
+    hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
     for step in range(steps):
         readings = world.sense(step)[0]
         pos = world.pos_m[0]
-        cmds, sent = [], []
-        for i in range(n):
-            heard = [
-                last[j]
-                for j in range(n)
-                if j != i and last[j] is not None and np.linalg.norm(pos[i] - last[j].pos_m[0]) <= cfg.comm_range_m
-            ]
-            d = decide(cfg, robots[i], pos[i : i + 1], readings[i : i + 1], _stack(heard, m), step)
-            robots[i] = d.state
-            cmds.append(d.command_mps[0])
-            sent.append(d.message)
-        last = sent
-        world.advance(np.array(cmds)[None])
+        sent = []
+        for i, m in enumerate(robots):
+            sensed = {k: float(v) for k, v in enumerate(readings[i]) if np.isfinite(v)}
+            t = float(step) * sc.world.step_s
+            events = [hb, VehiclePosition(float(pos[i, 0]), float(pos[i, 1]), 10.0, 0, 0, t)]
+            events += [
+                p for p in published if p.record.robot_id != i
+            ]  # Zenoh delivers everyone's (the core checks Rcom)
+            events.append(SensorSample(step, sensed, t))
+            actions = m.step(events, float(step))
+            sent += [PeerState(a.record) for a in actions if isinstance(a, Publish)]
+        published = sent
+        world.advance(np.array([m.command_mps for m in robots])[None])
         traj.append(world.pos_m[0].copy())
     return np.array(traj)
 
 
-def test_robots_deciding_one_by_one_fly_the_batch_engines_trajectories():
-    cfg = SwarmConfig(
-        robots=6, targets=((330.0, 300.0),), area_width_m=600.0, area_height_m=600.0, detect_range_m=120.0
-    )
-    batch = run_episodes(cfg, [4], stop="capture", record=True)[0]
+def test_robots_run_by_the_runtimes_machine_fly_the_batch_engines_trajectories():
+    sc = scenario(robots=6, targets=((330.0, 300.0),), area_width_m=600.0, area_height_m=600.0, detect_range_m=120.0)
+    batch = run_episodes(sc, [4], stop=StopRule.CAPTURE, record=True)[0]
     assert batch.completed
     steps = batch.steps
-    alone = _per_robot_episode(cfg, 4, steps)
+    alone = _machine_episode(sc, 4, steps)
     np.testing.assert_allclose(alone, np.array(batch.trajectory_m)[: steps + 1], rtol=0, atol=1e-7)

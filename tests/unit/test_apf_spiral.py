@@ -13,7 +13,7 @@ def _force_from_neighbour_at(distance_m: float) -> np.ndarray:
     pos = np.array([[0.0, 0.0]])
     other = np.array([[[distance_m, 0.0]]])
     delta, r = pair_geometry(pos, other, np.array([[True]]))
-    return roaming_force(delta, r, GM2, R1, R2, R3, K)[0]
+    return roaming_force(delta, r, gm2=GM2, r1=R1, r2=R2, r3=R3, k=K)[0]
 
 
 @pytest.mark.parametrize("r, sign", [(100.0, -1), (179.0, -1), (200.0, 0), (279.0, 0), (290.0, +1), (310.0, 0)])
@@ -35,7 +35,7 @@ def test_forces_of_several_neighbours_add_up_eq5_and_invalid_slots_count_nothing
     pos = np.array([[0.0, 0.0]])
     other = np.array([[[100.0, 0.0], [0.0, 100.0], [-100.0, 0.0]]])
     delta, r = pair_geometry(pos, other, np.array([[True, True, False]]))
-    f = roaming_force(delta, r, GM2, R1, R2, R3, K)[0]
+    f = roaming_force(delta, r, gm2=GM2, r1=R1, r2=R2, r3=R3, k=K)[0]
     np.testing.assert_allclose(f, [-5.0, -5.0])
 
 
@@ -67,7 +67,7 @@ def test_the_spiral_carrot_is_one_vmax_step_ahead_while_the_spiral_lies_in_the_a
     phi = np.zeros(1)
     pos = center.copy()
     for _ in range(700):  # radius ~ sqrt(700*5*200/pi) ~ 470 m < 500 m: no arc is skipped
-        center, phi, carrot = advance(center, phi, pos, 200.0, np.pi / 4, 5.0, area)
+        center, phi, carrot = advance(center, phi, pos, pitch_m=200.0, start_angle=np.pi / 4, step_m=5.0, area=area)
         assert np.linalg.norm(carrot - pos) <= 5.0 * 1.1  # chords cut the tight first turns
         pos = pos + clamp_speed(carrot - pos, 5.0)
 
@@ -78,7 +78,7 @@ def test_a_spiral_from_the_corner_skips_the_arcs_outside_the_area():
     phi = np.zeros(1)
     pos = center.copy()
     for _ in range(1500):
-        center, phi, carrot = advance(center, phi, pos, 200.0, np.pi / 4, 5.0, area)
+        center, phi, carrot = advance(center, phi, pos, pitch_m=200.0, start_angle=np.pi / 4, step_m=5.0, area=area)
         assert ((carrot >= 0) & (carrot <= 1000)).all()
         pos = pos + clamp_speed(carrot - pos, 5.0)
     # 1500 steps cover ~1500*5*200 m^2 of quarter-annuli: the robot reaches ~ 1000 m out
@@ -92,7 +92,7 @@ def test_a_robot_following_the_spiral_at_vmax_covers_ever_wider_turns():
     pos = center.copy()
     radii = []
     for _ in range(800):
-        center, phi, carrot = advance(center, phi, pos, 200.0, np.pi / 4, 5.0, area)
+        center, phi, carrot = advance(center, phi, pos, pitch_m=200.0, start_angle=np.pi / 4, step_m=5.0, area=area)
         pos = pos + clamp_speed(carrot - pos, 5.0)
         radii.append(np.linalg.norm(pos - 1000.0))
     # area swept ~ pitch * path: after 800 steps (4000 m) the radius is ~ sqrt(4000*200/pi) ~ 505 m

@@ -59,7 +59,7 @@ def test_single_robot_history_from_scattered_positions_locates_the_source():
     pos = _arc(12)
     inten = 1000.0 / np.sum((pos - src) ** 2, axis=1)
     var = np.full(12, 1e-6)
-    est = history_estimate(pos, inten, var, np.ones(12, bool), 1000.0, 10.0, 250.0)
+    est = history_estimate(pos, inten, var, np.ones(12, bool), power=1000.0, max_sigma_m=10.0, max_range_m=250.0)
     np.testing.assert_allclose(est, src, atol=1e-6)
 
 
@@ -67,7 +67,9 @@ def test_single_robot_history_on_a_straight_track_refuses_to_guess():
     src = np.array([260.0, 150.0])
     pos = np.stack([np.linspace(100, 160, 12), np.full(12, 100.0)], axis=1)
     inten = 1000.0 / np.sum((pos - src) ** 2, axis=1)
-    est = history_estimate(pos, inten, np.full(12, 1e-6), np.ones(12, bool), 1000.0, 10.0, 250.0)
+    est = history_estimate(
+        pos, inten, np.full(12, 1e-6), np.ones(12, bool), power=1000.0, max_sigma_m=10.0, max_range_m=250.0
+    )
     assert np.isnan(est).all()
 
 
@@ -75,7 +77,9 @@ def test_single_robot_history_with_noisy_weak_readings_is_gated_out():
     src = np.array([400.0, 200.0])  # ~200 m away: ranges ~20 % uncertain at this noise
     pos = _arc(12, radius=10.0)
     inten = 1000.0 / np.sum((pos - src) ** 2, axis=1)
-    est = history_estimate(pos, inten, np.full(12, 0.005**2), np.ones(12, bool), 1000.0, 10.0, 250.0)
+    est = history_estimate(
+        pos, inten, np.full(12, 0.005**2), np.ones(12, bool), power=1000.0, max_sigma_m=10.0, max_range_m=250.0
+    )
     assert np.isnan(est).all()
 
 
@@ -83,7 +87,9 @@ def test_fewer_than_three_readings_give_no_estimate():
     pos = _arc(12)
     valid = np.zeros(12, bool)
     valid[:2] = True
-    est = history_estimate(pos, np.full(12, 0.1), np.full(12, 1e-6), valid, 1000.0, 10.0, 250.0)
+    est = history_estimate(
+        pos, np.full(12, 0.1), np.full(12, 1e-6), valid, power=1000.0, max_sigma_m=10.0, max_range_m=250.0
+    )
     assert np.isnan(est).all()
 
 
@@ -91,5 +97,7 @@ def test_a_single_robot_estimate_farther_than_rmax_from_its_readings_is_impossib
     src = np.array([260.0, 150.0])
     pos = _arc(12)
     inten = 1000.0 / np.sum((pos - src) ** 2, axis=1)
-    est = history_estimate(pos, inten, np.full(12, 1e-6), np.ones(12, bool), 1000.0, 10.0, 50.0)
+    est = history_estimate(
+        pos, inten, np.full(12, 1e-6), np.ones(12, bool), power=1000.0, max_sigma_m=10.0, max_range_m=50.0
+    )
     assert np.isnan(est).all()  # the source is ~80 m away but "Rmax" is 50 m

@@ -1,4 +1,4 @@
-"""The paper's experiments (§5), reproduced as DESIGN.md describes them.
+"""The paper's experiments (§5), reproduced as docs/model.md describes them.
 
 * exp1: roaming only, stop at the first detection; algorithm 1 = plain spiral, M1 = APF-spiral;
   6 and 12 robots, Rmax 100 and 150 (Fig. 2-5).
@@ -21,39 +21,44 @@ import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from simulated_vehicles.world import initial_conditions
-from swarmctl.batch.engine import EpisodeResult, StopRule, run_episodes
-from swarmctl.config import SwarmConfig
+from swarmctl.config import Roaming, Scenario, Search, scenario
+
+from ..world import initial_conditions
+from .engine import EpisodeResult, StopRule, run_episodes
 
 TARGET_POSITIONS: tuple[tuple[float, float], ...] = tuple((float(c), float(c)) for c in (500, 600, 700, 800, 900))
 
 
+class Experiment(StrEnum):
+    EXP1 = "exp1"  # roaming stage only: stop at the first detection
+    EXP2 = "exp2"  # PSO stage with plain-spiral roaming: stop at the capture
+
+
 @dataclass(frozen=True)
 class Group:
-    experiment: str  # exp1 | exp2
+    experiment: Experiment
     figure: int  # the paper's figure number
-    roaming: str
-    search: str
+    roaming: Roaming
+    search: Search
     robots: int
     detect_range_m: float
 
     @property
     def stop(self) -> StopRule:
-        return "detect" if self.experiment == "exp1" else "capture"
+        return StopRule.DETECT if self.experiment == Experiment.EXP1 else StopRule.CAPTURE
 
     @property
     def algorithm(self) -> str:
-        table = {
-            ("exp1", "spiral"): "algorithm 1",
-            ("exp1", "apf-spiral"): "M1",
-            ("exp2", "pso"): "algorithm 2",
-            ("exp2", "ao-pso"): "M2",
-        }
-        return table[(self.experiment, self.roaming if self.experiment == "exp1" else self.search)]
+        """The paper's name for what this group runs: exp1 compares roaming, exp2 search."""
+        if self.experiment == Experiment.EXP1:
+            return "algorithm 1" if self.roaming == Roaming.SPIRAL else "M1"
+        return "algorithm 2" if self.search == Search.PSO else "M2"
 
 
 def paper_groups(which: str) -> list[Group]:
@@ -61,13 +66,13 @@ def paper_groups(which: str) -> list[Group]:
     if which in ("exp1", "paper"):
         fig = {(6, 100.0): 2, (12, 100.0): 3, (6, 150.0): 4, (12, 150.0): 5}
         for (n, r), f in fig.items():
-            for roaming in ("spiral", "apf-spiral"):
-                out.append(Group("exp1", f, roaming, "pso", n, r))
+            for roaming in (Roaming.SPIRAL, Roaming.APF_SPIRAL):
+                out.append(Group(Experiment.EXP1, f, roaming, Search.PSO, n, r))
     if which in ("exp2", "paper"):
         fig = {(12, 150.0): 6, (18, 150.0): 7, (12, 250.0): 8, (18, 250.0): 9}
         for (n, r), f in fig.items():
-            for search in ("pso", "ao-pso"):
-                out.append(Group("exp2", f, "spiral", search, n, r))
+            for search in (Search.PSO, Search.AO_PSO):
+                out.append(Group(Experiment.EXP2, f, Roaming.SPIRAL, search, n, r))
     return out
 
 
@@ -76,8 +81,9 @@ def episode_seed(base: int, group: Group, position: int, rep: int) -> int:
     return (base * 1_000_003 + group.figure * 100_000 + position * 10_000 + rep) & 0x7FFFFFFF
 
 
-def _run_group(base_cfg: SwarmConfig, group: Group, reps: int, seed: int) -> tuple[Group, list[list[EpisodeResult]]]:
-    cfg = base_cfg.replace(
+def run_group(base: Scenario, group: Group, reps: int, seed: int) -> tuple[Group, list[list[EpisodeResult]]]:
+    """One batch: every target position x `reps` repetitions of one (algorithm, robots, Rmax) group."""
+    cfg = base.replace(
         roaming=group.roaming,
         search=group.search,
         robots=group.robots,
@@ -90,7 +96,7 @@ def _run_group(base_cfg: SwarmConfig, group: Group, reps: int, seed: int) -> tup
         for r in range(reps):
             s = episode_seed(seed, group, p, r)
             seeds.append(s)
-            inits.append(initial_conditions(pcfg, s))
+            inits.append(initial_conditions(pcfg.world, s))
     res = run_episodes(cfg, seeds, stop=group.stop, inits=inits)
     return group, [res[p * reps : (p + 1) * reps] for p in range(len(TARGET_POSITIONS))]
 
@@ -133,16 +139,14 @@ RESULT_COLUMNS = [
 ]
 
 
-def summarise(
-    base_cfg: SwarmConfig, group: Group, pos: tuple[float, float], eps: list[EpisodeResult]
-) -> dict[str, object]:
+def summarise(base: Scenario, group: Group, pos: tuple[float, float], eps: list[EpisodeResult]) -> dict[str, Any]:
     ok = [e for e in eps if e.completed]
     steps_m, steps_h = mean_ci95([e.steps for e in ok])
     path_m, path_h = mean_ci95([e.path_length_mean for e in ok])
     pso = [e.steps - e.first_detection_step for e in ok if e.first_detection_step is not None]
-    pso_m, pso_h = mean_ci95(pso) if group.experiment == "exp2" else (math.nan, math.nan)
-    d = math.hypot(pos[0] - base_cfg.start_x_m, pos[1] - base_cfg.start_y_m)
-    bound = d / base_cfg.vmax_mps / base_cfg.step_s
+    pso_m, pso_h = mean_ci95(pso) if group.experiment == Experiment.EXP2 else (math.nan, math.nan)
+    d = math.hypot(pos[0] - base.world.start_x_m, pos[1] - base.world.start_y_m)
+    bound = d / base.world.vmax_mps / base.world.step_s
     return {
         "experiment": group.experiment,
         "figure": group.figure,
@@ -215,7 +219,8 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
         if other is None:
             continue
         prop_eps = raw[other]
-        pairs = [(a, b) for a, b in zip(base_eps, prop_eps) if a.completed and b.completed and a.seed == b.seed]
+        both = zip(base_eps, prop_eps, strict=True)
+        pairs = [(a, b) for a, b in both if a.completed and b.completed and a.seed == b.seed]
         sa = np.array([a.steps for a, _ in pairs], float)
         sb = np.array([b.steps for _, b in pairs], float)
         pa = np.array([a.path_length_mean for a, _ in pairs])
@@ -247,32 +252,33 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
 
 def run_experiment(
     which: str,
+    *,
     reps: int,
     seed: int,
     jobs: int,
     out_dir: Path,
-    base_cfg: SwarmConfig | None = None,
+    base: Scenario | None = None,
     progress: bool = True,
-) -> tuple[list[dict[str, object]], list[Comparison], float]:
+) -> tuple[list[dict[str, Any]], list[Comparison], float]:
     from tqdm import tqdm
 
-    base_cfg = base_cfg or SwarmConfig(targets_count=1)
+    base = base or scenario(targets_count=1)
     groups = paper_groups(which)
     raw: dict[tuple[Group, int], list[EpisodeResult]] = {}
     t0 = time.perf_counter()
     total = len(groups) * len(TARGET_POSITIONS) * reps
     bar = tqdm(total=total, unit="ep", desc=f"experiment {which}", disable=not progress, dynamic_ncols=True)
     # Longest groups first so the two workers finish together.
-    order = sorted(groups, key=lambda g: (g.roaming != "spiral" or g.experiment == "exp2", -g.robots))
+    order = sorted(groups, key=lambda g: (g.roaming != Roaming.SPIRAL or g.experiment == Experiment.EXP2, -g.robots))
     if jobs <= 1:
-        done: Iterable = (_run_group(base_cfg, g, reps, seed) for g in order)
+        done: Iterable[tuple[Group, list[list[EpisodeResult]]]] = (run_group(base, g, reps, seed) for g in order)
         for g, per_pos in done:
             for p, eps in enumerate(per_pos):
                 raw[(g, p)] = eps
             bar.update(len(TARGET_POSITIONS) * reps)
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futs = [pool.submit(_run_group, base_cfg, g, reps, seed) for g in order]
+            futs = [pool.submit(run_group, base, g, reps, seed) for g in order]
             for fut in as_completed(futs):
                 g, per_pos = fut.result()
                 for p, eps in enumerate(per_pos):
@@ -280,14 +286,12 @@ def run_experiment(
                 bar.update(len(TARGET_POSITIONS) * reps)
     bar.close()
     wall = time.perf_counter() - t0
-    rows = [
-        summarise(base_cfg, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))
-    ]
+    rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     comps = compare(raw)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / "results.csv", rows, RESULT_COLUMNS)
     write_csv(out_dir / "comparison.csv", [comparison_row(c) for c in comps], COMPARISON_COLUMNS)
-    from swarmctl.plots import experiment_figures
+    from .plots import experiment_figures
 
     experiment_figures(rows, out_dir)
     return rows, comps, wall
@@ -313,7 +317,7 @@ COMPARISON_COLUMNS = [
 ]
 
 
-def comparison_row(c: Comparison) -> dict[str, object]:
+def comparison_row(c: Comparison) -> dict[str, Any]:
     return {
         "experiment": c.experiment,
         "figure": c.figure,
@@ -334,7 +338,7 @@ def comparison_row(c: Comparison) -> dict[str, object]:
     }
 
 
-def write_csv(path: Path, rows: list[dict[str, object]], columns: list[str]) -> None:
+def write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> None:
     with path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=columns)
         w.writeheader()
@@ -342,17 +346,17 @@ def write_csv(path: Path, rows: list[dict[str, object]], columns: list[str]) -> 
             w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()})
 
 
-def format_table(rows: list[dict[str, object]]) -> str:
+def format_table(rows: list[dict[str, Any]]) -> str:
     head = (
         f"{'exp':4} {'fig':>3} {'algorithm':12} {'N':>3} {'Rmax':>5} {'target':>10} {'ok%':>5} "
         f"{'steps':>14} {'xD/V':>5} {'path/robot':>16} {'pso steps':>9}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
-        pso = "" if math.isnan(float(r["pso_steps_mean"])) else f"{r['pso_steps_mean']:.0f}"  # type: ignore[arg-type]
+        pso = "" if math.isnan(float(r["pso_steps_mean"])) else f"{r['pso_steps_mean']:.0f}"
         lines.append(
             f"{r['experiment']:4} {r['figure']:>3} {r['algorithm']:12} {r['robots']:>3} {r['detect_range_m']:>5.0f} "
-            f"({r['target_x']:.0f},{r['target_y']:.0f}) {100 * float(r['success_rate']):>5.1f} "  # type: ignore[arg-type]
+            f"({r['target_x']:.0f},{r['target_y']:.0f}) {100 * float(r['success_rate']):>5.1f} "
             f"{r['steps_mean']:>7.1f}±{r['steps_ci95']:<6.1f} {r['steps_ratio']:>5.2f} "
             f"{r['path_mean']:>8.1f}±{r['path_ci95']:<7.1f} {pso:>9}"
         )

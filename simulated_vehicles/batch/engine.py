@@ -1,30 +1,39 @@
 """The batch engine: many episodes in one process, every robot of every episode decided by one call of
 the core per step (`swarmctl.core.controller.decide` over B = episodes x robots).
 
-Neighbour messages travel with one step of latency, as over a real network: what robot k published
-at step t-1 is what robot i hears at step t, if k was within Rcom of i's current position. Finished
-episodes are dropped from the batch so the last slow episodes do not pay for the rest.
+It is a simulator: it owns the world (ground truth) and scores captures through the referee. The
+robots' core sees only what a robot may know (`Scenario.robot_config()`), its telemetry, readings and
+neighbours' messages. Messages travel with one step of latency, as over a real network: what robot k
+published at step t-1 is what robot i hears at step t, if k was within Rcom of i's current position
+(the core checks). Finished episodes are dropped from the batch so the last slow episodes do not pay
+for the rest.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from typing import Literal
+from enum import StrEnum
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from simulated_vehicles.world import InitialConditions, World, initial_conditions
-from swarmctl.config import SwarmConfig
+from swarmctl.config import Scenario
 from swarmctl.core.controller import decide
-from swarmctl.core.state import Inbox, RobotState, StateMessage, empty_inbox, initial_state
+from swarmctl.core.state import Inbox, MessageView, RobotState, StateMessage, empty_inbox, initial_state
 
-StopRule = Literal["all", "detect", "capture"]
-# A claimed capture counts in the ground truth only if the robot really was this close (a noisy
-# reading can cross P/lambda^2 a hair outside lambda; anything further is a false capture).
-CAPTURE_TRUTH_SLACK = 1.05
+from ..referee import CaptureBook
+from ..world import InitialConditions, World, initial_conditions
+
+Rows = TypeVar("Rows", RobotState, StateMessage)
+
+
+class StopRule(StrEnum):
+    ALL = "all"  # every target captured (a whole mission)
+    DETECT = "detect"  # the first detection of any target (exp1: the roaming stage alone)
+    CAPTURE = "capture"  # the first capture (exp2)
 
 
 @dataclass
@@ -51,45 +60,35 @@ class EpisodeResult:
         return d
 
 
-def _take_rows(obj: RobotState | StateMessage, idx: NDArray[np.intp], n: int) -> RobotState | StateMessage:
+def _keep_episodes(obj: Rows, idx: NDArray[np.intp], n: int) -> Rows:
     """Keep episodes `idx` of a record whose rows are episode-major (E*N, ...)."""
-    out = {}
+    out: dict[str, Any] = {}
     for f in fields(obj):
         a = getattr(obj, f.name)
         out[f.name] = a.reshape((-1, n) + a.shape[1:])[idx].reshape((-1,) + a.shape[1:])
     return type(obj)(**out)
 
 
-class _NeighbourView:
-    """The messages of a robot's episode seen as its (K = N) neighbour slots. Fields are gathered
-    on first use: a stage that never reads a field (roaming reads no personal bests) never pays
-    for copying it."""
-
-    def __init__(self, msg: StateMessage, e: int, n: int):
-        self._msg, self._e, self._n = msg, e, n
-
-    def __getattr__(self, name: str) -> NDArray:
-        a = getattr(self._msg, name)
-        e, n = self._e, self._n
-        a = a.reshape((e, 1, n) + a.shape[1:])
-        out = np.broadcast_to(a, (e, n, n) + a.shape[3:]).reshape((e * n, n) + a.shape[3:])
-        self.__dict__[name] = out
-        return out
-
-
 def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
-    """Every robot's neighbour slots: all other robots of its episode. The exact Rcom check is the
-    receiving robot's (core), as it is over a real network."""
+    """Every robot's neighbour slots: all other robots of its episode, each episode's messages seen by
+    each of its robots through one lazy view. The exact Rcom check is the receiving robot's (core), as
+    it is over a real network."""
     if msg is None:
         return empty_inbox(e * n, m)
+
+    def per_robot(a: NDArray[Any]) -> NDArray[Any]:
+        a = a.reshape((e, 1, n) + a.shape[1:])
+        return np.broadcast_to(a, (e, n, n) + a.shape[3:]).reshape((e * n, n) + a.shape[3:])
+
     valid = np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n)
-    return Inbox(valid=valid, msg=_NeighbourView(msg, e, n))  # type: ignore[arg-type]
+    return Inbox(valid=valid, msg=MessageView(msg, per_robot))
 
 
 def run_episodes(
-    cfg: SwarmConfig,
-    seeds: list[int],
-    stop: StopRule = "all",
+    sc: Scenario,
+    seeds: Sequence[int],
+    *,
+    stop: StopRule = StopRule.ALL,
     record: bool = False,
     inits: list[InitialConditions] | None = None,
     on_step: Callable[[int, World], None] | None = None,
@@ -97,26 +96,28 @@ def run_episodes(
     """Run one episode per seed, all in one batch; results in seed order. `on_step(step, world)` is
     called after every step's motion (tests watch the ground truth through it)."""
     t0 = time.perf_counter()
-    inits = inits if inits is not None else [initial_conditions(cfg, s) for s in seeds]
-    world = World(cfg, seeds, inits)
+    seeds = list(seeds)
+    inits = inits if inits is not None else [initial_conditions(sc.world, s) for s in seeds]
+    world = World(sc.world, seeds, inits)
+    robot_cfg = sc.robot_config()  # what the robots may know: never the targets
     e, n, m = world.shape
     ids = np.tile(np.arange(n, dtype=np.int64), e)
     seed_rows = np.repeat(np.array(seeds, dtype=np.int64), n)
-    state = initial_state(ids, seed_rows, world.pos_m.reshape(-1, 2), world.vel_mps.reshape(-1, 2), m, cfg.history_len)
+    state = initial_state(
+        ids, seed_rows, world.pos_m.reshape(-1, 2), world.vel_mps.reshape(-1, 2), m, sc.model.history_len
+    )
     msg: StateMessage | None = None
 
     alive = np.arange(e)  # original episode index of each row block
     first_detect = np.full(e, -1, np.int64)
-    capture_step = np.full((e, m), -1, np.int64)
-    capture_dist = np.full((e, m), np.nan)
-    false_caps = np.zeros(e, np.int64)
+    book = CaptureBook.empty(e, m, sc.world.capture_gain)
     results: list[EpisodeResult | None] = [None] * e
     traj: list[list[NDArray[np.float64]]] = [[world.pos_m[i].copy()] for i in range(e)] if record else []
 
     def finish(rows: NDArray[np.intp], steps: int, completed: NDArray[np.bool_]) -> None:
         for r in rows:
             k = int(alive[r])
-            caps = [int(c) if c >= 0 else None for c in capture_step[k]]
+            caps = book.capture_steps(k)
             results[k] = EpisodeResult(
                 seed=int(seeds[k]),
                 completed=bool(completed[r]),
@@ -129,43 +130,37 @@ def run_episodes(
                 collisions=int(world.robot_contacts[r] + world.target_contacts[r]),
                 robots=n,
                 wall_s=0.0,
-                false_captures=int(false_caps[k]),
-                capture_distance_m=[None if np.isnan(x) else float(x) for x in capture_dist[k]],
+                false_captures=int(book.false_captures[k]),
+                capture_distance_m=book.capture_distances_m(k),
                 trajectory_m=[p.tolist() for p in traj[k]] if record else None,
             )
 
     finished = np.zeros(e, bool)  # per current row block: result recorded, awaiting compaction
-    for step in range(cfg.max_steps + 1):
+    for step in range(sc.world.max_steps + 1):
         ea = alive.size
         readings = world.sense(step)  # (E, N, M)
         detected = np.isfinite(readings).any(axis=(1, 2))
         newly = detected & (first_detect[alive] < 0)
         first_detect[alive[newly]] = step
-        if step == cfg.max_steps:
+        if step == sc.world.max_steps:
             break
         pos = world.pos_m.reshape(-1, 2)
         inbox = build_inbox(msg, ea, n, m)
-        dec = decide(cfg, state, pos, readings.reshape(ea * n, m), inbox, step)
+        dec = decide(robot_cfg, state, pos, readings.reshape(ea * n, m), inbox, step)
         # Score claimed captures against the truth.
         claims = dec.events.captured_now.reshape(ea, n, m) & ~finished[:, None, None]
         if claims.any():
             true_d = world.target_distance_m()
-            for r, i, j in zip(*np.nonzero(claims)):
-                k = alive[r]
-                if capture_step[k, j] >= 0:
-                    continue
-                if true_d[r, i, j] <= cfg.capture_gain * CAPTURE_TRUTH_SLACK:
-                    capture_step[k, j] = step
-                    capture_dist[k, j] = true_d[r, i, j]
-                else:
-                    false_caps[k] += 1
-        caps = capture_step[alive] >= 0
-        if stop == "detect":
+            for r, i, j in zip(*np.nonzero(claims), strict=True):
+                book.judge(int(alive[r]), int(j), step, float(true_d[r, i, j]))
+        caps = book.captured[alive]
+        done: NDArray[np.bool_]
+        if stop == StopRule.DETECT:
             done = first_detect[alive] >= 0
-        elif stop == "capture":
-            done = caps.any(axis=1)
+        elif stop == StopRule.CAPTURE:
+            done = np.asarray(caps.any(axis=1))
         else:
-            done = caps.all(axis=1)
+            done = np.asarray(caps.all(axis=1))
         new_done = done & ~finished
         if new_done.any():
             finish(np.nonzero(new_done)[0], step, new_done)
@@ -181,8 +176,8 @@ def run_episodes(
             keep = np.nonzero(~finished)[0]
             alive = alive[keep]
             world.take(keep)
-            state = _take_rows(state, keep, n)  # type: ignore[assignment]
-            msg = _take_rows(msg, keep, n)  # type: ignore[assignment]
+            state = _keep_episodes(state, keep, n)
+            msg = _keep_episodes(msg, keep, n)
             cmd = cmd[keep]
             finished = finished[keep]
         world.advance(cmd)
@@ -193,7 +188,7 @@ def run_episodes(
             on_step(step, world)
     if alive.size:
         rest = np.nonzero(~finished)[0]
-        finish(rest, cfg.max_steps, np.zeros(alive.size, bool))
+        finish(rest, sc.world.max_steps, np.zeros(alive.size, bool))
     wall = time.perf_counter() - t0
     out = [r for r in results if r is not None]
     for r in out:

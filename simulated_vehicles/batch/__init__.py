@@ -1,0 +1,1 @@
+"""The batch engine: many episodes of the simulated world in one process, and the experiments built on it."""

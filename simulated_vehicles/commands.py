@@ -1,0 +1,181 @@
+"""The `swarmctl` subcommands that need the simulator: simulate, experiment, launch.
+
+They plug into `swarmctl` through the `swarmctl.commands` entry point group (pyproject.toml), so the
+robot's package never imports the simulator. Importing this module is cheap: each command imports
+what it runs (numpy, numba, scipy, matplotlib, tqdm: the `sim` extra) only when it runs, and says in
+one line which extra to install if one is missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import FrameType
+from typing import Any, TypeVar
+
+from swarmctl.cli import CommandFailed
+from swarmctl.cliutil import add_scenario_arguments, positive_int, scenario_from_args, seed, tcp_port
+from swarmctl.config import ConfigError, Scenario, load_scenario
+
+EXIT_INCOMPLETE = 1
+EXIT_INTERRUPTED = 130
+T = TypeVar("T")
+
+
+def _needs_sim(what: str, load: Callable[[], T]) -> T:
+    try:
+        return load()
+    except ImportError as exc:
+        raise ConfigError(f"{what} needs the simulator: pip install 'swarmctl[sim]' ({exc})") from None
+
+
+class Simulate:
+    name = "simulate"
+    help = "run one episode in the batch engine"
+
+    def add_arguments(self, p: argparse.ArgumentParser) -> None:
+        add_scenario_arguments(p)
+        p.add_argument("--seed", type=seed, default=1)
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the robots' trajectories")
+
+    def run(self, args: argparse.Namespace) -> int:
+        def load() -> Any:
+            from . import world
+            from .batch import engine
+
+            return world, engine
+
+        world, engine = _needs_sim("swarmctl simulate", load)
+        sc = scenario_from_args(args)
+        try:
+            ic = world.initial_conditions(sc.world, args.seed)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        (res,) = engine.run_episodes(sc, [args.seed], record=args.plot is not None, inits=[ic])
+        out = res.to_json()
+        out["roaming"], out["search"] = str(sc.model.roaming), str(sc.model.search)
+        if args.plot is not None:
+            from .batch.plots import episode_map
+
+            assert res.trajectory_m is not None
+            title = (
+                f"{sc.world.robots} robots, {sc.model.roaming} + {sc.model.search}, seed {args.seed}: "
+                f"{res.targets_captured}/{res.targets_total} in {res.steps} steps"
+            )
+            episode_map(res.trajectory_m, ic.target_pos_m.tolist(), (sc.world.area_width_m, sc.world.area_height_m),
+                        args.plot, title)  # fmt: skip
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(summary_line(out, f"{sc.world.robots} robots, {sc.model.roaming} + {sc.model.search}, "
+                                    f"seed {args.seed}; {res.wall_s:.2f} s"))  # fmt: skip
+        return 0 if res.completed else EXIT_INCOMPLETE
+
+
+class Experiment:
+    name = "experiment"
+    help = "reproduce the paper's experiments (§5)"
+
+    def add_arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument("which", choices=("exp1", "exp2", "paper"))
+        p.add_argument("--reps", type=positive_int, default=120)
+        p.add_argument("--seed", type=seed, default=1)
+        p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: 2)")
+        p.add_argument("--out", type=Path, default=Path("results"))
+        p.add_argument("--scenario", type=Path, help="TOML file changing the model's defaults")
+        p.add_argument("--no-progress", action="store_true")
+
+    def run(self, args: argparse.Namespace) -> int:
+        def load() -> Any:
+            from .batch import experiment
+
+            return experiment
+
+        ex = _needs_sim("swarmctl experiment", load)
+        base = load_scenario(args.scenario) if args.scenario else Scenario()
+        base = base.replace(targets=(), targets_count=1)
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"cannot create output folder {args.out}: {exc.strerror}") from None
+        rows, comps, wall = ex.run_experiment(
+            args.which, reps=args.reps, seed=args.seed, jobs=args.jobs or ex.default_jobs(), out_dir=args.out,
+            base=base, progress=not args.no_progress,
+        )  # fmt: skip
+        print(ex.format_table(rows))
+        print()
+        print(ex.format_comparison(comps))
+        print(
+            f"\n{len(rows)} points, {len(rows) * args.reps} episodes in {wall:.1f} s; wrote "
+            f"{args.out / 'results.csv'}, {args.out / 'comparison.csv'} and figures in {args.out}/"
+        )
+        return 0
+
+
+class Launch:
+    name = "launch"
+    help = "a swarm of robot processes against simulated vehicles, refereed by the ground truth"
+
+    def add_arguments(self, p: argparse.ArgumentParser) -> None:
+        add_scenario_arguments(p)
+        p.add_argument("--seed", type=seed, default=1)
+        p.add_argument("--speedup", type=float, default=20.0, help="simulation time / wall time (default 20)")
+        p.add_argument("--gcs", action="store_true", help="open the swarm-gcs dashboard beside the run")
+        p.add_argument("--json", action="store_true")
+        p.add_argument("--log-dir", type=Path, help="the run folder (default runs/launch-<time>)")
+        p.add_argument("--no-progress", action="store_true")
+        p.add_argument("--zenoh-port", type=tcp_port, help="TCP port of the embedded Zenoh router (default: free)")
+        p.add_argument("--base-port", type=tcp_port, help="UDP port of vehicle 0, then +1 each (default: free ones)")
+
+    def run(self, args: argparse.Namespace) -> int:
+        def _terminate(signum: int, frame: FrameType | None) -> None:
+            raise KeyboardInterrupt  # SIGTERM stops the swarm like Ctrl-C
+
+        signal.signal(signal.SIGTERM, _terminate)
+
+        def load() -> Any:
+            from . import launch, world
+
+            return launch, world
+
+        launch, world = _needs_sim("swarmctl launch", load)
+        sc = scenario_from_args(args)
+        run_dir = args.log_dir or Path("runs") / time.strftime("launch-%Y%m%d-%H%M%S")
+        try:
+            world.initial_conditions(sc.world, args.seed)  # fail here, in one line, if targets cannot be placed
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        opt = launch.LaunchOptions(
+            seed=args.seed, speedup=args.speedup, run_dir=run_dir, dashboard=args.gcs, progress=not args.no_progress,
+            zenoh_port=args.zenoh_port, base_port=args.base_port,
+        )  # fmt: skip
+        try:
+            out = launch.launch(sc, opt)
+        except launch.LaunchError as exc:
+            raise CommandFailed(str(exc)) from None
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(summary_line(out, f"{out['robots']} robot processes, seed {out['seed']}; {out['wall_s']:.1f} s wall; "
+                                    f"logs in {run_dir}"))  # fmt: skip
+        if out["interrupted"]:
+            return EXIT_INTERRUPTED
+        return 0 if out["completed"] else EXIT_INCOMPLETE
+
+
+def summary_line(out: dict[str, Any], tail: str) -> str:
+    """The one line `simulate` and `launch` end with."""
+    caps = ", ".join("-" if c is None else str(c) for c in out["capture_steps"])
+    return (
+        f"{'completed' if out['completed'] else 'NOT completed'}: {out['targets_captured']}/{out['targets_total']} "
+        f"targets in {out['steps']} steps (first detection at step {out['first_detection_step']}; captures at "
+        f"{caps}); mean path {out['path_length_mean']:.0f} m per robot; {out['collisions']} contacts; {tail}"
+    )
+
+
+SIMULATE, EXPERIMENT, LAUNCH = Simulate(), Experiment(), Launch()

@@ -1,0 +1,48 @@
+"""[runtime]: how a robot process paces itself and how long it waits (rates, timeouts).
+
+Times marked "vehicle s" run on the vehicle's clock (time_boot_ms), so they scale with a simulation's
+speed-up; the others are wall-clock seconds of the robot's own machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from swarmctl.protocol.ardupilot import FS_GCS_TIMEOUT_DEFAULT_S, GUID_TIMEOUT_DEFAULT_S
+
+from .fields import ConfigError, integer, real, spec, validate
+
+
+@dataclass(frozen=True)
+class RuntimeSettings:
+    altitude_m: float = spec(10.0, real(0, strict=True), "take-off and search altitude")
+    setpoint_period_s: float = spec(
+        0.25, real(0, strict=True), "vehicle s between velocity setpoint re-sends: well inside GUID_TIMEOUT (3 s)"
+    )
+    heartbeat_period_s: float = spec(1.0, real(0, strict=True), "vehicle s between heartbeats while searching")
+    idle_heartbeat_period_s: float = spec(
+        0.2, real(0, strict=True), "wall s between heartbeats while not searching (taking off, yielding)"
+    )
+    vehicle_link_lost_after_s: float = spec(
+        3.0, real(0, strict=True), "wall s without a vehicle heartbeat before the robot holds (< FS_GCS_TIMEOUT)"
+    )
+    command_timeout_s: float = spec(1.0, real(0, strict=True), "wall s to wait for each COMMAND_ACK")
+    command_tries: int = spec(5, integer(1), "COMMAND_LONG attempts before giving up")
+    takeoff_timeout_s: float = spec(60.0, real(0, strict=True), "wall s from NAV_TAKEOFF to airborne")
+    vehicle_wait_s: float = spec(30.0, real(0, strict=True), "wall s to wait for the vehicle's first heartbeat")
+    router_wait_s: float = spec(10.0, real(0, strict=True), "wall s to wait for the Zenoh router")
+    recover_retry_s: float = spec(0.2, real(0, strict=True), "wall s between failed recovery attempts")
+    position_interval_s: float = spec(0.1, real(0, strict=True), "GLOBAL_POSITION_INT interval asked of the vehicle")
+    neighbour_fresh_steps: int = spec(3, integer(0), "neighbour messages older than this many steps are not used")
+    loop_wait_s: float = spec(0.005, real(0, strict=True), "wall s one loop iteration may wait for MAVLink traffic")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.setpoint_period_s >= GUID_TIMEOUT_DEFAULT_S:
+            raise ConfigError(
+                f"setpoint_period_s must be below the vehicle's guided timeout ({GUID_TIMEOUT_DEFAULT_S} s)"
+            )
+        if self.heartbeat_period_s >= FS_GCS_TIMEOUT_DEFAULT_S:
+            raise ConfigError(
+                f"heartbeat_period_s must be below the vehicle's GCS failsafe ({FS_GCS_TIMEOUT_DEFAULT_S} s)"
+            )

@@ -1,0 +1,128 @@
+"""Stage 2, perceive: what the robot's own sensor says, filtered, remembered and turned into an estimate.
+
+* every reading through the robot's Kalman filter (NaN = no detection this step);
+* personal bests x* (Eq. 11) and the §4.3 ring buffer of (position, filtered intensity, variance);
+* the single-robot estimate (§4.3), re-solved only where a reading was added;
+* estimate hygiene: estimates expire, and one that contradicts what the robot senses now is dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmctl.config import RobotConfig
+
+from ..kalman import KalmanParams, kalman_step
+from ..orientation import history_estimate
+from ..state import B8, F64, I64, Observation, RobotState
+
+
+@dataclass
+class Perception:
+    kf_x: F64  # (B, M, 2) Kalman state [I, dI/dt]
+    kf_p: F64  # (B, M, 3)
+    kf_on: B8  # (B, M) detected directly this step
+    own_i: F64  # (B, M) filtered intensity, NaN where not detected
+    best_intensity: F64  # (B, M)
+    best_pos_m: F64  # (B, M, 2)
+    last_improve_step: I64  # (B, M)
+    hist_pos_m: F64  # (B, M, H, 2)
+    hist_intensity: F64  # (B, M, H)
+    hist_var: F64  # (B, M, H)
+    hist_count: I64  # (B, M)
+    estimate_m: F64  # (B, M, 2) the robot's own estimates after hygiene (fresh arrays: later stages add to them)
+    estimate_step: I64  # (B, M)
+
+    @property
+    def own_var(self) -> F64:
+        """(B, M) Kalman variance of the filtered intensity."""
+        return self.kf_p[..., 0]
+
+
+def kalman_params(cfg: RobotConfig) -> KalmanParams:
+    m = cfg.model
+    # A noise-free sensor still gets a tiny R, so the filter's gain stays defined.
+    return KalmanParams(
+        cfg.mission.step_s,
+        m.kalman_process_var_abs,
+        m.kalman_process_var_rel,
+        max(cfg.mission.noise_sigma, 1e-6) ** 2,
+        m.kalman_init_rate_var,
+    )
+
+
+def plausible(cfg: RobotConfig, est: F64, pos: F64, own_i: F64, own_var: F64, on: B8) -> B8:
+    """Can the source be at `est` given what the robot senses now? While it detects the target, the
+    estimate must lie within Rmax and match the range of Eq. 7 within 3 sigma (from the Kalman
+    variance) plus h. Without a detection nothing contradicts it. NaN estimates are not plausible."""
+    d_est = np.linalg.norm(est - pos, axis=-1)
+    i_safe = np.where(on & (own_i > 0), own_i, 1.0)
+    d_now = np.sqrt(cfg.mission.signal_power / i_safe)
+    sigma = d_now / (2.0 * i_safe) * np.sqrt(np.maximum(own_var, 0.0))
+    agree = (np.abs(d_est - d_now) <= 3.0 * sigma + cfg.model.ao_choice_tolerance_m) & (
+        d_est <= cfg.mission.detect_range_m
+    )
+    ok: B8 = np.isfinite(d_est) & np.where(on & (own_i > 0), agree, True)
+    return ok
+
+
+def perceive(cfg: RobotConfig, st: RobotState, obs: Observation) -> Perception:
+    pos_m, readings, step = obs.pos_m, obs.readings, obs.step
+    kf_x, kf_p, kf_on = kalman_step(st.kf_x, st.kf_p, st.kf_on, readings, kalman_params(cfg))
+    own_i = np.where(kf_on, kf_x[..., 0], np.nan)
+
+    # Personal bests and the §4.3 reading history.
+    better = kf_on & ~(own_i <= st.best_intensity)  # NaN best counts as worse
+    best_intensity = np.where(better, own_i, st.best_intensity)
+    best_pos = np.where(better[..., None], pos_m[:, None, :], st.best_pos_m)
+    last_improve = np.where(better, step, st.last_improve_step)
+    h = st.hist_intensity.shape[-1]
+    slot = st.hist_count % h
+    hist_pos = st.hist_pos_m.copy()
+    hist_i = st.hist_intensity.copy()
+    r_idx, t_idx = np.nonzero(kf_on)
+    hist_pos[r_idx, t_idx, slot[r_idx, t_idx]] = pos_m[r_idx]
+    hist_i[r_idx, t_idx, slot[r_idx, t_idx]] = own_i[r_idx, t_idx]
+    hist_v = st.hist_var.copy()
+    hist_v[r_idx, t_idx, slot[r_idx, t_idx]] = kf_p[r_idx, t_idx, 0]
+    hist_count = st.hist_count + kf_on
+
+    # The estimate changes only where a reading was added: solve just those (robot, target) pairs.
+    single_est = st.estimate_m.copy()
+    est_step = st.estimate_step.copy()
+    if r_idx.size:
+        hv = np.arange(h)[None, :] < np.minimum(hist_count[r_idx, t_idx], h)[:, None]
+        fresh = history_estimate(
+            hist_pos[r_idx, t_idx],
+            hist_i[r_idx, t_idx],
+            hist_v[r_idx, t_idx],
+            hv,
+            power=cfg.mission.signal_power,
+            max_sigma_m=cfg.model.ao_estimate_max_sigma_m,
+            max_range_m=cfg.mission.detect_range_m,
+        )
+        # A track that has straightened out says nothing new: keep the last good estimate.
+        ok = np.isfinite(fresh[:, 0])
+        single_est[r_idx, t_idx] = np.where(ok[:, None], fresh, single_est[r_idx, t_idx])
+        est_step[r_idx, t_idx] = np.where(ok, step, est_step[r_idx, t_idx])
+    # Estimates expire, and one that contradicts what the robot senses now is dropped.
+    keep = plausible(cfg, single_est, pos_m[:, None, :], own_i, kf_p[..., 0], kf_on)
+    keep &= step - est_step <= cfg.model.ao_estimate_ttl_steps
+    single_est = np.where(keep[..., None], single_est, np.nan)
+    return Perception(
+        kf_x=kf_x,
+        kf_p=kf_p,
+        kf_on=kf_on,
+        own_i=own_i,
+        best_intensity=best_intensity,
+        best_pos_m=best_pos,
+        last_improve_step=last_improve,
+        hist_pos_m=hist_pos,
+        hist_intensity=hist_i,
+        hist_var=hist_v,
+        hist_count=hist_count,
+        estimate_m=single_est,
+        estimate_step=est_step,
+    )

@@ -1,0 +1,259 @@
+"""Stage 4, steer: a velocity for every robot by its mode, before collision avoidance.
+
+* roaming: the spiral of Eq. 2 around the robot's own centre; with the APF rings (Eq. 3-5) the field's
+  velocity increment (Eq. 6) displaces that centre with it. A robot entering roaming starts a spiral here;
+* particle swarm search (Eq. 11, 13): standard PSO, or AO-PSO where the social term pulls to the
+  estimated target (Eq. 7-10 from three robots' ranges, or the §4.3 single-robot estimate);
+* capture and done: nothing to steer (the avoid stage holds them still).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmctl.config import Roaming, RobotConfig, Search
+
+from .. import rng
+from ..apf import clamp_speed, roaming_force
+from ..modes import ModeUpdate
+from ..orientation import three_robot_estimate
+from ..pso import pso_velocity
+from ..signal import distance_from_intensity
+from ..spiral import advance as spiral_advance
+from ..state import B8, F64, I64, Inbox, MessageView, Observation, RobotState, SearchMode
+from .hear import Neighbourhood
+from .perceive import Perception, plausible
+
+
+@dataclass
+class Steering:
+    command_mps: F64  # (B, 2) before avoidance, the Vmax clamp and the fence
+    spiral_center_m: F64  # (B, 2)
+    spiral_phi: F64  # (B,)
+
+
+@dataclass
+class Searchers:
+    """The rows (S of them) of the robots searching this step, of everything the PSO stage reads."""
+
+    rows: NDArray[np.intp]  # (S,) their row in the batch
+    target: I64  # (S,)
+    seed: I64
+    robot_id: I64
+    vel_mps: F64  # (S, 2) last commanded velocity: v(t) of Eq. 11
+    pos_m: F64  # (S, 2)
+    own_i: F64  # (S, M)
+    own_var: F64  # (S, M)
+    kf_on: B8  # (S, M)
+    best_intensity: F64  # (S, M)
+    best_pos_m: F64  # (S, M, 2)
+    estimate_m: F64  # (S, M, 2) own estimates (perception's)
+    inbox: Inbox  # their neighbour slots
+
+    @classmethod
+    def select(
+        cls, st: RobotState, modes: ModeUpdate, per: Perception, pos_m: F64, hood: Neighbourhood
+    ) -> Searchers | None:
+        sr = np.nonzero(modes.mode == SearchMode.SEARCH)[0]
+        if sr.size == 0:
+            return None
+        target = modes.target
+        inbox = Inbox(valid=hood.inbox.valid[sr], msg=MessageView(hood.inbox.msg, lambda a: a[sr]))
+        return cls(
+            rows=sr,
+            target=target[sr],
+            seed=st.seed[sr],
+            robot_id=st.robot_id[sr],
+            vel_mps=st.vel_mps[sr],
+            pos_m=pos_m[sr],
+            own_i=per.own_i[sr],
+            own_var=per.kf_p[sr, :, 0],
+            kf_on=per.kf_on[sr],
+            best_intensity=per.best_intensity[sr],
+            best_pos_m=per.best_pos_m[sr],
+            estimate_m=per.estimate_m[sr],
+            inbox=inbox,
+        )
+
+
+@dataclass
+class SocialPull:
+    """For each searching robot and its target: what the social term of Eq. 11 pulls towards."""
+
+    swarm_best_m: F64  # (S, 2) sub-swarm best x*_n (self included), NaN if none
+    estimate_m: F64  # (S, 2) AO estimate x_sz, NaN if none
+    personal_best_m: F64  # (S, 2) x*_p
+    deterministic: B8  # (S,) Eq. 11's AO branches: social pull without rand()
+    from_three: B8  # (S,) the estimate is a fresh Eq. 10 one (three robots' ranges)
+
+
+def _column(a: NDArray[Any], tgt: I64) -> NDArray[Any]:
+    """a (B, K, M, ...) -> (B, K, ...): each robot's slice for its own target index."""
+    if a.shape[2] == 1:
+        return a[:, :, 0]
+    idx = tgt.reshape((-1,) + (1,) * (a.ndim - 1))
+    return np.take_along_axis(a, idx, axis=2)[:, :, 0]
+
+
+def _orbit(v: F64, turn_rad: float, speed_mps: float) -> F64:
+    """Rotate the velocity by turn_rad at full speed (a heading of +x if the robot was still)."""
+    c, s_ = np.cos(turn_rad), np.sin(turn_rad)
+    rot = np.stack([c * v[:, 0] - s_ * v[:, 1], s_ * v[:, 0] + c * v[:, 1]], axis=-1)
+    n = np.hypot(rot[:, 0], rot[:, 1])
+    rot = np.where((n > 1e-9)[:, None], rot / np.maximum(n, 1e-9)[:, None], np.array([1.0, 0.0]))
+    return rot * speed_mps
+
+
+def social_pull(cfg: RobotConfig, sub: Searchers, step: int) -> SocialPull:
+    """Eq. 11's social term for every searcher: x*_n, or the AO estimate x_sz where one is usable."""
+    rows = np.arange(sub.rows.size)
+    tgt = np.clip(sub.target, 0, None)
+    pos, own_i, own_var, inbox = sub.pos_m, sub.own_i, sub.own_var, sub.inbox
+    valid = inbox.valid
+    # candidates = neighbours + self, for the robot's own target
+    n_best_i = np.where(valid, _column(inbox.msg.best_intensity, tgt), np.nan)
+    n_best_p = _column(inbox.msg.best_pos_m, tgt)
+    n_i = np.where(valid, _column(inbox.msg.intensity, tgt), np.nan)
+    n_p = inbox.msg.pos_m
+    my_best_i = sub.best_intensity[rows, tgt]
+    my_best_p = sub.best_pos_m[rows, tgt]
+    all_best_i = np.concatenate([my_best_i[:, None], n_best_i], axis=1)
+    all_best_p = np.concatenate([my_best_p[:, None], n_best_p], axis=1)
+    key = np.where(np.isfinite(all_best_i), all_best_i, -np.inf)
+    g = np.argmax(key, axis=1)
+    gbest = np.where(np.isfinite(key[rows, g])[:, None], all_best_p[rows, g], np.nan)
+
+    estimate = np.full((rows.size, 2), np.nan)
+    deterministic = np.zeros(rows.size, bool)
+    from3 = np.zeros(rows.size, bool)
+    if cfg.model.search == Search.AO_PSO:
+        m, mission = cfg.model, cfg.mission
+        cur_i = np.concatenate([own_i[rows, tgt][:, None], n_i], axis=1)
+        cur_p = np.concatenate([pos[:, None], n_p], axis=1)
+        ck = np.where(np.isfinite(cur_i), cur_i, -np.inf)
+        n_d = np.isfinite(ck).sum(axis=1)
+        if cur_i.shape[1] >= 3:
+            top = np.argsort(-ck, axis=1, kind="stable")[:, :3]
+            tp = np.take_along_axis(cur_p, top[..., None], axis=1)
+            ti = np.take_along_axis(ck, top, axis=1)
+            three = n_d >= 3
+            d = distance_from_intensity(mission.signal_power, np.where(three[:, None], ti, 1.0))
+            est3 = three_robot_estimate(tp, d, m.ao_choice_tolerance_m)
+            d_fs_all = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
+            # the source was detected by all three: it lies within Rmax of each
+            inside = (np.linalg.norm(tp - est3[:, None, :], axis=-1) <= mission.detect_range_m).all(axis=1)
+            use3 = three & (d_fs_all >= m.ao_min_baseline_m) & np.isfinite(est3[:, 0]) & inside
+            # Eq. 11, N_d >= 3 and d_fs < L: deterministic pull to the sub-swarm best.
+            deterministic |= three
+            estimate = np.where(use3[:, None], est3, estimate)
+            from3 = use3
+        else:
+            three = np.zeros(rows.size, bool)
+            d_fs_all = np.zeros(rows.size)
+        # §4.3: without a usable Eq. 10 estimate (N_d < 3, or three robots whose ranges leave the
+        # choice ambiguous), the best known estimate guides: own first, else the strongest
+        # neighbour's. Eq. 11's u(L - d_fs) branch (first two robots too close) keeps x*_n.
+        fallback = ~three | (three & ~np.isfinite(estimate[:, 0]) & (d_fs_all >= m.ao_min_baseline_m))
+        fresh = valid & (step - _column(inbox.msg.estimate_step, tgt) <= m.ao_estimate_ttl_steps)
+        n_est = np.where(fresh[..., None], _column(inbox.msg.estimate_m, tgt), np.nan)
+        has_est = np.isfinite(n_est[..., 0])
+        nk = np.where(has_est, np.where(np.isfinite(n_best_i), n_best_i, 0.0), -np.inf)
+        pick = np.argmax(nk, axis=1) if nk.shape[1] else np.zeros(rows.size, np.intp)
+        heard = (
+            np.where(np.isfinite(nk[rows, pick])[:, None], n_est[rows, pick], np.nan)
+            if nk.shape[1]
+            else np.full((rows.size, 2), np.nan)
+        )
+        own = sub.estimate_m[rows, tgt]
+        single = np.where(np.isfinite(own[:, :1]), own, heard)
+        on_t = np.isfinite(own_i[rows, tgt])
+        ok1 = plausible(cfg, single, pos, own_i[rows, tgt], own_var[rows, tgt], on_t)
+        use1 = fallback & ok1
+        estimate = np.where(use1[:, None], single, estimate)
+        deterministic |= use1
+    return SocialPull(gbest, estimate, my_best_p, deterministic, from3)
+
+
+def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood) -> Steering:
+    """Roaming robots' carrots on their spirals; every other robot keeps its spiral as it was."""
+    m, mission = cfg.model, cfg.mission
+    area = mission.area_m
+    cmd = np.zeros((mode.shape[0], 2))
+    roam = mode == SearchMode.ROAMING
+    restart = roam & (st.mode != SearchMode.ROAMING)
+    center = np.where(restart[:, None], pos_m, st.spiral_center_m)
+    phi = np.where(restart, 0.0, st.spiral_phi)
+    if roam.any():
+        if m.roaming == Roaming.APF_SPIRAL:
+            f = roaming_force(
+                hood.delta_m,
+                hood.dist_m,
+                gm2=m.apf_gravity * m.apf_mass**2,
+                r1=m.apf_r1_m,
+                r2=m.apf_r2_m,
+                r3=m.apf_r3_m,
+                k=m.apf_attraction_k,
+            )
+            # Eq. 6: the field's velocity increment displaces the robot's spiral with it.
+            center = np.where(roam[:, None], center + clamp_speed(f, mission.vmax_mps) * mission.step_s, center)
+            center = np.clip(center, 0.0, np.array(area))
+        c2, p2, carrot = spiral_advance(
+            center,
+            phi,
+            pos_m,
+            pitch_m=cfg.spiral_pitch_m,
+            start_angle=m.spiral_start_angle_rad,
+            step_m=mission.vmax_mps * mission.step_s,
+            area=area,
+        )
+        center = np.where(roam[:, None], c2, center)
+        phi = np.where(roam, p2, phi)
+        cmd = np.where(roam[:, None], (carrot - pos_m) / mission.step_s, cmd)
+    return Steering(cmd, center, phi)
+
+
+def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int) -> F64:
+    """Eq. 11 and 13 for the searchers; the AO estimates they adopt go into `per`'s estimate arrays."""
+    m = cfg.model
+    r12 = rng.uniform(sub.seed, sub.robot_id, step, rng.STREAM_PSO, (2, 2))
+    pull = social_pull(cfg, sub, step)
+    est = pull.estimate_m
+    social = np.where(np.isfinite(est[:, :1]), est, pull.swarm_best_m)
+    r2 = np.where(pull.deterministic[:, None], 1.0, r12[:, 1])
+    v = pso_velocity(
+        sub.vel_mps,
+        sub.pos_m,
+        pull.personal_best_m,
+        social,
+        w=m.pso_inertia,
+        wp=m.pso_personal_weight,
+        wn=m.pso_social_weight,
+        r1=r12[:, 0],
+        r2=r2,
+    )
+    sr, tgt = sub.rows, sub.target
+    if m.search == Search.AO_PSO:
+        # §4.3: a lone direct detector with no estimate yet orbits to scatter its readings.
+        probe = ~pull.deterministic & sub.kf_on[np.arange(sr.size), tgt] & ~np.isfinite(est[:, 0])
+        v = np.where(probe[:, None], _orbit(sub.vel_mps, m.ao_probe_turn_rad, cfg.mission.vmax_mps), v)
+    adopt = np.isfinite(est[:, 0])
+    per.estimate_m[sr[adopt], tgt[adopt]] = est[adopt]
+    fresh3 = adopt & pull.from_three
+    per.estimate_step[sr[fresh3], tgt[fresh3]] = step
+    return v
+
+
+def steer(
+    cfg: RobotConfig, st: RobotState, modes: ModeUpdate, per: Perception, hood: Neighbourhood, obs: Observation
+) -> Steering:
+    """`st` is the state before this step (its spiral, its last velocity); `modes` the new modes and
+    targets. Searching robots' AO estimates are written into `per`'s estimate arrays."""
+    out = _roam(cfg, st, modes.mode, obs.pos_m, hood)
+    sub = Searchers.select(st, modes, per, obs.pos_m, hood)
+    if sub is not None:  # only the searching robots pay for the PSO bookkeeping
+        out.command_mps[sub.rows] = _search(cfg, sub, per, obs.step)
+    return out

@@ -1,0 +1,550 @@
+"""The robot's lifecycle as one sans-IO state machine. Every lifecycle transition lives in this file.
+
+Events in (telemetry, acknowledgements, sensor samples, peer messages, the time), actions out
+(setpoints, commands with their retry state, heartbeats, publications, log records). Nothing here
+blocks, reads a clock or touches a socket: `step(events, now_s)` is a pure function of the machine's
+state, the events and the time it is given, so tests drive it with a fake clock.
+
+    CONNECTING ----router and first vehicle heartbeat----> TAKING_OFF
+    TAKING_OFF ----rate, GUIDED, arm, NAV_TAKEOFF, climb--> SEARCHING          (fails: LANDING, exit 1)
+    SEARCHING  ----vehicle left GUIDED or disarmed, failsafe flag--> RECOVERING
+    SEARCHING  ----vehicle left GUIDED or disarmed, no failsafe-----> OPERATOR_HOLD
+    RECOVERING ----the take-off sequence again----------> SEARCHING            (fails: retried)
+    OPERATOR_HOLD --GUIDED and armed again---------------> SEARCHING  (a failsafe meanwhile: RECOVERING)
+    any airborne phase --no vehicle heartbeat for vehicle_link_lost_after_s--> LINK_LOST
+    LINK_LOST  ----a heartbeat again---------------------> SEARCHING (or TAKING_OFF if never airborne)
+    any        ----StopRequested-------------------------> LANDING ----NAV_LAND acked or given up----> DONE
+
+Why each rule: the robot commands only in GUIDED (ArduPilot's offboard mode); a mode change it did not
+make and that is no failsafe is an operator's (swarm-gcs hold-all / land-all) and is obeyed, never
+overridden; while the vehicle is silent the robot sends nothing at all, so a vehicle that still hears
+a blind robot falls back on its own GCS failsafe (FS_GCS_TIMEOUT) instead of being kept alive by it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from enum import Enum, StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmctl.config import RobotConfig, RuntimeSettings
+from swarmctl.core.controller import Decision, decide
+from swarmctl.core.state import NO_TARGET, RobotState, initial_state
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import CommandResult, LandedState, vehicle_system_id
+from swarmctl.protocol.mission_log import LogEvent
+from swarmctl.protocol.state import SearchMode, StateRecord
+
+from .events import (
+    Action,
+    CommandAck,
+    Event,
+    Exit,
+    Follow,
+    Log,
+    PeerBad,
+    PeerJoined,
+    PeerLeft,
+    PeerState,
+    Publish,
+    Request,
+    RouterStatus,
+    SendCommand,
+    SendHeartbeat,
+    SendSetpoint,
+    SensorSample,
+    StopRequested,
+    VehicleHeartbeat,
+    VehicleLanded,
+    VehiclePosition,
+)
+from .neighbours import record_of, stack
+
+# Landing on the way out is best effort: a process told to stop should be gone within seconds.
+LAND_TRIES = 2
+LAND_TIMEOUT_S = 0.5
+BAD_MESSAGES_LOGGED = 20  # the first few bad peer messages go to the mission log; all are counted
+ESTIMATE_LOG_MOVE_M = 1.0  # an estimate is logged again once it moves this far
+
+
+class Phase(StrEnum):
+    CONNECTING = "connecting"
+    TAKING_OFF = "taking_off"
+    SEARCHING = "searching"
+    LINK_LOST = "link_lost"
+    OPERATOR_HOLD = "operator_hold"
+    RECOVERING = "recovering"
+    LANDING = "landing"
+    DONE = "done"
+
+
+class _Climb(Enum):
+    """Where the take-off sequence stands (in TAKING_OFF and RECOVERING)."""
+
+    RATE = "rate"  # SET_MESSAGE_INTERVAL for positions: any answer will do
+    GUIDED = "guided"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    CLIMB = "climb"  # NAV_TAKEOFF accepted: waiting to be in the air
+
+
+@dataclass(frozen=True)
+class RobotIdentity:
+    robot_id: int
+    vehicle: str  # MAVLink connection string
+    zenoh: str  # Zenoh router endpoint
+    swarm: str = "default"
+    log_dir: Path = Path("runs/robots")
+    seed: int = 1  # keys the robot's random stream
+    sysid: int | None = None  # the vehicle's system id; default robot_id + 1
+
+    @property
+    def vehicle_sysid(self) -> int:
+        return self.sysid if self.sysid is not None else vehicle_system_id(self.robot_id)
+
+
+@dataclass
+class Telemetry:
+    mode: int = -1  # HEARTBEAT custom_mode; -1 until the first heartbeat
+    armed: bool = False
+    failsafe: bool = False
+    landed_state: LandedState = LandedState.UNDEFINED
+    x_m: float = math.nan
+    y_m: float = math.nan
+    alt_m: float = 0.0
+    vehicle_time_s: float = 0.0
+    last_heartbeat_s: float | None = None  # wall (the `now_s` it arrived with)
+
+    @property
+    def flying_guided(self) -> bool:
+        return self.mode == CopterMode.GUIDED and self.armed
+
+
+@dataclass
+class RobotStats:
+    steps: int = 0
+    missed_samples: int = 0
+    bad_messages: int = 0
+    decide_ms_max: float = 0.0
+    commands_retried: int = 0
+    link_losses: int = 0
+
+
+@dataclass
+class _Pending:
+    """One command awaiting its COMMAND_ACK: resent (confirmation counting up) until acked or given up."""
+
+    request: Request
+    arg: float
+    attempt: int
+    sent_s: float
+    tries: int
+    timeout_s: float
+
+
+@dataclass
+class _Pacing:
+    """When things were last sent: setpoints and search heartbeats on vehicle time, others on wall time."""
+
+    setpoint_vt: float = -1e9
+    heartbeat_vt: float = -1e9
+    idle_heartbeat_s: float = -1e9
+
+
+@dataclass
+class RobotMachine:
+    cfg: RobotConfig
+    runtime: RuntimeSettings
+    who: RobotIdentity
+    timer: Callable[[], float] | None = None  # a clock for decide_ms_max only (the I/O loop passes one)
+    phase: Phase = Phase.CONNECTING
+    telemetry: Telemetry = field(default_factory=Telemetry)
+    stats: RobotStats = field(default_factory=RobotStats)
+    neighbours: dict[int, StateRecord] = field(default_factory=dict)
+    core: RobotState | None = None  # the search core's state, from the first airborne moment on
+    command_mps: tuple[float, float] = (0.0, 0.0)
+    exit_code: int | None = None
+
+    def __post_init__(self) -> None:
+        self._out: list[Action] = []
+        self._t0: float | None = None  # first step's time: start of the router wait
+        self._router_ok = False
+        self._router_s: float | None = None  # when the router was first seen: start of the vehicle wait
+        self._pending: _Pending | None = None
+        self._climb: _Climb | None = None
+        self._already_up = False  # the take-off sequence found the vehicle in the air
+        self._climb_deadline_s = 0.0
+        self._retry_at_s: float | None = None  # a failed recovery is tried again then
+        self._pace = _Pacing()
+        self._last_seq: int | None = None
+        self._heard: set[int] = set()
+        self._last_estimate: tuple[float, float] | None = None
+        self._exit_after_landing = Exit(0)
+        self._lost_in = Phase.SEARCHING  # the phase the link was lost in
+
+    # ---------------------------------------------------------------- the one entry point
+    @property
+    def finished(self) -> bool:
+        return self.phase == Phase.DONE
+
+    @property
+    def router_confirmed(self) -> bool:
+        return self._router_ok
+
+    def step(self, events: Iterable[Event], now_s: float) -> list[Action]:
+        """Take every event that arrived, then act on the time: the actions to carry out, in order."""
+        if self._t0 is None:
+            self._t0 = now_s
+        samples: list[SensorSample] = []
+        for ev in events:
+            if isinstance(ev, SensorSample):
+                samples.append(ev)
+                self.telemetry.vehicle_time_s = max(self.telemetry.vehicle_time_s, ev.vehicle_time_s)
+            else:
+                self._on_event(ev, now_s)
+        if self.phase != Phase.DONE:
+            self._on_time(now_s, samples)
+        out, self._out = self._out, []
+        return out
+
+    # ---------------------------------------------------------------- events
+    def _on_event(self, ev: Event, now_s: float) -> None:
+        t = self.telemetry
+        if isinstance(ev, VehicleHeartbeat):
+            t.mode, t.armed, t.failsafe, t.last_heartbeat_s = ev.mode, ev.armed, ev.failsafe, now_s
+            if self.phase == Phase.LINK_LOST:
+                self._log(LogEvent.LINK_RESTORED)
+                # A take-off or recovery starts over; otherwise search, and the mode check decides.
+                self.phase = self._lost_in if self._lost_in in (Phase.TAKING_OFF, Phase.RECOVERING) else Phase.SEARCHING
+                if self.phase != Phase.SEARCHING:
+                    self._start_climb(now_s)
+        elif isinstance(ev, VehiclePosition):
+            t.x_m, t.y_m, t.alt_m, t.vehicle_time_s = ev.x_m, ev.y_m, ev.alt_m, ev.vehicle_time_s
+        elif isinstance(ev, VehicleLanded):
+            t.landed_state = ev.landed_state
+        elif isinstance(ev, CommandAck):
+            p = self._pending
+            if p is not None and p.request == ev.request:
+                self._pending = None
+                self._on_result(ev.request, ev.result, now_s)
+        elif isinstance(ev, PeerState):
+            self._on_peer(ev.record)
+        elif isinstance(ev, PeerBad):
+            self.stats.bad_messages += 1
+            if self.stats.bad_messages <= BAD_MESSAGES_LOGGED:
+                self._log(LogEvent.BAD_MESSAGE, key=ev.key, error=ev.error)
+        elif isinstance(ev, PeerJoined | PeerLeft):
+            if ev.robot_id != self.who.robot_id:
+                joined = isinstance(ev, PeerJoined)
+                if not joined:
+                    self.neighbours.pop(ev.robot_id, None)
+                self._log(LogEvent.PEER_JOINED if joined else LogEvent.PEER_LEFT, peer=ev.robot_id)
+        elif isinstance(ev, RouterStatus):
+            self._router_ok = self._router_ok or ev.connected
+        elif isinstance(ev, StopRequested) and self.phase not in (Phase.LANDING, Phase.DONE):
+            self._land(Exit(0), ev.reason, now_s)
+
+    def _on_peer(self, rec: StateRecord) -> None:
+        if rec.robot_id == self.who.robot_id:
+            return
+        prev = self.neighbours.get(rec.robot_id)
+        if prev is None or rec.step >= prev.step:
+            self.neighbours[rec.robot_id] = rec
+
+    # ---------------------------------------------------------------- time
+    def _on_time(self, now_s: float, samples: list[SensorSample]) -> None:
+        if self.phase == Phase.LANDING:
+            self._command_timeouts(now_s)
+            return
+        self._check_link(now_s)
+        phase = self.phase
+        if phase == Phase.CONNECTING:
+            self._connecting(now_s)
+        elif phase in (Phase.TAKING_OFF, Phase.RECOVERING):
+            self._idle_heartbeat(now_s)
+            self._climbing(now_s)
+        elif phase == Phase.SEARCHING:
+            self._searching(now_s, samples)
+        elif phase == Phase.OPERATOR_HOLD:
+            self._holding(now_s)
+        # LINK_LOST: silent on purpose (see the module docstring)
+
+    def _check_link(self, now_s: float) -> None:
+        last = self.telemetry.last_heartbeat_s
+        if self.phase in (Phase.CONNECTING, Phase.LINK_LOST) or last is None:
+            return
+        if now_s - last > self.runtime.vehicle_link_lost_after_s:
+            self.stats.link_losses += 1
+            self._pending = None
+            self._climb = None
+            self._retry_at_s = None
+            self._lost_in = self.phase
+            self.phase = Phase.LINK_LOST
+            self._log(LogEvent.LINK_LOST)
+
+    def _connecting(self, now_s: float) -> None:
+        assert self._t0 is not None
+        rt = self.runtime
+        if not self._router_ok:
+            if now_s - self._t0 > rt.router_wait_s:
+                self._give_up(f"no Zenoh router at {self.who.zenoh}", now_s)
+            return
+        if self._router_s is None:
+            self._router_s = now_s
+        if self.telemetry.last_heartbeat_s is None:
+            self._idle_heartbeat(now_s)  # udpout links must speak first
+            if now_s - self._router_s > rt.vehicle_wait_s:
+                self._give_up(
+                    f"no heartbeat from vehicle {self.who.vehicle_sysid} at {self.who.vehicle} within "
+                    f"{rt.vehicle_wait_s:.0f} s",
+                    now_s,
+                )
+            return
+        self.phase = Phase.TAKING_OFF
+        self._start_climb(now_s)
+
+    # ---------------------------------------------------------------- take-off (and recovery)
+    def _start_climb(self, now_s: float) -> None:
+        self._climb = _Climb.RATE
+        self._already_up = False
+        self._send(Request.SET_POSITION_RATE, now_s, arg=self.runtime.position_interval_s)
+
+    def _climbing(self, now_s: float) -> None:
+        if self._retry_at_s is not None:
+            if now_s < self._retry_at_s:
+                return
+            self._retry_at_s = None
+            self._log_recover()
+            self._start_climb(now_s)
+            return
+        self._command_timeouts(now_s)
+        if self._climb == _Climb.CLIMB:
+            if self.telemetry.landed_state == LandedState.IN_AIR:
+                self._airborne(now_s)
+            elif now_s > self._climb_deadline_s:
+                self._climb_failed(
+                    f"vehicle {self.who.vehicle_sysid} did not reach {self.runtime.altitude_m} m within "
+                    f"{self.runtime.takeoff_timeout_s:.0f} s",
+                    now_s,
+                )
+
+    def _on_result(self, request: Request, result: int, now_s: float) -> None:
+        if self.phase == Phase.LANDING:
+            self._finish()
+            return
+        if self.phase not in (Phase.TAKING_OFF, Phase.RECOVERING):
+            return
+        t, sysid = self.telemetry, self.who.vehicle_sysid
+        if request == Request.SET_POSITION_RATE:
+            self._already_up = t.landed_state == LandedState.IN_AIR and t.armed
+            if self._already_up and t.mode == CopterMode.GUIDED:
+                self._airborne(now_s)
+            else:
+                self._climb = _Climb.GUIDED
+                self._send(Request.SET_GUIDED, now_s)
+        elif request == Request.SET_GUIDED:
+            if result != CommandResult.ACCEPTED:
+                self._climb_failed(f"vehicle {sysid} refused GUIDED (result {result})", now_s)
+            elif self._already_up:
+                self._airborne(now_s)
+            elif not t.armed:
+                self._climb = _Climb.ARM
+                self._send(Request.ARM, now_s)
+            else:
+                self._climb = _Climb.TAKEOFF
+                self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
+        elif request == Request.ARM:
+            if result not in (CommandResult.ACCEPTED, CommandResult.TEMPORARILY_REJECTED):  # already armed: fine
+                self._climb_failed(f"vehicle {sysid} refused to arm (result {result})", now_s)
+            else:
+                self._climb = _Climb.TAKEOFF
+                self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
+        elif request == Request.TAKEOFF:
+            if result != CommandResult.ACCEPTED:
+                self._climb_failed(f"vehicle {sysid} refused take-off (result {result})", now_s)
+            else:
+                self._climb = _Climb.CLIMB
+                self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
+
+    def _climb_failed(self, reason: str, now_s: float) -> None:
+        self._pending = None
+        self._climb = None
+        if self.phase == Phase.RECOVERING:
+            self._log(LogEvent.RECOVER_FAILED, error=reason)
+            self._retry_at_s = now_s + self.runtime.recover_retry_s
+        else:
+            self._give_up(reason, now_s)
+
+    def _airborne(self, now_s: float) -> None:
+        t = self.telemetry
+        self._climb = None
+        if self.phase == Phase.RECOVERING or self.core is not None:
+            self._log(LogEvent.RESUMED)
+        else:
+            self._log(LogEvent.AIRBORNE, alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
+            self.core = initial_state(
+                np.array([self.who.robot_id]), np.array([self.who.seed]), np.array([[t.x_m, t.y_m]]),
+                np.zeros((1, 2)), self.cfg.n_targets, self.cfg.model.history_len,
+            )  # fmt: skip
+        self.phase = Phase.SEARCHING
+        self._pace = _Pacing()
+
+    def _log_recover(self) -> None:
+        t = self.telemetry
+        self._log(LogEvent.RECOVER, mode=t.mode, armed=t.armed, landed_state=int(t.landed_state))
+
+    # ---------------------------------------------------------------- searching, holding
+    def _searching(self, now_s: float, samples: list[SensorSample]) -> None:
+        t = self.telemetry
+        if not t.flying_guided:
+            if t.failsafe:  # our own silence (or a fault) tripped the vehicle's failsafe: fly again
+                self.phase = Phase.RECOVERING
+                self._log_recover()
+                self._start_climb(now_s)
+            else:  # a mode change we did not make and no failsafe: the operator rules
+                self.phase = Phase.OPERATOR_HOLD
+                self._log(LogEvent.OPERATOR_OVERRIDE, mode=t.mode, armed=t.armed)
+                self._idle_heartbeat(now_s)
+            return
+        if samples:  # decide on the newest sample: older ones are stale (counted as missed by the gap)
+            self._decide(samples[-1])
+        vt, rt = t.vehicle_time_s, self.runtime
+        if vt - self._pace.setpoint_vt >= rt.setpoint_period_s:
+            self._emit(SendSetpoint(*self.command_mps))
+            self._pace.setpoint_vt = vt
+        if vt - self._pace.heartbeat_vt >= rt.heartbeat_period_s or vt < self._pace.heartbeat_vt:
+            self._emit(SendHeartbeat())
+            self._pace.heartbeat_vt = vt
+
+    def _holding(self, now_s: float) -> None:
+        t = self.telemetry
+        if t.flying_guided:
+            self._log(LogEvent.HANDED_BACK)
+            self.phase = Phase.SEARCHING
+            self._pace = _Pacing()
+        elif t.failsafe:
+            self.phase = Phase.RECOVERING
+            self._log_recover()
+            self._start_climb(now_s)
+        else:
+            self._idle_heartbeat(now_s)  # stay visible to the vehicle while we wait
+
+    def _decide(self, sample: SensorSample) -> None:
+        assert self.core is not None
+        t, seq, m = self.telemetry, sample.seq, self.cfg.n_targets
+        if self._last_seq is not None and seq > self._last_seq + 1:
+            self.stats.missed_samples += seq - self._last_seq - 1
+        self._last_seq = seq
+        readings = np.full((1, m), np.nan)
+        for k, v in sample.readings.items():
+            if 0 <= k < m:
+                readings[0, k] = v
+        fresh = [r for r in self.neighbours.values() if r.step >= seq - self.runtime.neighbour_fresh_steps]
+        t0 = self.timer() if self.timer is not None else 0.0
+        dec = decide(self.cfg, self.core, np.array([[t.x_m, t.y_m]]), readings, stack(fresh, m), seq)
+        self.core = dec.state
+        self.command_mps = (float(dec.command_mps[0, 0]), float(dec.command_mps[0, 1]))
+        self._emit(SendSetpoint(*self.command_mps))
+        self._pace.setpoint_vt = t.vehicle_time_s
+        self._emit(Publish(t.x_m, t.y_m, record_of(dec.message, seq)))
+        self._emit(Follow(t.x_m, t.y_m))
+        self._log_decision(seq, dec)
+        # who the core actually listened to (within Rcom of us): logged as it changes
+        rcom = self.cfg.model.comm_range_m
+        heard = {r.robot_id for r in fresh if math.dist((t.x_m, t.y_m), r.pos_m) <= rcom}
+        if heard != self._heard:
+            self._log(LogEvent.NEIGHBOURS, seq, ids=sorted(heard))
+            self._heard = heard
+        self.stats.steps += 1
+        if self.timer is not None:
+            self.stats.decide_ms_max = max(self.stats.decide_ms_max, 1000 * (self.timer() - t0))
+
+    def _log_decision(self, seq: int, dec: Decision) -> None:
+        ev, st, t = dec.events, dec.state, self.telemetry
+        before, mode, tgt = int(ev.mode_before[0]), int(st.mode[0]), int(st.target[0])
+        if mode != before:
+            self._log(LogEvent.MODE, seq, **{"from": SearchMode(before).label, "to": SearchMode(mode).label,
+                                             "target": tgt})  # fmt: skip
+        if ev.joined[0] != NO_TARGET:
+            self._log(LogEvent.JOIN, seq, target=int(ev.joined[0]))
+        if ev.exited[0] != NO_TARGET:
+            left = int(ev.exited[0])
+            self._log(LogEvent.EXIT, seq, target=left, punished_until=int(st.punished_until[0, left]))
+        if ev.displaced[0] != NO_TARGET:
+            self._log(LogEvent.DISPLACED, seq, target=int(ev.displaced[0]))
+        for k in np.nonzero(ev.captured_now[0])[0]:
+            self._log(LogEvent.CAPTURE, seq, target=int(k), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
+        if tgt >= 0 and np.isfinite(st.estimate_m[0, tgt, 0]):
+            e = (float(st.estimate_m[0, tgt, 0]), float(st.estimate_m[0, tgt, 1]))
+            if self._last_estimate is None or math.dist(e, self._last_estimate) > ESTIMATE_LOG_MOVE_M:
+                self._log(LogEvent.ESTIMATE, seq, target=tgt, x_m=round(e[0], 2), y_m=round(e[1], 2))
+                self._last_estimate = e
+
+    # ---------------------------------------------------------------- commands
+    def _send(self, request: Request, now_s: float, arg: float = 0.0, tries: int | None = None,
+              timeout_s: float | None = None) -> None:  # fmt: skip
+        rt = self.runtime
+        self._pending = _Pending(request, arg, 0, now_s, tries or rt.command_tries, timeout_s or rt.command_timeout_s)
+        self._emit(SendCommand(request, 0, arg))
+
+    def _command_timeouts(self, now_s: float) -> None:
+        p = self._pending
+        if p is None or now_s - p.sent_s < p.timeout_s:
+            return
+        self.stats.commands_retried += 1
+        self._emit(SendHeartbeat())
+        if p.attempt + 1 < p.tries:
+            p.attempt += 1
+            p.sent_s = now_s
+            self._emit(SendCommand(p.request, p.attempt, p.arg))
+            return
+        self._pending = None
+        if self.phase == Phase.LANDING:
+            self._finish()
+        else:
+            reason = f"vehicle {self.who.vehicle_sysid} did not acknowledge {p.request.value} after {p.tries} tries"
+            self._climb_failed(reason, now_s)
+
+    # ---------------------------------------------------------------- the way out
+    def _give_up(self, reason: str, now_s: float) -> None:
+        self._log(LogEvent.ERROR, error=reason)
+        self._land(Exit(1, reason), reason, now_s)
+
+    def _land(self, then: Exit, reason: str, now_s: float) -> None:
+        self._exit_after_landing = then
+        self._climb = None
+        self._retry_at_s = None
+        self.phase = Phase.LANDING
+        self._log(LogEvent.LANDING, reason=reason)
+        if self.telemetry.last_heartbeat_s is None:  # no vehicle ever answered: nothing to land
+            self._finish()
+            return
+        self._send(Request.LAND, now_s, tries=LAND_TRIES, timeout_s=LAND_TIMEOUT_S)
+
+    def _finish(self) -> None:
+        self._pending = None
+        self.phase = Phase.DONE
+        self.exit_code = self._exit_after_landing.code
+        self._emit(self._exit_after_landing)
+
+    # ---------------------------------------------------------------- output
+    def _idle_heartbeat(self, now_s: float) -> None:
+        """Heartbeats while not searching: every idle period of wall time, and at least every heartbeat
+        period of the vehicle's time (a simulated vehicle at a high speed-up would otherwise time out)."""
+        vt, pace = self.telemetry.vehicle_time_s, self._pace
+        wall_due = now_s - pace.idle_heartbeat_s >= self.runtime.idle_heartbeat_period_s
+        vehicle_due = vt - pace.heartbeat_vt >= self.runtime.heartbeat_period_s or vt < pace.heartbeat_vt
+        if wall_due or vehicle_due:
+            self._emit(SendHeartbeat())
+            pace.idle_heartbeat_s, pace.heartbeat_vt = now_s, vt
+
+    def _emit(self, action: Action) -> None:
+        self._out.append(action)
+
+    def _log(self, event: LogEvent, step: int | None = None, **fields: Any) -> None:
+        self._out.append(Log(event, step, fields))

@@ -1,0 +1,68 @@
+"""One brain, two runtimes, statistically: the same scenarios (seeds) through `launch` (robot
+processes, MAVLink, Zenoh) and through the batch engine are equivalent in mean steps and completion.
+
+Equivalence, not a failure to find a difference:
+* steps: two one-sided paired t-tests (TOST, alpha = 0.05) with a margin of +-10 % of the batch
+  engine's mean steps: the 90 % confidence interval of the mean paired difference must lie inside it;
+* completion: an exact one-sided binomial test that the launched completion rate is no more than 10
+  percentage points below the batch engine's (measured on 200 seeds), alpha = 0.05.
+30 seeds give both tests their power: with every launch completing, 30/30 rejects "10 points worse"
+(0.9^30 = 0.04), and the paired differences (same release, same targets) have an SD of a few steps
+against a margin of ~9. Episodes do not agree step by step: launched vehicles start at rest on the
+ground and take off, messages arrive with network timing rather than exactly one step late, and the
+robots' random streams and sensor noise are drawn per process and per vehicle sample.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from simulated_vehicles.batch.engine import run_episodes
+from simulated_vehicles.launch import LaunchOptions, launch
+from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH
+
+SEEDS = list(range(30))
+BATCH_SEEDS = list(range(200))
+ALPHA = 0.05
+STEPS_MARGIN = 0.10  # of the batch engine's mean steps
+COMPLETION_MARGIN = 0.10  # completion-rate points
+
+
+def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion(tmp_path):
+    launched = [
+        launch(
+            SMALL_LAUNCH, LaunchOptions(seed=s, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path / f"seed{s}", progress=False)
+        )
+        for s in SEEDS
+    ]
+    batch = run_episodes(SMALL_LAUNCH, BATCH_SEEDS)
+    by_seed = {r.seed: r for r in batch}
+
+    # completion: H0 "launch completes at most batch - margin"
+    p_batch = sum(r.completed for r in batch) / len(batch)
+    k = sum(r["completed"] for r in launched)
+    p0 = max(p_batch - COMPLETION_MARGIN, 0.0)
+    p_completion = stats.binomtest(k, len(launched), p0, alternative="greater").pvalue
+
+    # steps: paired differences on seeds both runtimes completed; TOST against +-margin
+    pairs = [(r["steps"], by_seed[s].steps) for s, r in zip(SEEDS, launched, strict=True)
+             if r["completed"] and by_seed[s].completed]  # fmt: skip
+    d = np.array([a - b for a, b in pairs], float)
+    delta = STEPS_MARGIN * float(np.mean([r.steps for r in batch if r.completed]))
+    se = d.std(ddof=1) / math.sqrt(d.size)
+    t_crit = stats.t.ppf(1 - ALPHA, d.size - 1)
+    lo, hi = d.mean() - t_crit * se, d.mean() + t_crit * se  # the 90 % CI of the mean difference
+    p_tost = max(stats.t.sf((d.mean() + delta) / se, d.size - 1), stats.t.sf((delta - d.mean()) / se, d.size - 1))
+    report = (
+        f"completion {k}/{len(launched)} launched vs {p_batch:.1%} batch (H0 <= {p0:.0%}: p = {p_completion:.3f}); "
+        f"mean steps {np.mean([a for a, _ in pairs]):.1f} launched vs {np.mean([b for _, b in pairs]):.1f} batch "
+        f"on {d.size} pairs, difference {d.mean():+.2f} (90 % CI {lo:+.2f} .. {hi:+.2f}, SD {d.std(ddof=1):.2f}) "
+        f"within +-{delta:.2f}: TOST p = {p_tost:.4f}"
+    )
+    print(report)
+    assert p_completion < ALPHA, report
+    assert -delta < lo and hi < delta and p_tost < ALPHA, report
+    assert all(r["false_captures"] == 0 for r in launched), report

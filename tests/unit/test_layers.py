@@ -1,0 +1,163 @@
+"""The layer contract: package arrows run one way, the core and the protocol stay pure, only the
+adapters import pymavlink or zenoh, and nobody imports another package's private names.
+
+    swarmctl.protocol, swarmctl.geo      (standard library only)
+        ^
+    swarmctl.config                      (+ protocol)
+        ^
+    swarmctl.core                        (+ numpy, filterpy; no I/O, clocks, threads, global RNG)
+        ^
+    swarmctl.runtime                     (+ core; pymavlink only in mavlink_link, zenoh only in zenoh_link)
+        ^
+    swarmctl.cli                         (robot commands; simulator commands plug in by entry point)
+        ^                         ^
+    simulated_vehicles            gcs    (either may use swarmctl's public modules; never each other)
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+FIRST_PARTY = ("swarmctl", "simulated_vehicles", "gcs")
+STDLIB = set(sys.stdlib_module_names)
+IO_MODULES = {"socket", "time", "threading", "asyncio", "subprocess", "random", "os", "multiprocessing",
+              "selectors", "select", "datetime", "signal", "io", "shutil", "tempfile"}  # fmt: skip
+
+# package prefix -> (first-party packages it may import, third-party packages it may import)
+ALLOWED: dict[str, tuple[set[str], set[str]]] = {
+    "swarmctl.protocol": (set(), set()),
+    "swarmctl.geo": (set(), set()),
+    "swarmctl.netutil": (set(), set()),
+    "swarmctl.config": ({"swarmctl.protocol"}, set()),
+    "swarmctl.core": ({"swarmctl.protocol", "swarmctl.config"}, {"numpy", "filterpy"}),
+    "swarmctl.runtime": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core", "swarmctl.geo"},
+                         {"numpy", "pymavlink", "zenoh"}),
+    "swarmctl.cliutil": ({"swarmctl.config"}, set()),
+    "swarmctl.cli": ({"swarmctl.cliutil", "swarmctl.config", "swarmctl.protocol", "swarmctl.runtime"}, set()),
+    "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm"}),
+    "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.runtime.zenoh_link"},
+            {"pymavlink", "zenoh", "rich", "matplotlib"}),
+}  # fmt: skip
+# Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
+PURE = ("swarmctl.protocol", "swarmctl.core", "swarmctl.config", "swarmctl.runtime.machine",
+        "swarmctl.runtime.events", "swarmctl.runtime.neighbours")  # fmt: skip
+ADAPTERS = {"pymavlink": {"swarmctl.runtime.mavlink_link"}, "zenoh": {"swarmctl.runtime.zenoh_link"}}
+
+
+@dataclass(frozen=True)
+class Import:
+    module: str  # the importing module
+    target: str  # fully resolved module imported from
+    names: tuple[str, ...]  # names imported from it ("" for `import x`)
+    line: int
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> list[Import]:
+    mod = _module_name(path)
+    package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [Import(mod, a.name, ("",), node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            out.append(Import(mod, target, tuple(a.name for a in node.names), node.lineno))
+    return out
+
+
+def _sources() -> list[Path]:
+    return sorted(p for pkg in FIRST_PARTY for p in (ROOT / pkg).rglob("*.py"))
+
+
+ALL_IMPORTS = [imp for path in _sources() for imp in _imports(path)]
+
+
+def _rule(module: str) -> tuple[set[str], set[str]]:
+    best = max((k for k in ALLOWED if module == k or module.startswith(k + ".")), key=len, default=None)
+    assert best is not None, f"{module} belongs to no layer: add it to ALLOWED"
+    return ALLOWED[best]
+
+
+def _within(target: str, prefixes: set[str]) -> bool:
+    return any(target == p or target.startswith(p + ".") for p in prefixes)
+
+
+def _top(name: str) -> str:
+    return name.split(".")[0]
+
+
+def test_the_scan_sees_every_package():
+    mods = {i.module for i in ALL_IMPORTS}
+    for must in ("swarmctl.core.controller", "swarmctl.runtime.machine", "simulated_vehicles.batch.engine",
+                 "gcs.cli", "swarmctl.protocol.state"):  # fmt: skip
+        assert must in mods
+
+
+def test_package_arrows_run_one_way():
+    wrong = []
+    for imp in ALL_IMPORTS:
+        first, third = _rule(imp.module)
+        same_layer = _top(imp.target) == _top(imp.module) and _rule(imp.target) is _rule(imp.module)
+        if _top(imp.target) in FIRST_PARTY:
+            if not same_layer and not _within(imp.target, first):
+                wrong.append(f"{imp.module}:{imp.line} imports {imp.target}")
+        elif _top(imp.target) not in STDLIB and _top(imp.target) not in third:
+            wrong.append(f"{imp.module}:{imp.line} imports third-party {imp.target}")
+    assert wrong == []
+
+
+def test_a_wrong_way_import_is_caught(tmp_path):
+    """The contract itself can fail: a core module importing the simulator is reported."""
+    imp = Import("swarmctl.core.controller", "simulated_vehicles.world", ("World",), 1)
+    first, _ = _rule(imp.module)
+    assert not _within(imp.target, first)
+
+
+def test_nobody_imports_another_modules_private_names():
+    private = [
+        f"{i.module}:{i.line} takes {n} from {i.target}"
+        for i in ALL_IMPORTS
+        for n in i.names
+        if n.startswith("_") and not n.startswith("__") and _top(i.target) in FIRST_PARTY
+    ]
+    private += [f"{i.module}:{i.line} imports {i.target}" for i in ALL_IMPORTS
+                if any(part.startswith("_") and not part.startswith("__") for part in i.target.split("."))
+                and _top(i.target) in FIRST_PARTY]  # fmt: skip
+    assert private == []
+
+
+@pytest.mark.parametrize("prefix", PURE)
+def test_pure_layers_import_no_io_clock_thread_or_process_module(prefix):
+    offenders = [f"{i.module}:{i.line} imports {i.target}" for i in ALL_IMPORTS
+                 if _within(i.module, {prefix}) and _top(i.target) in IO_MODULES]  # fmt: skip
+    assert offenders == []
+
+
+def test_the_core_never_touches_numpys_global_random_state():
+    for f in (ROOT / "swarmctl" / "core").rglob("*.py"):
+        assert "np.random" not in f.read_text(), f.name
+
+
+def test_only_the_adapters_import_pymavlink_or_zenoh_on_the_robot_side():
+    for lib, allowed in ADAPTERS.items():
+        users = {i.module for i in ALL_IMPORTS if _top(i.target) == lib and i.module.startswith("swarmctl.")}
+        assert users == allowed, lib

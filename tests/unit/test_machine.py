@@ -1,0 +1,361 @@
+"""The robot's sans-IO state machine with a fake clock: every transition, command retries and timeouts,
+the operator override, link loss and recovery, stopping, and bad peer data."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from swarmctl.config import RuntimeSettings, scenario
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import CommandResult, LandedState
+from swarmctl.protocol.mission_log import LogEvent
+from swarmctl.protocol.state import SearchMode, StateRecord
+from swarmctl.runtime.events import (
+    CommandAck,
+    Exit,
+    Follow,
+    Log,
+    PeerBad,
+    PeerJoined,
+    PeerLeft,
+    PeerState,
+    Publish,
+    Request,
+    RouterStatus,
+    SendCommand,
+    SendHeartbeat,
+    SendSetpoint,
+    SensorSample,
+    StopRequested,
+    VehicleHeartbeat,
+    VehicleLanded,
+    VehiclePosition,
+)
+from swarmctl.runtime.machine import Phase, RobotIdentity, RobotMachine
+
+SC = scenario(robots=4, targets=((300.0, 300.0),), area_width_m=600.0, area_height_m=600.0)
+RT = RuntimeSettings()
+GUIDED, BRAKE, LAND = CopterMode.GUIDED, CopterMode.BRAKE, CopterMode.LAND
+
+
+class Rig:
+    """A machine, a fake wall clock and a fake vehicle clock; every action it returned is kept."""
+
+    def __init__(self, runtime: RuntimeSettings = RT):
+        self.m = RobotMachine(SC.robot_config(), runtime, RobotIdentity(0, "udpout:test:1", "tcp/test:1", seed=3))
+        self.now = 100.0
+        self.vt = 0.0
+        self.actions: list = []
+
+    def step(self, *events, dt: float = 0.0) -> list:
+        self.now += dt
+        out = self.m.step(list(events), self.now)
+        self.actions += out
+        return out
+
+    def logs(self, out=None) -> list[str]:
+        return [a.event for a in (self.actions if out is None else out) if isinstance(a, Log)]
+
+    def hb(self, mode: int = GUIDED, armed: bool = True, failsafe: bool = False) -> VehicleHeartbeat:
+        return VehicleHeartbeat(int(mode), armed, failsafe)
+
+    def pos(self, x: float = 50.0, y: float = 60.0) -> VehiclePosition:
+        return VehiclePosition(x, y, 10.0, 0.0, 0.0, self.vt)
+
+    def commands(self, out) -> list[SendCommand]:
+        return [a for a in out if isinstance(a, SendCommand)]
+
+    def ack(self, request: Request, result: int = CommandResult.ACCEPTED) -> list:
+        return self.step(CommandAck(request, int(result)), dt=0.01)
+
+    def fly(self) -> None:
+        """Router, a grounded vehicle, then the whole take-off sequence: SEARCHING."""
+        self.step(RouterStatus(True), self.hb(STABILIZE := CopterMode.STABILIZE, armed=False),
+                  VehicleLanded(LandedState.ON_GROUND), self.pos())  # fmt: skip
+        assert STABILIZE == 0 and self.m.phase == Phase.TAKING_OFF
+        self.ack(Request.SET_POSITION_RATE)
+        self.ack(Request.SET_GUIDED)
+        self.step(self.hb(GUIDED, armed=False))
+        self.ack(Request.ARM)
+        self.step(self.hb(GUIDED, armed=True))
+        self.ack(Request.TAKEOFF)
+        out = self.step(VehicleLanded(LandedState.IN_AIR), self.pos(), dt=0.5)
+        assert LogEvent.AIRBORNE in self.logs(out) and self.m.phase == Phase.SEARCHING
+
+    def sample(self, seq: int, readings: dict[int, float] | None = None, dt: float = 0.05) -> list:
+        self.vt = float(seq)
+        return self.step(self.hb(), self.pos(), SensorSample(seq, readings or {}, self.vt), dt=dt)
+
+
+def test_it_waits_for_the_router_and_gives_up_in_one_line_after_router_wait():
+    r = Rig()
+    assert r.step(RouterStatus(False)) == []
+    out = r.step(RouterStatus(False), dt=RT.router_wait_s + 0.1)
+    assert r.m.phase == Phase.DONE and r.m.exit_code == 1
+    assert out[-1] == Exit(1, "no Zenoh router at tcp/test:1")
+    assert LogEvent.ERROR in r.logs(out)
+
+
+def test_it_heartbeats_until_the_vehicle_answers_and_gives_up_after_vehicle_wait():
+    r = Rig()
+    first = r.step(RouterStatus(True))
+    assert first == [SendHeartbeat()]  # udpout links must speak first
+    assert r.step(dt=RT.idle_heartbeat_period_s * 0.4) == []
+    assert r.step(dt=RT.idle_heartbeat_period_s * 0.7) == [SendHeartbeat()]
+    out = r.step(dt=RT.vehicle_wait_s)
+    assert isinstance(out[-1], Exit) and out[-1].code == 1 and "no heartbeat from vehicle 1" in out[-1].reason
+
+
+def test_the_take_off_sequence_sets_the_rate_guided_arms_takes_off_and_waits_to_be_airborne():
+    r = Rig()
+    out = r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    assert r.commands(out) == [SendCommand(Request.SET_POSITION_RATE, 0, RT.position_interval_s)]
+    assert r.commands(r.ack(Request.SET_POSITION_RATE)) == [SendCommand(Request.SET_GUIDED, 0)]
+    assert r.commands(r.ack(Request.SET_GUIDED)) == [SendCommand(Request.ARM, 0)]
+    assert r.commands(r.ack(Request.ARM)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
+    assert r.commands(r.ack(Request.TAKEOFF)) == []
+    assert r.m.phase == Phase.TAKING_OFF
+    out = r.step(VehicleLanded(LandedState.IN_AIR), r.pos(12.0, 34.0), dt=1.0)
+    assert r.m.phase == Phase.SEARCHING and r.m.core is not None
+    (air,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.AIRBORNE]
+    assert air.fields == {"alt_m": 10.0, "x_m": 12.0, "y_m": 34.0}
+    assert r.m.core.spiral_center_m.tolist() == [[12.0, 34.0]]
+
+
+def test_an_already_armed_vehicle_answering_temporarily_rejected_to_arm_still_takes_off():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(GUIDED, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    assert r.commands(r.ack(Request.ARM, CommandResult.TEMPORARILY_REJECTED))[0].request == Request.TAKEOFF
+
+
+def test_a_vehicle_already_in_the_air_in_guided_is_not_armed_or_taken_off_again():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(GUIDED, armed=True), VehicleLanded(LandedState.IN_AIR), r.pos())
+    r.ack(Request.SET_POSITION_RATE)
+    assert r.m.phase == Phase.SEARCHING
+    assert [c.request for c in r.commands(r.actions)] == [Request.SET_POSITION_RATE]
+
+
+def test_unacknowledged_commands_are_retried_with_the_confirmation_counting_up_then_it_gives_up_and_lands():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)  # -> SET_GUIDED attempt 0, never acknowledged
+    sent = []
+    for _ in range(RT.command_tries):
+        out = r.step(r.hb(CopterMode.STABILIZE, armed=False), dt=RT.command_timeout_s)
+        sent += [(c.request, c.attempt) for c in r.commands(out)]
+        assert SendHeartbeat() in out  # each retry also reminds the vehicle its controller is there
+    assert sent[: RT.command_tries - 1] == [(Request.SET_GUIDED, k) for k in range(1, RT.command_tries)]
+    assert sent[RT.command_tries - 1] == (Request.LAND, 0)  # gave up: land on the way out
+    assert r.m.stats.commands_retried == RT.command_tries
+    assert r.m.phase == Phase.LANDING
+    out = r.ack(Request.LAND)
+    assert isinstance(out[-1], Exit) and out[-1].code == 1 and "did not acknowledge set_guided" in out[-1].reason
+
+
+def test_a_vehicle_refusing_guided_makes_the_robot_give_up_with_the_result_named():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    out = r.ack(Request.SET_GUIDED, CommandResult.DENIED)
+    assert r.m.phase == Phase.LANDING and LogEvent.ERROR in r.logs(out)
+    assert "refused GUIDED (result 2)" in next(a for a in out if isinstance(a, Log)).fields["error"]
+
+
+def test_a_take_off_that_never_leaves_the_ground_gives_up_after_the_take_off_timeout():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(GUIDED, armed=True), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.ack(Request.TAKEOFF)
+    r.step(r.hb(), dt=RT.takeoff_timeout_s - 1.0)
+    assert r.m.phase == Phase.TAKING_OFF
+    out = r.step(r.hb(), dt=2.0)
+    assert r.m.phase == Phase.LANDING and "did not reach 10.0 m" in r.actions[-2].fields["reason"]
+    assert r.commands(out) == [SendCommand(Request.LAND, 0)]
+
+
+def test_a_sensor_sample_is_decided_on_setpoint_published_and_cells_followed():
+    r = Rig()
+    r.fly()
+    out = r.sample(0)
+    kinds = [type(a) for a in out]
+    assert SendSetpoint in kinds and Publish in kinds and Follow in kinds
+    pub = next(a for a in out if isinstance(a, Publish))
+    assert pub.record.robot_id == 0 and pub.record.step == 0 and pub.record.mode == SearchMode.ROAMING
+    sp = next(a for a in out if isinstance(a, SendSetpoint))
+    assert math.hypot(sp.east_mps, sp.north_mps) <= SC.world.vmax_mps + 1e-9
+    assert r.m.stats.steps == 1
+
+
+def test_setpoints_are_resent_every_quarter_vehicle_second_and_heartbeats_every_vehicle_second():
+    r = Rig()
+    r.fly()
+    r.sample(0)
+    setpoints = heartbeats = 0
+    for k in range(1, 41):  # 40 x 0.05 = 2 vehicle seconds without a new sample
+        r.vt = 0.05 * k
+        out = r.step(r.hb(), r.pos(), dt=0.05)
+        setpoints += sum(isinstance(a, SendSetpoint) for a in out)
+        heartbeats += sum(isinstance(a, SendHeartbeat) for a in out)
+    assert setpoints == 8 and heartbeats == 2
+
+
+def test_only_the_newest_of_several_waiting_samples_is_decided_on_and_the_gap_counts_as_missed():
+    r = Rig()
+    r.fly()
+    r.sample(0)
+    r.vt = 3.0
+    out = r.step(r.hb(), r.pos(), SensorSample(1, {}, 1.0), SensorSample(2, {}, 2.0), SensorSample(3, {}, 3.0))
+    assert [a.record.step for a in out if isinstance(a, Publish)] == [3]
+    assert r.m.stats.missed_samples == 2 and r.m.stats.steps == 2
+
+
+def test_an_operators_mode_change_is_obeyed_and_the_robot_waits_to_be_handed_back():
+    r = Rig()
+    r.fly()
+    r.sample(0)
+    out = r.step(r.hb(BRAKE), dt=0.05)
+    assert r.m.phase == Phase.OPERATOR_HOLD and LogEvent.OPERATOR_OVERRIDE in r.logs(out)
+    held = []
+    for seq in range(1, 20):  # samples keep coming: none is decided on, no setpoint, no command
+        r.vt = float(seq)
+        held += r.step(r.hb(BRAKE), r.pos(), SensorSample(seq, {}, r.vt), dt=0.1)
+    assert not [a for a in held if isinstance(a, SendSetpoint | SendCommand | Publish)]
+    assert sum(isinstance(a, SendHeartbeat) for a in held) >= 5  # still visible to the vehicle
+    out = r.step(r.hb(GUIDED), dt=0.05)
+    assert r.m.phase == Phase.SEARCHING and LogEvent.HANDED_BACK in r.logs(out)
+    assert any(isinstance(a, Publish) for a in r.sample(25))
+
+
+def test_an_operator_landing_is_not_undone():
+    r = Rig()
+    r.fly()
+    r.step(r.hb(LAND), dt=0.05)
+    r.step(r.hb(LAND, armed=False), VehicleLanded(LandedState.ON_GROUND), dt=30.0)
+    assert r.m.phase == Phase.OPERATOR_HOLD and not r.commands(r.actions[-5:])
+
+
+def test_a_failsafe_landing_is_recovered_by_taking_off_again():
+    r = Rig()
+    r.fly()
+    out = r.step(r.hb(LAND, failsafe=True), dt=0.05)
+    assert r.m.phase == Phase.RECOVERING and LogEvent.RECOVER in r.logs(out)
+    assert r.commands(out) == [SendCommand(Request.SET_POSITION_RATE, 0, RT.position_interval_s)]
+    r.step(r.hb(LAND, armed=False, failsafe=True), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    r.ack(Request.ARM)
+    r.ack(Request.TAKEOFF)
+    out = r.step(r.hb(), VehicleLanded(LandedState.IN_AIR), dt=1.0)
+    assert r.m.phase == Phase.SEARCHING and LogEvent.RESUMED in r.logs(out) and LogEvent.AIRBORNE not in r.logs(out)
+
+
+def test_a_failed_recovery_is_logged_and_tried_again_after_the_retry_delay():
+    r = Rig()
+    r.fly()
+    r.step(r.hb(LAND, armed=False, failsafe=True), VehicleLanded(LandedState.ON_GROUND), dt=0.05)
+    r.ack(Request.SET_POSITION_RATE)
+    out = r.ack(Request.SET_GUIDED, CommandResult.FAILED)
+    assert r.m.phase == Phase.RECOVERING and LogEvent.RECOVER_FAILED in r.logs(out)
+    assert r.commands(r.step(r.hb(LAND, armed=False), dt=RT.recover_retry_s / 2)) == []
+    out = r.step(r.hb(LAND, armed=False), dt=RT.recover_retry_s)
+    assert LogEvent.RECOVER in r.logs(out) and r.commands(out)[0].request == Request.SET_POSITION_RATE
+
+
+def test_a_silent_vehicle_is_a_lost_link_the_robot_sends_nothing_and_resumes_when_it_speaks():
+    r = Rig()
+    r.fly()
+    r.sample(0)
+    r.step(dt=RT.vehicle_link_lost_after_s - 0.5)
+    assert r.m.phase == Phase.SEARCHING
+    out = r.step(dt=1.0)
+    assert r.m.phase == Phase.LINK_LOST and LogEvent.LINK_LOST in r.logs(out) and r.m.stats.link_losses == 1
+    quiet = [a for k in range(50) for a in r.step(dt=0.2) if not isinstance(a, Log)]
+    assert quiet == []  # no heartbeat: a vehicle that still hears a blind robot falls back on its failsafe
+    out = r.step(r.hb(), dt=0.1)
+    assert r.m.phase == Phase.SEARCHING and LogEvent.LINK_RESTORED in r.logs(out)
+    assert any(isinstance(a, Publish) for a in r.sample(30))
+
+
+def test_a_link_lost_during_take_off_starts_the_take_off_over_when_the_vehicle_returns():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.step(dt=RT.vehicle_link_lost_after_s + 0.1)
+    assert r.m.phase == Phase.LINK_LOST
+    out = r.step(r.hb(CopterMode.STABILIZE, armed=False), dt=0.1)
+    assert r.m.phase == Phase.TAKING_OFF and r.commands(out)[0].request == Request.SET_POSITION_RATE
+
+
+def test_a_stop_request_lands_the_vehicle_and_exits_cleanly_once_acknowledged():
+    r = Rig()
+    r.fly()
+    out = r.step(StopRequested("signal SIGINT"), dt=0.05)
+    assert r.m.phase == Phase.LANDING and r.commands(out) == [SendCommand(Request.LAND, 0)]
+    out = r.ack(Request.LAND)
+    assert out[-1] == Exit(0) and r.m.finished and r.m.exit_code == 0
+    assert r.step(r.hb(), dt=1.0) == []  # done: nothing more
+
+
+def test_a_stop_before_any_vehicle_answered_exits_at_once():
+    r = Rig()
+    out = r.step(StopRequested())
+    assert out[-1] == Exit(0) and not r.commands(out)
+
+
+def test_a_landing_nobody_acknowledges_is_given_up_quickly():
+    r = Rig()
+    r.fly()
+    r.step(StopRequested(), dt=0.05)
+    r.step(dt=0.6)
+    out = r.step(dt=0.6)
+    assert out[-1] == Exit(0)
+
+
+def _record(rid: int, step: int, x: float = 80.0) -> StateRecord:
+    return StateRecord(rid, step, (x, 60.0), (0.0, 0.0), SearchMode.ROAMING, None, (None,), (None,), (None,), (None,),
+                       (-(10**9),), (False,))  # fmt: skip
+
+
+def test_bad_peer_data_is_counted_and_logged_and_good_data_kept_newest_first():
+    r = Rig()
+    r.fly()
+    for k in range(25):
+        r.step(PeerBad("swarmctl/s/state/0/0/9", f"junk {k}"))
+    assert r.m.stats.bad_messages == 25
+    assert sum(1 for e in r.logs() if e == LogEvent.BAD_MESSAGE) == 20  # the first 20; all are counted
+    r.step(PeerState(_record(2, 5)), PeerState(_record(2, 4, x=999.0)), PeerState(_record(0, 9)))
+    assert set(r.m.neighbours) == {2} and r.m.neighbours[2].step == 5  # older ignored, own echo ignored
+    out = r.step(PeerJoined(3), PeerLeft(2), PeerLeft(0))
+    assert 2 not in r.m.neighbours
+    assert [(a.event, a.fields) for a in out if isinstance(a, Log)] == [
+        (LogEvent.PEER_JOINED, {"peer": 3}), (LogEvent.PEER_LEFT, {"peer": 2})]  # fmt: skip
+
+
+def test_neighbours_heard_are_used_while_fresh_and_logged_when_the_set_changes():
+    r = Rig()
+    r.fly()
+    r.step(PeerState(_record(2, 0)))
+    out = r.sample(1)
+    (nb,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.NEIGHBOURS]
+    assert nb.fields == {"ids": [2]} and nb.step == 1
+    out = r.sample(1 + RT.neighbour_fresh_steps + 1)  # the record of step 0 is now stale
+    (nb,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.NEIGHBOURS]
+    assert nb.fields == {"ids": []}
+
+
+@pytest.mark.parametrize("phase_events", ["searching", "holding"])
+def test_a_failsafe_during_an_operator_hold_is_recovered_too(phase_events):
+    r = Rig()
+    r.fly()
+    if phase_events == "holding":
+        r.step(r.hb(BRAKE), dt=0.05)
+        assert r.m.phase == Phase.OPERATOR_HOLD
+    r.step(r.hb(LAND, failsafe=True), dt=0.05)
+    assert r.m.phase == Phase.RECOVERING
