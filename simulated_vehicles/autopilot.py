@@ -1,7 +1,9 @@
 """One simulated vehicle's autopilot: an ArduPilot Copter as MAVLink tools see it.
 
 Messages in are dispatched through a dict of handlers; messages out are collected in `outbox` as
-pymavlink message objects for the host to pack and send. Time is an argument (`now_s`, simulation
+pymavlink message objects for the host to take (`take_outbox`), pack and send. The autopilot keeps
+its own stream schedule (SET_MESSAGE_INTERVAL) and builds each streamed message with the builder the
+host gave it at construction (`streams`: the host knows where the vehicle is). Time is an argument (`now_s`, simulation
 seconds since boot): nothing here reads a clock or a socket.
 
 What it implements (ArduCopter behaviour, custom_mode numbers from its mode table):
@@ -19,7 +21,7 @@ Everything a peer gets wrong is counted in `counters`, never raised.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +46,7 @@ from swarmctl.protocol.mavlink import (
     IGNORE_VZ,
     IGNORE_Z,
 )
+from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, signal_name
 
 # what a peer could sensibly ask: beyond this a setpoint is garbage, not a wish
 MAX_SANE_SPEED_MPS = 100.0
@@ -93,6 +96,22 @@ AIRBORNE_ALT_M = 0.2
 POSITION_GAIN = 0.8  # 1/s: position target -> velocity (P controller), clamped to WPNAV_SPEED
 
 
+# Streams and their default intervals (simulation seconds); SET_MESSAGE_INTERVAL changes them.
+DEFAULT_INTERVALS_S: dict[int, float | None] = {
+    mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.25,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 0.25,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
+    mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,  # the signal sensor: one sample per control step
+}
+STREAMABLE = set(DEFAULT_INTERVALS_S) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+MIN_INTERVAL_S = 0.02
+
+
 @dataclass
 class Counters:
     rx_messages: int = 0
@@ -129,6 +148,10 @@ class Autopilot:
     counters: Counters = field(default_factory=Counters)
     outbox: list[Any] = field(default_factory=list)
     at_fence: bool = False
+    # How to build each streamed message (the host knows where the vehicle is), and the schedule.
+    streams: Mapping[int, Callable[[Autopilot], Any]] = field(default_factory=dict)
+    intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
+    due_s: dict[int, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.params = {k: float(v[0]) for k, v in PARAMS.items()}
@@ -282,10 +305,10 @@ class Autopilot:
         return self._send_once(int(msg.param1))
 
     def _send_once(self, msg_id: int) -> int:
-        builder = self.builders.get(msg_id)
+        builder = self.streams.get(msg_id)
         if builder is None:
             return mav.MAV_RESULT_DENIED
-        self.outbox.append(builder())
+        self.outbox.append(builder(self))
         return mav.MAV_RESULT_ACCEPTED
 
     def _on_setpoint(self, msg: Any) -> None:
@@ -366,6 +389,32 @@ class Autopilot:
             self.counters.fence_stops += 1
             self._text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
         self.at_fence = held
+
+    # ---------------------------------------------------------------- outbound
+    def emit_due_streams(self, now_s: float) -> None:
+        """Every streamed message whose interval has come round (the sensor is reported separately)."""
+        for msg_id, interval in self.intervals_s.items():
+            if interval is None or msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+                continue
+            if now_s + 1e-9 >= self.due_s.get(msg_id, 0.0):
+                self.outbox.append(self.streams[msg_id](self))
+                self.due_s[msg_id] = now_s + interval
+
+    def report_signal(self, time_boot_ms: int, seq: int, hits: list[tuple[int, float]]) -> None:
+        """One sensor sample, if the sensor's stream is on: SIG<k> per detected frequency, then SIGSEQ."""
+        if self.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) is None:
+            return
+        for k, val in hits:
+            self.outbox.append(mav.MAVLink_named_value_float_message(time_boot_ms, signal_name(k).encode(), val))
+        self.outbox.append(mav.MAVLink_named_value_int_message(time_boot_ms, SAMPLE_SEQ_NAME.encode(), seq))
+
+    def take_outbox(self) -> list[Any]:
+        out, self.outbox = self.outbox, []
+        return out
+
+    @property
+    def sensor_period_s(self) -> float | None:
+        return self.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)
 
     def _disarm(self) -> None:
         self.armed = False
@@ -458,10 +507,6 @@ class Autopilot:
                     self._disarm()  # ArduCopter disarms on landing
                 self.armed_at_s = self.now_s
 
-    # Filled in by the host: builders of every streamable message, and their intervals.
-    builders: dict[int, Callable[[], Any]] = field(default_factory=dict)
-    intervals_s: dict[int, float | None] = field(default_factory=dict)
-
 
 def _param_name(raw: Any) -> str:
     s = raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)
@@ -471,19 +516,3 @@ def _param_name(raw: Any) -> str:
 def _clamp(v: tuple[float, float], limit: float) -> tuple[float, float]:
     s = math.hypot(v[0], v[1])
     return v if s <= limit else (v[0] * limit / s, v[1] * limit / s)
-
-
-# Streams and their default intervals (simulation seconds); SET_MESSAGE_INTERVAL changes them.
-DEFAULT_INTERVALS_S: dict[int, float | None] = {
-    mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
-    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
-    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.25,
-    mav.MAVLINK_MSG_ID_ATTITUDE: 0.25,
-    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-    mav.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
-    mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,  # the signal sensor: one sample per control step
-}
-STREAMABLE = set(DEFAULT_INTERVALS_S) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
-MIN_INTERVAL_S = 0.02

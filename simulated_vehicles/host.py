@@ -22,7 +22,6 @@ import math
 import select
 import socket
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -32,27 +31,19 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.config import WorldConfig
 from swarmctl.geo import DEFAULT_HOME, Home
-from swarmctl.protocol.ardupilot import CopterMode
-from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
-from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, signal_name
+from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, MAX_VEHICLE_SYSTEM_ID
 from swarmctl.protocol.truth import TruthHeader, TruthSample
 
-from .autopilot import (
-    CAPABILITIES,
-    DEFAULT_INTERVALS_S,
-    FLIGHT_SW_VERSION,
-    SENSORS,
-    Autopilot,
-)
+from .autopilot import Autopilot
 from .kinematics import warm_up
+from .streams import VehicleStreams
 from .world import World, initial_conditions
 
 DEFAULT_BASE_PORT = 14560  # vehicle k on base + k (SITL's 14550 + 10, clear of the GCS port)
 DEFAULT_GCS = ("127.0.0.1", 14550)  # QGroundControl / MAVProxy listen here by default
-PHYSICS_HZ = 20.0  # >= 10 Hz inside a control step (DESIGN)
+PHYSICS_HZ = 20.0  # >= 10 Hz inside a control step (§2.5 "segments")
 MAX_PEERS = 4
 RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
-UID_BASE = 0x53574D4300000000  # "SWMC" + system id: a stable AUTOPILOT_VERSION uid
 
 
 class HostError(RuntimeError):
@@ -75,7 +66,6 @@ class SimVehicle:
     sock: socket.socket
     encoder: Any
     peers: dict[tuple[str, int], float] = field(default_factory=dict)
-    due_s: dict[int, float] = field(default_factory=dict)
 
     @property
     def sysid(self) -> int:
@@ -153,10 +143,9 @@ class VehicleHost:
                 s.setblocking(False)
                 x, y = (float(v) for v in self.ic.robot_pos_m[k])
                 sysid = self.first_sysid + k
-                ap = Autopilot(sysid=sysid, home=self.home, start_x_m=x, start_y_m=y)
-                veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=1))
-                ap.intervals_s = dict(DEFAULT_INTERVALS_S)
-                ap.builders = self._builders(veh)
+                streams = VehicleStreams(self.world, k, self.home, lambda: self.sim_s).table()
+                ap = Autopilot(sysid=sysid, home=self.home, start_x_m=x, start_y_m=y, streams=streams)
+                veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT))
                 self.vehicles.append(veh)
             if self.gcs is not None:
                 g = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -292,26 +281,18 @@ class VehicleHost:
         if self.sim_s + 1e-9 >= self.next_sensor_s:
             self._sample_sensor()
         for v in self.vehicles:
-            for msg_id, interval in v.ap.intervals_s.items():
-                if interval is None or msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-                    continue
-                if self.sim_s + 1e-9 >= v.due_s.get(msg_id, 0.0):
-                    v.ap.outbox.append(v.ap.builders[msg_id]())
-                    v.due_s[msg_id] = self.sim_s + interval
+            v.ap.emit_due_streams(self.sim_s)
             self._flush(v)
 
     def _sample_sensor(self) -> None:
         w = self.world
         readings = w.sense(self.sensor_seq)[0]  # (N, M), NaN = not detected
-        t_ms = self._boot_ms()
+        t_ms = int(self.sim_s * 1000) & 0xFFFFFFFF  # time_boot_ms
         sensed = []
         for v in self.vehicles:
             row = readings[v.index]
             hits = [(k, float(row[k])) for k in range(row.shape[0]) if math.isfinite(row[k])]
-            if v.ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) is not None:
-                for k, val in hits:
-                    v.ap.outbox.append(mav.MAVLink_named_value_float_message(t_ms, signal_name(k).encode(), val))
-                v.ap.outbox.append(mav.MAVLink_named_value_int_message(t_ms, SAMPLE_SEQ_NAME.encode(), self.sensor_seq))
+            v.ap.report_signal(t_ms, self.sensor_seq, hits)
             sensed.append(hits)
         if self._truth is not None:
             d = w.target_distance_m()[0]
@@ -332,7 +313,7 @@ class VehicleHost:
                 ).to_line()
             )
         self.sensor_seq += 1
-        period = self.vehicles[0].ap.intervals_s.get(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT) or self.cfg.step_s
+        period = self.vehicles[0].ap.sensor_period_s or self.cfg.step_s
         self.next_sensor_s = self.sim_s + period
 
     def _write_truth(self, line: str) -> None:
@@ -341,11 +322,7 @@ class VehicleHost:
         self._truth.flush()
 
     def _flush(self, v: SimVehicle) -> None:
-        if not v.ap.outbox:
-            return
-        out = v.ap.outbox
-        v.ap.outbox = []
-        for m in out:
+        for m in v.ap.take_outbox():
             data = m.pack(v.encoder)
             for addr in list(v.peers):
                 self._send(v.sock, data, addr)
@@ -361,131 +338,3 @@ class VehicleHost:
             self.stats.sent += 1
         except OSError:  # nobody listening (ICMP refused) or buffer full: a radio would drop it too
             pass
-
-    # ------------------------------------------------------------ message builders
-    def _boot_ms(self) -> int:
-        return int(self.sim_s * 1000) & 0xFFFFFFFF
-
-    def _builders(self, v: SimVehicle) -> dict[int, Callable[[], Any]]:
-        w, ap, i, home = self.world, v.ap, v.index, self.home
-
-        def state() -> tuple[float, float, float, float]:
-            x, y = w.pos_m[0, i]
-            vx, vy = w.vel_mps[0, i]
-            return float(x), float(y), float(vx), float(vy)
-
-        def heading_rad(vx: float, vy: float) -> float:
-            return math.atan2(vx, vy) % (2 * math.pi) if math.hypot(vx, vy) > 0.2 else 0.0
-
-        def heartbeat() -> Any:
-            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-            if ap.mode == CopterMode.GUIDED:
-                base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
-            if ap.armed:
-                base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-            status = (
-                mav.MAV_STATE_CRITICAL
-                if ap.failsafe_active
-                else mav.MAV_STATE_ACTIVE
-                if ap.armed
-                else mav.MAV_STATE_STANDBY
-            )
-            return mav.MAVLink_heartbeat_message(
-                mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base, ap.mode, status, 3
-            )
-
-        def sys_status() -> Any:
-            health = SENSORS & ~(mav.MAV_SYS_STATUS_GEOFENCE if ap.at_fence else 0)
-            remaining = max(0, 100 - int(self.sim_s / 60.0))
-            return mav.MAVLink_sys_status_message(
-                SENSORS,
-                SENSORS,
-                health,
-                150,
-                12600 - 10 * (100 - remaining),
-                1000 if ap.armed else 50,
-                remaining,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-
-        def gps_raw() -> Any:
-            x, y, vx, vy = state()
-            lat, lon = home.to_global(x, y)
-            return mav.MAVLink_gps_raw_int_message(
-                int(self.sim_s * 1e6),
-                mav.GPS_FIX_TYPE_3D_FIX,
-                int(lat * 1e7),
-                int(lon * 1e7),
-                int((home.alt_m + ap.alt_m) * 1000),
-                80,
-                120,
-                int(math.hypot(vx, vy) * 100),
-                int(math.degrees(heading_rad(vx, vy)) * 100),
-                14,
-            )
-
-        def global_pos() -> Any:
-            x, y, vx, vy = state()
-            lat, lon = home.to_global(x, y)
-            return mav.MAVLink_global_position_int_message(
-                self._boot_ms(),
-                int(lat * 1e7),
-                int(lon * 1e7),
-                int((home.alt_m + ap.alt_m) * 1000),
-                int(ap.alt_m * 1000),
-                int(vy * 100),
-                int(vx * 100),
-                0,
-                int(math.degrees(heading_rad(vx, vy)) * 100),
-            )
-
-        def local_pos() -> Any:
-            x, y, vx, vy = state()
-            return mav.MAVLink_local_position_ned_message(
-                self._boot_ms(), y - ap.start_y_m, x - ap.start_x_m, -ap.alt_m, vy, vx, 0.0
-            )
-
-        def attitude() -> Any:
-            x, y, vx, vy = state()
-            return mav.MAVLink_attitude_message(self._boot_ms(), 0.0, 0.0, heading_rad(vx, vy), 0.0, 0.0, 0.0)
-
-        def ext_state() -> Any:
-            return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, ap.landed_state)
-
-        def home_position() -> Any:
-            lat, lon = home.to_global(ap.start_x_m, ap.start_y_m)
-            return mav.MAVLink_home_position_message(
-                int(lat * 1e7),
-                int(lon * 1e7),
-                int(home.alt_m * 1000),
-                0.0,
-                0.0,
-                0.0,
-                [1.0, 0.0, 0.0, 0.0],
-                0.0,
-                0.0,
-                0.0,
-                int(self.sim_s * 1e6),
-            )
-
-        def autopilot_version() -> Any:
-            return mav.MAVLink_autopilot_version_message(
-                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x1209, 0x5A01, UID_BASE | v.sysid
-            )
-
-        return {
-            mav.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
-            mav.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
-            mav.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw,
-            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_pos,
-            mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_pos,
-            mav.MAVLINK_MSG_ID_ATTITUDE: attitude,
-            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: ext_state,
-            mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
-            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
-        }

@@ -200,9 +200,8 @@ def _spawn(argv: list[str], out: Path | None) -> subprocess.Popen[bytes]:
     )
 
 
-def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
-    from tqdm import tqdm
-
+def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
+    """Check the options, write the run folder's two sides, pick the ports: (run, endpoint, base port)."""
     if not (opt.speedup > 0 and math.isfinite(opt.speedup)):
         raise ConfigError(f"--speedup must be a positive number, got {opt.speedup}")
     run = RunLayout(opt.run_dir)
@@ -211,39 +210,47 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
     run.scenario_file.write_text(scenario_text(sc), encoding="utf-8")
     run.robot_file.write_text(robot_file_text(sc.robot_config(), sc.runtime), encoding="utf-8")
     run.truth_file.unlink(missing_ok=True)
-    n = sc.world.robots
-    swarm = f"s{os.getpid()}"
     if opt.zenoh_port is not None:
         _check_tcp_free(opt.zenoh_port)
     if opt.base_port is not None:
-        _check_udp_free(opt.base_port, n)
+        _check_udp_free(opt.base_port, sc.world.robots)
     zport = opt.zenoh_port if opt.zenoh_port is not None else free_tcp_port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
     try:
-        base = opt.base_port if opt.base_port is not None else free_udp_base(n)
+        base = opt.base_port if opt.base_port is not None else free_udp_base(sc.world.robots)
     except OSError as exc:
         raise ConfigError(str(exc)) from None
-    gcs = opt.gcs or opt.dashboard
-    t0 = time.monotonic()
-    router = open_router(endpoint)
-    monitor = Monitor(swarm, router)
-    children: list[subprocess.Popen[bytes]] = []
-    truth = TruthFollower(run.truth_file)
-    ref = Referee(sc.world.n_targets, sc.world.capture_gain)
-    interrupted = False
-    bar = None
-    startup_s: float | None = None
-    try:
+    return run, f"tcp/127.0.0.1:{zport}", base
+
+
+class _Swarm:
+    """The children of one launch (vehicle host, robots, ground station) and what watches them."""
+
+    def __init__(self, sc: Scenario, opt: LaunchOptions, run: RunLayout, endpoint: str, base: int):
+        self.sc, self.opt, self.run, self.endpoint, self.base = sc, opt, run, endpoint, base
+        self.swarm = f"s{os.getpid()}"
+        self.t0 = time.monotonic()
+        self.router = open_router(endpoint)
+        self.monitor = Monitor(self.swarm, self.router)
+        self.truth = TruthFollower(run.truth_file)
+        self.ref = Referee(sc.world.n_targets, sc.world.capture_gain)
+        self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
+        self.robots: list[subprocess.Popen[bytes]] = []
+        self.startup_s: float | None = None
+
+    def start(self) -> None:
+        opt, run, n = self.opt, self.run, self.sc.world.robots
+        gcs = opt.gcs or opt.dashboard
         gcs_args = ["--gcs", f"udp:127.0.0.1:{opt.gcs_port}"] if gcs else ["--no-gcs"]
         host = _spawn(
-            ["simulated_vehicles.cli", "--count", str(n), "--base-port", str(base), "--world", str(run.scenario_file),
-             "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth", str(run.truth_file), *gcs_args],
+            ["simulated_vehicles.cli", "--count", str(n), "--base-port", str(self.base), "--world",
+             str(run.scenario_file), "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth",
+             str(run.truth_file), *gcs_args],
             run.world / "vehicles.out",
         )  # fmt: skip
-        children.append(host)
+        self.children.append(host)
         _wait_for(lambda: run.truth_file.exists() and run.truth_file.stat().st_size > 0, 30.0, host, "vehicle host")
         robot_seed = derive_seed(opt.seed, ROBOT_SEED_PURPOSE)
-        robots = [
+        self.robots = [
             _spawn(
                 [
                     "swarmctl.cli",
@@ -251,13 +258,13 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
                     "--id",
                     str(i),
                     "--vehicle",
-                    f"udpout:127.0.0.1:{base + i}",
+                    f"udpout:127.0.0.1:{self.base + i}",
                     "--zenoh",
-                    endpoint,
+                    self.endpoint,
                     "--config",
                     str(run.robot_file),
                     "--swarm",
-                    swarm,
+                    self.swarm,
                     "--log-dir",
                     str(run.robots),
                     "--seed",
@@ -267,67 +274,96 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
             )  # fmt: skip
             for i in range(n)
         ]
-        children.extend(robots)
-        progress = opt.progress
-        if opt.dashboard:  # the ground station takes the terminal; the progress bar steps aside
-            children.append(
+        self.children.extend(self.robots)
+        if opt.dashboard:
+            self.children.append(
                 _spawn(
                     [
                         "gcs.cli",
                         "--mavlink",
                         f"udp:127.0.0.1:{opt.gcs_port}",
                         "--zenoh",
-                        endpoint,
+                        self.endpoint,
                         "--swarm",
-                        swarm,
+                        self.swarm,
                         "--plot",
                         str(run.root / "gcs_map.png"),
                     ],
                     None,
                 )  # fmt: skip
             )
-            progress = False
-        bar = tqdm(total=sc.world.n_targets, unit="target", desc="launch", disable=not progress, dynamic_ncols=True)
+
+    def supervise(self) -> None:
+        """Referee until every target is captured, T steps have passed, or nobody is left to search."""
+        from tqdm import tqdm
+
+        sc, ref, truth, n = self.sc, self.ref, self.truth, self.sc.world.robots
+        # the ground station takes the terminal: the progress bar steps aside
+        bar = tqdm(total=sc.world.n_targets, unit="target", desc="launch", dynamic_ncols=True,
+                   disable=not self.opt.progress or self.opt.dashboard)  # fmt: skip
         last_bar = 0.0
-        while True:
-            for _key, payload in monitor.drain():
-                ref.on_message(payload)
-            truth.poll()
-            ref.check(truth)
-            if ref.start_seq is not None and startup_s is None:
-                startup_s = time.monotonic() - t0
-            if time.monotonic() - last_bar > 0.5:
-                bar.n = ref.captured
-                step = (truth.last_seq - ref.start_seq) if ref.start_seq is not None else 0
-                bar.set_postfix_str(f"step {max(step, 0)}, {len(ref.latest_step)}/{n} robots deciding", refresh=False)
-                bar.refresh()
-                last_bar = time.monotonic()
-            if ref.captured == sc.world.n_targets:
-                break
-            if ref.start_seq is not None and truth.last_seq - ref.start_seq >= sc.world.max_steps:
-                break
-            if host.poll() is not None:
-                raise LaunchError(f"the vehicle host exited early (see {run.world / 'vehicles.out'})")
-            if all(c.poll() is not None for c in robots):
-                if ref.start_seq is None:
-                    raise LaunchError(f"every robot exited before the search started (see {run.robots}/robot_0.out)")
-                break  # nobody left to search: report what was achieved
-            if ref.start_seq is None and time.monotonic() - t0 > START_TIMEOUT_S:
-                raise LaunchError(f"no robot started searching within {START_TIMEOUT_S:.0f} s (see {run.root})")
-            time.sleep(0.02)
+        try:
+            while True:
+                for _key, payload in self.monitor.drain():
+                    ref.on_message(payload)
+                truth.poll()
+                ref.check(truth)
+                if ref.start_seq is not None and self.startup_s is None:
+                    self.startup_s = time.monotonic() - self.t0
+                if time.monotonic() - last_bar > 0.5:
+                    bar.n = ref.captured
+                    step = (truth.last_seq - ref.start_seq) if ref.start_seq is not None else 0
+                    bar.set_postfix_str(f"step {max(step, 0)}, {len(ref.latest_step)}/{n} robots deciding", False)
+                    bar.refresh()
+                    last_bar = time.monotonic()
+                if self._finished():
+                    return
+                time.sleep(0.02)
+        finally:
+            bar.close()
+
+    def _finished(self) -> bool:
+        ref, run = self.ref, self.run
+        if ref.captured == self.sc.world.n_targets:
+            return True
+        if ref.start_seq is not None and self.truth.last_seq - ref.start_seq >= self.sc.world.max_steps:
+            return True
+        if self.children[0].poll() is not None:
+            raise LaunchError(f"the vehicle host exited early (see {run.world / 'vehicles.out'})")
+        if all(c.poll() is not None for c in self.robots):
+            if ref.start_seq is None:
+                raise LaunchError(f"every robot exited before the search started (see {run.robots}/robot_0.out)")
+            return True  # nobody left to search: report what was achieved
+        if ref.start_seq is None and time.monotonic() - self.t0 > START_TIMEOUT_S:
+            raise LaunchError(f"no robot started searching within {START_TIMEOUT_S:.0f} s (see {run.root})")
+        return False
+
+    def shut_down(self) -> None:
+        _stop_all(self.children)
+        self.truth.poll()
+        self.ref.check(self.truth)
+        self.monitor.close()
+        self.router.close()
+        self.truth.close()
+
+
+def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
+    """Run one swarm against simulated vehicles; the summary `simulate --json` prints, plus launch's own."""
+    run, endpoint, base = _prepare(sc, opt)
+    swarm = _Swarm(sc, opt, run, endpoint, base)
+    interrupted = False
+    try:
+        swarm.start()
+        swarm.supervise()
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        if bar is not None:
-            bar.close()
-        _stop_all(children)
-        truth.poll()
-        ref.check(truth)
-        monitor.close()
-        router.close()
-        truth.close()
-    wall = time.monotonic() - t0
-    return summarise(sc, opt.seed, ref, truth, wall, interrupted, startup_s)
+        swarm.shut_down()
+    wall = time.monotonic() - swarm.t0
+    out = summarise(sc, swarm.ref, swarm.truth)
+    out.update(seed=opt.seed, wall_s=round(wall, 2), interrupted=interrupted,
+               startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2))  # fmt: skip
+    return out
 
 
 def _wait_for(cond: Callable[[], bool], timeout_s: float, proc: subprocess.Popen[bytes], what: str) -> None:
@@ -363,10 +399,8 @@ def _stop_all(children: list[subprocess.Popen[bytes]]) -> None:
                 c.wait()
 
 
-def summarise(
-    sc: Scenario, seed: int, ref: Referee, truth: TruthFollower, wall: float, interrupted: bool, startup_s: float | None
-) -> dict[str, Any]:
-    """The same summary `simulate --json` prints, from the referee and the truth file."""
+def summarise(sc: Scenario, ref: Referee, truth: TruthFollower) -> dict[str, Any]:
+    """The episode's summary from the referee and the truth file (the fields `simulate --json` has)."""
     start = ref.start_seq
     caps = [None if (c is None or start is None) else c - start for c in ref.book.capture_steps(0)]
     done = all(c is not None for c in caps)
@@ -392,11 +426,7 @@ def summarise(
         "path_length_mean": float(path.mean()),
         "collisions": 0 if last is None else last.robot_contacts + last.target_contacts,
         "robots": n,
-        "seed": seed,
-        "wall_s": round(wall, 2),
         "false_captures": int(ref.book.false_captures[0]),
-        "interrupted": interrupted,
-        "startup_s": None if startup_s is None else round(startup_s, 2),
         "messages_seen": ref.messages,
         "bad_messages": ref.bad_messages,
         "roaming": str(sc.model.roaming),

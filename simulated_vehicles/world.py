@@ -4,7 +4,7 @@ Vectorised over E episodes x N vehicles so the batch engine can run many at once
 host runs one episode (E = 1) of the same class. It owns
 * targets (position, frequency index, power) and the signal the vehicles' sensors read (Eq. 1);
 * point-mass kinematics: velocity setpoints followed under an acceleration limit, integrated in
-  `physics_substeps` segments per step (paper §2.5 "segments"; DESIGN: >= 10 Hz), speed <= Vmax;
+  `physics_substeps` segments per step (paper §2.5 "segments"; at least 10 Hz), speed <= Vmax;
 * the geofence (vehicles never leave the area) and contact counting between bodies with size;
 * ground truth for scoring: paths travelled, contacts, the true distance at every claimed capture.
 Random draws come from per-episode seeds (initial conditions) and the counter-based stream

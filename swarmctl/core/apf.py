@@ -1,7 +1,7 @@
 """Artificial potential fields: the roaming rings of Eq. 3-5 and short-range collision avoidance.
 
 Eq. 3 as printed, u(r) - u(r-R1) - k u(r-R2) + k u(r-R3), does not give the rings its own text
-describes (attraction between R1 and R2, nothing between R2 and R3, repulsion inside R3). DESIGN.md
+describes (attraction between R1 and R2, nothing between R2 and R3, repulsion inside R3). docs/model.md
 settles it: implement the text. With R3 < R2 < R1 the factor on G m1 m2 / r^2 is
 
     +1 (repulsion) for r < R3,   0 for R3 <= r < R2,   -k (attraction) for R2 <= r < R1,   0 beyond R1.

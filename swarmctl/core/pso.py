@@ -4,7 +4,7 @@
     AO-PSO, N_d >= 3:  v' = w v + w_p r1 (x*_p - x) + w_n u(L - d_fs) (x*_n - x) + w_n e(d_fs - L) (x_sz - x)
     AO-PSO, N_d < 3:   the standard update, or with the §4.3 single-robot estimate as x_sz if one exists
 
-Eq. 11 prints both bests as x*; DESIGN reads the first as the personal best x*_p and the second as
+Eq. 11 prints both bests as x*; we read (docs/model.md) the first as the personal best x*_p and the second as
 the sub-swarm best x*_n. r1, r2 are per-dimension uniforms (the rand() of Eq. 11); Eq. 13 then moves
 the robot by v' (after the Vmax clamp of §2.5, done by the caller).
 """

@@ -2,7 +2,7 @@
 
 Eq. 2 is the Archimedean spiral r = (v/w) * phi around a centre, starting at angle pi/4. We fix its
 pitch (gap between turns, 2*pi*v/w) at <= 2*Rmax so the detection discs of successive turns touch
-(no gaps, DESIGN) and advance the angle by Vmax*dt / |ds/dphi| per step, so the carrot moves at Vmax.
+(no gaps, docs/model.md) and advance the angle by Vmax*dt / |ds/dphi| per step, so the carrot moves at Vmax.
 
 The robot pursues a carrot on the spiral. The carrot only runs ahead by what the robot can cover this
 step, so it waits while the robot is behind (after an APF push or a wall) and never runs away. Parts

@@ -126,14 +126,11 @@ class ZenohLink:
 
 
 class Monitor:
-    """Everything the swarm says (a ground station's or a launcher's view)."""
+    """Every state message of a swarm (a launcher's or a ground station's view): read only."""
 
     def __init__(self, swarm: str, session: zenoh.Session):
         self.swarm = swarm
         self._sub = session.declare_subscriber(keys.all_states(swarm), zenoh.handlers.FifoChannel(100_000))
-        self._alive = session.liveliness().declare_subscriber(
-            keys.all_alive(swarm), zenoh.handlers.FifoChannel(10_000), history=True
-        )
 
     def drain(self) -> list[tuple[str, bytes]]:
         out = []
@@ -141,12 +138,5 @@ class Monitor:
             out.append((str(s.key_expr), s.payload.to_bytes()))
         return out
 
-    def liveliness_events(self) -> list[tuple[str, bool]]:
-        out = []
-        while (s := self._alive.try_recv()) is not None:
-            out.append((str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT))
-        return out
-
     def close(self) -> None:
         self._sub.undeclare()
-        self._alive.undeclare()
