@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.protocol.ardupilot import HOLD_MODE
-from swarmctl.protocol.mavlink import CommandResult, ModeFlag, result_name
+from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, ModeFlag, result_name
 
 from .model import SwarmPicture
 
@@ -27,7 +27,9 @@ from .model import SwarmPicture
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineErrorParser(prog="swarm-gcs", description="Ground station for a swarmctl swarm.")
     p.add_argument("action", nargs="?", choices=("watch", "land-all", "hold-all"), default="watch")
-    p.add_argument("--mavlink", type=parse_udp, default=("0.0.0.0", 14550), help="where vehicles send their GCS copy")
+    p.add_argument(
+        "--mavlink", type=parse_udp, default=("0.0.0.0", GCS_UDP_PORT), help="where vehicles send their GCS copy"
+    )
     p.add_argument("--zenoh", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (omit: MAVLink only)")
     p.add_argument("--swarm", default="*", help="swarm name to watch (default: all)")
     p.add_argument("--once", action="store_true", help="collect for --listen seconds, print one snapshot, exit")

@@ -9,7 +9,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-from .model import SwarmPicture
+from .model import SEARCHING, SwarmPicture
 
 
 def _fmt(x, nd=0, dash="-"):
@@ -52,7 +52,7 @@ def render(p: SwarmPicture) -> Group:
     for r in snap["robots"]:
         pos = r["position_m"] or [None, None]
         link = r["link"]
-        style = "red" if link != "OK" else ("green" if r["search_mode"] == "search" else None)
+        style = "red" if link != "OK" else ("green" if r["search_mode"] == SEARCHING else None)
         est = r["estimate_m"]
         rt.add_row(
             str(r["robot_id"]),

@@ -16,6 +16,7 @@ from swarmctl.protocol.state import SearchMode, StateRecord
 # link-loss timeout (3 s, RuntimeSettings), as long as the vehicle's GCS failsafe (FS_GCS_TIMEOUT), so a
 # vehicle shown LOST is one whose failsafe has had time to act.
 GCS_LINK_LOST_AFTER_S = FS_GCS_TIMEOUT_DEFAULT_S
+SEARCHING = SearchMode.SEARCH.label  # robots show their search mode by its label
 
 
 @dataclass
@@ -131,7 +132,7 @@ class SwarmPicture:
         caps = self.captured()
         out = []
         for k in range(self.n_targets):
-            members = sorted(r.robot_id for r in self.robots.values() if r.mode == "search" and r.target == k)
+            members = sorted(r.robot_id for r in self.robots.values() if r.mode == SEARCHING and r.target == k)
             ests = [r.estimate for r in self.robots.values() if r.target == k and r.estimate is not None]
             est = (
                 None
@@ -166,7 +167,7 @@ class SwarmPicture:
                     else round(v.heartbeat_age_s(now), 2),
                     "link": v.link(now) if v else "UNSEEN",
                     "target": None if r is None or r.target < 0 else r.target,
-                    "alliance": None if r is None or r.mode != "search" else r.target,
+                    "alliance": None if r is None or r.mode != SEARCHING else r.target,
                     "estimate_m": None if r is None or r.estimate is None else [round(c, 1) for c in r.estimate],
                     "alive": r.alive if r else None,
                 }

@@ -282,6 +282,8 @@ class Autopilot:
             self.mode = mode
             self.vel_target = self.pos_target = None
             self.braked_by_timeout = False
+            if self.landed_state == mav.MAV_LANDED_STATE_LANDING and mode != CopterMode.LAND:
+                self.landed_state = mav.MAV_LANDED_STATE_IN_AIR  # a landing interrupted: hold where it is
             if mode != CopterMode.LAND and mode != CopterMode.RTL:
                 self.failsafe_active = False
             self._text(mav.MAV_SEVERITY_INFO, f"Mode {mode.name}")

@@ -11,7 +11,7 @@ from pathlib import Path
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, Scenario, load_scenario
 
-from .host import DEFAULT_BASE_PORT, HostError, VehicleHost
+from .host import DEFAULT_BASE_PORT, DEFAULT_GCS, HostError, VehicleHost
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", type=Path, help="TOML scenario (area, targets, signal, ...)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--speedup", type=float, default=1.0, help="simulation time / wall time")
-    p.add_argument("--gcs", type=parse_udp, default=("127.0.0.1", 14550), help="udp:HOST:PORT for the GCS copy")
+    p.add_argument("--gcs", type=parse_udp, default=DEFAULT_GCS, help="udp:HOST:PORT for the GCS copy")
     p.add_argument("--no-gcs", action="store_true", help="do not copy streams to a ground station")
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
     p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")

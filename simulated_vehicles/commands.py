@@ -136,7 +136,10 @@ class Launch:
         def _terminate(signum: int, frame: FrameType | None) -> None:
             raise KeyboardInterrupt  # SIGTERM stops the swarm like Ctrl-C
 
+        # Explicit, also for SIGINT: a process started with SIGINT ignored (a background job of a
+        # script) would otherwise never hear Ctrl-C, and Python keeps an inherited SIG_IGN.
         signal.signal(signal.SIGTERM, _terminate)
+        signal.signal(signal.SIGINT, _terminate)
 
         def load() -> Any:
             from . import launch, world

@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.config import WorldConfig
 from swarmctl.geo import DEFAULT_HOME, Home
-from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, MAX_VEHICLE_SYSTEM_ID
+from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID, time_boot_ms
 from swarmctl.protocol.truth import TruthHeader, TruthSample
 
 from .autopilot import Autopilot
@@ -39,8 +39,8 @@ from .kinematics import warm_up
 from .streams import VehicleStreams
 from .world import World, initial_conditions
 
-DEFAULT_BASE_PORT = 14560  # vehicle k on base + k (SITL's 14550 + 10, clear of the GCS port)
-DEFAULT_GCS = ("127.0.0.1", 14550)  # QGroundControl / MAVProxy listen here by default
+DEFAULT_BASE_PORT = GCS_UDP_PORT + 10  # vehicle k on base + k, clear of the GCS port
+DEFAULT_GCS = ("127.0.0.1", GCS_UDP_PORT)
 PHYSICS_HZ = 20.0  # >= 10 Hz inside a control step (§2.5 "segments")
 MAX_PEERS = 4
 RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
@@ -142,7 +142,7 @@ class VehicleHost:
                     ) from None
                 s.setblocking(False)
                 x, y = (float(v) for v in self.ic.robot_pos_m[k])
-                sysid = self.first_sysid + k
+                sysid = self.first_sysid + k  # consecutive ids from the first (several hosts: several ranges)
                 streams = VehicleStreams(self.world, k, self.home, lambda: self.sim_s).table()
                 ap = Autopilot(sysid=sysid, home=self.home, start_x_m=x, start_y_m=y, streams=streams)
                 veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT))
@@ -287,7 +287,7 @@ class VehicleHost:
     def _sample_sensor(self) -> None:
         w = self.world
         readings = w.sense(self.sensor_seq)[0]  # (N, M), NaN = not detected
-        t_ms = int(self.sim_s * 1000) & 0xFFFFFFFF  # time_boot_ms
+        t_ms = time_boot_ms(self.sim_s)
         sensed = []
         for v in self.vehicles:
             row = readings[v.index]

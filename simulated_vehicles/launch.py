@@ -11,13 +11,15 @@ so they compare with the batch engine's.
 A run folder keeps what each side may know apart:
 
     <run>/robots/   robot.toml (what a robot may know), robot_<i>.jsonl mission logs, robot_<i>.out
-    <run>/world/    scenario.toml (the ground truth), truth.jsonl, vehicles.out
+    <run>/world/    scenario.toml (the ground truth), truth.jsonl, vehicles.out, seeds.json
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -31,9 +33,9 @@ from typing import IO, Any
 import numpy as np
 
 from swarmctl.config import ConfigError, Scenario, robot_file_text, scenario_text
-from swarmctl.core.rng import derive_seed
 from swarmctl.netutil import free_tcp_port, free_udp_base
 from swarmctl.protocol import truth as truth_schema
+from swarmctl.protocol.mavlink import GCS_UDP_PORT
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
 from swarmctl.runtime.zenoh_link import Monitor, open_router
 
@@ -42,8 +44,6 @@ from .referee import CaptureBook
 STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
 # Start-up (imports, take-off) of 100 robot processes takes ~65 s on two cores; beyond this, give up.
 START_TIMEOUT_S = 240.0
-DEFAULT_GCS_PORT = 14550  # where QGroundControl, MAVProxy and swarm-gcs listen by default
-ROBOT_SEED_PURPOSE = 0x524F424F54  # "ROBOT": robots' random streams are keyed apart from the world's seed
 
 
 class LaunchError(RuntimeError):
@@ -56,7 +56,7 @@ class LaunchOptions:
     speedup: float = 20.0
     run_dir: Path = Path("runs/launch")
     gcs: bool = False  # copy every vehicle's stream to udp:127.0.0.1:gcs_port
-    gcs_port: int = DEFAULT_GCS_PORT
+    gcs_port: int = GCS_UDP_PORT
     dashboard: bool = False  # open swarm-gcs beside the run (implies gcs)
     progress: bool = True
     zenoh_port: int | None = None  # None: a free one
@@ -249,7 +249,10 @@ class _Swarm:
         )  # fmt: skip
         self.children.append(host)
         _wait_for(lambda: run.truth_file.exists() and run.truth_file.stat().st_size > 0, 30.0, host, "vehicle host")
-        robot_seed = derive_seed(opt.seed, ROBOT_SEED_PURPOSE)
+        # The robots' random streams get a key of their own: the episode seed also places random
+        # targets, and a robot that knew it could re-derive them. Kept with the world, for the record.
+        robot_seed = secrets.randbits(63)
+        (run.world / "seeds.json").write_text(json.dumps({"world": opt.seed, "robots": robot_seed}) + "\n")
         self.robots = [
             _spawn(
                 [

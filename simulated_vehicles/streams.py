@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.geo import Home
 from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import time_boot_ms
 
 from .autopilot import CAPABILITIES, FLIGHT_SW_VERSION, SENSORS, Autopilot
 from .world import World
@@ -54,7 +55,7 @@ class VehicleStreams:
         return math.atan2(vx, vy) % (2 * math.pi) if math.hypot(vx, vy) > MIN_HEADING_SPEED_MPS else 0.0
 
     def _boot_ms(self) -> int:
-        return int(self.clock_s() * 1000) & 0xFFFFFFFF
+        return time_boot_ms(self.clock_s())
 
     # ------------------------------------------------------------ the messages
     def heartbeat(self, ap: Autopilot) -> Any:

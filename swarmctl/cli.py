@@ -55,8 +55,18 @@ def _robot_id(text: str) -> int:
     return v
 
 
-def plugins() -> list[Command]:
-    return [ep.load() for ep in sorted(entry_points(group=COMMANDS_GROUP), key=lambda e: e.name)]
+OWN_COMMANDS = ("robot", "scenario")
+
+
+def plugins(argv: Sequence[str]) -> list[Command]:
+    """The contributed commands to build the parser with: only the one invoked, none for the robot's
+    own commands (so `swarmctl robot` never imports the simulator), all of them for help."""
+    wanted = next((a for a in argv if not a.startswith("-")), None)
+    if wanted in OWN_COMMANDS:
+        return []
+    found = sorted(entry_points(group=COMMANDS_GROUP), key=lambda e: e.name)
+    chosen = [ep for ep in found if ep.name == wanted] or found
+    return [ep.load() for ep in chosen]
 
 
 def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
@@ -105,9 +115,10 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    extra = plugins()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = plugins(argv)
     args = build_parser(extra).parse_args(argv)
-    own = {"robot": cmd_robot, "scenario": cmd_scenario}
+    own = dict(zip(OWN_COMMANDS, (cmd_robot, cmd_scenario), strict=True))
     try:
         if args.command in own:
             return own[args.command](args)

@@ -63,10 +63,3 @@ def normal(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int,
     u1 = uniform(seed, robot, step, STREAM_NOISE, lanes)
     u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes)
     return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
-
-
-def derive_seed(seed: int, purpose: int) -> int:
-    """A seed for another purpose, as independent of `seed` as a hash makes it (SplitMix64 of both)."""
-    with np.errstate(over="ignore"):
-        h = _mix(_mix(_u64(seed)) ^ np.uint64(purpose))
-    return int(h) & 0x7FFF_FFFF_FFFF_FFFF

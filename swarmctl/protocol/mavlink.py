@@ -17,6 +17,7 @@ COMPANION_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 GCS_SYSTEM_ID = 255  # a ground station's conventional system id
 GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER
 MAX_VEHICLE_SYSTEM_ID = 250  # vehicles use 1..250; 251-255 are ground stations by convention
+GCS_UDP_PORT = 14550  # where QGroundControl, MAVProxy (and swarm-gcs) listen, and SITL streams, by default
 
 
 def vehicle_system_id(robot_id: int) -> int:
@@ -26,6 +27,11 @@ def vehicle_system_id(robot_id: int) -> int:
 
 def robot_id_of(system_id: int) -> int:
     return system_id - 1
+
+
+def time_boot_ms(seconds_since_boot: float) -> int:
+    """The uint32 `time_boot_ms` field of many messages (it wraps after about 49.7 days)."""
+    return int(seconds_since_boot * 1000) & 0xFFFFFFFF
 
 
 # --- SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK): a set bit means IGNORE that field ---

@@ -71,8 +71,13 @@ def encode_record(rec: LogRecord) -> str:
     return json.dumps(obj, separators=(",", ":"))
 
 
+class BadLog(ValueError):
+    """A mission log of a schema this reader does not know."""
+
+
 def decode_lines(lines: list[str]) -> list[LogRecord]:
-    """Every complete record; a torn line (the writer killed mid-write) is skipped."""
+    """Every complete record; a torn line (the writer killed mid-write) is skipped. A log whose
+    `start` record names another schema version is refused (BadLog)."""
     out = []
     for line in lines:
         try:
@@ -82,5 +87,7 @@ def decode_lines(lines: list[str]) -> list[LogRecord]:
         if not isinstance(obj, dict) or "event" not in obj or "t_wall" not in obj:
             continue
         t, ev, step = obj.pop("t_wall"), obj.pop("event"), obj.pop("step", None)
+        if ev == LogEvent.START and obj.get("v") != SCHEMA_VERSION:
+            raise BadLog(f"mission log schema {obj.get('v')!r}, expected {SCHEMA_VERSION}")
         out.append(LogRecord(float(t), str(ev), step, obj))
     return out

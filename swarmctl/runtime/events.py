@@ -42,8 +42,6 @@ class VehiclePosition:
     x_m: float
     y_m: float
     alt_m: float
-    vx_mps: float
-    vy_mps: float
     vehicle_time_s: float  # the vehicle's clock (time_boot_ms)
 
 

@@ -2,17 +2,18 @@
 
 Events in (telemetry, acknowledgements, sensor samples, peer messages, the time), actions out
 (setpoints, commands with their retry state, heartbeats, publications, log records). Nothing here
-blocks, reads a clock or touches a socket: `step(events, now_s)` is a pure function of the machine's
-state, the events and the time it is given, so tests drive it with a fake clock.
+blocks, touches a socket or reads a clock of its own: `step(events, now_s)` acts on the machine's
+state, the events and the time it is given, so tests drive it with a fake clock. (An optional
+`timer`, injected by the I/O loop, only measures how long decisions take.)
 
     CONNECTING ----router and first vehicle heartbeat----> TAKING_OFF
-    TAKING_OFF ----rate, GUIDED, arm, NAV_TAKEOFF, climb--> SEARCHING          (fails: LANDING, exit 1)
+    TAKING_OFF ----rate, GUIDED (seen in a heartbeat), arm, NAV_TAKEOFF, climb--> SEARCHING  (fails: LANDING, exit 1)
     SEARCHING  ----vehicle left GUIDED or disarmed, failsafe flag--> RECOVERING
     SEARCHING  ----vehicle left GUIDED or disarmed, no failsafe-----> OPERATOR_HOLD
     RECOVERING ----the take-off sequence again----------> SEARCHING            (fails: retried)
     OPERATOR_HOLD --GUIDED and armed again---------------> SEARCHING  (a failsafe meanwhile: RECOVERING)
     any airborne phase --no vehicle heartbeat for vehicle_link_lost_after_s--> LINK_LOST
-    LINK_LOST  ----a heartbeat again---------------------> SEARCHING (or TAKING_OFF if never airborne)
+    LINK_LOST  ----a heartbeat again---> SEARCHING (a take-off or recovery under way starts over)
     any        ----StopRequested-------------------------> LANDING ----NAV_LAND acked or given up----> DONE
 
 Why each rule: the robot commands only in GUIDED (ArduPilot's offboard mode); a mode change it did not
@@ -87,10 +88,11 @@ class _Climb(Enum):
     """Where the take-off sequence stands (in TAKING_OFF and RECOVERING)."""
 
     RATE = "rate"  # SET_MESSAGE_INTERVAL for positions: any answer will do
-    GUIDED = "guided"
+    GUIDED = "guided"  # DO_SET_MODE GUIDED sent
+    CONFIRM = "confirm"  # GUIDED accepted: waiting for a heartbeat that shows it
     ARM = "arm"
     TAKEOFF = "takeoff"
-    CLIMB = "climb"  # NAV_TAKEOFF accepted: waiting to be in the air
+    CLIMB = "climb"  # waiting to be reported in the air, in GUIDED and armed
 
 
 @dataclass(frozen=True)
@@ -177,7 +179,6 @@ class RobotMachine:
         self._router_s: float | None = None  # when the router was first seen: start of the vehicle wait
         self._pending: _Pending | None = None
         self._climb: _Climb | None = None
-        self._already_up = False  # the take-off sequence found the vehicle in the air
         self._climb_deadline_s = 0.0
         self._retry_at_s: float | None = None  # a failed recovery is tried again then
         self._pace = _Pacing()
@@ -186,6 +187,7 @@ class RobotMachine:
         self._last_estimate: tuple[float, float] | None = None
         self._exit_after_landing = Exit(0)
         self._lost_in = Phase.SEARCHING  # the phase the link was lost in
+        self._gone: set[int] = set()  # peers whose liveliness token went (until they join again)
 
     # ---------------------------------------------------------------- the one entry point
     @property
@@ -241,8 +243,11 @@ class RobotMachine:
         elif isinstance(ev, PeerJoined | PeerLeft):
             if ev.robot_id != self.who.robot_id:
                 joined = isinstance(ev, PeerJoined)
-                if not joined:
+                if joined:
+                    self._gone.discard(ev.robot_id)
+                else:  # its liveliness token went: forget it, and ignore what it sent before it went
                     self.neighbours.pop(ev.robot_id, None)
+                    self._gone.add(ev.robot_id)
                 self._log(LogEvent.PEER_JOINED if joined else LogEvent.PEER_LEFT, peer=ev.robot_id)
         elif isinstance(ev, RouterStatus):
             self._router_ok = self._router_ok or ev.connected
@@ -250,7 +255,7 @@ class RobotMachine:
             self._land(Exit(0), ev.reason, now_s)
 
     def _on_peer(self, rec: StateRecord) -> None:
-        if rec.robot_id == self.who.robot_id:
+        if rec.robot_id == self.who.robot_id or rec.robot_id in self._gone:
             return
         prev = self.neighbours.get(rec.robot_id)
         if prev is None or rec.step >= prev.step:
@@ -311,7 +316,6 @@ class RobotMachine:
     # ---------------------------------------------------------------- take-off (and recovery)
     def _start_climb(self, now_s: float) -> None:
         self._climb = _Climb.RATE
-        self._already_up = False
         self._send(Request.SET_POSITION_RATE, now_s, arg=self.runtime.position_interval_s)
 
     def _climbing(self, now_s: float) -> None:
@@ -323,15 +327,33 @@ class RobotMachine:
             self._start_climb(now_s)
             return
         self._command_timeouts(now_s)
+        t, rt, sysid = self.telemetry, self.runtime, self.who.vehicle_sysid
+        if self._climb == _Climb.CONFIRM:
+            # GUIDED was accepted; act on a heartbeat that shows it, not on telemetry from before it.
+            if t.mode == CopterMode.GUIDED:
+                self._after_guided(now_s)
+            elif now_s > self._climb_deadline_s:
+                self._climb_failed(f"vehicle {sysid} accepted GUIDED but never reported it", now_s)
         if self._climb == _Climb.CLIMB:
-            if self.telemetry.landed_state == LandedState.IN_AIR:
+            if t.landed_state == LandedState.IN_AIR and t.flying_guided:
                 self._airborne(now_s)
             elif now_s > self._climb_deadline_s:
                 self._climb_failed(
-                    f"vehicle {self.who.vehicle_sysid} did not reach {self.runtime.altitude_m} m within "
-                    f"{self.runtime.takeoff_timeout_s:.0f} s",
-                    now_s,
+                    f"vehicle {sysid} did not reach {rt.altitude_m} m within {rt.takeoff_timeout_s:.0f} s", now_s
                 )
+
+    def _after_guided(self, now_s: float) -> None:
+        """In GUIDED: already flying (a brake or landing interrupted), armed on the ground, or to be armed."""
+        t = self.telemetry
+        if t.armed and t.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+            self._climb = _Climb.CLIMB  # ArduCopter holds in GUIDED: wait to be reported in the air
+            self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
+        elif not t.armed:
+            self._climb = _Climb.ARM
+            self._send(Request.ARM, now_s)
+        else:
+            self._climb = _Climb.TAKEOFF
+            self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
 
     def _on_result(self, request: Request, result: int, now_s: float) -> None:
         if self.phase == Phase.LANDING:
@@ -340,24 +362,18 @@ class RobotMachine:
         if self.phase not in (Phase.TAKING_OFF, Phase.RECOVERING):
             return
         t, sysid = self.telemetry, self.who.vehicle_sysid
-        if request == Request.SET_POSITION_RATE:
-            self._already_up = t.landed_state == LandedState.IN_AIR and t.armed
-            if self._already_up and t.mode == CopterMode.GUIDED:
-                self._airborne(now_s)
+        if request == Request.SET_POSITION_RATE:  # any answer will do
+            if t.landed_state == LandedState.IN_AIR and t.flying_guided:
+                self._airborne(now_s)  # already up and ours (a robot restarted over a flying vehicle)
             else:
                 self._climb = _Climb.GUIDED
                 self._send(Request.SET_GUIDED, now_s)
         elif request == Request.SET_GUIDED:
             if result != CommandResult.ACCEPTED:
                 self._climb_failed(f"vehicle {sysid} refused GUIDED (result {result})", now_s)
-            elif self._already_up:
-                self._airborne(now_s)
-            elif not t.armed:
-                self._climb = _Climb.ARM
-                self._send(Request.ARM, now_s)
             else:
-                self._climb = _Climb.TAKEOFF
-                self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
+                self._climb = _Climb.CONFIRM
+                self._climb_deadline_s = now_s + self.runtime.command_timeout_s * self.runtime.command_tries
         elif request == Request.ARM:
             if result not in (CommandResult.ACCEPTED, CommandResult.TEMPORARILY_REJECTED):  # already armed: fine
                 self._climb_failed(f"vehicle {sysid} refused to arm (result {result})", now_s)

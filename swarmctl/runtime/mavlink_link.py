@@ -128,8 +128,7 @@ class VehicleLink:
             )
         if kind == "GLOBAL_POSITION_INT":
             x, y = self.home.to_local(m.lat * 1e-7, m.lon * 1e-7)
-            # NED cm/s -> east, north m/s
-            return VehiclePosition(x, y, m.relative_alt / 1000.0, m.vy / 100.0, m.vx / 100.0, m.time_boot_ms / 1000.0)
+            return VehiclePosition(x, y, m.relative_alt / 1000.0, m.time_boot_ms / 1000.0)
         if kind == "EXTENDED_SYS_STATE":
             try:
                 return VehicleLanded(LandedState(int(m.landed_state)))
@@ -144,6 +143,12 @@ class VehicleLink:
             sample, self._sample = self._sample, {}
             return SensorSample(int(m.value), sample, m.time_boot_ms / 1000.0)
         if kind == "COMMAND_ACK":
+            # Every client of the vehicle may hear every ack (the vehicle streams to all its peers):
+            # take only those addressed to us, or to nobody in particular (MAVLink 1 acks carry no target).
+            to_sys, to_comp = getattr(m, "target_system", 0), getattr(m, "target_component", 0)
+            if (to_sys, to_comp) not in ((0, 0), (self.sysid, COMPANION_COMPONENT)):
+                self.counters.foreign += 1
+                return None
             req = REQUEST_OF.get(int(m.command))
             return None if req is None else CommandAck(req, int(m.result))
         return None

@@ -26,6 +26,7 @@ from .events import (
     Follow,
     Log,
     Publish,
+    Request,
     RouterStatus,
     SendCommand,
     SendHeartbeat,
@@ -85,6 +86,11 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
         print(f"swarmctl robot {who.robot_id}: error: {exc}", file=sys.stderr)
         machine.exit_code = 1
     finally:
+        if vehicle is not None and not machine.finished and machine.telemetry.last_heartbeat_s is not None:
+            # leaving without the machine's own landing (a crash, or a link we could not open):
+            # one best-effort NAV_LAND rather than leaving the vehicle in GUIDED
+            vehicle.send_command(Request.LAND, 0, 0.0)
+            log.write(LogRecord(time.time(), LogEvent.LANDING, None, {"reason": "the robot process is failing"}))
         s = machine.stats
         mavlink = asdict(vehicle.counters) if vehicle is not None else {}
         mavlink.update(commands_retried=s.commands_retried, link_losses=s.link_losses)

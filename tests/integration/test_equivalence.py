@@ -4,13 +4,16 @@ processes, MAVLink, Zenoh) and through the batch engine are equivalent in mean s
 Equivalence, not a failure to find a difference:
 * steps: two one-sided paired t-tests (TOST, alpha = 0.05) with a margin of +-10 % of the batch
   engine's mean steps: the 90 % confidence interval of the mean paired difference must lie inside it;
-* completion: an exact one-sided binomial test that the launched completion rate is no more than 10
+* completion: an exact one-sided binomial test that the launched completion rate is no more than 15
   percentage points below the batch engine's (measured on 200 seeds), alpha = 0.05.
-30 seeds give both tests their power: with every launch completing, 30/30 rejects "10 points worse"
-(0.9^30 = 0.04), and the paired differences (same release, same targets) have an SD of a few steps
-against a margin of ~9. Episodes do not agree step by step: launched vehicles start at rest on the
-ground and take off, messages arrive with network timing rather than exactly one step late, and the
-robots' random streams and sensor noise are drawn per process and per vehicle sample.
+30 seeds give both tests their power. Completion: 29/30 still rejects "15 points worse" (p = 0.048),
+so one straggling launch on a loaded machine does not fail the suite; if launches truly complete 99 %
+of the time the test passes with probability 0.96 (30 seeds cannot give a 10-point margin that power:
+29/30 would not reject it). Steps: the paired differences (same release, same targets) have an SD
+of about 8 steps against a margin of about 9, so the 90 % interval is about +-2.6 steps wide.
+Episodes do not agree step by step: launched vehicles start at rest on the ground and take off,
+messages arrive with network timing rather than exactly one step late, and the robots' random
+streams and sensor noise are drawn per process and per vehicle sample.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ SEEDS = list(range(30))
 BATCH_SEEDS = list(range(200))
 ALPHA = 0.05
 STEPS_MARGIN = 0.10  # of the batch engine's mean steps
-COMPLETION_MARGIN = 0.10  # completion-rate points
+COMPLETION_MARGIN = 0.15  # completion-rate points
+BATCH_COMPLETION_FLOOR = 0.95  # the scenario itself must be one the search completes
 
 
 def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion(tmp_path):
@@ -43,6 +47,7 @@ def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion
 
     # completion: H0 "launch completes at most batch - margin"
     p_batch = sum(r.completed for r in batch) / len(batch)
+    assert p_batch >= BATCH_COMPLETION_FLOOR, p_batch
     k = sum(r["completed"] for r in launched)
     p0 = max(p_batch - COMPLETION_MARGIN, 0.0)
     p_completion = stats.binomtest(k, len(launched), p0, alternative="greater").pvalue

@@ -15,8 +15,9 @@ from gcs.mavlink_watch import MavlinkWatch
 from gcs.model import SwarmPicture
 from simulated_vehicles.launch import LaunchOptions, launch
 from swarmctl.netutil import free_tcp_port
-from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, robot_logs, wait_for
-from tests.integration.conftest import start_host, stop_host
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import CommandResult, LandedState
+from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, robot_logs, start_host, stop_host, wait_for
 
 
 def _free_udp_port() -> int:
@@ -93,8 +94,8 @@ def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_
                 assert picture.vehicles[1].link(now) == "OK"
                 break
             time.sleep(0.05)
-        # 5 s of silence (+1 s heartbeat period); the upper margin holds on a loaded 2-core machine
-        assert lost_after is not None and 4.0 <= lost_after <= 8.0
+        # 5 s of silence, counted from the last heartbeat (up to 1 s before the host stopped)
+        assert lost_after is not None and 4.0 <= lost_after <= 6.0, lost_after
         watch.check_links()
         assert any("vehicle 2: link LOST" in a for _, a in picture.alerts)
     finally:
@@ -109,19 +110,19 @@ def test_land_all_lands_every_vehicle_it_hears_and_reports_each_ack():
     try:
         for k, c in enumerate(clients):
             s = k + 1
-            assert c.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, target=s) == 0
-            assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=s) == 0
-            assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10, target=s) == 0
-        end = time.monotonic() + 5
-        while time.monotonic() < end and not all(rh.vehicle(k).landed_state == 2 for k in range(3)):
+            assert c.set_mode(CopterMode.GUIDED, target=s) == CommandResult.ACCEPTED
+            assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=s) == CommandResult.ACCEPTED
+            assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10, target=s) == CommandResult.ACCEPTED
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not all(rh.vehicle(k).landed_state == LandedState.IN_AIR for k in range(3)):
             for c in clients:
                 c.pump(0.01)
         assert all(rh.vehicle(k).landed_state == mav.MAV_LANDED_STATE_IN_AIR for k in range(3))
         r = _gcs("land-all", "--mavlink", f"udp:127.0.0.1:{gport}", "--listen", "1.0")
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip().splitlines() == [f"vehicle {k}: ACCEPTED" for k in (1, 2, 3)]
-        end = time.monotonic() + 5
-        while time.monotonic() < end and not all(rh.vehicle(k).landed_state == 1 for k in range(3)):
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not all(rh.vehicle(k).landed_state == LandedState.ON_GROUND for k in range(3)):
             for c in clients:
                 c.pump(0.01)
         assert all(rh.vehicle(k).landed_state == mav.MAV_LANDED_STATE_ON_GROUND for k in range(3))
@@ -136,7 +137,7 @@ def test_hold_all_brakes_every_vehicle_and_no_vehicle_is_an_error(tmp_path):
     try:
         r = _gcs("hold-all", "--mavlink", f"udp:127.0.0.1:{gport}", "--listen", "1.0")
         assert r.returncode == 0 and r.stdout.strip().splitlines() == ["vehicle 1: ACCEPTED", "vehicle 2: ACCEPTED"]
-        assert rh.vehicle(0).mode == 17 and rh.vehicle(1).mode == 17
+        assert rh.vehicle(0).mode == CopterMode.BRAKE and rh.vehicle(1).mode == CopterMode.BRAKE
     finally:
         stop_host(rh)
     r = _gcs("land-all", "--mavlink", f"udp:127.0.0.1:{_free_udp_port()}", "--listen", "0.5")

@@ -9,7 +9,7 @@ import socket
 
 import pytest
 
-from tests.integration.conftest import start_host, stop_host
+from tests.fixtures import start_host, stop_host
 
 mavsdk = pytest.importorskip("mavsdk_grpc")
 from mavsdk_grpc.offboard import VelocityNedYaw  # noqa: E402

@@ -22,10 +22,19 @@ from simulated_vehicles.launch import LaunchOptions, launch
 from swarmctl.config import robot_file_text, scenario_text
 from swarmctl.netutil import free_tcp_port
 from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import CommandResult
 from swarmctl.runtime.mission_log import read_log
 from swarmctl.runtime.zenoh_link import open_router
-from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, robot_logs, truth_lines, wait_for
-from tests.integration.conftest import RunningHost, start_host, stop_host
+from tests.fixtures import (
+    LAUNCH_SPEEDUP,
+    SMALL_LAUNCH,
+    RunningHost,
+    robot_logs,
+    start_host,
+    stop_host,
+    truth_lines,
+    wait_for,
+)
 from tests.mavclient import MavClient
 
 
@@ -201,7 +210,7 @@ def test_ctrl_c_stops_every_child_within_five_seconds(tmp_path):
     p.communicate(timeout=10)
     assert time.monotonic() - t0 < 5.0
     assert p.returncode == 130
-    assert wait_for(lambda: not any(_alive(pid) for pid in pids), 2.0)
+    assert not any(_alive(pid) for pid in pids)  # every child already gone when the launcher exits
 
 
 @contextlib.contextmanager
@@ -278,10 +287,10 @@ def test_a_robot_yields_when_an_operator_takes_over_its_vehicle_and_never_overri
         ap = rh.vehicle(0)
         assert wait_for(lambda: ap.vel_target is not None, 60)
         operator = MavClient(rh.host.base_port, sysid=255)
-        assert operator.set_mode(CopterMode.BRAKE) == 0  # hold-all
+        assert operator.set_mode(CopterMode.BRAKE) == CommandResult.ACCEPTED  # hold-all
         operator.pump_vehicle_time(20.0)  # 20 s of vehicle time, reading the stream as a ground station does
         assert ap.mode == CopterMode.BRAKE and ap.vel_target is None  # still holding: not taken back
-        assert operator.set_mode(CopterMode.GUIDED) == 0  # handed back to the swarm
+        assert operator.set_mode(CopterMode.GUIDED) == CommandResult.ACCEPTED  # handed back to the swarm
         assert wait_for(lambda: ap.vel_target is not None, 30)
         operator.close()
         p.send_signal(signal.SIGINT)

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from swarmctl.config import WorldConfig
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import FRAME_LOCAL_NED, POSITION_ONLY, VELOCITY_ONLY
-from tests.integration.conftest import start_host, stop_host
+from tests.fixtures import start_host, stop_host
 from tests.mavclient import MavClient
 
 SPEEDUP = 10.0
@@ -124,6 +124,18 @@ def test_guided_arm_takeoff_climbs_to_the_requested_altitude_and_land_lands_and_
     c.wait("EXTENDED_SYS_STATE", 4.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)
     hb = c.wait("HEARTBEAT", where=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb.custom_mode == CopterMode.LAND
+
+
+def test_leaving_land_mode_during_the_descent_stops_the_landing_and_holds(vehicles):
+    c = vehicles.client(0)
+    _fly(c, alt=12.0)
+    assert c.command(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
+    c.wait("EXTENDED_SYS_STATE", 10.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_LANDING)
+    assert c.set_mode(CopterMode.GUIDED) == mav.MAV_RESULT_ACCEPTED  # as ArduCopter: the new mode holds
+    c.wait("EXTENDED_SYS_STATE", 10.0, lambda m: m.landed_state == mav.MAV_LANDED_STATE_IN_AIR)
+    alts = [m.relative_alt for m in c.pump_vehicle_time(3.0) if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert alts and max(alts) - min(alts) < 50 and min(alts) > 1000  # mm: holding, well above ground
+    assert vehicles.vehicle(0).armed
 
 
 def test_mode_changes_by_command_and_by_legacy_set_mode_are_acknowledged(vehicles):

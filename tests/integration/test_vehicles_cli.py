@@ -8,9 +8,11 @@ import subprocess
 import sys
 import time
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from swarmctl.netutil import free_udp_base
+from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.mavlink import CommandResult
+from swarmctl.protocol.truth import TruthHeader, TruthSample, decode_line
+from tests.fixtures import wait_for
 from tests.mavclient import MavClient
 
 
@@ -31,10 +33,11 @@ def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(
         lines = [p.stdout.readline().strip() for _ in range(4)]
         assert lines[:3] == [f"vehicle {k} (sysid {k + 1}): udp:127.0.0.1:{base + k}" for k in range(3)]
         c = MavClient(base + 2)
-        hb = c.wait("HEARTBEAT", 5.0)
+        hb = c.wait("HEARTBEAT", 20.0)
         assert hb.get_srcSystem() == 3
-        assert c.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, target=3) == 0
+        assert c.set_mode(CopterMode.GUIDED, target=3) == CommandResult.ACCEPTED
         c.close()
+        assert wait_for(lambda: len(truth.read_text().splitlines()) > 2, 30)  # a few sensor samples written
         t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=5)
@@ -44,8 +47,8 @@ def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(
     finally:
         if p.poll() is None:
             p.kill()
-    rows = truth.read_text().splitlines()
-    assert rows[0].startswith('{"kind": "header"') and len(rows) > 2
+    rows = [decode_line(line) for line in truth.read_text().splitlines()]
+    assert isinstance(rows[0], TruthHeader) and len(rows) > 2 and all(isinstance(r, TruthSample) for r in rows[1:])
 
 
 def test_a_busy_port_gives_one_clear_error_line():

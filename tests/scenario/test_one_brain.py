@@ -28,7 +28,7 @@ def _airborne_machine(sc: Scenario, robot_id: int, seed: int, pos: np.ndarray) -
     m = RobotMachine(sc.robot_config(), RuntimeSettings(), RobotIdentity(robot_id, "sim", "sim", seed=seed))
     x, y = float(pos[0]), float(pos[1])
     hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
-    m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0, 0, 0)], 0.0)
+    m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0.0)], 0.0)
     m.step([CommandAck(Request.SET_POSITION_RATE, 0)], 0.0)
     assert m.phase == Phase.SEARCHING
     return m
@@ -49,7 +49,7 @@ def _machine_episode(sc: Scenario, seed: int, steps: int) -> np.ndarray:
         for i, m in enumerate(robots):
             sensed = {k: float(v) for k, v in enumerate(readings[i]) if np.isfinite(v)}
             t = float(step) * sc.world.step_s
-            events = [hb, VehiclePosition(float(pos[i, 0]), float(pos[i, 1]), 10.0, 0, 0, t)]
+            events = [hb, VehiclePosition(float(pos[i, 0]), float(pos[i, 1]), 10.0, t)]
             events += [
                 p for p in published if p.record.robot_id != i
             ]  # Zenoh delivers everyone's (the core checks Rcom)

@@ -3,6 +3,7 @@ and a robot that is never handed the world's ground truth."""
 
 import dataclasses
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -22,6 +23,8 @@ from swarmctl.config import (
     scenario_text,
 )
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 def test_a_sectioned_scenario_loads_each_section_into_its_record(tmp_path):
     f = tmp_path / "s.toml"
@@ -38,7 +41,7 @@ def test_the_flat_layout_of_swarmctl_0_1_still_loads_and_each_key_finds_its_sect
                  'area_width_m = 1500.0\narea_height_m = 1500.0\n')  # fmt: skip
     sc = load_scenario(f)
     assert sc.world.robots == 18 and sc.world.noise_sigma == 0.01 and sc.model.roaming is Roaming.APF_SPIRAL
-    assert load_scenario("scenarios/example.toml").world.robots == 18
+    assert load_scenario(ROOT / "scenarios" / "example.toml").world.robots == 18
 
 
 def test_a_scenario_prints_and_reloads_to_the_same_scenario(tmp_path):
@@ -135,11 +138,10 @@ def test_a_robot_refuses_a_scenario_with_the_world_in_it(tmp_path):
 
 def test_the_configuration_reference_lists_every_key_with_its_default():
     from enum import Enum
-    from pathlib import Path
 
     from swarmctl.config.fields import field_docs
 
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "configuration.md").read_text()
+    doc = (ROOT / "docs" / "configuration.md").read_text()
 
     def shown(v):
         if isinstance(v, Enum):

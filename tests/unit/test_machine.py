@@ -62,7 +62,7 @@ class Rig:
         return VehicleHeartbeat(int(mode), armed, failsafe)
 
     def pos(self, x: float = 50.0, y: float = 60.0) -> VehiclePosition:
-        return VehiclePosition(x, y, 10.0, 0.0, 0.0, self.vt)
+        return VehiclePosition(x, y, 10.0, self.vt)
 
     def commands(self, out) -> list[SendCommand]:
         return [a for a in out if isinstance(a, SendCommand)]
@@ -77,7 +77,7 @@ class Rig:
         assert STABILIZE == 0 and self.m.phase == Phase.TAKING_OFF
         self.ack(Request.SET_POSITION_RATE)
         self.ack(Request.SET_GUIDED)
-        self.step(self.hb(GUIDED, armed=False))
+        self.step(self.hb(GUIDED, armed=False))  # the heartbeat that shows GUIDED
         self.ack(Request.ARM)
         self.step(self.hb(GUIDED, armed=True))
         self.ack(Request.TAKEOFF)
@@ -113,11 +113,12 @@ def test_the_take_off_sequence_sets_the_rate_guided_arms_takes_off_and_waits_to_
     out = r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
     assert r.commands(out) == [SendCommand(Request.SET_POSITION_RATE, 0, RT.position_interval_s)]
     assert r.commands(r.ack(Request.SET_POSITION_RATE)) == [SendCommand(Request.SET_GUIDED, 0)]
-    assert r.commands(r.ack(Request.SET_GUIDED)) == [SendCommand(Request.ARM, 0)]
+    assert r.commands(r.ack(Request.SET_GUIDED)) == []  # accepted: wait for a heartbeat that shows it
+    assert r.commands(r.step(r.hb(GUIDED, armed=False))) == [SendCommand(Request.ARM, 0)]
     assert r.commands(r.ack(Request.ARM)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
     assert r.commands(r.ack(Request.TAKEOFF)) == []
     assert r.m.phase == Phase.TAKING_OFF
-    out = r.step(VehicleLanded(LandedState.IN_AIR), r.pos(12.0, 34.0), dt=1.0)
+    out = r.step(r.hb(GUIDED, armed=True), VehicleLanded(LandedState.IN_AIR), r.pos(12.0, 34.0), dt=1.0)
     assert r.m.phase == Phase.SEARCHING and r.m.core is not None
     (air,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.AIRBORNE]
     assert air.fields == {"alt_m": 10.0, "x_m": 12.0, "y_m": 34.0}
@@ -129,6 +130,7 @@ def test_an_already_armed_vehicle_answering_temporarily_rejected_to_arm_still_ta
     r.step(RouterStatus(True), r.hb(GUIDED, armed=False), VehicleLanded(LandedState.ON_GROUND))
     r.ack(Request.SET_POSITION_RATE)
     r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
     assert r.commands(r.ack(Request.ARM, CommandResult.TEMPORARILY_REJECTED))[0].request == Request.TAKEOFF
 
 
@@ -170,7 +172,8 @@ def test_a_take_off_that_never_leaves_the_ground_gives_up_after_the_take_off_tim
     r = Rig()
     r.step(RouterStatus(True), r.hb(GUIDED, armed=True), VehicleLanded(LandedState.ON_GROUND))
     r.ack(Request.SET_POSITION_RATE)
-    r.ack(Request.SET_GUIDED)
+    # already in GUIDED (the heartbeat says so) and armed on the ground: straight to NAV_TAKEOFF
+    assert r.commands(r.ack(Request.SET_GUIDED)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
     r.ack(Request.TAKEOFF)
     r.step(r.hb(), dt=RT.takeoff_timeout_s - 1.0)
     assert r.m.phase == Phase.TAKING_OFF
@@ -252,6 +255,7 @@ def test_a_failsafe_landing_is_recovered_by_taking_off_again():
     r.step(r.hb(GUIDED, armed=False))
     r.ack(Request.ARM)
     r.ack(Request.TAKEOFF)
+    assert r.m.phase == Phase.RECOVERING  # NAV_TAKEOFF accepted: not airborne until reported in the air
     out = r.step(r.hb(), VehicleLanded(LandedState.IN_AIR), dt=1.0)
     assert r.m.phase == Phase.SEARCHING and LogEvent.RESUMED in r.logs(out) and LogEvent.AIRBORNE not in r.logs(out)
 
@@ -359,3 +363,80 @@ def test_a_failsafe_during_an_operator_hold_is_recovered_too(phase_events):
         assert r.m.phase == Phase.OPERATOR_HOLD
     r.step(r.hb(LAND, failsafe=True), dt=0.05)
     assert r.m.phase == Phase.RECOVERING
+
+
+def test_a_brake_failsafe_in_the_air_is_recovered_by_guided_alone_once_a_heartbeat_shows_it():
+    r = Rig()
+    r.fly()
+    r.step(r.hb(BRAKE, failsafe=True), dt=0.05)  # still flying: the vehicle braked and holds
+    assert r.m.phase == Phase.RECOVERING
+    r.ack(Request.SET_POSITION_RATE)
+    out = r.ack(Request.SET_GUIDED)
+    assert r.m.phase == Phase.RECOVERING and not r.commands(out)  # the last heartbeat still says BRAKE
+    out = r.step(r.hb(BRAKE, failsafe=True), dt=0.1)  # a stale one: nothing is decided on it
+    assert r.m.phase == Phase.RECOVERING and LogEvent.RECOVER not in r.logs(out) and not r.commands(out)
+    out = r.step(r.hb(GUIDED), dt=0.1)
+    assert r.m.phase == Phase.SEARCHING and LogEvent.RESUMED in r.logs(out)
+    assert [c.request for c in r.commands(r.actions)].count(Request.ARM) == 1  # only the first take-off armed
+
+
+def test_guided_accepted_but_never_reported_is_a_failed_recovery():
+    r = Rig()
+    r.fly()
+    r.step(r.hb(BRAKE, failsafe=True), dt=0.05)
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    out = r.step(r.hb(BRAKE), dt=RT.command_timeout_s * RT.command_tries + 0.1)
+    assert LogEvent.RECOVER_FAILED in r.logs(out) and r.m.phase == Phase.RECOVERING
+
+
+def test_a_climb_that_times_out_during_a_recovery_is_retried_not_fatal():
+    r = Rig()
+    r.fly()
+    r.step(r.hb(LAND, armed=False, failsafe=True), VehicleLanded(LandedState.ON_GROUND), dt=0.05)
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    r.ack(Request.ARM)
+    r.ack(Request.TAKEOFF)
+    out = r.step(r.hb(GUIDED), dt=RT.takeoff_timeout_s + 1.0)
+    assert r.m.phase == Phase.RECOVERING and LogEvent.RECOVER_FAILED in r.logs(out) and r.m.exit_code is None
+
+
+@pytest.mark.parametrize("where", ["recovering", "holding"])
+def test_a_link_lost_while_recovering_or_holding_is_held_and_resumed(where):
+    r = Rig()
+    r.fly()
+    r.step(r.hb(LAND, failsafe=True) if where == "recovering" else r.hb(BRAKE), dt=0.05)
+    lost_in = r.m.phase
+    out = r.step(dt=RT.vehicle_link_lost_after_s + 0.1)
+    assert r.m.phase == Phase.LINK_LOST and LogEvent.LINK_LOST in r.logs(out)
+    out = r.step(r.hb(LAND, failsafe=True) if where == "recovering" else r.hb(BRAKE), dt=0.1)
+    if lost_in == Phase.RECOVERING:  # the recovery starts over
+        assert r.m.phase == Phase.RECOVERING and r.commands(out)[0].request == Request.SET_POSITION_RATE
+    else:  # back to searching, where the mode check finds the operator still holding
+        assert r.m.phase == Phase.OPERATOR_HOLD
+
+
+@pytest.mark.parametrize("where", ["link_lost", "taking_off"])
+def test_a_stop_request_lands_from_any_phase(where):
+    r = Rig()
+    if where == "taking_off":
+        r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    else:
+        r.fly()
+        r.step(dt=RT.vehicle_link_lost_after_s + 0.1)
+    assert r.m.phase == (Phase.TAKING_OFF if where == "taking_off" else Phase.LINK_LOST)
+    out = r.step(StopRequested(), dt=0.05)
+    assert r.m.phase == Phase.LANDING and SendCommand(Request.LAND, 0) in out
+    assert r.ack(Request.LAND)[-1] == Exit(0)
+
+
+def test_a_peer_whose_token_went_is_not_brought_back_by_a_late_message_until_it_joins_again():
+    r = Rig()
+    r.fly()
+    r.step(PeerState(_record(2, 5)))
+    r.step(PeerLeft(2), PeerState(_record(2, 6)))  # its last message was still in flight
+    assert 2 not in r.m.neighbours
+    r.step(PeerJoined(2), PeerState(_record(2, 40)))
+    assert r.m.neighbours[2].step == 40

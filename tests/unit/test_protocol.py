@@ -8,7 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.protocol import ardupilot, keys, mavlink, sensor
-from swarmctl.protocol.mission_log import LogEvent, LogRecord, decode_lines, encode_record
+from swarmctl.protocol.mission_log import BadLog, LogEvent, LogRecord, decode_lines, encode_record
 from swarmctl.protocol.state import BadMessage, SearchMode, StateRecord, decode, encode
 from swarmctl.protocol.truth import BadTruthRecord, TruthHeader, TruthSample, decode_line
 
@@ -126,3 +126,5 @@ def test_mission_log_records_round_trip_and_torn_lines_are_skipped():
     back = decode_lines(lines)
     assert [(r.event, r.step) for r in back] == [("start", None), ("join", 4)]
     assert back[1]["target"] == 0 and back[0]["pid"] == 9 and back[0].get("nothing", 5) == 5
+    with pytest.raises(BadLog, match="schema 2"):
+        decode_lines([encode_record(LogRecord(1.0, LogEvent.START, None, {"v": 2}))])

@@ -108,7 +108,7 @@ def perceive(cfg: RobotConfig, st: RobotState, obs: Observation) -> Perception:
         single_est[r_idx, t_idx] = np.where(ok[:, None], fresh, single_est[r_idx, t_idx])
         est_step[r_idx, t_idx] = np.where(ok, step, est_step[r_idx, t_idx])
     # Estimates expire, and one that contradicts what the robot senses now is dropped.
-    keep = plausible(cfg, single_est, pos_m[:, None, :], own_i, kf_p[..., 0], kf_on)
+    keep = plausible(cfg, single_est, pos_m[:, None, :], own_i, kf_p[..., 0], kf_on)  # kf_p[..., 0]: own_var
     keep &= step - est_step <= cfg.model.ao_estimate_ttl_steps
     single_est = np.where(keep[..., None], single_est, np.nan)
     return Perception(

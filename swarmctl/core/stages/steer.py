@@ -71,7 +71,7 @@ class Searchers:
             vel_mps=st.vel_mps[sr],
             pos_m=pos_m[sr],
             own_i=per.own_i[sr],
-            own_var=per.kf_p[sr, :, 0],
+            own_var=per.own_var[sr],
             kf_on=per.kf_on[sr],
             best_intensity=per.best_intensity[sr],
             best_pos_m=per.best_pos_m[sr],
