@@ -25,8 +25,13 @@ from scipy import stats
 
 from simulated_vehicles.batch.engine import run_episodes
 from simulated_vehicles.launch import LaunchOptions, launch
-from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH
+from tests.fixtures import SMALL_LAUNCH
 
+# Half the other launch tests' speed-up: at 20x, a control step is 50 ms of wall time, and on a loaded
+# 2-core machine the robots' decision latency (a few ms to tens of ms: a sizeable share of a step)
+# slowed the launched search by 6-8 % (measured: +5.8, +6.8, +7.2 steps with a CPU hog, +3.7 without).
+# That is the speed-up's cost, not the brain's; at 10x it is halved.
+SPEEDUP = 10.0
 SEEDS = list(range(30))
 BATCH_SEEDS = list(range(200))
 ALPHA = 0.05
@@ -38,7 +43,7 @@ BATCH_COMPLETION_FLOOR = 0.95  # the scenario itself must be one the search comp
 def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion(tmp_path):
     launched = [
         launch(
-            SMALL_LAUNCH, LaunchOptions(seed=s, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path / f"seed{s}", progress=False)
+            SMALL_LAUNCH, LaunchOptions(seed=s, speedup=SPEEDUP, run_dir=tmp_path / f"seed{s}", progress=False)
         )
         for s in SEEDS
     ]

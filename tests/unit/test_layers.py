@@ -112,9 +112,10 @@ def test_the_scan_sees_every_package():
         assert must in mods
 
 
-def test_package_arrows_run_one_way():
+def wrong_way(imports: list[Import]) -> list[str]:
+    """Every import the layer rules do not allow."""
     wrong = []
-    for imp in ALL_IMPORTS:
+    for imp in imports:
         first, third = _rule(imp.module)
         same_layer = _top(imp.target) == _top(imp.module) and _rule(imp.target) is _rule(imp.module)
         if _top(imp.target) in FIRST_PARTY:
@@ -122,14 +123,31 @@ def test_package_arrows_run_one_way():
                 wrong.append(f"{imp.module}:{imp.line} imports {imp.target}")
         elif _top(imp.target) not in STDLIB and _top(imp.target) not in third:
             wrong.append(f"{imp.module}:{imp.line} imports third-party {imp.target}")
-    assert wrong == []
+    return wrong
 
 
-def test_a_wrong_way_import_is_caught(tmp_path):
-    """The contract itself can fail: a core module importing the simulator is reported."""
-    imp = Import("swarmctl.core.controller", "simulated_vehicles.world", ("World",), 1)
-    first, _ = _rule(imp.module)
-    assert not _within(imp.target, first)
+def test_package_arrows_run_one_way():
+    assert wrong_way(ALL_IMPORTS) == []
+
+
+@pytest.mark.parametrize(
+    "module, target",
+    [
+        ("swarmctl.core.controller", "simulated_vehicles.world"),  # the brain may not know the world
+        ("swarmctl.runtime.robot", "simulated_vehicles.launch"),
+        ("swarmctl.cli", "simulated_vehicles.commands"),
+        ("swarmctl.protocol.state", "numpy"),  # the protocol is standard library only
+        ("swarmctl.core.kalman", "zenoh"),
+        ("simulated_vehicles.host", "gcs.model"),  # neither side of the top imports the other
+        ("gcs.cli", "simulated_vehicles.world"),
+        ("gcs.model", "swarmctl.core.state"),  # the ground station reads the protocol, not the core
+    ],
+)
+def test_the_contract_catches_a_wrong_way_import(module, target):
+    """The checker itself can fail: the same scan, with one injected wrong-way import."""
+    assert wrong_way([*ALL_IMPORTS, Import(module, target, ("x",), 1)]) == [
+        f"{module}:1 imports " + (f"third-party {target}" if target.split(".")[0] not in FIRST_PARTY else target)
+    ]
 
 
 def test_nobody_imports_another_modules_private_names():
