@@ -42,9 +42,7 @@ BATCH_COMPLETION_FLOOR = 0.95  # the scenario itself must be one the search comp
 
 def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion(tmp_path):
     launched = [
-        launch(
-            SMALL_LAUNCH, LaunchOptions(seed=s, speedup=SPEEDUP, run_dir=tmp_path / f"seed{s}", progress=False)
-        )
+        launch(SMALL_LAUNCH, LaunchOptions(seed=s, speedup=SPEEDUP, run_dir=tmp_path / f"seed{s}", progress=False))
         for s in SEEDS
     ]
     batch = run_episodes(SMALL_LAUNCH, BATCH_SEEDS)
