@@ -82,7 +82,11 @@ class Experiment:
     help = "reproduce the paper's experiments (§5)"
 
     def add_arguments(self, p: argparse.ArgumentParser) -> None:
-        p.add_argument("which", choices=("exp1", "exp2", "paper"))
+        p.add_argument(
+            "which",
+            choices=("exp1", "exp2", "paper", "ablation", "bound"),
+            help="the paper's experiments, the ablation of M1 and M2, or every stack against the travel bound",
+        )
         p.add_argument("--reps", type=positive_int, default=120)
         p.add_argument("--seed", type=seed, default=1)
         p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: 2)")
@@ -103,8 +107,25 @@ class Experiment:
             args.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ConfigError(f"cannot create output folder {args.out}: {exc.strerror}") from None
+        jobs = args.jobs or ex.default_jobs()
+        if args.which in ("ablation", "bound"):
+            from .batch import studies
+
+            if args.which == "ablation":
+                effs, wall = studies.run_ablation(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
+                                                  base=base, progress=not args.no_progress)  # fmt: skip
+                print(studies.format_effects(effs))
+                print(f"\n{len(effs)} variants in {wall:.1f} s; wrote {args.out / 'ablation.csv'}, "
+                      f"{args.out / 'ablation_points.csv'} and {args.out / 'ablation.png'}")  # fmt: skip
+            else:
+                brows, wall = studies.run_bound(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
+                                                base=base, progress=not args.no_progress)  # fmt: skip
+                print(studies.format_bound(brows))
+                print(f"\n{len(brows)} points in {wall:.1f} s; wrote {args.out / 'bound.csv'} and "
+                      f"{args.out / 'bound.png'}")  # fmt: skip
+            return 0
         rows, comps, wall = ex.run_experiment(
-            args.which, reps=args.reps, seed=args.seed, jobs=args.jobs or ex.default_jobs(), out_dir=args.out,
+            args.which, reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
             base=base, progress=not args.no_progress,
         )  # fmt: skip
         print(ex.format_table(rows))

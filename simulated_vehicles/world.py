@@ -48,6 +48,7 @@ def initial_conditions(cfg: WorldConfig, seed: int) -> InitialConditions:
     pos = np.abs(pos)
     pos = np.where(pos > size, 2 * size - pos, pos)
     pos = np.clip(pos, cfg.robot_radius_m, size - cfg.robot_radius_m)
+    pos = _spread(cfg, pos, seed, start, size)
     speed = g.uniform(cfg.start_speed_min_mps, cfg.start_speed_max_mps, n)
     heading = g.uniform(0.0, 2.0 * np.pi, n)
     vel = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=1)
@@ -56,6 +57,28 @@ def initial_conditions(cfg: WorldConfig, seed: int) -> InitialConditions:
     else:
         tgt = _random_targets(cfg, g, start, size)
     return InitialConditions(pos, vel, tgt)
+
+
+def _spread(cfg: WorldConfig, pos: F64, seed: int, start: F64, size: F64) -> F64:
+    """Re-draw, from a stream of their own (so every other draw of the episode stays as it was), the
+    release positions of robots closer than `release_min_spacing_m` to an earlier one."""
+    gap = cfg.release_min_spacing_m
+    if gap <= 0 or pos.shape[0] < 2:
+        return pos
+    g = np.random.default_rng([seed, 0x5E9A])
+    lo, hi = cfg.robot_radius_m, size - cfg.robot_radius_m
+    out = pos.copy()
+    for k in range(1, out.shape[0]):
+        for _ in range(10000):
+            if np.hypot(*(out[:k] - out[k]).T).min() >= gap:
+                break
+            r = g.uniform(cfg.start_radius_min_m, cfg.start_radius_max_m)
+            a = g.uniform(0.0, 2.0 * np.pi)
+            p = np.abs(start + r * np.array([np.cos(a), np.sin(a)]))
+            out[k] = np.clip(np.where(p > size, 2 * size - p, p), lo, hi)
+        else:
+            raise ValueError("cannot release the robots release_min_spacing_m apart: widen the start annulus")
+    return out
 
 
 def _random_targets(cfg: WorldConfig, g: np.random.Generator, start: F64, size: F64) -> F64:

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any, NoReturn
 
-from swarmctl.config import Roaming, Scenario, Search, load_scenario
+from swarmctl.config import Roaming, Scenario, Search, Stack, load_scenario
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -60,8 +60,9 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=Path, help="TOML scenario ([world], [model], [runtime]; docs/configuration.md)")
     p.add_argument("--robots", type=positive_int)
     p.add_argument("--targets", type=positive_int, help="number of targets placed at random")
-    p.add_argument("--roaming", choices=[r.value for r in Roaming])
-    p.add_argument("--search", choices=[s.value for s in Search])
+    p.add_argument("--stack", choices=[s.value for s in Stack], help="a named roaming + search pair")
+    p.add_argument("--roaming", choices=[r.value for r in Roaming], help="overrides the stack's roaming")
+    p.add_argument("--search", choices=[s.value for s in Search], help="overrides the stack's search")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -72,6 +73,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     if getattr(args, "targets", None) is not None:
         changes["targets"] = ()
         changes["targets_count"] = args.targets
+    if getattr(args, "stack", None) is not None:
+        changes["roaming"], changes["search"] = Stack(args.stack).parts
     if getattr(args, "roaming", None) is not None:
         changes["roaming"] = args.roaming
     if getattr(args, "search", None) is not None:

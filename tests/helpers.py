@@ -35,6 +35,7 @@ def inbox(
         robot_id=ids,
         pos_m=pos,
         vel_mps=np.zeros_like(pos),
+        pos_next_m=pos.copy(),
         mode=modes,
         target=targets,
         intensity=inten,
@@ -43,5 +44,6 @@ def inbox(
         estimate_m=est,
         estimate_step=np.zeros((1, k, m), np.int64),
         captured=cap,
+        swept=np.zeros((1, k, 0), np.uint8),
     )
     return Inbox(valid=np.ones((1, k), bool), msg=msg)

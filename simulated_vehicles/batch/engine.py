@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarmctl.config import Scenario
-from swarmctl.core.controller import decide
-from swarmctl.core.state import Inbox, MessageView, RobotState, StateMessage, empty_inbox, initial_state
+from swarmctl.core.controller import decide, swept_grid_bytes
+from swarmctl.core.state import Inbox, MessageView, RobotState, StateMessage, empty_inbox, hello_message, initial_state
 
 from ..referee import CaptureBook
 from ..world import InitialConditions, World, initial_conditions
@@ -46,12 +46,15 @@ class EpisodeResult:
     targets_total: int
     targets_captured: int
     path_length_mean: float
-    collisions: int
+    collisions: int  # robot_contacts + target_contacts
     robots: int
     wall_s: float
     false_captures: int = 0
     capture_distance_m: list[float | None] = field(default_factory=list)
     trajectory_m: list[list[list[float]]] | None = None  # (steps+1, N, 2) when recorded
+    travel_bound_steps: float = 0.0  # no swarm can stop sooner: see travel_bound_steps()
+    robot_contacts: int = 0  # two robots closer than twice the robot radius
+    target_contacts: int = 0  # a robot closer than robot + target radius to a target
 
     def to_json(self) -> dict[str, object]:
         d = asdict(self)
@@ -60,12 +63,28 @@ class EpisodeResult:
         return d
 
 
+def travel_bound_steps(sc: Scenario, ic: InitialConditions, stop: StopRule) -> float:
+    """The physical limit of an episode: steps a swarm flying straight at Vmax from its releases needs
+    at least, knowing where the targets are. A target is detected within Rmax and captured within
+    lambda (the capture gain), so with D_t the distance from target t to its nearest release:
+    first detection (D - Rmax) / Vmax, first capture (D - lambda) / Vmax (D the smallest D_t), all
+    captured max_t (D_t - lambda) / Vmax."""
+    w = sc.world
+    d = np.hypot(*(ic.robot_pos_m[:, None, :] - ic.target_pos_m[None, :, :]).transpose(2, 0, 1)).min(axis=0)
+    per_step = w.vmax_mps * w.step_s
+    if stop == StopRule.DETECT:
+        return float(max(d.min() - w.detect_range_m, 0.0) / per_step)
+    reach = np.maximum(d - w.capture_gain, 0.0) / per_step
+    return float(reach.min() if stop == StopRule.CAPTURE else reach.max())
+
+
 def _keep_episodes(obj: Rows, idx: NDArray[np.intp], n: int) -> Rows:
     """Keep episodes `idx` of a record whose rows are episode-major (E*N, ...)."""
     out: dict[str, Any] = {}
     for f in fields(obj):
         a = getattr(obj, f.name)
-        out[f.name] = a.reshape((-1, n) + a.shape[1:])[idx].reshape((-1,) + a.shape[1:])
+        e = a.shape[0] // n  # explicit: -1 cannot be inferred for zero-width fields (an unused grid)
+        out[f.name] = a.reshape((e, n) + a.shape[1:])[idx].reshape((idx.size * n,) + a.shape[1:])
     return type(obj)(**out)
 
 
@@ -104,9 +123,10 @@ def run_episodes(
     ids = np.tile(np.arange(n, dtype=np.int64), e)
     seed_rows = np.repeat(np.array(seeds, dtype=np.int64), n)
     state = initial_state(
-        ids, seed_rows, world.pos_m.reshape(-1, 2), world.vel_mps.reshape(-1, 2), m, sc.model.history_len
-    )
-    msg: StateMessage | None = None
+        ids, seed_rows, world.pos_m.reshape(-1, 2), world.vel_mps.reshape(-1, 2), m, sc.model.history_len,
+        swept_grid_bytes(robot_cfg),
+    )  # fmt: skip
+    msg: StateMessage | None = hello_message(state, world.pos_m.reshape(-1, 2))
 
     alive = np.arange(e)  # original episode index of each row block
     first_detect = np.full(e, -1, np.int64)
@@ -133,6 +153,9 @@ def run_episodes(
                 false_captures=int(book.false_captures[k]),
                 capture_distance_m=book.capture_distances_m(k),
                 trajectory_m=[p.tolist() for p in traj[k]] if record else None,
+                travel_bound_steps=travel_bound_steps(sc, inits[k], stop),
+                robot_contacts=int(world.robot_contacts[r]),
+                target_contacts=int(world.target_contacts[r]),
             )
 
     finished = np.zeros(e, bool)  # per current row block: result recorded, awaiting compaction

@@ -48,6 +48,8 @@ class Group:
     search: Search
     robots: int
     detect_range_m: float
+    label: str = ""  # a variant's name (ablations); the paper's algorithm name when empty
+    overrides: tuple[tuple[str, Any], ...] = ()  # model keys the variant changes
 
     @property
     def stop(self) -> StopRule:
@@ -56,6 +58,10 @@ class Group:
     @property
     def algorithm(self) -> str:
         """The paper's name for what this group runs: exp1 compares roaming, exp2 search."""
+        if self.label:
+            return self.label
+        if self.roaming == Roaming.SECTOR:
+            return "sweep"
         if self.experiment == Experiment.EXP1:
             return "algorithm 1" if self.roaming == Roaming.SPIRAL else "M1"
         return "algorithm 2" if self.search == Search.PSO else "M2"
@@ -89,6 +95,7 @@ def run_group(base: Scenario, group: Group, reps: int, seed: int) -> tuple[Group
         robots=group.robots,
         detect_range_m=group.detect_range_m,
         targets=(TARGET_POSITIONS[0],),
+        **dict(group.overrides),
     )
     seeds, inits = [], []
     for p, tgt in enumerate(TARGET_POSITIONS):
@@ -135,6 +142,8 @@ RESULT_COLUMNS = [
     "travel_bound_steps",
     "steps_ratio",
     "collisions_mean",
+    "robot_contacts",
+    "target_contacts",
     "false_captures",
 ]
 
@@ -145,8 +154,8 @@ def summarise(base: Scenario, group: Group, pos: tuple[float, float], eps: list[
     path_m, path_h = mean_ci95([e.path_length_mean for e in ok])
     pso = [e.steps - e.first_detection_step for e in ok if e.first_detection_step is not None]
     pso_m, pso_h = mean_ci95(pso) if group.experiment == Experiment.EXP2 else (math.nan, math.nan)
-    d = math.hypot(pos[0] - base.world.start_x_m, pos[1] - base.world.start_y_m)
-    bound = d / base.world.vmax_mps / base.world.step_s
+    # The bound of what this experiment stops on, from each episode's own releases (engine.travel_bound_steps).
+    bound = float(np.mean([e.travel_bound_steps for e in eps]))
     return {
         "experiment": group.experiment,
         "figure": group.figure,
@@ -168,6 +177,8 @@ def summarise(base: Scenario, group: Group, pos: tuple[float, float], eps: list[
         "travel_bound_steps": bound,
         "steps_ratio": steps_m / bound,
         "collisions_mean": float(np.mean([e.collisions for e in eps])),
+        "robot_contacts": sum(e.robot_contacts for e in eps),
+        "target_contacts": sum(e.target_contacts for e in eps),
         "false_captures": sum(e.false_captures for e in eps),
     }
 
@@ -250,24 +261,16 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
     return out
 
 
-def run_experiment(
-    which: str,
-    *,
-    reps: int,
-    seed: int,
-    jobs: int,
-    out_dir: Path,
-    base: Scenario | None = None,
-    progress: bool = True,
-) -> tuple[list[dict[str, Any]], list[Comparison], float]:
+def run_groups(
+    groups: Sequence[Group], *, reps: int, seed: int, jobs: int, base: Scenario, progress: bool, desc: str
+) -> dict[tuple[Group, int], list[EpisodeResult]]:
+    """Every group at every target position, `reps` episodes each, over `jobs` worker processes,
+    with a progress bar: {(group, position index): episodes}."""
     from tqdm import tqdm
 
-    base = base or scenario(targets_count=1)
-    groups = paper_groups(which)
     raw: dict[tuple[Group, int], list[EpisodeResult]] = {}
-    t0 = time.perf_counter()
     total = len(groups) * len(TARGET_POSITIONS) * reps
-    bar = tqdm(total=total, unit="ep", desc=f"experiment {which}", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=total, unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
     # Longest groups first so the two workers finish together.
     order = sorted(groups, key=lambda g: (g.roaming != Roaming.SPIRAL or g.experiment == Experiment.EXP2, -g.robots))
     if jobs <= 1:
@@ -285,6 +288,23 @@ def run_experiment(
                     raw[(g, p)] = eps
                 bar.update(len(TARGET_POSITIONS) * reps)
     bar.close()
+    return raw
+
+
+def run_experiment(
+    which: str,
+    *,
+    reps: int,
+    seed: int,
+    jobs: int,
+    out_dir: Path,
+    base: Scenario | None = None,
+    progress: bool = True,
+) -> tuple[list[dict[str, Any]], list[Comparison], float]:
+    base = base or scenario(targets_count=1)
+    groups = paper_groups(which)
+    t0 = time.perf_counter()
+    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc=f"experiment {which}")
     wall = time.perf_counter() - t0
     rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     comps = compare(raw)

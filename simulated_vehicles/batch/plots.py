@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Path]:
     """One PNG per paper figure: mean steps and mean path per robot against the target position,
-    both algorithms, 95 % confidence bars; the steps panel also shows the travel bound D/Vmax."""
+    both algorithms, 95 % confidence bars; the steps panel also shows the travel bound of what the
+    experiment stops on ((D - Rmax) / Vmax to a first detection, (D - lambda) / Vmax to a capture)."""
     paths = []
     for fig in sorted({int(r["figure"]) for r in rows}):
         sel = [r for r in rows if int(r["figure"]) == fig]
@@ -30,8 +31,13 @@ def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Pa
                 xs, [r["path_mean"] for r in rs], yerr=[r["path_ci95"] for r in rs], marker="o", capsize=3, label=alg
             )
         rs = sorted(sel, key=lambda r: r["target_x"])
-        ax1.plot([r["target_x"] for r in rs], [r["travel_bound_steps"] for r in rs], "k--", lw=1, label="D / Vmax")
         stop = "first detection" if first["experiment"] == "exp1" else "capture"
+        bound_label = "(D - Rmax) / Vmax" if first["experiment"] == "exp1" else "(D - lambda) / Vmax"
+        bounds: dict[float, list[float]] = {}
+        for r in rs:
+            bounds.setdefault(r["target_x"], []).append(r["travel_bound_steps"])
+        xs_b = sorted(bounds)
+        ax1.plot(xs_b, [sum(bounds[x]) / len(bounds[x]) for x in xs_b], "k--", lw=1, label=bound_label)
         ax1.set_ylabel(f"mean steps to {stop}")
         ax2.set_ylabel("mean path length per robot (m)")
         for ax in (ax1, ax2):
@@ -72,6 +78,51 @@ def episode_map(
     ax.set_ylim(0, area[1])
     ax.set_aspect("equal")
     ax.set_title(title)
+    f.tight_layout()
+    f.savefig(path, dpi=110)
+    plt.close(f)
+    return path
+
+
+def ablation_figure(effects: Sequence[Any], path: Path) -> Path:
+    """Mean change in steps against each variant's reference (negative: the variant is faster)."""
+    f, ax = plt.subplots(figsize=(9, 0.45 * len(effects) + 1.5))
+    names = [f"{e.variant}  (vs {e.reference})" for e in effects]
+    vals = [e.steps_change_pct for e in effects]
+    ax.barh(names, vals, color=["tab:red" if v > 0 else "tab:green" for v in vals])
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("mean change in steps vs reference (%), paired episodes; red = the ingredient helps")
+    ax.invert_yaxis()
+    ax.grid(axis="x", alpha=0.3)
+    f.tight_layout()
+    f.savefig(path, dpi=110)
+    plt.close(f)
+    return path
+
+
+def bound_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
+    """Steps over the travel bound at every point, one marker style per stack; 1 is the physical limit."""
+    f, ax = plt.subplots(figsize=(12, 4.5))
+    points = []
+    for r in rows:
+        key = (r["experiment"], int(r["figure"]), r["where"])
+        if key not in points:
+            points.append(key)
+    for stack in sorted({r["stack"] for r in rows}):
+        xs, ys = [], []
+        for r in rows:
+            if r["stack"] == stack:
+                xs.append(points.index((r["experiment"], int(r["figure"]), r["where"])))
+                ys.append(r["steps_ratio"])
+        ax.plot(xs, ys, "o", ms=4, label=stack)
+    ax.axhline(1.0, color="k", lw=1, ls="--", label="travel bound")
+    ax.axhline(1.3, color="grey", lw=0.8, ls=":", label="1.3 x bound")
+    ax.set_yscale("log")
+    ax.set_ylabel("mean steps / travel bound")
+    ax.set_xticks(range(len(points)))
+    ax.set_xticklabels([f"{e} f{fig} {w}" if fig else f"{w}" for e, fig, w in points], rotation=90, fontsize=6)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     f.tight_layout()
     f.savefig(path, dpi=110)
     plt.close(f)

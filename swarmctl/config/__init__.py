@@ -8,7 +8,7 @@
 """
 
 from .fields import ConfigError
-from .model import Roaming, Search, SearchModel
+from .model import Eq6Reading, Roaming, Search, SearchModel, SpiralHeading, Stack
 from .robot import MissionFacts, RobotConfig
 from .runtime import RuntimeSettings
 from .scenario import (
@@ -24,6 +24,7 @@ from .world import WorldConfig
 
 __all__ = [
     "ConfigError",
+    "Eq6Reading",
     "MissionFacts",
     "Roaming",
     "RobotConfig",
@@ -31,6 +32,8 @@ __all__ = [
     "Scenario",
     "Search",
     "SearchModel",
+    "SpiralHeading",
+    "Stack",
     "WorldConfig",
     "load_robot_file",
     "load_scenario",

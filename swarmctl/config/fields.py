@@ -53,6 +53,15 @@ def integer(lo: int | None = None, hi: int | None = None) -> Check:
     return check
 
 
+def boolean() -> Check:
+    def check(name: str, value: Any) -> bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+        return value
+
+    return check
+
+
 def choice(enum: type[E]) -> Check:
     def check(name: str, value: Any) -> E:
         try:

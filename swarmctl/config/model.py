@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
-from .fields import ConfigError, choice, integer, real, spec, validate
+from .fields import ConfigError, boolean, choice, integer, real, spec, validate
 
 
 class Roaming(StrEnum):
@@ -18,6 +18,21 @@ class Roaming(StrEnum):
 
     SPIRAL = "spiral"  # Eq. 2 alone: "algorithm 1" (Liu 2010)
     APF_SPIRAL = "apf-spiral"  # Eq. 2 with the APF rings of Eq. 3-6: the paper's M1
+    SECTOR = "sector-sweep"  # beyond the paper: equal-area sectors swept outward, swept ground shared
+
+
+class Eq6Reading(StrEnum):
+    """How the APF field's velocity increment of Eq. 6 enters a spiralling robot (docs/model.md)."""
+
+    CENTRE = "centre"  # it displaces the spiral's centre: the whole spiral moves away (our default)
+    VELOCITY = "velocity"  # literally v(t+1) = v(t) + v_APF on top of the spiral's own velocity
+
+
+class SpiralHeading(StrEnum):
+    """Where on its first turn each robot's spiral starts (Eq. 2)."""
+
+    FIXED = "fixed"  # Eq. 2's pi/4 for every robot, as printed
+    RANDOM = "random"  # a per-robot random phase (sensitivity check: spirals out of step)
 
 
 class Search(StrEnum):
@@ -25,12 +40,31 @@ class Search(StrEnum):
 
     PSO = "pso"  # standard PSO: "algorithm 2" (Zhang 2014)
     AO_PSO = "ao-pso"  # PSO with auxiliary orientation, Eq. 7-11 and §4.3: the paper's M2
+    HOMING = "homing"  # beyond the paper: fly straight at the AO estimate, else follow the range rate
+
+
+class Stack(StrEnum):
+    """A named roaming + search pair: the paper's baseline and proposal, and ours beyond the paper."""
+
+    PAPER_BASELINE = "paper-baseline"  # algorithm 1 + algorithm 2: spiral, standard PSO
+    PAPER = "paper"  # M1 + M2: APF-spiral, AO-PSO
+    SWEEP = "sweep"  # beyond the paper: sector sweep, homing search
+
+    @property
+    def parts(self) -> tuple[Roaming, Search]:
+        return {
+            Stack.PAPER_BASELINE: (Roaming.SPIRAL, Search.PSO),
+            Stack.PAPER: (Roaming.APF_SPIRAL, Search.AO_PSO),
+            Stack.SWEEP: (Roaming.SECTOR, Search.HOMING),
+        }[self]
 
 
 @dataclass(frozen=True)
 class SearchModel:
-    roaming: Roaming = spec(Roaming.APF_SPIRAL, choice(Roaming), "the paper's proposal (M1)")
-    search: Search = spec(Search.AO_PSO, choice(Search), "the paper's proposal (M2)")
+    roaming: Roaming = spec(
+        Roaming.SECTOR, choice(Roaming), "the sweep stack: nearest the travel bound (docs/results.md)"
+    )
+    search: Search = spec(Search.HOMING, choice(Search), "the sweep stack: nearest the travel bound (docs/results.md)")
     comm_range_m: float = spec(300.0, real(0, strict=True), "Table 1: Rcom = 300")
 
     # --- roaming: spiral (Eq. 2) ---
@@ -38,6 +72,7 @@ class SearchModel:
         1.0, real(0, strict=True), "pitch as a fraction of 2 Rmax: detection discs of successive turns touch"
     )
     spiral_start_angle_rad: float = spec(math.pi / 4, real(), "Eq. 2's initial angle pi/4")
+    spiral_heading: SpiralHeading = spec(SpiralHeading.FIXED, choice(SpiralHeading), "Eq. 2 as printed")
 
     # --- roaming: APF rings (Eq. 3-5, Table 2: R1 = 300, R2 = 280, R3 = 180) ---
     apf_r1_m: float = spec(300.0, real(0, strict=True), "Table 2: attraction out to R1")
@@ -46,12 +81,23 @@ class SearchModel:
     apf_gravity: float = spec(50000.0, real(0), "G of Eq. 3: G m^2 / r^2 = Vmax at r = 100 m")
     apf_mass: float = spec(1.0, real(0), "Eq. 3's m1 = m2: every robot equally reliable")
     apf_attraction_k: float = spec(1.0, real(0), "Eq. 3's adjustment factor k on the attraction ring")
+    apf_eq6: Eq6Reading = spec(
+        Eq6Reading.CENTRE, choice(Eq6Reading), "the field moves the spiral, not just the robot (docs/model.md)"
+    )
 
     # --- collision avoidance (§2.5, after Hoang 2016) in every moving mode ---
     avoid_range_m: float = spec(
         15.0, real(0, strict=True), "two robots close at 10 m/step and hear each other a step late: reach past one step"
     )
     avoid_gain: float = spec(250.0, real(0), "inverse-square gain: gain / r^2 = Vmax at r = 7 m")
+
+    # --- guaranteed separation (swarmctl.core.separation), applied last in every mode and stack ---
+    separation_margin_m: float = spec(
+        1.0, real(0), "kept beyond touching (2 robot radii, or robot + target radius): covers timing and fence error"
+    )
+    separation_gamma: float = spec(
+        0.7, real(0, strict=True), "share of a pair's spare gap each may close per step; braking keeps a stop feasible"
+    )
 
     # --- task division (§2.6-2.7) ---
     alliance_max: int = spec(6, integer(1), "Table 1: Nmax = 6 (Zhang 2014)")
@@ -66,16 +112,33 @@ class SearchModel:
     pso_inertia: float = spec(0.7298, real(0), "w: Clerc & Kennedy (2002) constriction, the standard PSO")
     pso_personal_weight: float = spec(1.49618, real(0), "w_p: Clerc & Kennedy (2002)")
     pso_social_weight: float = spec(1.49618, real(0), "w_n: Clerc & Kennedy (2002)")
-    ao_choice_tolerance_m: float = spec(10.0, real(0, strict=True), "Eq. 10's h = 10")
+    ao_choice_tolerance_m: float = spec(
+        10.0, real(0, strict=True), "Eq. 10's h = 10: the floor of the range check on an estimate"
+    )
+    ao_choice_sigmas: float = spec(
+        3.0, real(0, strict=True), "Eq. 10 picks an intersection only if the other is this many range sigmas worse"
+    )
+    ao_eq10: bool = spec(True, boolean(), "Eq. 7-10: the three-robot estimate (M2; off only for the ablation)")
+    ao_history: bool = spec(True, boolean(), "§4.3: the single-robot estimate (M2; off only for the ablation)")
+    negative_information: bool = spec(
+        True, boolean(), "drop an estimate within Rmax of a robot that reads nothing there (both PSO stacks)"
+    )
+    negative_information_slack_m: float = spec(
+        10.0, real(0), "... within Rmax minus this: an estimate is uncertain by about ao_estimate_max_sigma_m"
+    )
     ao_min_baseline_m: float = spec(20.0, real(0), "Eq. 11's L = 20")
     history_len: int = spec(12, integer(1), "§4.3: readings kept per frequency for the single-robot estimate")
     ao_estimate_max_sigma_m: float = spec(
         10.0, real(0, strict=True), "an estimate is used only if its standard deviation is at most this (~lambda)"
     )
     ao_estimate_ttl_steps: int = spec(30, integer(0), "estimates older than this are dropped: stale ones mislead")
-    ao_probe_turn_rad: float = spec(
-        math.pi / 8, real(0), "§4.3: a lone detector with no estimate orbits (radius ~13 m) to scatter its readings"
+    lone_detector_orbit: bool = spec(
+        True, boolean(), "a lone detector with no estimate orbits to scatter its readings (both PSO stacks)"
     )
+    homing_turn_rad: float = spec(
+        math.pi / 3, real(0), "homing search: turn per step while the range rate says the source is not closing"
+    )
+    ao_probe_turn_rad: float = spec(math.pi / 8, real(0), "the orbit's turn per step (radius ~13 m at Vmax 5)")
 
     # --- Kalman filter over each (robot, frequency) reading (state [I, dI/dt]) ---
     kalman_process_var_abs: float = spec(1e-8, real(0, strict=True), "white-noise acceleration variance, floor")
@@ -86,5 +149,7 @@ class SearchModel:
 
     def __post_init__(self) -> None:
         validate(self)
+        if not self.separation_gamma < 1.0:
+            raise ConfigError("separation_gamma must be below 1 (at 1 no robot may move near another)")
         if not self.apf_r3_m < self.apf_r2_m < self.apf_r1_m:
             raise ConfigError("APF rings must satisfy apf_r3_m < apf_r2_m < apf_r1_m (Eq. 3)")

@@ -30,6 +30,10 @@ class MissionFacts:
     noise_sigma: float = spec(_W.noise_sigma, real(0), "the detector's noise (the Kalman filter's R)")
     capture_gain: float = spec(_W.capture_gain, real(0, strict=True), "capture standard: I >= P / lambda^2")
     robot_radius_m: float = spec(_W.robot_radius_m, real(0, strict=True), "keeps the robot this far inside the fence")
+    target_radius_m: float = spec(_W.target_radius_m, real(0, strict=True), "targets are bodies: kept clear of")
+    max_accel_mps2: float = spec(_W.max_accel_mps2, real(0, strict=True), "the vehicle's acceleration limit (braking)")
+    release_x_m: float = spec(_W.start_x_m, real(), "where the swarm is released: the sector sweep's centre")
+    release_y_m: float = spec(_W.start_y_m, real(), "where the swarm is released: the sector sweep's centre")
     frequencies: int = spec(_W.n_targets, integer(1), "how many target frequencies there are (M)")
 
     def __post_init__(self) -> None:
@@ -47,6 +51,10 @@ class MissionFacts:
             noise_sigma=world.noise_sigma,
             capture_gain=world.capture_gain,
             robot_radius_m=world.robot_radius_m,
+            target_radius_m=world.target_radius_m,
+            max_accel_mps2=world.max_accel_mps2,
+            release_x_m=world.start_x_m,
+            release_y_m=world.start_y_m,
             frequencies=world.n_targets,
         )
 

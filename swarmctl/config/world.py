@@ -31,6 +31,9 @@ class WorldConfig:
     start_y_m: float = spec(0.0, real(), "the swarm is released near the origin corner")
     start_radius_min_m: float = spec(20.0, real(0), "§5.1")
     start_radius_max_m: float = spec(120.0, real(0), "§5.1")
+    release_min_spacing_m: float = spec(
+        8.0, real(0), "no two robots are released closer: each can still stop short of the other (separation)"
+    )
     start_speed_min_mps: float = spec(1.0, real(0), "§5.1")
     start_speed_max_mps: float = spec(5.0, real(0), "§5.1")
 

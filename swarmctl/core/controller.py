@@ -7,21 +7,30 @@ a robot process for itself alone. Inputs are only what a real robot has: its con
 ground truth), its own position (telemetry), its sensor readings (NaN where it detects nothing) and
 its neighbours' messages. The step runs as named stages (swarmctl.core.stages):
 
-    hear -> perceive -> divide -> steer -> avoid
+    hear -> perceive -> divide -> steer -> avoid -> separate
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from swarmctl.config import RobotConfig
+from swarmctl.config import Roaming, RobotConfig
 
+from . import sweep
 from .stages.avoid import avoid
 from .stages.divide import divide
 from .stages.hear import hear
 from .stages.perceive import perceive
+from .stages.separate import separate
 from .stages.steer import steer
 from .state import F64, Events, Inbox, Observation, RobotState, StateMessage
+
+
+def swept_grid_bytes(cfg: RobotConfig) -> int:
+    """Size of the swept-ground grid a robot keeps and shares (only the sector sweep uses one)."""
+    if cfg.model.roaming != Roaming.SECTOR:
+        return 0
+    return sweep.grid_bytes(cfg.mission.area_m, cfg.mission.detect_range_m)
 
 
 @dataclass
@@ -35,11 +44,13 @@ class Decision:
 def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int) -> Decision:
     obs = Observation(pos_m, readings, step)
     hood = hear(cfg, obs, inbox)
-    per = perceive(cfg, st, obs)
+    per = perceive(cfg, st, obs, hood)
     div = divide(cfg, st, per, hood, obs)
     modes = div.modes
     steering = steer(cfg, st, modes, per, hood, obs)
-    cmd = avoid(cfg, steering.command_mps, modes.mode, hood, obs)
+    wanted = avoid(cfg, steering.command_mps, modes.mode, hood, obs)
+    sep = separate(cfg, wanted, st.vel_mps, hood, obs, st.prev_pos_m, st.prev_range_m)
+    cmd = sep.command_mps
     new = RobotState(
         robot_id=st.robot_id,
         seed=st.seed,
@@ -62,11 +73,23 @@ def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: I
         hist_intensity=per.hist_intensity,
         hist_var=per.hist_var,
         hist_count=per.hist_count,
+        prev_pos_m=pos_m.copy(),
+        prev_range_m=sep.range_m,
+        plan=steering.plan.plan,
+        plan_n=steering.plan.n,
+        plan_origin_m=steering.plan.origin_m,
+        plan_sector_rad=steering.plan.sector_rad,
+        plan_reach_m=steering.plan.reach_m,
+        plan_ring=steering.plan.ring,
+        plan_idx=steering.plan.idx,
+        goal_m=steering.plan.goal_m,
+        swept=steering.plan.swept,
     )
     msg = StateMessage(
         robot_id=st.robot_id,
         pos_m=pos_m.copy(),
         vel_mps=cmd,
+        pos_next_m=sep.pos_next_m,
         mode=modes.mode,
         target=modes.target,
         intensity=per.own_i,
@@ -75,5 +98,6 @@ def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: I
         estimate_m=per.estimate_m,
         estimate_step=per.estimate_step,
         captured=div.captured,
+        swept=steering.plan.swept,
     )
     return Decision(new, cmd, msg, modes.events)

@@ -36,7 +36,7 @@ def circle_intersections(p1: F64, d1: F64, p2: F64, d2: F64) -> tuple[F64, F64, 
     return s1, s2, ok
 
 
-def choose_intersection(s1: F64, s2: F64, p3: F64, d3: F64, tolerance_m: float) -> F64:
+def choose_intersection(s1: F64, s2: F64, p3: F64, d3: F64, tolerance_m: F64 | float) -> F64:
     """Eq. 9-10: the intersection whose distance to robot 3 matches d3 within h while the other does
     not. Where Eq. 10 is silent (both or neither within h) and the two points lie within h of each
     other, either choice errs by less than h, so the closer match is taken; otherwise the choice is
@@ -51,7 +51,7 @@ def choose_intersection(s1: F64, s2: F64, p3: F64, d3: F64, tolerance_m: float) 
     return np.where(pick1[..., None], s1, np.where(pick2[..., None], s2, np.nan))
 
 
-def three_robot_estimate(p: F64, d: F64, tolerance_m: float) -> F64:
+def three_robot_estimate(p: F64, d: F64, tolerance_m: F64 | float) -> F64:
     """p (..., 3, 2) positions of the three best robots (best first), d (..., 3) their ranges."""
     s1, s2, ok = circle_intersections(p[..., 0, :], d[..., 0], p[..., 1, :], d[..., 1])
     est = choose_intersection(s1, s2, p[..., 2, :], d[..., 2], tolerance_m)

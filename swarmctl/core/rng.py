@@ -22,6 +22,7 @@ STREAM_RESPONSE = 1  # task-division response (threshold model)
 STREAM_PSO = 2  # Eq. 11 rand() terms
 STREAM_NOISE = 3  # Eq. 1 eta (world side)
 STREAM_NOISE2 = 4  # second uniform for Box-Muller
+STREAM_SPIRAL = 5  # a robot's own spiral phase (spiral_heading = random)
 
 
 def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:

@@ -22,7 +22,7 @@ _SKIP_STEPS = 96
 _SKIP_DPHI = 2.0 * np.pi / 64.0
 
 
-def spiral_point(center: F64, phi: F64, pitch_m: float, start_angle: float) -> F64:
+def spiral_point(center: F64, phi: F64, pitch_m: float, start_angle: F64 | float) -> F64:
     r = pitch_m / (2.0 * np.pi) * phi
     ang = start_angle + phi
     return center + np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
@@ -33,9 +33,17 @@ def _inside(p: F64, area: tuple[float, float]) -> NDArray[np.bool_]:
 
 
 def advance(
-    center: F64, phi: F64, pos: F64, *, pitch_m: float, start_angle: float, step_m: float, area: tuple[float, float]
+    center: F64,
+    phi: F64,
+    pos: F64,
+    *,
+    pitch_m: float,
+    start_angle: F64 | float,
+    step_m: float,
+    area: tuple[float, float],
 ) -> tuple[F64, F64, F64]:
-    """One step along the spiral. Returns (center, phi, carrot) for robots at `pos`."""
+    """One step along the spiral. Returns (center, phi, carrot) for robots at `pos`; `start_angle` is
+    one for all or one per robot."""
     a = pitch_m / (2.0 * np.pi)
     carrot = spiral_point(center, phi, pitch_m, start_angle)
     lag = np.linalg.norm(carrot - pos, axis=-1)
@@ -47,10 +55,11 @@ def advance(
     out = np.zeros(phi.shape, bool)
     if idx.size:
         c_sub, p_sub = center[idx], phi[idx]
+        a_sub = start_angle[idx] if isinstance(start_angle, np.ndarray) else start_angle
         still = np.ones(idx.size, bool)
         for _ in range(_SKIP_STEPS):
             p_sub = np.where(still, p_sub + _SKIP_DPHI, p_sub)
-            still &= ~_inside(spiral_point(c_sub, p_sub, pitch_m, start_angle), area)
+            still &= ~_inside(spiral_point(c_sub, p_sub, pitch_m, a_sub), area)
             if not still.any():
                 break
         phi = phi.copy()

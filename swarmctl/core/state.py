@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from enum import IntEnum
 from functools import cached_property
 from typing import Any, ClassVar, Protocol, Self
 
@@ -24,11 +25,12 @@ from swarmctl.protocol.state import NO_TARGET, SearchMode
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B8 = NDArray[np.bool_]
+U8 = NDArray[np.uint8]
 Rows = NDArray[np.intp] | B8
 
 __all__ = [
-    "B8", "F64", "I64", "NO_TARGET", "Events", "Inbox", "MessageTable", "MessageView", "Observation", "RobotState",
-    "SearchMode", "StateMessage", "empty_inbox", "initial_state",
+    "B8", "F64", "I64", "NO_TARGET", "U8", "Events", "Inbox", "MessageTable", "MessageView", "Observation",
+    "RobotState", "SearchMode", "StateMessage", "SweepPlan", "empty_inbox", "hello_message", "initial_state",
 ]  # fmt: skip
 
 
@@ -67,6 +69,26 @@ class RobotState(_Rows):
     hist_intensity: F64  # (B, M, H) filtered intensity
     hist_var: F64  # (B, M, H) its Kalman variance
     hist_count: I64  # (B, M) readings ever stored (ring index = count % H)
+    prev_pos_m: F64  # (B, 2) position at the last step (separation: a second range to a target)
+    prev_range_m: F64  # (B, M) raw range sqrt(P / I) to each source at the last step, NaN if none
+    # sector sweep (roaming = sector-sweep; swarmctl.core.sweep); unused by the paper's stacks
+    plan: I64  # (B,) SweepPlan
+    plan_n: I64  # (B,) how many robots the sectors were cut for
+    plan_origin_m: F64  # (B, 2) the swarm's release point
+    plan_sector_rad: F64  # (B, 2) this robot's sector [theta_a, theta_b]
+    plan_reach_m: F64  # (B,) how far the area extends within it
+    plan_ring: I64  # (B,) the ring being flown
+    plan_idx: I64  # (B,) the point of that ring being flown to
+    goal_m: F64  # (B, 2) where the robot is flying (a sweep point or an unswept cell), NaN if none
+    swept: U8  # (B, G8) the swept-ground grid, one bit per cell (empty for the paper's stacks)
+
+
+class SweepPlan(IntEnum):
+    """Where a sector-sweeping robot is in its plan."""
+
+    UNPLANNED = 0  # not roamed yet: the sectors are cut at the first roaming step
+    SWEEPING = 1  # flying its sector's rings outward
+    FRONTIER = 2  # its sector is done: heading for the nearest unswept cell
 
 
 class MessageTable(Protocol):
@@ -79,6 +101,8 @@ class MessageTable(Protocol):
     def pos_m(self) -> F64: ...  # (..., 2)
     @property
     def vel_mps(self) -> F64: ...  # (..., 2)
+    @property
+    def pos_next_m(self) -> F64: ...  # (..., 2)
     @property
     def mode(self) -> I64: ...
     @property
@@ -95,6 +119,8 @@ class MessageTable(Protocol):
     def estimate_step(self) -> I64: ...  # (..., M)
     @property
     def captured(self) -> B8: ...  # (..., M)
+    @property
+    def swept(self) -> U8: ...  # (..., G8)
 
 
 @dataclass
@@ -104,7 +130,8 @@ class StateMessage(_Rows):
 
     robot_id: I64
     pos_m: F64  # (..., 2)
-    vel_mps: F64  # (..., 2) the velocity it commanded: lets a listener predict where it is now
+    vel_mps: F64  # (..., 2) the velocity it commanded
+    pos_next_m: F64  # (..., 2) where that setpoint takes it by the next step: where a listener will find it
     mode: I64
     target: I64
     intensity: F64  # (..., M) filtered intensity, NaN where not detected directly
@@ -113,6 +140,7 @@ class StateMessage(_Rows):
     estimate_m: F64  # (..., M, 2)
     estimate_step: I64  # (..., M)
     captured: B8  # (..., M)
+    swept: U8  # (..., G8) the sender's swept-ground grid (sector sweep only; G8 = 0 otherwise)
 
 
 class MessageView:
@@ -135,6 +163,10 @@ class MessageView:
     @cached_property
     def vel_mps(self) -> F64:
         return self._gather(self._source.vel_mps)
+
+    @cached_property
+    def pos_next_m(self) -> F64:
+        return self._gather(self._source.pos_next_m)
 
     @cached_property
     def mode(self) -> I64:
@@ -168,6 +200,10 @@ class MessageView:
     def captured(self) -> B8:
         return self._gather(self._source.captured)
 
+    @cached_property
+    def swept(self) -> U8:
+        return self._gather(self._source.swept)
+
 
 @dataclass
 class Inbox:
@@ -197,7 +233,10 @@ class Events:
     captured_now: B8  # (B, M) this robot's own capture this step
 
 
-def initial_state(robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets: int, history_len: int) -> RobotState:
+def initial_state(
+    robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets: int, history_len: int, grid_bytes: int = 0
+) -> RobotState:
+    """A robot at release; `grid_bytes` sizes the swept-ground grid (sweep.grid_bytes; 0 when unused)."""
     b = robot_id.shape[0]
     m, h = n_targets, history_len
     return RobotState(
@@ -222,6 +261,38 @@ def initial_state(robot_id: I64, seed: I64, pos_m: F64, vel_mps: F64, n_targets:
         hist_intensity=np.zeros((b, m, h)),
         hist_var=np.zeros((b, m, h)),
         hist_count=np.zeros((b, m), np.int64),
+        prev_pos_m=pos_m.astype(np.float64).copy(),
+        prev_range_m=np.full((b, m), np.nan),
+        plan=np.full(b, SweepPlan.UNPLANNED, np.int64),
+        plan_n=np.zeros(b, np.int64),
+        plan_origin_m=np.full((b, 2), np.nan),
+        plan_sector_rad=np.zeros((b, 2)),
+        plan_reach_m=np.zeros(b),
+        plan_ring=np.zeros(b, np.int64),
+        plan_idx=np.zeros(b, np.int64),
+        goal_m=np.full((b, 2), np.nan),
+        swept=np.zeros((b, grid_bytes), np.uint8),
+    )
+
+
+def hello_message(st: RobotState, pos_m: F64) -> StateMessage:
+    """What a robot announces before its first step: where it is and how it moves, nothing sensed.
+    Its neighbours' first step then already keeps clear of it (separation needs a position)."""
+    b, m = st.best_intensity.shape
+    return StateMessage(
+        robot_id=st.robot_id.copy(),
+        pos_m=pos_m.astype(np.float64).copy(),
+        vel_mps=st.vel_mps.copy(),
+        pos_next_m=pos_m.astype(np.float64).copy(),
+        mode=st.mode.copy(),
+        target=st.target.copy(),
+        intensity=np.full((b, m), np.nan),
+        best_pos_m=np.full((b, m, 2), np.nan),
+        best_intensity=np.full((b, m), np.nan),
+        estimate_m=np.full((b, m, 2), np.nan),
+        estimate_step=np.full((b, m), -(10**9), np.int64),
+        captured=np.zeros((b, m), bool),
+        swept=st.swept.copy(),
     )
 
 
@@ -235,6 +306,7 @@ def empty_inbox(b: int, m: int) -> Inbox:
         robot_id=z(dtype=np.int64),
         pos_m=z(2),
         vel_mps=z(2),
+        pos_next_m=z(2),
         mode=z(dtype=np.int64),
         target=z(dtype=np.int64),
         intensity=z(m),
@@ -243,5 +315,6 @@ def empty_inbox(b: int, m: int) -> Inbox:
         estimate_m=z(m, 2),
         estimate_step=z(m, dtype=np.int64),
         captured=z(m, dtype=bool),
+        swept=z(0, dtype=np.uint8),
     )
     return Inbox(valid=np.zeros((b, 0), bool), msg=msg)

@@ -2,11 +2,16 @@
 
     {"v": 1, "id": 3, "step": 120, "pos": [x_m, y_m], "vel": [vx_mps, vy_mps], "mode": 1, "target": 0,
      "I": [I_0 | null, ...], "best_pos": [[x_m, y_m] | null, ...], "best_I": [I | null, ...],
-     "est": [[x_m, y_m] | null, ...], "est_step": [step, ...], "captured": [bool, ...]}
+     "est": [[x_m, y_m] | null, ...], "est_step": [step, ...], "captured": [bool, ...],
+     "next": [x_m, y_m], "swept": "<base64>"}
 
 One entry per target frequency in every list (M of them); null stands for "none" (not detected, no
 best yet, no estimate). `step` is the sensor sample the sender decided on; `mode` a `SearchMode`;
-`target` a frequency index or -1. Positions are metres in the swarm frame (x east, y north), rounded to
+`target` a frequency index or -1. `swept` (optional, sector sweep only) is
+the sender's swept-ground grid, one bit per cell (row-major, least significant bit first), base64.
+`next` (optional; readers predict pos + vel x step without it) is
+where the sender's setpoint takes it by its next step, under its acceleration limit: the separation
+layer keeps clear of that point. Positions are metres in the swarm frame (x east, y north), rounded to
 0.1 mm; intensities to 1e-6. `decode` checks everything: a payload that does not fit raises
 `BadMessage` (the receiver counts, logs and drops it). Decoded values are plain Python, so a ground
 station or a test reads them without numpy.
@@ -14,6 +19,8 @@ station or a test reads them without numpy.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import math
 from dataclasses import dataclass
@@ -63,6 +70,8 @@ class StateRecord:
     estimate_m: tuple[XY | None, ...]
     estimate_step: tuple[int, ...]
     captured: tuple[bool, ...]
+    pos_next_m: XY | None = None  # where the sender expects to be at step + 1
+    swept: bytes = b""  # its swept-ground grid (sector sweep only)
 
     @property
     def n_targets(self) -> int:
@@ -84,7 +93,7 @@ def _xy(p: XY | None) -> list[float] | None:
 
 
 def encode(r: StateRecord) -> bytes:
-    obj = {
+    obj: dict[str, Any] = {
         "v": SCHEMA_VERSION,
         "id": r.robot_id,
         "step": r.step,
@@ -99,6 +108,10 @@ def encode(r: StateRecord) -> bytes:
         "est_step": list(r.estimate_step),
         "captured": list(r.captured),
     }
+    if r.pos_next_m is not None:
+        obj["next"] = _xy(r.pos_next_m)
+    if r.swept:
+        obj["swept"] = base64.b64encode(r.swept).decode()
     return json.dumps(obj, separators=(",", ":")).encode()
 
 
@@ -125,6 +138,20 @@ def _read_int(x: Any, what: str, lo: int, hi: int) -> int:
     if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
         raise BadMessage(f"{what} must be an integer in {lo}..{hi}")
     return x
+
+
+MAX_SWEPT_BYTES = 1 << 16
+
+
+def _read_bits(x: Any) -> bytes:
+    if x is None:
+        return b""
+    if not isinstance(x, str) or len(x) > MAX_SWEPT_BYTES * 4 // 3 + 4:
+        raise BadMessage("swept must be a base64 string")
+    try:
+        return base64.b64decode(x, validate=True)
+    except (ValueError, binascii.Error):
+        raise BadMessage("swept is not base64") from None
 
 
 _LISTS = ("I", "best_pos", "best_I", "est", "est_step", "captured")
@@ -171,4 +198,6 @@ def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
         estimate_m=tuple(_read_xy(x, "est") for x in obj["est"]),
         estimate_step=tuple(_read_int(x, "est_step", -MAX_STEP, MAX_STEP) for x in obj["est_step"]),
         captured=tuple(obj["captured"]),
+        pos_next_m=_read_xy(obj.get("next"), "next"),
+        swept=_read_bits(obj.get("swept")),
     )

@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from swarmctl.config import RobotConfig, RuntimeSettings
-from swarmctl.core.controller import Decision, decide
-from swarmctl.core.state import NO_TARGET, RobotState, initial_state
+from swarmctl.core.controller import Decision, decide, swept_grid_bytes
+from swarmctl.core.state import NO_TARGET, RobotState, hello_message, initial_state
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState, vehicle_system_id
 from swarmctl.protocol.mission_log import LogEvent
@@ -405,8 +405,12 @@ class RobotMachine:
             self._log(LogEvent.AIRBORNE, alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
             self.core = initial_state(
                 np.array([self.who.robot_id]), np.array([self.who.seed]), np.array([[t.x_m, t.y_m]]),
-                np.zeros((1, 2)), self.cfg.n_targets, self.cfg.model.history_len,
+                np.zeros((1, 2)), self.cfg.n_targets, self.cfg.model.history_len, swept_grid_bytes(self.cfg),
             )  # fmt: skip
+            # Announce where we hover before the first step: neighbours keep clear of us from their first.
+            hello = hello_message(self.core, np.array([[t.x_m, t.y_m]]))
+            step = -1 if self._last_seq is None else self._last_seq
+            self._emit(Publish(t.x_m, t.y_m, record_of(hello, step)))
         self.phase = Phase.SEARCHING
         self._pace = _Pacing()
 
@@ -462,7 +466,8 @@ class RobotMachine:
                 readings[0, k] = v
         fresh = [r for r in self.neighbours.values() if r.step >= seq - self.runtime.neighbour_fresh_steps]
         t0 = self.timer() if self.timer is not None else 0.0
-        dec = decide(self.cfg, self.core, np.array([[t.x_m, t.y_m]]), readings, stack(fresh, m), seq)
+        inbox = stack(fresh, m, seq, self.cfg.mission.step_s, swept_grid_bytes(self.cfg))
+        dec = decide(self.cfg, self.core, np.array([[t.x_m, t.y_m]]), readings, inbox, seq)
         self.core = dec.state
         self.command_mps = (float(dec.command_mps[0, 0]), float(dec.command_mps[0, 1]))
         self._emit(SendSetpoint(*self.command_mps))

@@ -41,6 +41,8 @@ def record_of(msg: StateMessage, step: int, row: int = 0) -> StateRecord:
         estimate_m=tuple(_opt_xy(msg.estimate_m[row, k]) for k in range(m)),
         estimate_step=tuple(int(msg.estimate_step[row, k]) for k in range(m)),
         captured=tuple(bool(msg.captured[row, k]) for k in range(m)),
+        pos_next_m=_opt_xy(msg.pos_next_m[row]),
+        swept=msg.swept[row].tobytes(),
     )
 
 
@@ -52,14 +54,39 @@ def _nan_xy(p: XY | None) -> XY:
     return (math.nan, math.nan) if p is None else p
 
 
-def stack(records: Sequence[StateRecord], n_targets: int) -> Inbox:
-    """One robot's neighbour table (B = 1, K = len(records)) from the records it heard."""
+def predicted_position(r: StateRecord, step: int, step_s: float) -> XY:
+    """Where the sender of `r` is at `step`: its position if the record is of that step, the next
+    position it announced if the record is one step old (the usual case), and beyond that its
+    commanded velocity carries it on (a late or lost message)."""
+    lag = step - r.step
+    if lag <= 0:
+        return r.pos_m
+    nxt = r.pos_next_m or (r.pos_m[0] + r.vel_mps[0] * step_s, r.pos_m[1] + r.vel_mps[1] * step_s)
+    extra = (lag - 1) * step_s
+    return nxt[0] + r.vel_mps[0] * extra, nxt[1] + r.vel_mps[1] * extra
+
+
+def _grid(r: StateRecord, grid_bytes: int) -> np.ndarray:
+    """A record's swept grid as `grid_bytes` bytes (none, or a grid of another size, counts as empty)."""
+    if len(r.swept) != grid_bytes:
+        return np.zeros(grid_bytes, np.uint8)
+    return np.frombuffer(r.swept, np.uint8)
+
+
+def stack(
+    records: Sequence[StateRecord], n_targets: int, step: int | None = None, step_s: float = 1.0, grid_bytes: int = 0
+) -> Inbox:
+    """One robot's neighbour table (B = 1, K = len(records)) from the records it heard, for deciding
+    at `step` (default: one step after each record, as in the batch engine), with swept grids of
+    `grid_bytes` (the sector sweep's; 0 otherwise)."""
     if not records:
         return empty_inbox(1, n_targets)
+    nxt = [predicted_position(r, r.step + 1 if step is None else step, step_s) for r in records]
     msg = StateMessage(
         robot_id=np.array([[r.robot_id for r in records]], np.int64),
         pos_m=np.array([[r.pos_m for r in records]], np.float64),
         vel_mps=np.array([[r.vel_mps for r in records]], np.float64),
+        pos_next_m=np.array([nxt], np.float64),
         mode=np.array([[int(r.mode) for r in records]], np.int64),
         target=np.array([[NO_TARGET if r.target is None else r.target for r in records]], np.int64),
         intensity=np.array([[[_nan(x) for x in r.intensity] for r in records]], np.float64),
@@ -68,5 +95,6 @@ def stack(records: Sequence[StateRecord], n_targets: int) -> Inbox:
         estimate_m=np.array([[[_nan_xy(p) for p in r.estimate_m] for r in records]], np.float64),
         estimate_step=np.array([[list(r.estimate_step) for r in records]], np.int64),
         captured=np.array([[list(r.captured) for r in records]], bool),
+        swept=np.array([[_grid(r, grid_bytes) for r in records]], np.uint8).reshape(1, len(records), grid_bytes),
     )
     return Inbox(valid=np.ones((1, len(records)), bool), msg=msg)

@@ -5,7 +5,7 @@ fly exactly the trajectories the batch engine flies for them."""
 import numpy as np
 
 from simulated_vehicles.batch.engine import StopRule, run_episodes
-from simulated_vehicles.world import World, initial_conditions
+from simulated_vehicles.world import InitialConditions, World, initial_conditions
 from swarmctl.config import RuntimeSettings, Scenario, scenario
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import LandedState
@@ -23,23 +23,32 @@ from swarmctl.runtime.events import (
 from swarmctl.runtime.machine import Phase, RobotIdentity, RobotMachine
 
 
-def _airborne_machine(sc: Scenario, robot_id: int, seed: int, pos: np.ndarray) -> RobotMachine:
-    """A robot process's machine, brought up to SEARCHING over a vehicle already in the air."""
+def _airborne_machine(sc: Scenario, robot_id: int, seed: int, pos: np.ndarray, hellos: list[PeerState]) -> RobotMachine:
+    """A robot process's machine, brought up to SEARCHING over a vehicle already in the air; what it
+    announces on getting there goes into `hellos`."""
     m = RobotMachine(sc.robot_config(), RuntimeSettings(), RobotIdentity(robot_id, "sim", "sim", seed=seed))
     x, y = float(pos[0]), float(pos[1])
     hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
     m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0.0)], 0.0)
-    m.step([CommandAck(Request.SET_POSITION_RATE, 0)], 0.0)
+    actions = m.step([CommandAck(Request.SET_POSITION_RATE, 0)], 0.0)
+    hellos += [PeerState(a.record) for a in actions if isinstance(a, Publish)]
     assert m.phase == Phase.SEARCHING
     return m
 
 
-def _machine_episode(sc: Scenario, seed: int, steps: int) -> np.ndarray:
+def _hovering(sc: Scenario, seed: int) -> InitialConditions:
+    """The episode's release, with every vehicle hovering (as launched vehicles start)."""
     ic = initial_conditions(sc.world, seed)
+    return InitialConditions(ic.robot_pos_m, np.zeros_like(ic.robot_vel_mps), ic.target_pos_m)
+
+
+def _machine_episode(sc: Scenario, seed: int, steps: int) -> np.ndarray:
+    ic = _hovering(sc, seed)
     world = World(sc.world, [seed], [ic])
     n = sc.world.robots
-    robots = [_airborne_machine(sc, i, seed, ic.robot_pos_m[i]) for i in range(n)]
     published: list[PeerState] = []
+    robots = [_airborne_machine(sc, i, seed, ic.robot_pos_m[i], published) for i in range(n)]
+    assert len(published) == n
     traj = [world.pos_m[0].copy()]
     hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
     for step in range(steps):
@@ -64,7 +73,7 @@ def _machine_episode(sc: Scenario, seed: int, steps: int) -> np.ndarray:
 
 def test_robots_run_by_the_runtimes_machine_fly_the_batch_engines_trajectories():
     sc = scenario(robots=6, targets=((330.0, 300.0),), area_width_m=600.0, area_height_m=600.0, detect_range_m=120.0)
-    batch = run_episodes(sc, [4], stop=StopRule.CAPTURE, record=True)[0]
+    batch = run_episodes(sc, [4], stop=StopRule.CAPTURE, record=True, inits=[_hovering(sc, 4)])[0]
     assert batch.completed
     steps = batch.steps
     alone = _machine_episode(sc, 4, steps)

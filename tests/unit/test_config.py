@@ -148,6 +148,8 @@ def test_the_configuration_reference_lists_every_key_with_its_default():
             return f'"{v.value}"'
         if isinstance(v, tuple):
             return "[]" if not v else str([list(p) for p in v])
+        if isinstance(v, bool):  # as TOML writes it
+            return "true" if v else "false"
         return repr(v) if isinstance(v, float) else str(v)
 
     for cls in (WorldConfig, SearchModel, RuntimeSettings, MissionFacts):

@@ -3,7 +3,8 @@
 * every reading through the robot's Kalman filter (NaN = no detection this step);
 * personal bests x* (Eq. 11) and the §4.3 ring buffer of (position, filtered intensity, variance);
 * the single-robot estimate (§4.3), re-solved only where a reading was added;
-* estimate hygiene: estimates expire, and one that contradicts what the robot senses now is dropped.
+* estimate hygiene: estimates expire, and one that contradicts what the robot senses now, or that a
+  robot reading nothing rules out (negative information, swarmctl.core.negative), is dropped.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ import numpy as np
 from swarmctl.config import RobotConfig
 
 from ..kalman import KalmanParams, kalman_step
+from ..negative import ruled_out
 from ..orientation import history_estimate
 from ..state import B8, F64, I64, Observation, RobotState
+from .hear import Neighbourhood
 
 
 @dataclass
@@ -68,7 +71,26 @@ def plausible(cfg: RobotConfig, est: F64, pos: F64, own_i: F64, own_var: F64, on
     return ok
 
 
-def perceive(cfg: RobotConfig, st: RobotState, obs: Observation) -> Perception:
+def negative_reach_m(cfg: RobotConfig) -> float:
+    """How close an empty reading must be to rule an estimate out (Rmax less the estimate's slack)."""
+    return cfg.mission.detect_range_m - cfg.model.negative_information_slack_m
+
+
+def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, hood: Neighbourhood) -> B8:
+    """(B, M): estimates ruled out by this robot's empty readings or its neighbours' (this step's)."""
+    out = np.zeros(kf_on.shape, bool)
+    rows = np.nonzero(np.isfinite(est[..., 0]).any(axis=1))[0]
+    if rows.size == 0:
+        return out
+    msg, valid = hood.inbox.msg, hood.inbox.valid[rows]
+    observers = np.concatenate([pos_m[rows, None, :], msg.pos_m[rows]], axis=1)  # (R, K+1, 2)
+    empty_nb = valid[..., None] & np.isnan(msg.intensity[rows])  # (R, K, M)
+    empty = np.concatenate([~kf_on[rows, None, :], empty_nb], axis=1)  # (R, K+1, M)
+    out[rows] = ruled_out(est[rows], observers[:, None, :, :], np.swapaxes(empty, 1, 2), negative_reach_m(cfg))
+    return out
+
+
+def perceive(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
     pos_m, readings, step = obs.pos_m, obs.readings, obs.step
     kf_x, kf_p, kf_on = kalman_step(st.kf_x, st.kf_p, st.kf_on, readings, kalman_params(cfg))
     own_i = np.where(kf_on, kf_x[..., 0], np.nan)
@@ -92,7 +114,7 @@ def perceive(cfg: RobotConfig, st: RobotState, obs: Observation) -> Perception:
     # The estimate changes only where a reading was added: solve just those (robot, target) pairs.
     single_est = st.estimate_m.copy()
     est_step = st.estimate_step.copy()
-    if r_idx.size:
+    if r_idx.size and cfg.model.ao_history:
         hv = np.arange(h)[None, :] < np.minimum(hist_count[r_idx, t_idx], h)[:, None]
         fresh = history_estimate(
             hist_pos[r_idx, t_idx],
@@ -110,6 +132,8 @@ def perceive(cfg: RobotConfig, st: RobotState, obs: Observation) -> Perception:
     # Estimates expire, and one that contradicts what the robot senses now is dropped.
     keep = plausible(cfg, single_est, pos_m[:, None, :], own_i, kf_p[..., 0], kf_on)  # kf_p[..., 0]: own_var
     keep &= step - est_step <= cfg.model.ao_estimate_ttl_steps
+    if cfg.model.negative_information:
+        keep &= ~_ruled_out_own(cfg, single_est, pos_m, kf_on, hood)
     single_est = np.where(keep[..., None], single_est, np.nan)
     return Perception(
         kf_x=kf_x,

@@ -4,6 +4,8 @@
   velocity increment (Eq. 6) displaces that centre with it. A robot entering roaming starts a spiral here;
 * particle swarm search (Eq. 11, 13): standard PSO, or AO-PSO where the social term pulls to the
   estimated target (Eq. 7-10 from three robots' ranges, or the §4.3 single-robot estimate);
+* beyond the paper: the sector sweep (stages/sector.py) and homing search (fly at the AO estimate,
+  else turn until the Kalman range rate says the source is closing);
 * capture and done: nothing to steer (the avoid stage holds them still).
 """
 
@@ -15,18 +17,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarmctl.config import Roaming, RobotConfig, Search
+from swarmctl.config import Eq6Reading, Roaming, RobotConfig, Search, SpiralHeading
 
 from .. import rng
 from ..apf import clamp_speed, roaming_force
 from ..modes import ModeUpdate
+from ..negative import ruled_out
 from ..orientation import three_robot_estimate
 from ..pso import pso_velocity
 from ..signal import distance_from_intensity
 from ..spiral import advance as spiral_advance
 from ..state import B8, F64, I64, Inbox, MessageView, Observation, RobotState, SearchMode
 from .hear import Neighbourhood
-from .perceive import Perception, plausible
+from .perceive import Perception, negative_reach_m, plausible
+from .sector import PlanState, sector_roam
 
 
 @dataclass
@@ -34,6 +38,7 @@ class Steering:
     command_mps: F64  # (B, 2) before avoidance, the Vmax clamp and the fence
     spiral_center_m: F64  # (B, 2)
     spiral_phi: F64  # (B,)
+    plan: PlanState  # the sector sweep's (passed through unchanged by the spiral stacks)
 
 
 @dataclass
@@ -89,6 +94,7 @@ class SocialPull:
     personal_best_m: F64  # (S, 2) x*_p
     deterministic: B8  # (S,) Eq. 11's AO branches: social pull without rand()
     from_three: B8  # (S,) the estimate is a fresh Eq. 10 one (three robots' ranges)
+    orbit: B8  # (S,) a lone detector with nothing better to do: circle to scatter its readings
 
 
 def _column(a: NDArray[Any], tgt: I64) -> NDArray[Any]:
@@ -127,33 +133,48 @@ def social_pull(cfg: RobotConfig, sub: Searchers, step: int) -> SocialPull:
     g = np.argmax(key, axis=1)
     gbest = np.where(np.isfinite(key[rows, g])[:, None], all_best_p[rows, g], np.nan)
 
+    # This step's readings on the target: self first, then the neighbours heard.
+    cur_i = np.concatenate([own_i[rows, tgt][:, None], n_i], axis=1)
+    cur_p = np.concatenate([pos[:, None], n_p], axis=1)
+    reads_nothing = np.concatenate([~np.isfinite(own_i[rows, tgt])[:, None], valid & ~np.isfinite(n_i)], axis=1)
+    ck = np.where(np.isfinite(cur_i), cur_i, -np.inf)
+    n_d = np.isfinite(ck).sum(axis=1)
+    m, mission = cfg.model, cfg.mission
+
+    def contradicted(est: F64) -> B8:
+        if not m.negative_information:
+            return np.zeros(rows.size, bool)
+        return ruled_out(est, cur_p, reads_nothing, negative_reach_m(cfg))
+
     estimate = np.full((rows.size, 2), np.nan)
     deterministic = np.zeros(rows.size, bool)
     from3 = np.zeros(rows.size, bool)
-    if cfg.model.search == Search.AO_PSO:
-        m, mission = cfg.model, cfg.mission
-        cur_i = np.concatenate([own_i[rows, tgt][:, None], n_i], axis=1)
-        cur_p = np.concatenate([pos[:, None], n_p], axis=1)
-        ck = np.where(np.isfinite(cur_i), cur_i, -np.inf)
-        n_d = np.isfinite(ck).sum(axis=1)
-        if cur_i.shape[1] >= 3:
+    if m.search in (Search.AO_PSO, Search.HOMING):
+        three = (n_d >= 3) & m.ao_eq10
+        d_fs_all = np.zeros(rows.size)
+        if cur_i.shape[1] >= 3 and m.ao_eq10:
             top = np.argsort(-ck, axis=1, kind="stable")[:, :3]
             tp = np.take_along_axis(cur_p, top[..., None], axis=1)
             ti = np.take_along_axis(ck, top, axis=1)
-            three = n_d >= 3
-            d = distance_from_intensity(mission.signal_power, np.where(three[:, None], ti, 1.0))
-            est3 = three_robot_estimate(tp, d, m.ao_choice_tolerance_m)
+            ti = np.where(three[:, None], ti, 1.0)
+            d = distance_from_intensity(mission.signal_power, ti)
+            # Range sigmas through Eq. 7 (sigma_d = d sigma_I / 2I): our own Kalman variance, and for a
+            # neighbour the sensor's (a Kalman posterior never exceeds the measurement noise).
+            noise_var = max(mission.noise_sigma, 1e-6) ** 2
+            var_all = np.concatenate([own_var[rows, tgt][:, None], np.full(n_i.shape, noise_var)], axis=1)
+            tv = np.take_along_axis(var_all, top, axis=1)
+            sig_d = d / (2.0 * ti) * np.sqrt(np.maximum(tv, 0.0))
+            tolerance = m.ao_choice_sigmas * np.sqrt((sig_d * sig_d).sum(axis=1))
+            est3 = three_robot_estimate(tp, d, tolerance)
             d_fs_all = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
             # the source was detected by all three: it lies within Rmax of each
             inside = (np.linalg.norm(tp - est3[:, None, :], axis=-1) <= mission.detect_range_m).all(axis=1)
             use3 = three & (d_fs_all >= m.ao_min_baseline_m) & np.isfinite(est3[:, 0]) & inside
+            use3 &= ~contradicted(est3)
             # Eq. 11, N_d >= 3 and d_fs < L: deterministic pull to the sub-swarm best.
             deterministic |= three
             estimate = np.where(use3[:, None], est3, estimate)
             from3 = use3
-        else:
-            three = np.zeros(rows.size, bool)
-            d_fs_all = np.zeros(rows.size)
         # §4.3: without a usable Eq. 10 estimate (N_d < 3, or three robots whose ranges leave the
         # choice ambiguous), the best known estimate guides: own first, else the strongest
         # neighbour's. Eq. 11's u(L - d_fs) branch (first two robots too close) keeps x*_n.
@@ -171,11 +192,24 @@ def social_pull(cfg: RobotConfig, sub: Searchers, step: int) -> SocialPull:
         own = sub.estimate_m[rows, tgt]
         single = np.where(np.isfinite(own[:, :1]), own, heard)
         on_t = np.isfinite(own_i[rows, tgt])
-        ok1 = plausible(cfg, single, pos, own_i[rows, tgt], own_var[rows, tgt], on_t)
+        ok1 = plausible(cfg, single, pos, own_i[rows, tgt], own_var[rows, tgt], on_t) & ~contradicted(single)
         use1 = fallback & ok1
         estimate = np.where(use1[:, None], single, estimate)
         deterministic |= use1
-    return SocialPull(gbest, estimate, my_best_p, deterministic, from3)
+    # The lone-detector orbit (both PSO stacks alike): a robot that detects the target, hears fewer
+    # than two others detecting it and has no usable estimate circles to scatter its readings.
+    lone = (n_d < 3) & np.isfinite(own_i[rows, tgt]) & ~deterministic & ~np.isfinite(estimate[:, 0])
+    return SocialPull(gbest, estimate, my_best_p, deterministic, from3, lone & m.lone_detector_orbit)
+
+
+def spiral_start_angle(cfg: RobotConfig, seed: I64, robot_id: I64) -> F64 | float:
+    """Eq. 2's initial angle: pi/4 for all as printed, or a phase of each robot's own (sensitivity)."""
+    m = cfg.model
+    if m.spiral_heading == SpiralHeading.FIXED:
+        return m.spiral_start_angle_rad
+    u = rng.uniform(seed, robot_id, 0, rng.STREAM_SPIRAL)
+    out: F64 = m.spiral_start_angle_rad + 2.0 * np.pi * u
+    return out
 
 
 def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood) -> Steering:
@@ -188,6 +222,7 @@ def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbo
     center = np.where(restart[:, None], pos_m, st.spiral_center_m)
     phi = np.where(restart, 0.0, st.spiral_phi)
     if roam.any():
+        push = np.zeros((mode.shape[0], 2))
         if m.roaming == Roaming.APF_SPIRAL:
             f = roaming_force(
                 hood.delta_m,
@@ -198,22 +233,26 @@ def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbo
                 r3=m.apf_r3_m,
                 k=m.apf_attraction_k,
             )
-            # Eq. 6: the field's velocity increment displaces the robot's spiral with it.
-            center = np.where(roam[:, None], center + clamp_speed(f, mission.vmax_mps) * mission.step_s, center)
-            center = np.clip(center, 0.0, np.array(area))
+            push = clamp_speed(f, mission.vmax_mps)
+            if m.apf_eq6 == Eq6Reading.CENTRE:
+                # Eq. 6, our reading: the field's velocity increment displaces the robot's spiral with it.
+                center = np.where(roam[:, None], center + push * mission.step_s, center)
+                center = np.clip(center, 0.0, np.array(area))
+                push = np.zeros_like(push)
         c2, p2, carrot = spiral_advance(
             center,
             phi,
             pos_m,
             pitch_m=cfg.spiral_pitch_m,
-            start_angle=m.spiral_start_angle_rad,
+            start_angle=spiral_start_angle(cfg, st.seed, st.robot_id),
             step_m=mission.vmax_mps * mission.step_s,
             area=area,
         )
         center = np.where(roam[:, None], c2, center)
         phi = np.where(roam, p2, phi)
-        cmd = np.where(roam[:, None], (carrot - pos_m) / mission.step_s, cmd)
-    return Steering(cmd, center, phi)
+        # Eq. 6 literally (apf_eq6 = velocity): v(t+1) = v_spiral + v_APF; otherwise push is zero here.
+        cmd = np.where(roam[:, None], (carrot - pos_m) / mission.step_s + push, cmd)
+    return Steering(cmd, center, phi, PlanState.of(st))
 
 
 def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int) -> F64:
@@ -236,10 +275,9 @@ def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int) -> F64
         r2=r2,
     )
     sr, tgt = sub.rows, sub.target
-    if m.search == Search.AO_PSO:
-        # §4.3: a lone direct detector with no estimate yet orbits to scatter its readings.
-        probe = ~pull.deterministic & sub.kf_on[np.arange(sr.size), tgt] & ~np.isfinite(est[:, 0])
-        v = np.where(probe[:, None], _orbit(sub.vel_mps, m.ao_probe_turn_rad, cfg.mission.vmax_mps), v)
+    v = np.where(pull.orbit[:, None], _orbit(sub.vel_mps, m.ao_probe_turn_rad, cfg.mission.vmax_mps), v)
+    if m.search == Search.HOMING:
+        v = _home(cfg, sub, per, pull)
     adopt = np.isfinite(est[:, 0])
     per.estimate_m[sr[adopt], tgt[adopt]] = est[adopt]
     fresh3 = adopt & pull.from_three
@@ -247,12 +285,44 @@ def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int) -> F64
     return v
 
 
+def _home(cfg: RobotConfig, sub: Searchers, per: Perception, pull: SocialPull) -> F64:
+    """Homing search: at Vmax straight at the AO estimate when there is one; a direct detector
+    without one keeps its heading while the Kalman range rate dI/dt says it closes and turns
+    (homing_turn_rad a step) while it does not, which also curves its track so that §4.3 can place
+    the source; a member that detects nothing itself heads for the alliance's best reading."""
+    vmax = cfg.mission.vmax_mps
+    rows = np.arange(sub.rows.size)
+    tgt = np.clip(sub.target, 0, None)
+    est = pull.estimate_m
+    to_est = est - sub.pos_m
+    heading = sub.vel_mps
+    speed = np.hypot(heading[:, 0], heading[:, 1])
+    toward_best = np.where(np.isfinite(pull.swarm_best_m), pull.swarm_best_m - sub.pos_m, 0.0)
+    heading = np.where((speed > 1e-6)[:, None], heading, toward_best)
+    rate = per.kf_x[sub.rows, tgt, 1]
+    detects = np.isfinite(sub.own_i[rows, tgt])
+    turning = detects & ~(rate > 0)
+    turned = _orbit(heading, cfg.model.homing_turn_rad, vmax)
+    straight = _orbit(heading, 0.0, vmax)
+    v = np.where(turning[:, None], turned, straight)
+    v = np.where((~detects & np.isfinite(pull.swarm_best_m[:, 0]))[:, None], _orbit(toward_best, 0.0, vmax), v)
+    has = np.isfinite(est[:, 0])
+    n = np.hypot(to_est[:, 0], to_est[:, 1])
+    at_est = to_est / np.maximum(n, 1e-9)[:, None] * np.minimum(vmax, n)[:, None]
+    out: F64 = np.where(has[:, None], at_est, v)
+    return out
+
+
 def steer(
     cfg: RobotConfig, st: RobotState, modes: ModeUpdate, per: Perception, hood: Neighbourhood, obs: Observation
 ) -> Steering:
     """`st` is the state before this step (its spiral, its last velocity); `modes` the new modes and
     targets. Searching robots' AO estimates are written into `per`'s estimate arrays."""
-    out = _roam(cfg, st, modes.mode, obs.pos_m, hood)
+    if cfg.model.roaming == Roaming.SECTOR:
+        cmd, plan = sector_roam(cfg, st, modes.mode, obs.pos_m, hood, obs.step)
+        out = Steering(cmd, st.spiral_center_m, st.spiral_phi, plan)
+    else:
+        out = _roam(cfg, st, modes.mode, obs.pos_m, hood)
     sub = Searchers.select(st, modes, per, obs.pos_m, hood)
     if sub is not None:  # only the searching robots pay for the PSO bookkeeping
         out.command_mps[sub.rows] = _search(cfg, sub, per, obs.step)

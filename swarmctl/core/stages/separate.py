@@ -1,0 +1,173 @@
+"""Stage 6, separate: the last word on every setpoint, in every mode and every stack: no contacts.
+
+The setpoint from the earlier stages (or zero for robots that hold still) is replaced, where it has
+to be, by the nearest one that keeps this robot clear of
+* its neighbours: the reciprocal rules of swarmctl.core.separation against where each neighbour will
+  be now (its message's predicted next position, one step of latency);
+* the targets: a target is a body too, and a robot knows of it only its range sqrt(P / I) (Eq. 7).
+  Two ranges from two positions (this step's and last step's) place it at one of two mirror points,
+  both kept clear; with one range only (a robot that has not moved) the whole path is kept shorter
+  than the range;
+* the geofence, as before.
+docs/model.md "Separation" states what this guarantees and under which assumptions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmctl.config import RobotConfig
+
+from ..orientation import circle_intersections
+from ..separation import (
+    along_setpoints,
+    blind_violation,
+    displacement,
+    obstacle_violation,
+    pair_violation,
+    pick,
+    ring_setpoints,
+)
+from ..state import B8, F64, Observation
+from .hear import Neighbourhood
+
+# Beyond this many steps' flight (plus braking) of a target's range no rule can bind this step.
+_TARGET_REACH_STEPS = 2.0
+
+
+@dataclass
+class Separation:
+    command_mps: F64  # (B, 2) the setpoint sent
+    pos_next_m: F64  # (B, 2) where it takes the robot by the next step (announced to neighbours)
+    range_m: F64  # (B, M) this step's ranges to the sources (NaN where none is detected)
+
+
+@dataclass
+class _TargetGeometry:
+    """The targets near some rows: mirror points where two ranges place them, else a range only."""
+
+    u_pt: F64  # (R, 2M, 2) bearing to each mirror point
+    gap_pt: F64  # (R, 2M) clearance to keep beyond
+    pt_valid: B8  # (R, 2M)
+    gap_blind: F64  # (R, M) clearance when only the range is known
+    blind: B8  # (R, M)
+
+    @classmethod
+    def of(
+        cls, cfg: RobotConfig, p_r: F64, prev_p: F64, r_prev: F64, r_now: F64, r_lo: F64, near: B8, d_keep: float
+    ) -> _TargetGeometry | None:
+        """Rows' positions now and a step ago, their ranges then and now, the noise-proof lower
+        bound of the range now, and which (row, frequency) pairs are near enough to matter."""
+        if not near.any():
+            return None
+        sigma, power = cfg.mission.noise_sigma, cfg.mission.signal_power
+        base = np.hypot(p_r[:, 0] - prev_p[:, 0], p_r[:, 1] - prev_p[:, 1])
+        s1, s2, ok = circle_intersections(prev_p[:, None, :], r_prev, p_r[:, None, :], r_now)
+        placed = near & ok & np.isfinite(r_prev) & (base[:, None] > 0.5)
+        # Range error (3 sigma of Eq. 7 through the noise) magnified by a short baseline.
+        sig_d = r_now**3 * sigma / (2.0 * power)
+        slack = 0.5 + 3.0 * sig_d * r_now / np.maximum(base[:, None], 0.5)
+        pts = np.concatenate([s1, s2], axis=1)
+        to_pt = pts - p_r[:, None, :]
+        d_pt = np.hypot(to_pt[..., 0], to_pt[..., 1])
+        gap_pt = d_pt - d_keep - np.concatenate([slack, slack], axis=1)
+        pt_valid = np.concatenate([placed, placed], axis=1) & np.isfinite(gap_pt)
+        return cls(
+            u_pt=to_pt / np.maximum(d_pt, 1e-9)[..., None],
+            gap_pt=np.nan_to_num(gap_pt),
+            pt_valid=pt_valid,
+            gap_blind=np.nan_to_num(r_lo - d_keep),
+            blind=near & ~placed,
+        )
+
+    def violation(self, v0: F64, cand: F64, r: slice | np.ndarray, accel: float, dt: float) -> F64:
+        out = obstacle_violation(v0, cand, self.u_pt[r], self.gap_pt[r], self.pt_valid[r], accel_mps2=accel, dt_s=dt)
+        out += blind_violation(v0, cand, self.gap_blind[r], self.blind[r], accel_mps2=accel, dt_s=dt)
+        return out
+
+
+def _fence(cfg: RobotConfig, pos_m: F64, cmd: F64) -> F64:
+    mission = cfg.mission
+    margin, dt = mission.robot_radius_m, mission.step_s
+    lo, hi = np.array([margin, margin]), np.array(mission.area_m) - margin
+    out: F64 = (np.clip(pos_m + cmd * dt, lo, hi) - pos_m) / dt
+    return out
+
+
+def separate(
+    cfg: RobotConfig, desired_mps: F64, v0_mps: F64, hood: Neighbourhood, obs: Observation, prev_pos_m: F64,
+    prev_range_m: F64,
+) -> Separation:  # fmt: skip
+    """`desired_mps` (B, 2) from the earlier stages, `v0_mps` the robot's velocity now (its last
+    setpoint), `prev_*` last step's position and ranges."""
+    m, mission = cfg.model, cfg.mission
+    dt, accel, vmax = mission.step_s, mission.max_accel_mps2, mission.vmax_mps
+    pos = obs.pos_m
+    b = pos.shape[0]
+    power, sigma = mission.signal_power, mission.noise_sigma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        i = obs.readings
+        ok_i = np.isfinite(i) & (i > 0)
+        rng_m = np.where(ok_i, np.sqrt(power / np.where(ok_i, i, 1.0)), np.nan)
+        hi_i = i + 4.0 * sigma  # a range the noise cannot make shorter
+        rng_lo = np.where(ok_i, np.sqrt(power / np.where(ok_i, hi_i, 1.0)), np.nan)
+
+    # Neighbours: where each will be now, and the gap beyond the minimum distance. `hear` measured the
+    # distance to where they were (one step ago); only pairs that may be within reach now are re-measured.
+    d_min = 2.0 * mission.robot_radius_m + m.separation_margin_m
+    gamma = m.separation_gamma
+    # Beyond this gap neither rule can bind this step: peak closing <= Vmax dt, braking <= Vmax^2 / 2a.
+    pair_reach = d_min + max(2.0 * vmax * dt / gamma, vmax * vmax / (accel * gamma * (1.0 - gamma))) + 1.0
+    maybe = np.nonzero((hood.dist_m < pair_reach + 2.0 * vmax * dt).any(axis=1))[0]
+    # Targets: keep-out distance, and which ranges are short enough to matter.
+    d_keep = mission.robot_radius_m + mission.target_radius_m + m.separation_margin_m
+    near_t = np.isfinite(rng_lo) & (rng_lo < d_keep + _TARGET_REACH_STEPS * vmax * dt)
+    t_rows = np.nonzero(near_t.any(axis=1))[0]
+
+    cmd = _fence(cfg, pos, desired_mps)
+    rows = np.union1d(maybe, t_rows)
+    if rows.size:
+        cmd = cmd.copy()
+        msg = hood.inbox.msg
+        to_nb = msg.pos_next_m[rows] - pos[rows, None, :]
+        dist = np.hypot(to_nb[..., 0], to_nb[..., 1])
+        nn = hood.inbox.valid[rows] & (dist < pair_reach)
+        # Only the near neighbours of these rows, packed into as few columns as needed.
+        k = max(int(nn.sum(axis=1).max()), 1)
+        order = np.argsort(np.where(nn, dist, np.inf), axis=1, kind="stable")[:, :k]  # nearest first
+        sel_valid = np.take_along_axis(nn, order, axis=1)
+        sel_vec = np.take_along_axis(to_nb, order[..., None], axis=1)
+        sel_d = np.take_along_axis(dist, order, axis=1)
+        u_nb = sel_vec / np.maximum(sel_d, 1e-9)[..., None]
+        gap_nb = sel_d - d_min
+        p_r, v0 = pos[rows], v0_mps[rows]
+        targets = _TargetGeometry.of(
+            cfg, p_r, prev_pos_m[rows], prev_range_m[rows], rng_m[rows], rng_lo[rows], near_t[rows], d_keep
+        )
+
+        def violation(cand: F64, r: slice | np.ndarray = slice(None)) -> F64:
+            viol = pair_violation(v0[r], cand, u_nb[r], gap_nb[r], sel_valid[r], gamma=gamma, accel_mps2=accel, dt_s=dt)
+            if targets is not None:
+                viol += targets.violation(v0[r], cand, r, accel, dt)
+            return viol
+
+        # Most of the time the desired setpoint breaks no rule; where it does, try it shorter or sliding
+        # past the nearest neighbour, and only then a ring of headings.
+        bad = np.nonzero(violation(cmd[rows][:, None, :])[:, 0] > 1e-9)[0]
+        if bad.size:
+            desired = cmd[rows[bad]]
+            worst = u_nb[bad, 0]  # neighbours are packed nearest-first
+            cand = _fence(cfg, p_r[bad][:, None, :], along_setpoints(desired, worst))
+            viol = violation(cand, bad)
+            best = pick(desired, cand, viol)
+            stuck = np.nonzero(viol.min(axis=1) > 1e-9)[0]
+            if stuck.size:
+                ring = _fence(cfg, p_r[bad[stuck]][:, None, :], ring_setpoints(stuck.size, vmax))
+                ring = np.concatenate([cand[stuck], ring], axis=1)
+                best[stuck] = pick(desired[stuck], ring, violation(ring, bad[stuck]))
+            cmd[rows[bad]] = best
+    pos_next = pos + displacement(v0_mps, cmd, accel, dt)
+    assert cmd.shape == (b, 2)
+    return Separation(cmd, pos_next, rng_m)
