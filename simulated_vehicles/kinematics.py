@@ -8,7 +8,8 @@ runtimes.
 
 Model (per vehicle, per segment of dt = step / segments): the velocity moves towards the setpoint
 by at most a_max dt (acceleration limit), the setpoint having been clamped to Vmax first, so the
-speed never exceeds Vmax; the position integrates it and is held inside the area, a blocked
+speed never exceeds Vmax; the position integrates that piecewise-linear velocity exactly and is held
+inside the area, a blocked
 velocity component being zeroed (the fence stops the vehicle). A contact is counted when two
 bodies that were apart come within the sum of their radii.
 """
@@ -107,18 +108,23 @@ def fly_step(
                     rt_touch[e, i, j] = False
         for _ in range(segments):
             for i in range(n):
-                v0 = vel[e, i, 0]
-                v1 = vel[e, i, 1]
-                d0 = cx[i] - v0
-                d1 = cy[i] - v1
+                u0 = vel[e, i, 0]
+                u1 = vel[e, i, 1]
+                d0 = cx[i] - u0
+                d1 = cy[i] - u1
                 dn = math.sqrt(d0 * d0 + d1 * d1)
+                # The fraction of the segment spent accelerating (the rest is at the setpoint).
+                f = 1.0
                 if dn > dvmax:
                     d0 *= dvmax / dn
                     d1 *= dvmax / dn
-                v0 += d0
-                v1 += d1
-                x = pos[e, i, 0] + v0 * dt
-                y = pos[e, i, 1] + v1 * dt
+                elif dvmax > 0.0:
+                    f = dn / dvmax
+                v0 = u0 + d0
+                v1 = u1 + d1
+                # Exact for the piecewise-linear velocity (the separation layer predicts with the same model).
+                x = pos[e, i, 0] + ((u0 + v0) * 0.5 * f + v0 * (1.0 - f)) * dt
+                y = pos[e, i, 1] + ((u1 + v1) * 0.5 * f + v1 * (1.0 - f)) * dt
                 if x < lo_x:
                     x = lo_x
                     v0 = 0.0

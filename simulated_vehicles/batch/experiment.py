@@ -155,7 +155,7 @@ def summarise(base: Scenario, group: Group, pos: tuple[float, float], eps: list[
     pso = [e.steps - e.first_detection_step for e in ok if e.first_detection_step is not None]
     pso_m, pso_h = mean_ci95(pso) if group.experiment == Experiment.EXP2 else (math.nan, math.nan)
     # The bound of what this experiment stops on, from each episode's own releases (engine.travel_bound_steps).
-    bound = float(np.mean([e.travel_bound_steps for e in eps]))
+    bound = float(np.mean([e.travel_bound_steps for e in ok])) if ok else math.nan  # the same episodes as steps
     return {
         "experiment": group.experiment,
         "figure": group.figure,

@@ -226,7 +226,7 @@ def run_bound(
     for side, st in jobs_env:
         eps = results[(str(st), side)]
         ok = [e for e in eps if e.completed]
-        bound = float(np.mean([e.travel_bound_steps for e in eps]))
+        bound = float(np.mean([e.travel_bound_steps for e in ok])) if ok else math.nan
         steps = float(np.mean([e.steps for e in ok])) if ok else math.nan
         rows.append({
             "stack": str(st), "experiment": "mission", "figure": 0, "robots": ENV_ROBOTS,

@@ -113,7 +113,7 @@ class SearchModel:
     pso_personal_weight: float = spec(1.49618, real(0), "w_p: Clerc & Kennedy (2002)")
     pso_social_weight: float = spec(1.49618, real(0), "w_n: Clerc & Kennedy (2002)")
     ao_choice_tolerance_m: float = spec(
-        10.0, real(0, strict=True), "Eq. 10's h = 10: the floor of the range check on an estimate"
+        10.0, real(0, strict=True), "Eq. 10's h = 10: the floor of Eq. 10's tolerance and of the range check"
     )
     ao_choice_sigmas: float = spec(
         3.0, real(0, strict=True), "Eq. 10 picks an intersection only if the other is this many range sigmas worse"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .fields import integer, real, spec, validate
+from .fields import ConfigError, integer, real, spec, validate
 from .model import SearchModel
 from .world import WorldConfig
 
@@ -38,6 +38,11 @@ class MissionFacts:
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.max_accel_mps2 * self.step_s < 2.0 * self.vmax_mps:
+            raise ConfigError(
+                "max_accel_mps2 x step_s must be at least 2 x vmax_mps: the separation layer assumes a vehicle "
+                "reaches any setpoint within one step"
+            )
 
     @classmethod
     def of(cls, world: WorldConfig) -> MissionFacts:

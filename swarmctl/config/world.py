@@ -58,6 +58,11 @@ class WorldConfig:
             raise ConfigError("start_radius_min_m must not exceed start_radius_max_m")
         if self.start_speed_min_mps > self.start_speed_max_mps or self.start_speed_max_mps > self.vmax_mps:
             raise ConfigError("start speeds must satisfy start_speed_min_mps <= start_speed_max_mps <= vmax_mps")
+        if self.max_accel_mps2 * self.step_s < 2.0 * self.vmax_mps:
+            raise ConfigError(
+                "max_accel_mps2 x step_s must be at least 2 x vmax_mps: the separation layer assumes a vehicle "
+                "reaches any setpoint within one step"
+            )
         if self.capture_gain >= self.detect_range_m:
             raise ConfigError("capture_gain (capture distance) must be smaller than detect_range_m")
         if self.n_targets < 1:

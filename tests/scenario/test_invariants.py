@@ -32,6 +32,8 @@ def test_no_robot_outruns_vmax_leaves_the_area_or_beats_the_travel_bound(roaming
     reach = cfg.world.capture_gain if stop == "capture" else cfg.world.detect_range_m
     for r in res:
         assert r.completed
+        assert r.robot_contacts == 0 and r.target_contacts == 0, r.seed
+        assert r.steps >= np.floor(r.travel_bound_steps)
         traj = np.array(r.trajectory_m)  # (steps+1, N, 2)
         step_len = np.linalg.norm(np.diff(traj, axis=0), axis=-1)
         assert step_len.max() <= cfg.world.vmax_mps * cfg.world.step_s + 1e-9

@@ -82,6 +82,30 @@ def test_a_state_record_round_trips_through_schema_v1_at_the_documented_precisio
     assert back.estimate_for_target() is None and _record(target=0).estimate_for_target() == (5.0, 6.0)
 
 
+def test_the_optional_next_position_and_swept_grid_round_trip_and_default_to_none():
+    r = _record(pos_next_m=(103.5, 198.25), swept=bytes([0b1010_0001, 0, 255]))
+    wire = json.loads(encode(r))
+    assert wire["next"] == [103.5, 198.25] and isinstance(wire["swept"], str)
+    assert decode(encode(r)) == _record(intensity=(None, 0.123457), pos_next_m=(103.5, 198.25),
+                                        swept=bytes([0b1010_0001, 0, 255]))  # fmt: skip
+    plain = json.loads(encode(_record()))
+    assert "next" not in plain and "swept" not in plain
+    assert decode(encode(_record())).pos_next_m is None and decode(encode(_record())).swept == b""
+
+
+def test_a_neighbour_is_predicted_where_its_record_says_it_will_be_by_the_records_age():
+    from swarmctl.runtime.neighbours import predicted_position, stack
+
+    r = _record(step=10, pos_m=(100.0, 100.0), vel_mps=(2.0, 0.0), pos_next_m=(101.5, 100.0))
+    assert predicted_position(r, 10, 1.0) == (100.0, 100.0)  # a record of this very step
+    assert predicted_position(r, 11, 1.0) == (101.5, 100.0)  # one step late: its announced next position
+    assert predicted_position(r, 13, 1.0) == (105.5, 100.0)  # late or lost: carried on at its velocity
+    no_next = _record(step=10, pos_m=(100.0, 100.0), vel_mps=(2.0, 0.0))
+    assert predicted_position(no_next, 11, 1.0) == (102.0, 100.0)
+    box = stack([r], 2, 11, 1.0, grid_bytes=3)
+    assert box.msg.pos_next_m.tolist() == [[[101.5, 100.0]]] and box.msg.swept.shape == (1, 1, 3)
+
+
 def test_nan_and_infinity_travel_as_null():
     r = decode(encode(_record(pos_m=(1.0, 2.0), intensity=(math.nan, math.inf))))
     assert r.intensity == (None, None)
@@ -99,6 +123,9 @@ def test_nan_and_infinity_travel_as_null():
         (lambda o: o.update(pos=[1, "x"]), "pos is not a finite number"),
         (lambda o: o.update(captured=[1, 0]), "captured must be booleans"),
         (lambda o: o.update(est=[[1, 2, 3], None]), "est is not [x, y]"),
+        (lambda o: o.update(next=[1.0]), "next is not [x, y]"),
+        (lambda o: o.update(swept="%%%"), "swept is not base64"),
+        (lambda o: o.update(swept=[1, 2]), "swept must be a base64 string"),
     ],
 )
 def test_malformed_messages_raise_bad_message_naming_the_field(mutate, needle):

@@ -6,7 +6,9 @@ from swarmctl.config import scenario
 from swarmctl.core.controller import decide
 from swarmctl.core.negative import ruled_out
 from swarmctl.core.separation import braking_m, displacement, peak_closing
-from swarmctl.core.state import SearchMode, initial_state
+from swarmctl.core.stages.hear import hear
+from swarmctl.core.stages.separate import separate
+from swarmctl.core.state import Observation, SearchMode, initial_state
 from tests.helpers import inbox
 
 CFG = scenario(robots=2, targets=((900.0, 900.0),), noise_sigma=0.0).robot_config()
@@ -67,15 +69,39 @@ def test_a_robot_never_closes_more_than_its_share_of_the_gap():
     assert np.linalg.norm(dec.command_mps) > 4.9
 
 
-def test_a_robot_stops_short_of_a_target_it_can_only_range():
-    st = initial_state(np.array([0]), np.array([1]), np.array([[100.0, 100.0]]), np.array([[5.0, 0.0]]), 1, 12)
-    st.prev_pos_m[:] = [95.0, 100.0]  # came straight along +x: the two ranges place the target ahead
-    st.prev_range_m[:] = 11.0
-    reading = np.array([[CFG.mission.signal_power / 6.0**2]])  # 6 m ahead now
-    dec = decide(CFG, st, np.array([[100.0, 100.0]]), reading, inbox([]), 0)
-    ahead = displacement(st.vel_mps, dec.command_mps, A, DT)[0, 0]
+def _separate(desired, v0, pos, readings, box, prev_pos, prev_range):
+    obs = Observation(np.array([pos], float), np.array([readings], float), 5)
+    hood = hear(CFG, obs, box)
+    return separate(CFG, np.array([desired], float), np.array([v0], float), hood, obs,
+                    np.array([prev_pos], float), np.array([prev_range], float))  # fmt: skip
+
+
+def test_a_robot_flying_at_a_target_it_can_only_range_stops_short_of_it():
+    # At 12 m from a target 1 m in radius, flying straight at it at Vmax and told to keep going.
     keep = CFG.mission.robot_radius_m + CFG.mission.target_radius_m
-    assert 6.0 - ahead - braking_m(dec.command_mps, A)[0] > keep
+    p, target = np.array([100.0, 100.0]), np.array([112.0, 100.0])
+    prev, v0 = p - [5.0, 0.0], np.array([5.0, 0.0])
+    for _ in range(6):
+        d_now, d_prev = np.linalg.norm(target - p), np.linalg.norm(target - prev)
+        sep = _separate([5.0, 0.0], v0, p, [CFG.mission.signal_power / d_now**2], inbox([]), prev, [d_prev])
+        c = sep.command_mps[0]
+        moved = displacement(v0[None], sep.command_mps, A, DT)[0]
+        assert np.linalg.norm(target - (p + moved)) - braking_m(sep.command_mps, A)[0] > keep, (p, c)
+        prev, p, v0 = p, p + moved, c
+    assert np.linalg.norm(target - p) > keep
+
+
+def test_a_robot_that_hears_nobody_still_keeps_clear_of_a_target():
+    # Regression: the slide candidate needs a nearest neighbour; with none it must not fail.
+    sep = _separate([5.0, 0.0], [5.0, 0.0], [100.0, 100.0], [CFG.mission.signal_power / 6.0**2], inbox([]),
+                    [95.0, 100.0], [11.0])  # fmt: skip
+    assert np.all(np.isfinite(sep.command_mps))
+
+
+def test_the_announced_next_position_stays_inside_the_fence():
+    w = CFG.mission.area_width_m
+    sep = _separate([0.0, 0.0], [5.0, 0.0], [w - 1.0, 500.0], [np.nan], inbox([]), [w - 6.0, 500.0], [np.nan])
+    assert sep.pos_next_m[0, 0] <= w - CFG.mission.robot_radius_m
 
 
 def test_negative_information_rules_out_an_estimate_inside_a_silent_robots_disc():

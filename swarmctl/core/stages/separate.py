@@ -158,7 +158,8 @@ def separate(
         bad = np.nonzero(violation(cmd[rows][:, None, :])[:, 0] > 1e-9)[0]
         if bad.size:
             desired = cmd[rows[bad]]
-            worst = u_nb[bad, 0]  # neighbours are packed nearest-first
+            # neighbours are packed nearest-first; a robot that hears nobody slides past nothing
+            worst = u_nb[bad, 0] if u_nb.shape[1] else np.zeros((bad.size, 2))
             cand = _fence(cfg, p_r[bad][:, None, :], along_setpoints(desired, worst))
             viol = violation(cand, bad)
             best = pick(desired, cand, viol)
@@ -168,6 +169,8 @@ def separate(
                 ring = np.concatenate([cand[stuck], ring], axis=1)
                 best[stuck] = pick(desired[stuck], ring, violation(ring, bad[stuck]))
             cmd[rows[bad]] = best
-    pos_next = pos + displacement(v0_mps, cmd, accel, dt)
+    # Where the setpoint takes the robot, held inside the fence as the vehicle is.
+    margin = mission.robot_radius_m
+    pos_next = np.clip(pos + displacement(v0_mps, cmd, accel, dt), margin, np.array(mission.area_m) - margin)
     assert cmd.shape == (b, 2)
     return Separation(cmd, pos_next, rng_m)

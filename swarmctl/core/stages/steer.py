@@ -164,7 +164,8 @@ def social_pull(cfg: RobotConfig, sub: Searchers, step: int) -> SocialPull:
             var_all = np.concatenate([own_var[rows, tgt][:, None], np.full(n_i.shape, noise_var)], axis=1)
             tv = np.take_along_axis(var_all, top, axis=1)
             sig_d = d / (2.0 * ti) * np.sqrt(np.maximum(tv, 0.0))
-            tolerance = m.ao_choice_sigmas * np.sqrt((sig_d * sig_d).sum(axis=1))
+            # ... with h as a floor: the Kalman variance does not hold the filter's lag on a moving robot.
+            tolerance = np.maximum(m.ao_choice_sigmas * np.sqrt((sig_d * sig_d).sum(axis=1)), m.ao_choice_tolerance_m)
             est3 = three_robot_estimate(tp, d, tolerance)
             d_fs_all = np.linalg.norm(tp[:, 0] - tp[:, 1], axis=-1)
             # the source was detected by all three: it lies within Rmax of each
