@@ -45,5 +45,6 @@ def inbox(
         estimate_step=np.zeros((1, k, m), np.int64),
         captured=cap,
         swept=np.zeros((1, k, 0), np.uint8),
+        sensed=np.ones((1, k), bool),
     )
     return Inbox(valid=np.ones((1, k), bool), msg=msg)

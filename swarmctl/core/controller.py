@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from swarmctl.config import Roaming, RobotConfig
 
 from . import sweep
@@ -49,7 +51,7 @@ def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: I
     modes = div.modes
     steering = steer(cfg, st, modes, per, hood, obs)
     wanted = avoid(cfg, steering.command_mps, modes.mode, hood, obs)
-    sep = separate(cfg, wanted, st.vel_mps, hood, obs, st.prev_pos_m, st.prev_range_m)
+    sep = separate(cfg, wanted, st.vel_mps, hood, obs, prev_pos_m=st.prev_pos_m, prev_range_m=st.prev_range_m)
     cmd = sep.command_mps
     new = RobotState(
         robot_id=st.robot_id,
@@ -99,5 +101,6 @@ def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: I
         estimate_step=per.estimate_step,
         captured=div.captured,
         swept=steering.plan.swept,
+        sensed=np.ones(st.robot_id.shape[0], bool),
     )
     return Decision(new, cmd, msg, modes.events)

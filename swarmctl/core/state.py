@@ -121,6 +121,8 @@ class MessageTable(Protocol):
     def captured(self) -> B8: ...  # (..., M)
     @property
     def swept(self) -> U8: ...  # (..., G8)
+    @property
+    def sensed(self) -> B8: ...  # (...,)
 
 
 @dataclass
@@ -141,6 +143,7 @@ class StateMessage(_Rows):
     estimate_step: I64  # (..., M)
     captured: B8  # (..., M)
     swept: U8  # (..., G8) the sender's swept-ground grid (sector sweep only; G8 = 0 otherwise)
+    sensed: B8  # (...,) its intensities are last step's readings (False: a hello, or a late message)
 
 
 class MessageView:
@@ -203,6 +206,10 @@ class MessageView:
     @cached_property
     def swept(self) -> U8:
         return self._gather(self._source.swept)
+
+    @cached_property
+    def sensed(self) -> B8:
+        return self._gather(self._source.sensed)
 
 
 @dataclass
@@ -293,6 +300,7 @@ def hello_message(st: RobotState, pos_m: F64) -> StateMessage:
         estimate_step=np.full((b, m), -(10**9), np.int64),
         captured=np.zeros((b, m), bool),
         swept=st.swept.copy(),
+        sensed=np.zeros(b, bool),  # it has read nothing yet: no negative information in it
     )
 
 
@@ -316,5 +324,6 @@ def empty_inbox(b: int, m: int) -> Inbox:
         estimate_step=z(m, dtype=np.int64),
         captured=z(m, dtype=bool),
         swept=z(0, dtype=np.uint8),
+        sensed=z(dtype=bool),
     )
     return Inbox(valid=np.zeros((b, 0), bool), msg=msg)

@@ -7,7 +7,8 @@
 
 One entry per target frequency in every list (M of them); null stands for "none" (not detected, no
 best yet, no estimate). `step` is the sensor sample the sender decided on; `mode` a `SearchMode`;
-`target` a frequency index or -1. `swept` (optional, sector sweep only) is
+`target` a frequency index or -1. `hello` (optional, true) marks the message a robot sends before its first step: its
+intensities are not readings. `swept` (optional, sector sweep only) is
 the sender's swept-ground grid, one bit per cell (row-major, least significant bit first), base64.
 `next` (optional; readers predict pos + vel x step without it) is
 where the sender's setpoint takes it by its next step, under its acceleration limit: the separation
@@ -72,6 +73,7 @@ class StateRecord:
     captured: tuple[bool, ...]
     pos_next_m: XY | None = None  # where the sender expects to be at step + 1
     swept: bytes = b""  # its swept-ground grid (sector sweep only)
+    sensed: bool = True  # False for a hello: sent before its first step, it has read nothing yet
 
     @property
     def n_targets(self) -> int:
@@ -112,6 +114,8 @@ def encode(r: StateRecord) -> bytes:
         obj["next"] = _xy(r.pos_next_m)
     if r.swept:
         obj["swept"] = base64.b64encode(r.swept).decode()
+    if not r.sensed:
+        obj["hello"] = True
     return json.dumps(obj, separators=(",", ":")).encode()
 
 
@@ -200,4 +204,5 @@ def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
         captured=tuple(obj["captured"]),
         pos_next_m=_read_xy(obj.get("next"), "next"),
         swept=_read_bits(obj.get("swept")),
+        sensed=obj.get("hello") is not True,
     )

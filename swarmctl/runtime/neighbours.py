@@ -43,6 +43,7 @@ def record_of(msg: StateMessage, step: int, row: int = 0) -> StateRecord:
         captured=tuple(bool(msg.captured[row, k]) for k in range(m)),
         pos_next_m=_opt_xy(msg.pos_next_m[row]),
         swept=msg.swept[row].tobytes(),
+        sensed=bool(msg.sensed[row]),
     )
 
 
@@ -96,5 +97,7 @@ def stack(
         estimate_step=np.array([[list(r.estimate_step) for r in records]], np.int64),
         captured=np.array([[list(r.captured) for r in records]], bool),
         swept=np.array([[_grid(r, grid_bytes) for r in records]], np.uint8).reshape(1, len(records), grid_bytes),
+        # Readings count as this step's only from a message one step old, as the batch engine delivers them.
+        sensed=np.array([[r.sensed and (step is None or step - r.step <= 1) for r in records]], bool),
     )
     return Inbox(valid=np.ones((1, len(records)), bool), msg=msg)

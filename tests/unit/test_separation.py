@@ -73,7 +73,7 @@ def _separate(desired, v0, pos, readings, box, prev_pos, prev_range):
     obs = Observation(np.array([pos], float), np.array([readings], float), 5)
     hood = hear(CFG, obs, box)
     return separate(CFG, np.array([desired], float), np.array([v0], float), hood, obs,
-                    np.array([prev_pos], float), np.array([prev_range], float))  # fmt: skip
+                    prev_pos_m=np.array([prev_pos], float), prev_range_m=np.array([prev_range], float))  # fmt: skip
 
 
 def test_a_robot_flying_at_a_target_it_can_only_range_stops_short_of_it():
@@ -130,3 +130,22 @@ def test_a_planted_mirror_estimate_is_dropped_when_a_neighbour_reads_nothing_the
     st.estimate_m[0, 0] = mirror
     dec = decide(CFG, st, np.array([[400.0, 400.0]]), reading, heard, 1)
     np.testing.assert_allclose(dec.state.estimate_m[0, 0], mirror)
+
+
+def test_a_heard_estimate_is_not_followed_when_a_silent_neighbour_rules_it_out():
+    # The robot detects its target but has no estimate; a neighbour gossips one at E. A second
+    # neighbour 40 m from E reads nothing there: AO-PSO must not adopt E.
+    st = initial_state(np.array([0]), np.array([1]), np.array([[400.0, 400.0]]), np.zeros((1, 2)), 1, 12)
+    st.mode[:] = SearchMode.SEARCH
+    st.target[:] = 0
+    e = [400.0, 330.0]
+    reading = np.array([[CFG.mission.signal_power / 70.0**2]])
+    cfg = scenario(robots=3, targets=((900.0, 900.0),), noise_sigma=0.0, search="ao-pso").robot_config()
+
+    def adopted(silent_i):
+        box = inbox([[420.0, 420.0], [430.0, 300.0]], modes=[SearchMode.SEARCH] * 2, targets=[0, 0],
+                    intensities=[[0.3], [silent_i]], estimates=[[e], [[np.nan, np.nan]]])  # fmt: skip
+        return decide(cfg, st.copy(), np.array([[400.0, 400.0]]), reading, box, 1).state.estimate_m[0, 0]
+
+    assert np.isnan(adopted(np.nan)).all()
+    np.testing.assert_allclose(adopted(0.3), e)

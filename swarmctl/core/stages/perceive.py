@@ -84,7 +84,7 @@ def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, hood: Neig
         return out
     msg, valid = hood.inbox.msg, hood.inbox.valid[rows]
     observers = np.concatenate([pos_m[rows, None, :], msg.pos_m[rows]], axis=1)  # (R, K+1, 2)
-    empty_nb = valid[..., None] & np.isnan(msg.intensity[rows])  # (R, K, M)
+    empty_nb = (valid & msg.sensed[rows])[..., None] & np.isnan(msg.intensity[rows])  # (R, K, M)
     empty = np.concatenate([~kf_on[rows, None, :], empty_nb], axis=1)  # (R, K+1, M)
     out[rows] = ruled_out(est[rows], observers[:, None, :, :], np.swapaxes(empty, 1, 2), negative_reach_m(cfg))
     return out

@@ -97,7 +97,7 @@ def _fence(cfg: RobotConfig, pos_m: F64, cmd: F64) -> F64:
 
 
 def separate(
-    cfg: RobotConfig, desired_mps: F64, v0_mps: F64, hood: Neighbourhood, obs: Observation, prev_pos_m: F64,
+    cfg: RobotConfig, desired_mps: F64, v0_mps: F64, hood: Neighbourhood, obs: Observation, *, prev_pos_m: F64,
     prev_range_m: F64,
 ) -> Separation:  # fmt: skip
     """`desired_mps` (B, 2) from the earlier stages, `v0_mps` the robot's velocity now (its last

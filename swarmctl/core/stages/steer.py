@@ -136,7 +136,8 @@ def social_pull(cfg: RobotConfig, sub: Searchers, step: int) -> SocialPull:
     # This step's readings on the target: self first, then the neighbours heard.
     cur_i = np.concatenate([own_i[rows, tgt][:, None], n_i], axis=1)
     cur_p = np.concatenate([pos[:, None], n_p], axis=1)
-    reads_nothing = np.concatenate([~np.isfinite(own_i[rows, tgt])[:, None], valid & ~np.isfinite(n_i)], axis=1)
+    heard_now = valid & inbox.msg.sensed  # a hello or a late message says nothing of this step's readings
+    reads_nothing = np.concatenate([~np.isfinite(own_i[rows, tgt])[:, None], heard_now & ~np.isfinite(n_i)], axis=1)
     ck = np.where(np.isfinite(cur_i), cur_i, -np.inf)
     n_d = np.isfinite(ck).sum(axis=1)
     m, mission = cfg.model, cfg.mission
