@@ -143,6 +143,8 @@ class Referee:
             self.bad_messages += 1
             return
         self.messages += 1
+        if not rec.sensed:  # a hello (sent before the robot's first step) starts nothing
+            return
         self.latest_step[rec.robot_id] = max(rec.step, self.latest_step.get(rec.robot_id, rec.step))
         self.start_seq = rec.step if self.start_seq is None else min(self.start_seq, rec.step)
         if rec.mode == SearchMode.CAPTURE and rec.target is not None:

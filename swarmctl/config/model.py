@@ -135,6 +135,9 @@ class SearchModel:
     lone_detector_orbit: bool = spec(
         True, boolean(), "a lone detector with no estimate orbits to scatter its readings (both PSO stacks)"
     )
+    sweep_wait_steps: int = spec(
+        30, integer(0), "the sweep waits at most this long to hear the whole swarm before cutting sectors"
+    )
     homing_turn_rad: float = spec(
         math.pi / 3, real(0), "homing search: turn per step while the range rate says the source is not closing"
     )

@@ -34,6 +34,7 @@ class MissionFacts:
     max_accel_mps2: float = spec(_W.max_accel_mps2, real(0, strict=True), "the vehicle's acceleration limit (braking)")
     release_x_m: float = spec(_W.start_x_m, real(), "where the swarm is released: the sector sweep's centre")
     release_y_m: float = spec(_W.start_y_m, real(), "where the swarm is released: the sector sweep's centre")
+    swarm_size: int = spec(_W.robots, integer(0), "robots in the swarm (the sweep waits to hear them; 0: unknown)")
     frequencies: int = spec(_W.n_targets, integer(1), "how many target frequencies there are (M)")
 
     def __post_init__(self) -> None:
@@ -60,6 +61,7 @@ class MissionFacts:
             max_accel_mps2=world.max_accel_mps2,
             release_x_m=world.start_x_m,
             release_y_m=world.start_y_m,
+            swarm_size=world.robots,
             frequencies=world.n_targets,
         )
 

@@ -59,12 +59,15 @@ def sector_roam(
     if roam.size == 0:
         return cmd, ps
     hop = vmax * dt
-    # Cut the sectors at the first roaming step (everyone hears everyone at release), and again while
-    # the swarm heard grows (robots that take off late); robots re-fly their new sector from its start.
+    # Cut the sectors once the whole swarm is heard (at release everyone hears everyone; in a launch
+    # robots take off one after another, so a robot holds until the swarm is up or sweep_wait_steps
+    # pass), and again while the swarm heard grows beyond what they were cut for (robots up later still).
     heard_n = 1 + hood.inbox.valid.sum(axis=1)
-    new = roam[
-        (ps.plan[roam] == SweepPlan.UNPLANNED) | ((ps.plan[roam] == SweepPlan.SWEEPING) & (heard_n[roam] > ps.n[roam]))
-    ]
+    unplanned = roam[ps.plan[roam] == SweepPlan.UNPLANNED]
+    waiting = unplanned[(heard_n[unplanned] < mission.swarm_size) & (ps.ring[unplanned] < cfg.model.sweep_wait_steps)]
+    ps.ring[waiting] += 1  # an unplanned robot's ring counts the steps it has waited
+    grown = (ps.plan[roam] == SweepPlan.SWEEPING) & (heard_n[roam] > ps.n[roam])
+    new = np.union1d(np.setdiff1d(unplanned, waiting), roam[grown])
     if new.size:
         origin = np.broadcast_to(np.array([mission.release_x_m, mission.release_y_m]), (new.size, 2))
         sector, reach = sweep.plan_sectors(origin, pos_m[new], hood.inbox.msg.pos_m[new], hood.inbox.valid[new], area)
@@ -109,7 +112,7 @@ def sector_roam(
             if lost.size:
                 u = rng.uniform(st.seed[lost], st.robot_id[lost], step, rng.STREAM_SPIRAL, (2,))
                 ps.goal_m[lost] = u * np.array(area)
-    goal = ps.goal_m[roam]
+    goal = ps.goal_m[roam]  # NaN for a robot still waiting for the swarm: it holds
     to = np.where(np.isfinite(goal), goal - pos_m[roam], 0.0)
     d = np.hypot(to[:, 0], to[:, 1])
     speed = np.minimum(vmax, d / dt)
