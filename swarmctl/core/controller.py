@@ -79,7 +79,6 @@ def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: I
         prev_range_m=sep.range_m,
         plan=steering.plan.plan,
         plan_n=steering.plan.n,
-        plan_origin_m=steering.plan.origin_m,
         plan_sector_rad=steering.plan.sector_rad,
         plan_reach_m=steering.plan.reach_m,
         plan_ring=steering.plan.ring,

@@ -74,7 +74,6 @@ class RobotState(_Rows):
     # sector sweep (roaming = sector-sweep; swarmctl.core.sweep); unused by the paper's stacks
     plan: I64  # (B,) SweepPlan
     plan_n: I64  # (B,) how many robots the sectors were cut for
-    plan_origin_m: F64  # (B, 2) the swarm's release point
     plan_sector_rad: F64  # (B, 2) this robot's sector [theta_a, theta_b]
     plan_reach_m: F64  # (B,) how far the area extends within it
     plan_ring: I64  # (B,) the ring being flown
@@ -272,7 +271,6 @@ def initial_state(
         prev_range_m=np.full((b, m), np.nan),
         plan=np.full(b, SweepPlan.UNPLANNED, np.int64),
         plan_n=np.zeros(b, np.int64),
-        plan_origin_m=np.full((b, 2), np.nan),
         plan_sector_rad=np.zeros((b, 2)),
         plan_reach_m=np.zeros(b),
         plan_ring=np.zeros(b, np.int64),

@@ -20,7 +20,6 @@ from .hear import Neighbourhood
 @dataclass
 class PlanState:
     plan: I64
-    origin_m: F64
     sector_rad: F64
     reach_m: F64
     ring: I64
@@ -32,7 +31,7 @@ class PlanState:
     @classmethod
     def of(cls, st: RobotState) -> PlanState:
         return cls(
-            st.plan.copy(), st.plan_origin_m.copy(), st.plan_sector_rad.copy(), st.plan_reach_m.copy(),
+            st.plan.copy(), st.plan_sector_rad.copy(), st.plan_reach_m.copy(),
             st.plan_ring.copy(), st.plan_idx.copy(), st.goal_m.copy(), st.swept, st.plan_n.copy(),
         )  # fmt: skip
 
@@ -59,6 +58,8 @@ def sector_roam(
     if roam.size == 0:
         return cmd, ps
     hop = vmax * dt
+    # The sectors' centre is the mission's release point, the same for every robot (not state).
+    release = np.broadcast_to(np.array([mission.release_x_m, mission.release_y_m]), (mode.shape[0], 2))
     # Cut the sectors once the whole swarm is heard (at release everyone hears everyone; in a launch
     # robots take off one after another, so a robot holds until the swarm is up or sweep_wait_steps
     # pass), and again while the swarm heard grows beyond what they were cut for (robots up later still).
@@ -69,9 +70,10 @@ def sector_roam(
     grown = (ps.plan[roam] == SweepPlan.SWEEPING) & (heard_n[roam] > ps.n[roam])
     new = np.union1d(np.setdiff1d(unplanned, waiting), roam[grown])
     if new.size:
-        origin = np.broadcast_to(np.array([mission.release_x_m, mission.release_y_m]), (new.size, 2))
-        sector, reach = sweep.plan_sectors(origin, pos_m[new], hood.inbox.msg.pos_m[new], hood.inbox.valid[new], area)
-        ps.origin_m[new], ps.sector_rad[new], ps.reach_m[new] = origin, sector, reach
+        sector, reach = sweep.plan_sectors(
+            release[new], pos_m[new], hood.inbox.msg.pos_m[new], hood.inbox.valid[new], area
+        )
+        ps.sector_rad[new], ps.reach_m[new] = sector, reach
         ps.ring[new], ps.idx[new], ps.n[new] = 0, -1, heard_n[new]
         ps.plan[new] = SweepPlan.SWEEPING
         ps.goal_m[new] = np.nan
@@ -87,7 +89,7 @@ def sector_roam(
         again = sw[~np.isfinite(goal[:, 0]) | (dist <= hop) | gone]
         if again.size:
             ring, idx, point, done = sweep.next_waypoint(
-                ps.origin_m[again], ps.sector_rad[again], ps.reach_m[again], ps.ring[again], ps.idx[again],
+                release[again], ps.sector_rad[again], ps.reach_m[again], ps.ring[again], ps.idx[again],
                 ps.swept[again], area=area, detect_range_m=rmax, margin_m=mission.robot_radius_m,
             )  # fmt: skip
             ps.ring[again], ps.idx[again], ps.goal_m[again] = ring, idx, point
