@@ -1,7 +1,11 @@
 """`swarm-gcs`: watch the swarm (live dashboard, one JSON snapshot, a map) or stop it (land-all, hold-all).
 
-swarm-gcs [--mavlink udp:0.0.0.0:14550] [--zenoh ENDPOINT] [--swarm NAME] [--once --json] [--plot FILE.png]
-swarm-gcs land-all | hold-all [--mavlink ...]
+swarm-gcs [--session FILE | --mavlink udp:0.0.0.0:14550 [--zenoh ENDPOINT] [--swarm NAME]] [--once --json] ...
+swarm-gcs land-all | hold-all [...]
+
+With neither --session nor --mavlink/--zenoh it attaches to the newest running `swarmctl launch` on
+this machine (its registered session file: MAVLink through the vehicle host's ground-station port,
+Zenoh at the launch's router), and otherwise listens on udp:0.0.0.0:14550 as other ground stations do.
 """
 
 from __future__ import annotations
@@ -17,7 +21,10 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+import swarmctl.sessions as sessions
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
+from swarmctl.geo import DEFAULT_HOME, Home
+from swarmctl.protocol import session as session_schema
 from swarmctl.protocol.ardupilot import HOLD_MODE
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, ModeFlag, result_name
 
@@ -27,11 +34,10 @@ from .model import SwarmPicture
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineErrorParser(prog="swarm-gcs", description="Ground station for a swarmctl swarm.")
     p.add_argument("action", nargs="?", choices=("watch", "land-all", "hold-all"), default="watch")
-    p.add_argument(
-        "--mavlink", type=parse_udp, default=("0.0.0.0", GCS_UDP_PORT), help="where vehicles send their GCS copy"
-    )
+    p.add_argument("--session", type=Path, metavar="FILE", help="a launch's session.json to attach to")
+    p.add_argument("--mavlink", type=parse_udp, help="listen where vehicles send their GCS copy (udp:0.0.0.0:14550)")
     p.add_argument("--zenoh", help="Zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (omit: MAVLink only)")
-    p.add_argument("--swarm", default="*", help="swarm name to watch (default: all)")
+    p.add_argument("--swarm", help="swarm name to watch (default: the session's, else all)")
     p.add_argument("--once", action="store_true", help="collect for --listen seconds, print one snapshot, exit")
     p.add_argument("--json", action="store_true", help="with --once: the snapshot as JSON")
     p.add_argument("--listen", type=float, default=3.0, help="seconds to listen for --once and land/hold-all")
@@ -39,21 +45,43 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _session(args: argparse.Namespace) -> session_schema.Session | None:
+    """The launch to attach to: --session, else (no --mavlink/--zenoh) the newest running one."""
+    if args.session is not None:
+        return sessions.load(args.session)
+    if args.mavlink is None and args.zenoh is None:
+        return sessions.newest_running()
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .mavlink_watch import MavlinkWatch
 
+    try:
+        sess = _session(args)
+    except session_schema.BadSession as exc:
+        print(f"swarm-gcs: error: {exc}", file=sys.stderr)
+        return 2
+    origin: Home = DEFAULT_HOME
+    attach = None
+    if sess is not None:
+        origin, attach = Home(*sess.origin), sess.mavlink_address
+        args.zenoh = args.zenoh or sess.zenoh
+        args.swarm = args.swarm or sess.swarm
+        if not args.json:
+            print(f"swarm-gcs: attached to the launch in {sess.run_dir} (pid {sess.pid}): {sess.mavlink}, "
+                  f"zenoh {sess.zenoh}", file=sys.stderr)  # fmt: skip
+    args.swarm = args.swarm or "*"
+    bind = args.mavlink or ("0.0.0.0", GCS_UDP_PORT)
     if args.plot is not None:
         importlib.import_module("gcs.plot")  # load matplotlib now: on exit there is only drawing left to do
 
     picture = SwarmPicture()
     try:
-        mw = MavlinkWatch(picture, args.mavlink)
+        mw = MavlinkWatch(picture, bind, home=origin, attach=attach)
     except OSError as exc:
-        print(
-            f"swarm-gcs: error: cannot listen on udp:{args.mavlink[0]}:{args.mavlink[1]}: {exc.strerror}",
-            file=sys.stderr,
-        )
+        print(f"swarm-gcs: error: cannot listen on udp:{bind[0]}:{bind[1]}: {exc.strerror}", file=sys.stderr)
         return 2
     zw = None
     if args.zenoh and args.action == "watch":

@@ -1,5 +1,7 @@
 """MAVLink side of the ground station: listens where vehicles send their GCS copy (UDP 14550 by
-default), keeps every vehicle's health, and sends operator commands back to where each was heard."""
+default), or attaches to a vehicle host's ground-station port (a launch's session file) by sending it
+a heartbeat every second, as MAVProxy's udpout does; keeps every vehicle's health, and sends operator
+commands back to where each was heard."""
 
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ from swarmctl.protocol.mavlink import (
 
 from .model import SwarmPicture
 
+ATTACH_HEARTBEAT_S = 1.0
+
 
 def parse(data: bytes) -> list[Any]:
     p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
@@ -33,18 +37,34 @@ def parse(data: bytes) -> list[Any]:
 
 
 class MavlinkWatch:
-    def __init__(self, picture: SwarmPicture, bind: tuple[str, int], home: Home = DEFAULT_HOME):
-        self.picture, self.home = picture, home
+    def __init__(self, picture: SwarmPicture, bind: tuple[str, int], home: Home = DEFAULT_HOME,
+                 attach: tuple[str, int] | None = None):  # fmt: skip
+        """Listen on `bind`; with `attach`, bind any free port and announce ourselves there instead."""
+        self.picture, self.home, self.attach = picture, home, attach
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(bind)
+        self.sock.bind((attach[0], 0) if attach is not None else bind)
         self.sock.setblocking(False)
         self.enc = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT)
+        self._announced = -1e9
         self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
         self.acks: list[tuple[int, int, int]] = []  # (sysid, command, result)
         self.bad = 0
 
+    def _announce(self) -> None:
+        """A GCS heartbeat to the attach port (the host streams to whoever speaks to it)."""
+        now = time.monotonic()
+        if self.attach is None or now - self._announced < ATTACH_HEARTBEAT_S:
+            return
+        self._announced = now
+        hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3)
+        try:
+            self.sock.sendto(hb.pack(self.enc), self.attach)
+        except OSError:  # the launch has gone (ICMP refused): the links will show LOST
+            pass
+
     def poll(self) -> None:
+        self._announce()
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)

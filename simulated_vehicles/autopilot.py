@@ -14,7 +14,11 @@ What it implements (ArduCopter behaviour, custom_mode numbers from its mode tabl
   position or velocity targets, speed clamped to WPNAV_SPEED; NaN/inf or absurd values refused;
 * failsafes: velocity setpoints stale for GUID_TIMEOUT s -> brake and hold (ArduPilot's guided
   timeout); controller heartbeat lost for FS_GCS_TIMEOUT s -> FS_GCS_ENABLE action (5 land, 7 brake);
-* the PARAM protocol over the real parameters above; mission download answers MISSION_COUNT 0.
+* the PARAM protocol over the real parameters above; the mission protocol (upload, download, clear;
+  AUTO is accepted once a mission is loaded and holds position: no mission is flown);
+* a GPS that gets its 3D fix GPS_FIX_DELAY_S after boot: until then EKF_STATUS_REPORT has no good
+  position flags and arming is refused with ArduPilot's pre-arm text;
+* STATUSTEXT on mode changes, refusals and failsafes, as ArduPilot words them.
 Everything a peer gets wrong is counted in `counters`, never raised.
 """
 
@@ -92,6 +96,8 @@ CAPABILITIES = (
 FLIGHT_SW_VERSION = flight_sw_version(4, 5, 7)  # we claim to behave as ArduCopter 4.5.7
 
 TAKEOFF_DEFAULT_ALT_M = 10.0
+GPS_FIX_DELAY_S = 1.0  # simulation s from boot to a 3D fix (a real GPS takes longer; tests need no wait)
+MAX_MISSION_ITEMS = 700  # ArduCopter on a 2 MB board holds about this many
 AIRBORNE_ALT_M = 0.2
 POSITION_GAIN = 0.8  # 1/s: position target -> velocity (P controller), clamped to WPNAV_SPEED
 
@@ -107,6 +113,10 @@ DEFAULT_INTERVALS_S: dict[int, float | None] = {
     mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mav.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
     mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,  # the signal sensor: one sample per control step
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,  # UTC (GPS time): robots number their steps on it
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
+    mav.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
 STREAMABLE = set(DEFAULT_INTERVALS_S) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 MIN_INTERVAL_S = 0.02
@@ -127,8 +137,8 @@ class Counters:
 class Autopilot:
     sysid: int
     home: Home
-    start_x_m: float
-    start_y_m: float
+    home_x_m: float
+    home_y_m: float
     now_s: float = 0.0
     mode: CopterMode = CopterMode.STABILIZE
     armed: bool = False
@@ -148,6 +158,10 @@ class Autopilot:
     counters: Counters = field(default_factory=Counters)
     outbox: list[Any] = field(default_factory=list)
     at_fence: bool = False
+    mission: list[Any] = field(default_factory=list)  # MISSION_ITEM_INT of the loaded mission
+    _upload: list[Any] | None = None  # items received so far while a peer uploads
+    _upload_count: int = 0
+    _upload_peer: tuple[int, int] = (0, 0)
     # How to build each streamed message (the host knows where the vehicle is), and the schedule.
     streams: Mapping[int, Callable[[Autopilot], Any]] = field(default_factory=dict)
     intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
@@ -165,6 +179,13 @@ class Autopilot:
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
             "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_REQUEST_INT": self._on_mission_request,
+            "MISSION_REQUEST": self._on_mission_request,
+            "MISSION_COUNT": self._on_mission_count,
+            "MISSION_ITEM_INT": self._on_mission_item,
+            "MISSION_ITEM": self._on_mission_item,
+            "MISSION_CLEAR_ALL": self._on_mission_clear_all,
+            "MISSION_ACK": lambda m: None,  # the end of a download: nothing to do
             "TIMESYNC": self._on_timesync,
         }
 
@@ -229,6 +250,9 @@ class Autopilot:
             if self.mode not in ARMABLE_MODES or self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
                 self._text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({CopterMode(self.mode).name})")
                 return mav.MAV_RESULT_FAILED
+            if not self.gps_fixed:
+                self._text(mav.MAV_SEVERITY_CRITICAL, "PreArm: GPS 1: Bad fix")
+                return mav.MAV_RESULT_FAILED
             self.armed, self.armed_at_s = True, self.now_s
             self._text(mav.MAV_SEVERITY_INFO, "Arming motors")
             return mav.MAV_RESULT_ACCEPTED
@@ -274,9 +298,10 @@ class Autopilot:
         try:
             mode = CopterMode(requested)
         except ValueError:  # a mode number ArduCopter has but we do not simulate, or garbage
+            self._text(mav.MAV_SEVERITY_WARNING, f"Mode change to {requested} failed: not supported")
             return mav.MAV_RESULT_DENIED
-        if mode == CopterMode.AUTO:
-            self._text(mav.MAV_SEVERITY_WARNING, "AUTO: no mission")
+        if mode == CopterMode.AUTO and not self.mission:
+            self._text(mav.MAV_SEVERITY_WARNING, "Mode change to AUTO failed: no mission")
             return mav.MAV_RESULT_FAILED
         if mode != self.mode:
             self.mode = mode
@@ -334,7 +359,7 @@ class Autopilot:
             return
         if use_pos:
             # local NED (origin: this vehicle's home, its start point) -> world: east = x, north = y
-            self.pos_target = (self.start_x_m + float(msg.y), self.start_y_m + float(msg.x))
+            self.pos_target = (self.home_x_m + float(msg.y), self.home_y_m + float(msg.x))
             self.alt_target_m = -float(msg.z) if not mask & IGNORE_Z else None
             self.vel_target = None
         else:
@@ -371,12 +396,71 @@ class Autopilot:
     def _param_value(self, name: str, index: int) -> Any:
         return mav.MAVLink_param_value_message(name.encode(), self.params[name], PARAMS[name][1], len(PARAMS), index)
 
-    def _on_mission_request_list(self, msg: Any) -> None:
+    # ---------------------------------------------------------------- the mission protocol
+    def _mission_ack(self, msg: Any, result: int, mission_type: int = 0) -> None:
         self.outbox.append(
-            mav.MAVLink_mission_count_message(
-                msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)
-            )
+            mav.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result, mission_type)
         )
+
+    def _on_mission_request_list(self, msg: Any) -> None:
+        kind = getattr(msg, "mission_type", 0)
+        n = len(self.mission) if kind == mav.MAV_MISSION_TYPE_MISSION else 0  # no fence or rally points
+        self.outbox.append(mav.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, kind))
+
+    def _on_mission_request(self, msg: Any) -> None:
+        seq = int(msg.seq)
+        if getattr(msg, "mission_type", 0) != mav.MAV_MISSION_TYPE_MISSION or not 0 <= seq < len(self.mission):
+            self._mission_ack(msg, mav.MAV_MISSION_INVALID_SEQUENCE, getattr(msg, "mission_type", 0))
+            return
+        it = self.mission[seq]
+        self.outbox.append(mav.MAVLink_mission_item_int_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), seq, it.frame, it.command, int(seq == 0), it.autocontinue,
+            it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mav.MAV_MISSION_TYPE_MISSION,
+        ))  # fmt: skip
+
+    def _on_mission_count(self, msg: Any) -> None:
+        kind, n = getattr(msg, "mission_type", 0), int(msg.count)
+        if kind != mav.MAV_MISSION_TYPE_MISSION:
+            self._mission_ack(msg, mav.MAV_MISSION_UNSUPPORTED, kind)
+            return
+        if n > MAX_MISSION_ITEMS:
+            self._mission_ack(msg, mav.MAV_MISSION_NO_SPACE)
+            return
+        if n == 0:
+            self.mission = []
+            self._mission_ack(msg, mav.MAV_MISSION_ACCEPTED)
+            return
+        self._upload, self._upload_count = [], n
+        self._upload_peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        self.outbox.append(mav.MAVLink_mission_request_int_message(*self._upload_peer, 0, kind))
+
+    def _on_mission_item(self, msg: Any) -> None:
+        up = self._upload
+        if up is None or (msg.get_srcSystem(), msg.get_srcComponent()) != self._upload_peer:
+            return  # no upload under way with this peer
+        if int(msg.seq) != len(up):
+            self.outbox.append(mav.MAVLink_mission_request_int_message(*self._upload_peer, len(up), 0))  # ask again
+            return
+        if msg.get_type() == "MISSION_ITEM":  # the float form: store as MISSION_ITEM_INT does
+            msg = mav.MAVLink_mission_item_int_message(
+                0, 0, msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
+                msg.param3, msg.param4, int(msg.x * 1e7), int(msg.y * 1e7), msg.z, 0,
+            )  # fmt: skip
+        up.append(msg)
+        if len(up) < self._upload_count:
+            self.outbox.append(mav.MAVLink_mission_request_int_message(*self._upload_peer, len(up), 0))
+            return
+        self.mission, self._upload = up, None
+        self._mission_ack(_Peer(*self._upload_peer), mav.MAV_MISSION_ACCEPTED)
+        self._text(mav.MAV_SEVERITY_INFO, f"Flight plan received: {len(self.mission)} items")
+
+    def _on_mission_clear_all(self, msg: Any) -> None:
+        kind = getattr(msg, "mission_type", 0)
+        if kind in (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_ALL):
+            self.mission, self._upload = [], None
+            if self.mode == CopterMode.AUTO:
+                self._set_mode(CopterMode.LOITER)
+        self._mission_ack(msg, mav.MAV_MISSION_ACCEPTED, kind)
 
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock, echoing theirs
@@ -434,6 +518,10 @@ class Autopilot:
         )
 
     @property
+    def gps_fixed(self) -> bool:
+        return self.now_s >= GPS_FIX_DELAY_S
+
+    @property
     def speed_limit_mps(self) -> float:
         return self.params["WPNAV_SPEED"] / 100.0
 
@@ -447,7 +535,7 @@ class Autopilot:
         if self.mode == CopterMode.GUIDED and self.pos_target is not None:
             return _clamp((POSITION_GAIN * (self.pos_target[0] - x_m), POSITION_GAIN * (self.pos_target[1] - y_m)), v)
         if self.mode == CopterMode.RTL:
-            hx, hy = self.start_x_m, self.start_y_m
+            hx, hy = self.home_x_m, self.home_y_m
             if math.hypot(hx - x_m, hy - y_m) < 1.0:
                 self.mode = CopterMode.LAND
                 return 0.0, 0.0
@@ -508,6 +596,20 @@ class Autopilot:
                 if self.armed:
                     self._disarm()  # ArduCopter disarms on landing
                 self.armed_at_s = self.now_s
+
+
+@dataclass(frozen=True)
+class _Peer:
+    """Who a reply goes to, where no message of theirs is at hand."""
+
+    system: int
+    component: int
+
+    def get_srcSystem(self) -> int:  # noqa: N802 (pymavlink's spelling)
+        return self.system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self.component
 
 
 def _param_name(raw: Any) -> str:

@@ -11,7 +11,7 @@ from pathlib import Path
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, Scenario, load_scenario
 
-from .host import DEFAULT_BASE_PORT, DEFAULT_GCS, HostError, VehicleHost
+from .host import DEFAULT_BASE_PORT, DEFAULT_GCS, HOMES, SENSORS, HostError, VehicleHost
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,8 +23,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", type=Path, help="TOML scenario (area, targets, signal, ...)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--speedup", type=float, default=1.0, help="simulation time / wall time")
-    p.add_argument("--gcs", type=parse_udp, default=DEFAULT_GCS, help="udp:HOST:PORT for the GCS copy")
-    p.add_argument("--no-gcs", action="store_true", help="do not copy streams to a ground station")
+    p.add_argument(
+        "--gcs",
+        type=parse_udp,
+        action="append",
+        metavar="udp:HOST:PORT",
+        help="stream every vehicle here (repeat for more listeners; default udp:127.0.0.1:14550)",
+    )
+    p.add_argument("--no-gcs", action="store_true", help="stream to no ground station until one attaches")
+    p.add_argument(
+        "--gcs-port",
+        type=int,
+        default=0,
+        help="UDP port a ground station can attach to (udpout:HOST:PORT; default: a free one)",
+    )
+    p.add_argument(
+        "--homes",
+        choices=HOMES,
+        default="shared",
+        help="own: each vehicle's home (EKF origin) a few hundred metres from where it stands",
+    )
+    p.add_argument(
+        "--sensor",
+        choices=SENSORS,
+        default="autopilot",
+        help="component: a separate sensor board sends SIG<k> (no SIGSEQ); autopilot: ours, with SIGSEQ",
+    )
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
     p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")
     return p
@@ -40,9 +64,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             base_port=args.base_port,
             seed=args.seed,
             speedup=args.speedup,
-            gcs=None if args.no_gcs else args.gcs,
+            gcs=[] if args.no_gcs else (args.gcs or [DEFAULT_GCS]),
             truth_path=args.truth,
             first_sysid=args.first_sysid,
+            gcs_port=args.gcs_port,
+            homes=args.homes,
+            sensor=args.sensor,
         )
         host.open()
     except (ConfigError, HostError, ValueError) as exc:
@@ -53,8 +80,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     for line in host.endpoints():
         print(line)
-    gcs = "none" if args.no_gcs else f"udp:{args.gcs[0]}:{args.gcs[1]}"
-    print(f"ground-station copy: {gcs}; speed-up {args.speedup:g}; targets {host.ic.target_pos_m.tolist()}", flush=True)
+    gcs = ", ".join(f"udp:{h}:{p}" for h, p in host.gcs) or "none"
+    print(f"ground-station port: udp:{host.bind_host}:{host.gcs_port} (attach with udpout:); streaming to: {gcs}")
+    targets = host.ic.target_pos_m.tolist()
+    print(f"speed-up {args.speedup:g}; homes {args.homes}; sensor {args.sensor}; targets {targets}", flush=True)
 
     def _stop(signum: int, frame: object) -> None:
         host.stop()

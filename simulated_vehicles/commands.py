@@ -18,8 +18,8 @@ from types import FrameType
 from typing import Any, TypeVar
 
 from swarmctl.cli import CommandFailed
-from swarmctl.cliutil import add_scenario_arguments, positive_int, scenario_from_args, seed, tcp_port
-from swarmctl.config import ConfigError, Scenario, load_scenario
+from swarmctl.cliutil import add_scenario_arguments, parse_udp, positive_int, scenario_from_args, seed, tcp_port
+from swarmctl.config import ConfigError, Scenario, SensorSource, load_scenario
 
 EXIT_INCOMPLETE = 1
 EXIT_INTERRUPTED = 130
@@ -150,8 +150,41 @@ class Launch:
         p.add_argument("--json", action="store_true")
         p.add_argument("--log-dir", type=Path, help="the run folder (default runs/launch-<time>)")
         p.add_argument("--no-progress", action="store_true")
-        p.add_argument("--zenoh-port", type=tcp_port, help="TCP port of the embedded Zenoh router (default: free)")
-        p.add_argument("--base-port", type=tcp_port, help="UDP port of vehicle 0, then +1 each (default: free ones)")
+        p.add_argument(
+            "--zenoh-port",
+            type=tcp_port,
+            help="TCP port of the embedded Zenoh router (default: 7447 if free, else a free one)",
+        )
+        p.add_argument(
+            "--base-port",
+            type=tcp_port,
+            help="UDP port of vehicle 0, then +1 each, then the ground-station port (default: free ones)",
+        )
+        p.add_argument(
+            "--stream",
+            type=parse_udp,
+            action="append",
+            metavar="udp:HOST:PORT",
+            help="stream every vehicle here (repeat for more; default udp:127.0.0.1:14550, as SITL)",
+        )
+        p.add_argument("--no-stream", action="store_true", help="stream to no ground station until one attaches")
+        p.add_argument(
+            "--homes",
+            choices=("shared", "own"),
+            default="shared",
+            help="own: each vehicle's home (EKF origin) a few hundred metres from its release point",
+        )
+        p.add_argument(
+            "--sensor",
+            choices=("autopilot", "component"),
+            default="autopilot",
+            help="the vehicles' sensor: ours with SIGSEQ, or a separate board without (robots: mavlink)",
+        )
+        p.add_argument(
+            "--robot-sensor",
+            choices=("sim", "mavlink"),
+            help="how robots read it (default: sim for autopilot, mavlink for component)",
+        )
 
     def run(self, args: argparse.Namespace) -> int:
         def _terminate(signum: int, frame: FrameType | None) -> None:
@@ -177,6 +210,10 @@ class Launch:
         opt = launch.LaunchOptions(
             seed=args.seed, speedup=args.speedup, run_dir=run_dir, dashboard=args.gcs, progress=not args.no_progress,
             zenoh_port=args.zenoh_port, base_port=args.base_port,
+            streams=() if args.no_stream else tuple(args.stream or launch.DEFAULT_STREAMS),
+            homes=args.homes, sensor=args.sensor,
+            robot_sensor=None if args.robot_sensor is None else SensorSource(args.robot_sensor),
+            announce=not args.json,
         )  # fmt: skip
         try:
             out = launch.launch(sc, opt)

@@ -3,15 +3,24 @@ endpoint, plus a copy of every stream to a ground-station endpoint.
 
 * Vehicle k (from 0) has system id k + 1 and listens on UDP 127.0.0.1:(base_port + k). It streams to
   every address that has sent it a valid MAVLink frame (as ArduPilot SITL's serial-over-UDP does).
-* Every message a vehicle sends is also sent to the GCS endpoint (default udp:127.0.0.1:14550) from
-  one shared socket, vehicles told apart by system id, as a multi-vehicle telemetry radio gives;
-  what the GCS sends back to that socket is dispatched by target system.
+* Every message a vehicle sends is also sent to each GCS endpoint (default udp:127.0.0.1:14550, as
+  SITL streams; several, or none) from one shared socket on its own port (`gcs_port`), vehicles told
+  apart by system id, as a multi-vehicle telemetry radio gives. Any tool that sends a frame to that
+  port (swarm-gcs attaching to a launch, MAVProxy --master=udpout:...) is streamed to from then on;
+  what a GCS sends is dispatched by target system.
+* Homes: by default every vehicle's home (EKF origin: LOCAL_POSITION_NED, HOME_POSITION, RTL) is
+  where it stands at boot; `homes="own"` puts each a few hundred metres away, as a real fleet's would
+  be (booted elsewhere, carried to the release point), which robots must not be fooled by.
+* UTC (SYSTEM_TIME, once the GPS has its fix) is `utc_start_s` + simulation time; sensor samples are
+  numbered with the swarm's step numbers on it (swarmctl.protocol.sensor).
 * One loop on a simulation clock: drain sockets, tick every autopilot, fly the world one physics tick
   (20 Hz by default), sample the signal sensor once per control step, send due streams. `speedup`
   scales simulation time against wall time; ticks that start late are counted.
 * The signal sensor (Eq. 1 from the world, nothing beyond Rmax) is reported with standard messages,
-  so unmodified tools can graph it: each sample is one NAMED_VALUE_FLOAT "SIG<k>" per detected target
-  frequency k, then NAMED_VALUE_INT "SIGSEQ" = the sample number, all with the same time_boot_ms.
+  so unmodified tools can graph it. sensor="autopilot": the autopilot sends one NAMED_VALUE_FLOAT
+  "SIG<k>" per detected frequency k, then NAMED_VALUE_INT "SIGSEQ" = the sample number, all with the
+  same time_boot_ms. sensor="component": a separate sensor board (component 158, its own heartbeat)
+  sends "SIG<k>" for every frequency (0 = nothing detected) and no SIGSEQ, as a real one would.
 * Ground truth (true positions, contacts, what each vehicle sensed) is written as JSON lines.
 """
 
@@ -22,6 +31,7 @@ import math
 import select
 import socket
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -30,8 +40,9 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.config import WorldConfig
-from swarmctl.geo import DEFAULT_HOME, Home
+from swarmctl.geo import Home
 from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID, time_boot_ms
+from swarmctl.protocol.sensor import STEP_EPOCH_UNIX_S, signal_name, step_of
 from swarmctl.protocol.truth import TruthHeader, TruthSample
 
 from .autopilot import Autopilot
@@ -43,6 +54,11 @@ DEFAULT_BASE_PORT = GCS_UDP_PORT + 10  # vehicle k on base + k, clear of the GCS
 DEFAULT_GCS = ("127.0.0.1", GCS_UDP_PORT)
 PHYSICS_HZ = 20.0  # >= 10 Hz inside a control step (§2.5 "segments")
 MAX_PEERS = 4
+MAX_GCS_PEERS = 8  # tools attached to the ground-station port at once
+SENSOR_COMPONENT = 158  # MAV_COMP_ID_PERIPHERAL: the signal sensor board in sensor="component"
+HOMES = ("shared", "own")
+SENSORS = ("autopilot", "component")
+HOME_OFFSET_M = (200.0, 400.0)  # homes="own": each vehicle's home this far from where it stands
 RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
 
 
@@ -66,6 +82,7 @@ class SimVehicle:
     sock: socket.socket
     encoder: Any
     peers: dict[tuple[str, int], float] = field(default_factory=dict)
+    sensor_encoder: Any = None  # the sensor board's, in sensor="component"
 
     @property
     def sysid(self) -> int:
@@ -91,13 +108,20 @@ class VehicleHost:
         base_port: int = DEFAULT_BASE_PORT,
         seed: int = 1,
         speedup: float = 1.0,
-        gcs: tuple[str, int] | None = DEFAULT_GCS,
+        gcs: Sequence[tuple[str, int]] = (DEFAULT_GCS,),
         truth_path: Path | None = None,
-        home: Home = DEFAULT_HOME,
+        home: Home | None = None,
         bind_host: str = "127.0.0.1",
         physics_hz: float = PHYSICS_HZ,
         first_sysid: int = 1,
+        gcs_port: int = 0,
+        homes: str = "shared",
+        sensor: str = "autopilot",
+        utc_start_s: float | None = None,
     ):
+        """`home` is where the world's origin lies on Earth (default: the scenario's origin);
+        `gcs_port` the ground-station socket's port (0: any free one); `utc_start_s` the UTC of
+        simulation time 0 (default: now, on a step boundary)."""
         top = MAX_VEHICLE_SYSTEM_ID
         if count < 1 or count > top:
             raise HostError(f"--count must be 1..{top} (MAVLink system ids), got {count}")
@@ -110,14 +134,26 @@ class VehicleHost:
             raise HostError(f"--base-port {base_port} leaves no room for {count} vehicles")
         self.cfg = dataclasses.replace(cfg, robots=count)
         self.count, self.base_port, self.seed, self.speedup = count, base_port, seed, speedup
-        self.gcs, self.home, self.bind_host = gcs, home, bind_host
+        if homes not in HOMES:
+            raise HostError(f"--homes must be one of {', '.join(HOMES)}, got {homes!r}")
+        if sensor not in SENSORS:
+            raise HostError(f"--sensor must be one of {', '.join(SENSORS)}, got {sensor!r}")
+        if not 0 <= gcs_port <= 65535:
+            raise HostError(f"--gcs-port must be 0..65535, got {gcs_port}")
+        self.gcs, self.bind_host = list(gcs), bind_host
+        self.home = home if home is not None else cfg.origin
+        self.gcs_port, self.homes, self.sensor = gcs_port, homes, sensor
+        step_s = cfg.step_s
+        if utc_start_s is None:  # now, on a step boundary: samples then fall on the swarm's steps
+            utc_start_s = STEP_EPOCH_UNIX_S + math.ceil((time.time() - STEP_EPOCH_UNIX_S) / step_s) * step_s
+        self.utc_start_s = utc_start_s
         self.tick_s = 1.0 / physics_hz
         self.sim_s = 0.0
         self.stats = HostStats()
         self.ic = initial_conditions(self.cfg, seed)
         ic0 = type(self.ic)(self.ic.robot_pos_m, np.zeros_like(self.ic.robot_vel_mps), self.ic.target_pos_m)
         self.world = World(self.cfg, [seed], [ic0])  # vehicles start at rest on the ground
-        self.sensor_seq = 0
+        self.sensor_seq = step_of(utc_start_s - STEP_EPOCH_UNIX_S, step_s)  # the swarm's step numbers
         self.next_sensor_s = 0.0
         self.vehicles: list[SimVehicle] = []
         self.gcs_sock: socket.socket | None = None
@@ -143,15 +179,23 @@ class VehicleHost:
                 s.setblocking(False)
                 x, y = (float(v) for v in self.ic.robot_pos_m[k])
                 sysid = self.first_sysid + k  # consecutive ids from the first (several hosts: several ranges)
-                streams = VehicleStreams(self.world, k, self.home, lambda: self.sim_s).table()
-                ap = Autopilot(sysid=sysid, home=self.home, start_x_m=x, start_y_m=y, streams=streams)
+                streams = VehicleStreams(self.world, k, self.home, lambda: self.sim_s, self.utc_start_s).table()
+                hx, hy = self._home_of(k, x, y)
+                ap = Autopilot(sysid=sysid, home=self.home, home_x_m=hx, home_y_m=hy, streams=streams)
                 veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT))
+                if self.sensor == "component":
+                    veh.sensor_encoder = mav.MAVLink(None, srcSystem=sysid, srcComponent=SENSOR_COMPONENT)
+                    ap.intervals_s[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = None  # the autopilot reports none
                 self.vehicles.append(veh)
-            if self.gcs is not None:
-                g = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                g.bind((self.bind_host, 0))
-                g.setblocking(False)
-                self.gcs_sock = g
+            g = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                g.bind((self.bind_host, self.gcs_port))
+            except OSError as exc:
+                g.close()
+                raise HostError(f"UDP port {self.gcs_port} (ground station) is not available: {exc.strerror}") from None
+            g.setblocking(False)
+            self.gcs_sock = g
+            self.gcs_port = g.getsockname()[1]
         except BaseException:
             self.close()
             raise
@@ -181,6 +225,15 @@ class VehicleHost:
         if self._truth is not None:
             self._truth.close()
             self._truth = None
+
+    def _home_of(self, k: int, x: float, y: float) -> tuple[float, float]:
+        """Vehicle k's home in world metres: where it stands, or (homes="own") a few hundred metres off
+        it, into the area (a fixed pattern: the same vehicles get the same homes every run)."""
+        if self.homes == "shared":
+            return x, y
+        r = HOME_OFFSET_M[0] + (HOME_OFFSET_M[1] - HOME_OFFSET_M[0]) * ((k * 0.618034) % 1.0)
+        a = (0.5 * math.pi) * ((k * 0.381966 + 0.1) % 1.0)
+        return x + r * math.cos(a), y + r * math.sin(a)
 
     def endpoints(self) -> list[str]:
         return [
@@ -245,7 +298,11 @@ class VehicleHost:
         self._flush(veh)
 
     def _from_gcs(self, msgs: list[Any], addr: tuple[str, int]) -> None:
+        if not any(m.get_type() != "BAD_DATA" for m in msgs):
+            return  # a stranger's garbage does not subscribe it to the streams
         self.gcs_peers[addr] = self.sim_s
+        if len(self.gcs_peers) > MAX_GCS_PEERS:
+            del self.gcs_peers[min(self.gcs_peers, key=self.gcs_peers.__getitem__)]
         for m in msgs:
             target = getattr(m, "target_system", None)
             if m.get_type() == "BAD_DATA" or target is None:
@@ -292,7 +349,10 @@ class VehicleHost:
         for v in self.vehicles:
             row = readings[v.index]
             hits = [(k, float(row[k])) for k in range(row.shape[0]) if math.isfinite(row[k])]
-            v.ap.report_signal(t_ms, self.sensor_seq, hits)
+            if v.sensor_encoder is None:
+                v.ap.report_signal(t_ms, self.sensor_seq, hits)
+            else:
+                self._sensor_board(v, t_ms, row)
             sensed.append(hits)
         if self._truth is not None:
             d = w.target_distance_m()[0]
@@ -313,8 +373,18 @@ class VehicleHost:
                 ).to_line()
             )
         self.sensor_seq += 1
-        period = self.vehicles[0].ap.sensor_period_s or self.cfg.step_s
+        period = (self.vehicles[0].ap.sensor_period_s if self.sensor == "autopilot" else None) or self.cfg.step_s
         self.next_sensor_s = self.sim_s + period
+
+    def _sensor_board(self, v: SimVehicle, t_ms: int, row: np.ndarray) -> None:
+        """sensor="component": the board's heartbeat and every frequency's reading (0 = nothing)."""
+        msgs = [mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GENERIC, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                              mav.MAV_STATE_ACTIVE, 3)]  # fmt: skip
+        msgs += [mav.MAVLink_named_value_float_message(t_ms, signal_name(k).encode(),
+                                                       float(row[k]) if math.isfinite(row[k]) else 0.0)
+                 for k in range(row.shape[0])]  # fmt: skip
+        for m in msgs:
+            self._send_all(v, m.pack(v.sensor_encoder))
 
     def _write_truth(self, line: str) -> None:
         assert self._truth is not None
@@ -323,14 +393,17 @@ class VehicleHost:
 
     def _flush(self, v: SimVehicle) -> None:
         for m in v.ap.take_outbox():
-            data = m.pack(v.encoder)
-            for addr in list(v.peers):
-                self._send(v.sock, data, addr)
-            if self.gcs_sock is not None and self.gcs is not None:
-                self._send(self.gcs_sock, data, self.gcs)
-                for addr in self.gcs_peers:
-                    if addr != self.gcs:
-                        self._send(self.gcs_sock, data, addr)
+            self._send_all(v, m.pack(v.encoder))
+
+    def _send_all(self, v: SimVehicle, data: bytes) -> None:
+        for addr in list(v.peers):
+            self._send(v.sock, data, addr)
+        if self.gcs_sock is not None:
+            for addr in self.gcs:
+                self._send(self.gcs_sock, data, addr)
+            for addr in self.gcs_peers:
+                if addr not in self.gcs:
+                    self._send(self.gcs_sock, data, addr)
 
     def _send(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
         try:

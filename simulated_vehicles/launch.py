@@ -8,14 +8,22 @@ that robot within lambda of it at that sample (`CaptureBook`, the batch engine's
 counted from the first sample any robot decided on (all are airborne by then, give or take a step),
 so they compare with the batch engine's.
 
+A ground station can attach at any time: the vehicle host streams every vehicle to udp
+127.0.0.1:14550 (as SITL does) and to any tool that sends a frame to its ground-station port, and the
+embedded Zenoh router listens on Zenoh's default port 7447 when it is free. Where everything is goes
+on the first lines printed and into `<run>/session.json` (swarmctl.protocol.session), registered
+while the launch runs so that `swarm-gcs` with no arguments finds it.
+
 A run folder keeps what each side may know apart:
 
+    <run>/session.json  where to attach (ports, swarm name, origin)
     <run>/robots/   robot.toml (what a robot may know), robot_<i>.jsonl mission logs, robot_<i>.out
     <run>/world/    scenario.toml (the ground truth), truth.jsonl, vehicles.out, seeds.json
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -32,8 +40,10 @@ from typing import IO, Any
 
 import numpy as np
 
-from swarmctl.config import ConfigError, Scenario, robot_file_text, scenario_text
+import swarmctl.sessions as sessions
+from swarmctl.config import ConfigError, Scenario, SensorSource, robot_file_text, scenario_text
 from swarmctl.netutil import free_tcp_port, free_udp_base
+from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
 from swarmctl.protocol.mavlink import GCS_UDP_PORT
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
@@ -44,6 +54,8 @@ from .referee import CaptureBook
 STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
 # Start-up (imports, take-off) of 100 robot processes takes ~65 s on two cores; beyond this, give up.
 START_TIMEOUT_S = 240.0
+ZENOH_DEFAULT_PORT = 7447  # Zenoh's own default: where users (and swarm-gcs) look first
+DEFAULT_STREAMS = (("127.0.0.1", GCS_UDP_PORT),)  # as ArduPilot SITL streams
 
 
 class LaunchError(RuntimeError):
@@ -55,12 +67,15 @@ class LaunchOptions:
     seed: int = 1
     speedup: float = 20.0
     run_dir: Path = Path("runs/launch")
-    gcs: bool = False  # copy every vehicle's stream to udp:127.0.0.1:gcs_port
-    gcs_port: int = GCS_UDP_PORT
-    dashboard: bool = False  # open swarm-gcs beside the run (implies gcs)
+    streams: tuple[tuple[str, int], ...] = DEFAULT_STREAMS  # where every vehicle's messages are sent
+    dashboard: bool = False  # open swarm-gcs beside the run, attached through the session file
     progress: bool = True
-    zenoh_port: int | None = None  # None: a free one
+    zenoh_port: int | None = None  # None: 7447 if free, else a free one
     base_port: int | None = None  # UDP port of vehicle 0; None: free ones
+    homes: str = "shared"  # "own": each vehicle's home (EKF origin) a few hundred metres off (the vehicle host's)
+    sensor: str = "autopilot"  # the vehicle host's sensor: "component" = a separate board without SIGSEQ
+    robot_sensor: SensorSource | None = None  # how robots read it; None: sim (SIGSEQ) or, for "component", mavlink
+    announce: bool = False  # print where to attach (ports, session file) on the first lines
 
 
 @dataclass(frozen=True)
@@ -86,6 +101,10 @@ class RunLayout:
     @property
     def truth_file(self) -> Path:
         return self.world / "truth.jsonl"
+
+    @property
+    def session_file(self) -> Path:
+        return self.root / session_schema.SESSION_FILE
 
     def robot_log(self, robot_id: int) -> Path:
         return self.robots / f"robot_{robot_id}.jsonl"
@@ -202,6 +221,14 @@ def _spawn(argv: list[str], out: Path | None) -> subprocess.Popen[bytes]:
     )
 
 
+def _tcp_free(port: int) -> bool:
+    try:
+        _check_tcp_free(port)
+    except ConfigError:
+        return False
+    return True
+
+
 def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
     """Check the options, write the run folder's two sides, pick the ports: (run, endpoint, base port)."""
     if not (opt.speedup > 0 and math.isfinite(opt.speedup)):
@@ -210,15 +237,23 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
     run.robots.mkdir(parents=True, exist_ok=True)
     run.world.mkdir(parents=True, exist_ok=True)
     run.scenario_file.write_text(scenario_text(sc), encoding="utf-8")
-    run.robot_file.write_text(robot_file_text(sc.robot_config(), sc.runtime), encoding="utf-8")
+    sensor = opt.robot_sensor or (SensorSource.MAVLINK if opt.sensor == "component" else SensorSource.SIM)
+    if sensor == SensorSource.SIM and opt.sensor == "component":
+        raise ConfigError("robots cannot read a sensor board that sends no SIGSEQ as 'sim': use mavlink")
+    runtime = dataclasses.replace(sc.runtime, sensor=sensor)
+    run.robot_file.write_text(robot_file_text(sc.robot_config(), runtime), encoding="utf-8")
     run.truth_file.unlink(missing_ok=True)
     if opt.zenoh_port is not None:
         _check_tcp_free(opt.zenoh_port)
     if opt.base_port is not None:
-        _check_udp_free(opt.base_port, sc.world.robots)
-    zport = opt.zenoh_port if opt.zenoh_port is not None else free_tcp_port()
+        _check_udp_free(opt.base_port, sc.world.robots + 1)  # and the ground-station port after them
+    if opt.zenoh_port is not None:
+        zport = opt.zenoh_port
+    else:
+        zport = ZENOH_DEFAULT_PORT if _tcp_free(ZENOH_DEFAULT_PORT) else free_tcp_port()
     try:
-        base = opt.base_port if opt.base_port is not None else free_udp_base(sc.world.robots)
+        # the vehicles, then the host's ground-station port right after them
+        base = opt.base_port if opt.base_port is not None else free_udp_base(sc.world.robots + 1)
     except OSError as exc:
         raise ConfigError(str(exc)) from None
     return run, f"tcp/127.0.0.1:{zport}", base
@@ -238,19 +273,48 @@ class _Swarm:
         self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
         self.robots: list[subprocess.Popen[bytes]] = []
         self.startup_s: float | None = None
+        self.registered: Path | None = None  # the session's copy in the registry, while the launch runs
+
+    @property
+    def gcs_port(self) -> int:
+        return self.base + self.sc.world.robots
+
+    def session(self) -> session_schema.Session:
+        w = self.sc.world
+        return session_schema.Session(
+            pid=os.getpid(), started_unix=time.time(), swarm=self.swarm, zenoh=self.endpoint,
+            mavlink=f"udpout:127.0.0.1:{self.gcs_port}",
+            vehicles=[f"udp:127.0.0.1:{self.base + i}" for i in range(w.robots)],
+            streams=[f"udp:{h}:{p}" for h, p in self.opt.streams],
+            origin=[w.origin_lat_deg, w.origin_lon_deg, w.origin_alt_m], area_m=[w.area_width_m, w.area_height_m],
+            robots=w.robots, run_dir=str(self.run.root),
+        )  # fmt: skip
+
+    def announce(self, s: session_schema.Session) -> None:
+        n = self.sc.world.robots
+        streams = ", ".join(s.streams) or "none"
+        print(f"zenoh: {self.endpoint} (swarm {self.swarm})", flush=True)
+        print(f"mavlink: vehicles udp:127.0.0.1:{self.base}..{self.base + n - 1}; ground-station port {s.mavlink}; "
+              f"streaming to {streams}", flush=True)  # fmt: skip
+        print(f"session: {self.run.session_file} (swarm-gcs attaches to the newest launch)", flush=True)
 
     def start(self) -> None:
         opt, run, n = self.opt, self.run, self.sc.world.robots
-        gcs = opt.gcs or opt.dashboard
-        gcs_args = ["--gcs", f"udp:127.0.0.1:{opt.gcs_port}"] if gcs else ["--no-gcs"]
+        gcs_args = [a for h, p in opt.streams for a in ("--gcs", f"udp:{h}:{p}")] or ["--no-gcs"]
         host = _spawn(
             ["simulated_vehicles.cli", "--count", str(n), "--base-port", str(self.base), "--world",
              str(run.scenario_file), "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth",
-             str(run.truth_file), *gcs_args],
+             str(run.truth_file), "--gcs-port", str(self.gcs_port), "--homes", opt.homes, "--sensor", opt.sensor,
+             *gcs_args],
             run.world / "vehicles.out",
         )  # fmt: skip
         self.children.append(host)
         _wait_for(lambda: run.truth_file.exists() and run.truth_file.stat().st_size > 0, 30.0, host, "vehicle host")
+        s = self.session()
+        run.session_file.write_text(s.to_json(), encoding="utf-8")
+        self.registered = sessions.register(s)
+        if opt.announce:
+            self.announce(s)
         # The robots' random streams get a key of their own: the episode seed also places random
         # targets, and a robot that knew it could re-derive them. Kept with the world, for the record.
         robot_seed = secrets.randbits(63)
@@ -283,17 +347,7 @@ class _Swarm:
         if opt.dashboard:
             self.children.append(
                 _spawn(
-                    [
-                        "gcs.cli",
-                        "--mavlink",
-                        f"udp:127.0.0.1:{opt.gcs_port}",
-                        "--zenoh",
-                        self.endpoint,
-                        "--swarm",
-                        self.swarm,
-                        "--plot",
-                        str(run.root / "gcs_map.png"),
-                    ],
+                    ["gcs.cli", "--session", str(run.session_file), "--plot", str(run.root / "gcs_map.png")],
                     None,
                 )  # fmt: skip
             )
@@ -344,6 +398,8 @@ class _Swarm:
         return False
 
     def shut_down(self) -> None:
+        if self.registered is not None:
+            self.registered.unlink(missing_ok=True)
         _stop_all(self.children)
         self.truth.poll()
         self.ref.check(self.truth)

@@ -28,8 +28,9 @@ MIN_HEADING_SPEED_MPS = 0.2  # below this the heading is noise: report north
 class VehicleStreams:
     """The streamed messages of vehicle `index` of a one-episode world."""
 
-    def __init__(self, world: World, index: int, home: Home, clock_s: Callable[[], float]):
-        self.world, self.i, self.home, self.clock_s = world, index, home, clock_s
+    def __init__(self, world: World, index: int, home: Home, clock_s: Callable[[], float], utc_start_s: float = 0.0):
+        """`home` is the world's origin on Earth; `utc_start_s` the UTC of the simulation's time 0."""
+        self.world, self.i, self.home, self.clock_s, self.utc_start_s = world, index, home, clock_s, utc_start_s
 
     def table(self) -> dict[int, Callable[[Autopilot], Any]]:
         return {
@@ -42,6 +43,10 @@ class VehicleStreams:
             mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_state,
             mav.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            mav.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
+            mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: self.ekf_status,
+            mav.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
+            mav.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
         }
 
     # ------------------------------------------------------------ the vehicle's truth
@@ -84,10 +89,11 @@ class VehicleStreams:
     def gps_raw(self, ap: Autopilot) -> Any:
         x, y, vx, vy = self._state()
         lat, lon = self.home.to_global(x, y)
+        fix, sats = (mav.GPS_FIX_TYPE_3D_FIX, 14) if ap.gps_fixed else (mav.GPS_FIX_TYPE_NO_FIX, 3)
         return mav.MAVLink_gps_raw_int_message(
-            int(self.clock_s() * 1e6), mav.GPS_FIX_TYPE_3D_FIX, int(lat * 1e7), int(lon * 1e7),
+            int(self.clock_s() * 1e6), fix, int(lat * 1e7), int(lon * 1e7),
             int((self.home.alt_m + ap.alt_m) * 1000), 80, 120, int(math.hypot(vx, vy) * 100),
-            int(math.degrees(self._heading_rad(vx, vy)) * 100), 14,
+            int(math.degrees(self._heading_rad(vx, vy)) * 100), sats,
         )  # fmt: skip
 
     def global_position(self, ap: Autopilot) -> Any:
@@ -101,7 +107,7 @@ class VehicleStreams:
     def local_position(self, ap: Autopilot) -> Any:
         x, y, vx, vy = self._state()  # NED from the vehicle's home: north = y, east = x
         return mav.MAVLink_local_position_ned_message(
-            self._boot_ms(), y - ap.start_y_m, x - ap.start_x_m, -ap.alt_m, vy, vx, 0.0
+            self._boot_ms(), y - ap.home_y_m, x - ap.home_x_m, -ap.alt_m, vy, vx, 0.0
         )
 
     def attitude(self, ap: Autopilot) -> Any:
@@ -112,10 +118,44 @@ class VehicleStreams:
         return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, ap.landed_state)
 
     def home_position(self, ap: Autopilot) -> Any:
-        lat, lon = self.home.to_global(ap.start_x_m, ap.start_y_m)
+        lat, lon = self.home.to_global(ap.home_x_m, ap.home_y_m)
         return mav.MAVLink_home_position_message(
             int(lat * 1e7), int(lon * 1e7), int(self.home.alt_m * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
             0.0, 0.0, 0.0, int(self.clock_s() * 1e6),
+        )  # fmt: skip
+
+    def system_time(self, ap: Autopilot) -> Any:
+        """UTC as the GPS gives it (0 until the fix, as ArduPilot sends it)."""
+        unix_us = int((self.utc_start_s + self.clock_s()) * 1e6) if ap.gps_fixed else 0
+        return mav.MAVLink_system_time_message(unix_us, self._boot_ms())
+
+    def ekf_status(self, ap: Autopilot) -> Any:
+        """EKF_STATUS_REPORT: attitude and velocity from boot, position (and the flags DroneKit's
+        is_armable and QGroundControl's readiness read) once the GPS has its fix."""
+        flags = mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_VELOCITY_VERT | mav.EKF_POS_VERT_ABS
+        if ap.gps_fixed:
+            flags |= (mav.EKF_POS_HORIZ_REL | mav.EKF_POS_HORIZ_ABS | mav.EKF_PRED_POS_HORIZ_REL
+                      | mav.EKF_PRED_POS_HORIZ_ABS | mav.EKF_POS_VERT_AGL)  # fmt: skip
+        else:
+            flags |= mav.EKF_CONST_POS_MODE
+        return mav.MAVLink_ekf_status_report_message(flags, 0.02, 0.03, 0.02, 0.01, 0.0, 0.0)
+
+    def vfr_hud(self, ap: Autopilot) -> Any:
+        _, _, vx, vy = self._state()
+        speed = math.hypot(vx, vy)
+        throttle = 0 if not ap.armed else (35 if ap.flying else 0)
+        return mav.MAVLink_vfr_hud_message(
+            speed, speed, int(math.degrees(self._heading_rad(vx, vy))) % 360, throttle,
+            self.home.alt_m + ap.alt_m, 0.0,
+        )  # fmt: skip
+
+    def battery_status(self, ap: Autopilot) -> Any:
+        remaining = max(0, 100 - int(self.clock_s() / 60.0))  # the same 100-minute battery as SYS_STATUS
+        cell_mv = 4200 - 3 * (100 - remaining)
+        cells = [cell_mv] * 3 + [65535] * 7  # a 3S pack; 65535 = no such cell
+        return mav.MAVLink_battery_status_message(
+            0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 3000, cells, 1000 if ap.armed else 50,
+            -1, -1, remaining,
         )  # fmt: skip
 
     def autopilot_version(self, ap: Autopilot) -> Any:

@@ -19,8 +19,15 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Protocol
 
-from swarmctl.cliutil import OneLineErrorParser, seed
-from swarmctl.config import ConfigError, load_robot_file, load_scenario, robot_file_text, scenario_text
+from swarmctl.cliutil import OneLineErrorParser, origin, seed
+from swarmctl.config import (
+    ConfigError,
+    SensorSource,
+    load_robot_file,
+    load_scenario,
+    robot_file_text,
+    scenario_text,
+)
 from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
 
 EXIT_USAGE = 2
@@ -82,6 +89,23 @@ def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
     r.add_argument("--log-dir", type=Path, default=Path("runs/robots"))
     r.add_argument("--seed", type=seed, default=1, help="key of the robot's random stream")
     r.add_argument("--sysid", type=int, help="the vehicle's MAVLink system id (default: id + 1)")
+    r.add_argument(
+        "--origin",
+        type=origin,
+        metavar="LAT,LON[,ALT]",
+        help="the swarm origin (the area's corner) every robot measures from (default: the robot file's)",
+    )
+    r.add_argument(
+        "--sensor",
+        choices=[v.value for v in SensorSource],
+        help="where readings come from: mavlink (NAMED_VALUE_FLOAT SIG<k>, any component), zenoh, sim",
+    )
+    r.add_argument(
+        "--sensor-component",
+        type=int,
+        metavar="ID",
+        help="only this MAVLink component's readings count (default: any of the vehicle's)",
+    )
 
     sc = sub.add_parser("scenario", help="print a scenario in full, or the robot file derived from it")
     sc.add_argument(
@@ -95,6 +119,7 @@ def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
 
 
 def cmd_robot(args: argparse.Namespace) -> int:
+    import dataclasses
     import logging
 
     from swarmctl.config import RobotConfig, RuntimeSettings
@@ -102,6 +127,14 @@ def cmd_robot(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     cfg, runtime = load_robot_file(args.config) if args.config else (RobotConfig(), RuntimeSettings())
+    if args.origin is not None:
+        lat, lon, alt = args.origin
+        o = {"origin_lat_deg": lat, "origin_lon_deg": lon} | ({} if alt is None else {"origin_alt_m": alt})
+        cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, **o))
+    if args.sensor is not None:
+        runtime = dataclasses.replace(runtime, sensor=SensorSource(args.sensor))
+    if args.sensor_component is not None:
+        runtime = dataclasses.replace(runtime, sensor_component=args.sensor_component)  # validated: 0..255
     who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
     return run_robot(cfg, runtime, who)  # prints its own one-line error when it gives up
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -23,6 +24,20 @@ def parse_udp(text: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
     return host, int(port)
+
+
+def origin(text: str) -> tuple[float, float, float | None]:
+    """'LAT,LON' or 'LAT,LON,ALT' (degrees, degrees, metres AMSL) -> a swarm origin."""
+    parts = text.split(",")
+    try:
+        vals = [float(v) for v in parts]
+    except ValueError:
+        vals = []
+    if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected LAT,LON or LAT,LON,ALT, got {text!r}")
+    if not (-85.0 <= vals[0] <= 85.0 and -180.0 <= vals[1] <= 180.0):
+        raise argparse.ArgumentTypeError(f"latitude must be in -85..85 and longitude in -180..180, got {text!r}")
+    return vals[0], vals[1], vals[2] if len(vals) == 3 else None
 
 
 def positive_int(text: str) -> int:

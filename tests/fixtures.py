@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from simulated_vehicles.autopilot import GPS_FIX_DELAY_S
 from simulated_vehicles.host import HostError, VehicleHost
 from swarmctl.config import WorldConfig, scenario
 from swarmctl.protocol.mission_log import LogRecord
@@ -74,7 +75,7 @@ def start_host(
 ) -> RunningHost:
     for _ in range(50):
         base = random.randint(20000, 60000)
-        gcs = ("127.0.0.1", gcs_port) if gcs_port else None
+        gcs = [("127.0.0.1", gcs_port)] if gcs_port else []
         h = VehicleHost(world or WorldConfig(), count, base_port=base, seed=seed, speedup=speedup, gcs=gcs,
                         first_sysid=first_sysid)  # fmt: skip
         try:
@@ -83,6 +84,10 @@ def start_host(
             continue
         rh = RunningHost(h)
         rh.thread.start()
+        # The vehicles' GPS gets its fix GPS_FIX_DELAY_S after boot; tests start from armable vehicles.
+        deadline = time.monotonic() + 10.0
+        while h.sim_s < GPS_FIX_DELAY_S and time.monotonic() < deadline:
+            time.sleep(0.01)
         return rh
     raise RuntimeError("no free UDP ports")
 

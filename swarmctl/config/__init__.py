@@ -10,7 +10,7 @@
 from .fields import ConfigError
 from .model import Eq6Reading, Roaming, Search, SearchModel, SpiralHeading, Stack
 from .robot import MissionFacts, RobotConfig
-from .runtime import RuntimeSettings
+from .runtime import RuntimeSettings, SensorSource
 from .scenario import (
     Scenario,
     load_robot_file,
@@ -29,6 +29,7 @@ __all__ = [
     "Roaming",
     "RobotConfig",
     "RuntimeSettings",
+    "SensorSource",
     "Scenario",
     "Search",
     "SearchModel",

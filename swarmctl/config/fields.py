@@ -40,6 +40,18 @@ def real(lo: float | None = None, *, strict: bool = False) -> Check:
     return check
 
 
+def bounded(lo: float, hi: float) -> Check:
+    """A finite float in [lo, hi] (a latitude, a longitude)."""
+
+    def check(name: str, value: Any) -> float:
+        v = _number(name, value)
+        if not lo <= v <= hi:
+            raise ConfigError(f"{name} must be in {lo:g} .. {hi:g}, got {v:g}")
+        return v
+
+    return check
+
+
 def integer(lo: int | None = None, hi: int | None = None) -> Check:
     def check(name: str, value: Any) -> int:
         if isinstance(value, bool) or not isinstance(value, int):

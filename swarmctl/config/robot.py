@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .fields import ConfigError, integer, real, spec, validate
+from swarmctl.geo import Home
+
+from .fields import ConfigError, bounded, integer, real, spec, validate
 from .model import SearchModel
 from .world import WorldConfig
 
@@ -36,6 +38,9 @@ class MissionFacts:
     release_y_m: float = spec(_W.start_y_m, real(), "where the swarm is released: the sector sweep's centre")
     swarm_size: int = spec(_W.robots, integer(0), "robots in the swarm (the sweep waits to hear them; 0: unknown)")
     frequencies: int = spec(_W.n_targets, integer(1), "how many target frequencies there are (M)")
+    origin_lat_deg: float = spec(_W.origin_lat_deg, bounded(-85.0, 85.0), "swarm origin: GLOBAL_POSITION_INT -> x, y")
+    origin_lon_deg: float = spec(_W.origin_lon_deg, bounded(-180.0, 180.0), "swarm origin (the area's corner)")
+    origin_alt_m: float = spec(_W.origin_alt_m, real(), "the ground's altitude AMSL at the origin")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -63,7 +68,15 @@ class MissionFacts:
             release_y_m=world.start_y_m,
             swarm_size=world.robots,
             frequencies=world.n_targets,
+            origin_lat_deg=world.origin_lat_deg,
+            origin_lon_deg=world.origin_lon_deg,
+            origin_alt_m=world.origin_alt_m,
         )
+
+    @property
+    def origin(self) -> Home:
+        """The swarm frame's origin: every robot converts its vehicle's GLOBAL_POSITION_INT around it."""
+        return Home(self.origin_lat_deg, self.origin_lon_deg, self.origin_alt_m)
 
     @property
     def area_m(self) -> tuple[float, float]:

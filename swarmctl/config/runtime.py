@@ -7,10 +7,19 @@ speed-up; the others are wall-clock seconds of the robot's own machine.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 from swarmctl.protocol.ardupilot import FS_GCS_TIMEOUT_DEFAULT_S, GUID_TIMEOUT_DEFAULT_S
 
-from .fields import ConfigError, integer, real, spec, validate
+from .fields import ConfigError, choice, integer, real, spec, validate
+
+
+class SensorSource(StrEnum):
+    """Where a robot's signal readings come from (swarmctl.protocol.sensor says how each is sent)."""
+
+    MAVLINK = "mavlink"  # NAMED_VALUE_FLOAT "SIG<k>" from any component of the vehicle's system
+    ZENOH = "zenoh"  # a sensor on the companion computer, publishing under keys.sensor_key
+    SIM = "sim"  # our simulator's autopilot: decide the moment its SIGSEQ closes a sample
 
 
 @dataclass(frozen=True)
@@ -35,6 +44,12 @@ class RuntimeSettings:
     position_interval_s: float = spec(0.1, real(0, strict=True), "GLOBAL_POSITION_INT interval asked of the vehicle")
     neighbour_fresh_steps: int = spec(3, integer(0), "neighbour messages older than this many steps are not used")
     loop_wait_s: float = spec(0.005, real(0, strict=True), "wall s one loop iteration may wait for MAVLink traffic")
+    sensor: SensorSource = spec(SensorSource.MAVLINK, choice(SensorSource), "mavlink | zenoh | sim (see docs)")
+    sensor_component: int = spec(0, integer(0, 255), "MAVLink component of the sensor; 0: any of the vehicle's")
+    sensor_latency_s: float = spec(
+        0.2, real(0), "vehicle s after a step's start before deciding on it: the sensor's sample has arrived"
+    )
+    sensor_silent_after_steps: int = spec(3, integer(1), "steps without a reading before the sensor is called silent")
 
     def __post_init__(self) -> None:
         validate(self)

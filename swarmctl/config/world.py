@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from swarmctl.geo import DEFAULT_HOME, Home
 from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
 
-from .fields import ConfigError, integer, points, real, spec, validate
+from .fields import ConfigError, bounded, integer, points, real, spec, validate
 
 
 @dataclass(frozen=True)
@@ -19,6 +20,12 @@ class WorldConfig:
     # --- environment (Table 1: E = 1000 x 1000 .. 2000 x 2000; origin at a corner) ---
     area_width_m: float = spec(1000.0, real(0, strict=True), "Table 1, smallest environment")
     area_height_m: float = spec(1000.0, real(0, strict=True), "Table 1, smallest environment")
+    # --- the swarm frame: x east, y north in metres from the area's corner, at this point on Earth ---
+    origin_lat_deg: float = spec(
+        DEFAULT_HOME.lat_deg, bounded(-85.0, 85.0), "swarm origin (the area's corner); SITL's home"
+    )
+    origin_lon_deg: float = spec(DEFAULT_HOME.lon_deg, bounded(-180.0, 180.0), "swarm origin (the area's corner)")
+    origin_alt_m: float = spec(DEFAULT_HOME.alt_m, real(), "the ground's altitude AMSL at the origin")
     robots: int = spec(12, integer(1, MAX_VEHICLE_SYSTEM_ID), "Table 1: 6-100 robots (MAVLink system ids 1-250)")
 
     # --- targets: explicit positions, or `targets_count` placed uniformly at random ---
@@ -70,6 +77,10 @@ class WorldConfig:
         for i, t in enumerate(self.targets):
             if not (0 <= t[0] <= self.area_width_m and 0 <= t[1] <= self.area_height_m):
                 raise ConfigError(f"targets[{i}] = {list(t)} lies outside the area")
+
+    @property
+    def origin(self) -> Home:
+        return Home(self.origin_lat_deg, self.origin_lon_deg, self.origin_alt_m)
 
     @property
     def n_targets(self) -> int:

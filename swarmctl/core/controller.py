@@ -14,8 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from swarmctl.config import Roaming, RobotConfig
 
 from . import sweep
@@ -25,7 +23,7 @@ from .stages.hear import hear
 from .stages.perceive import perceive
 from .stages.separate import separate
 from .stages.steer import steer
-from .state import F64, Events, Inbox, Observation, RobotState, StateMessage
+from .state import B8, F64, Events, Inbox, Observation, RobotState, StateMessage
 
 
 def swept_grid_bytes(cfg: RobotConfig) -> int:
@@ -43,8 +41,10 @@ class Decision:
     events: Events
 
 
-def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int) -> Decision:
-    obs = Observation(pos_m, readings, step)
+def decide(
+    cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int, fresh: B8 | None = None
+) -> Decision:
+    obs = Observation(pos_m, readings, step, fresh)
     hood = hear(cfg, obs, inbox)
     per = perceive(cfg, st, obs, hood)
     div = divide(cfg, st, per, hood, obs)
@@ -100,6 +100,6 @@ def decide(cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: I
         estimate_step=per.estimate_step,
         captured=div.captured,
         swept=steering.plan.swept,
-        sensed=np.ones(st.robot_id.shape[0], bool),
+        sensed=obs.sensed.copy(),  # a robot whose sensor was silent says nothing of what is (not) there
     )
     return Decision(new, cmd, msg, modes.events)

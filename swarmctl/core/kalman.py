@@ -51,11 +51,16 @@ def kalman_step(
     on: NDArray[np.bool_],
     z: NDArray[np.float64],
     prm: KalmanParams,
+    hold: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """One predict + update. `z` is NaN where there is no reading; such filters are reset (the robot
     has left the detection disc, so its old estimate says nothing about the next entry).
-    Filters that get their first reading are initialised on it. Returns new (x, p, on)."""
+    Filters that get their first reading are initialised on it. `hold` marks filters whose sensor was
+    silent this step (no sample, as opposed to an empty one): those running keep the prediction alone
+    (x = F x, P = F P F' + Q, the variance growing), the others stay off. Returns new (x, p, on)."""
     have = np.isfinite(z)
+    if hold is not None:
+        have = have & ~hold
     u00, u01, u11 = prm.q_unit
     qs = prm.process_var(x[..., 0])
     q00, q01, q11 = u00 * qs, u01 * qs, u11 * qs
@@ -88,4 +93,12 @@ def kalman_step(
     out_p[..., 0] = np.where(upd, n00, r)
     out_p[..., 1] = np.where(upd, n01, 0.0)
     out_p[..., 2] = np.where(upd, n11, prm.init_rate_var)
-    return out_x, out_p, have
+    if hold is None:
+        return out_x, out_p, have
+    coast = hold & on  # filterpy's predict() without update()
+    out_x[..., 0] = np.where(coast, x0, out_x[..., 0])
+    out_x[..., 1] = np.where(coast, x1, out_x[..., 1])
+    out_p[..., 0] = np.where(coast, p00, out_p[..., 0])
+    out_p[..., 1] = np.where(coast, p01, out_p[..., 1])
+    out_p[..., 2] = np.where(coast, p11, out_p[..., 2])
+    return out_x, out_p, have | coast

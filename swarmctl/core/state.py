@@ -226,6 +226,14 @@ class Observation:
     pos_m: F64  # (B, 2)
     readings: F64  # (B, M) raw intensities, NaN where nothing is detected
     step: int
+    # (B,) the sensor gave a reading this step; False: it was silent (no sample arrived in time), so
+    # the robot knows nothing new. None: every robot sensed (the batch engine's world always answers).
+    fresh: B8 | None = None
+
+    @property
+    def sensed(self) -> B8:
+        """(B,) whether each robot's readings are this step's (a NaN then means 'nothing detected')."""
+        return np.ones(self.pos_m.shape[0], bool) if self.fresh is None else self.fresh
 
 
 @dataclass

@@ -2,6 +2,7 @@
 
     swarmctl/<swarm>/state/<cx>/<cy>/<robot_id>   state messages, under the sender's grid cell
     swarmctl/<swarm>/alive/<robot_id>              liveliness token: present while the robot lives
+    swarmctl/<swarm>/sensor/<robot_id>             readings of a sensor on the robot's companion computer
 
 Zenoh has no notion of radio range, so a robot publishes under its grid cell (side >= Rcom) and
 subscribes to the cells its Rcom disc touches: the router forwards only nearby traffic, and the
@@ -34,6 +35,10 @@ def alive_key(swarm: str, robot_id: int) -> str:
 
 def all_alive(swarm: str = ANY_SWARM) -> str:
     return f"{ROOT}/{swarm}/alive/*"
+
+
+def sensor_key(swarm: str, robot_id: int) -> str:
+    return f"{ROOT}/{swarm}/sensor/{robot_id}"
 
 
 def robot_id_in(key: str) -> int | None:

@@ -39,6 +39,9 @@ class LogEvent(StrEnum):
     RECOVER_FAILED = "recover_failed"  # error: a recovery attempt failed (retried)
     LANDING = "landing"  # reason: the robot was told to stop (or gave up) and commands a landing
     BAD_MESSAGE = "bad_message"  # key, error: a peer's message was dropped (first 20 logged)
+    SENSOR_SILENT = "sensor_silent"  # steps: no reading for this many steps; the robot coasts on its filters
+    SENSOR_BACK = "sensor_back"  # silent_steps: readings again after that many silent steps
+    BAD_READING = "bad_reading"  # source, error: a sensor reading was dropped (first 20 logged)
     ERROR = "error"  # error: the robot gives up (no router, no vehicle, the vehicle refuses to fly)
     STOP = "stop"  # steps, missed_samples, bad_messages, decide_ms_max, zenoh{...}, mavlink{...}
 

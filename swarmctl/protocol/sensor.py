@@ -1,16 +1,30 @@
-"""How the signal sensor is reported over MAVLink, with standard messages so any tool can graph it.
+"""How the signal sensor is reported, over MAVLink or Zenoh, and how control steps are numbered.
 
-Once per control step a vehicle (or a sensor board on it) sends one NAMED_VALUE_FLOAT named
-"SIG<k>" per target frequency k it detects (value: intensity I, Eq. 1; nothing beyond Rmax), then one
-NAMED_VALUE_INT "SIGSEQ" whose value is the sample number, all with the same time_boot_ms. A frequency
-missing from a sample was not detected.
+Over MAVLink, with standard messages so any tool can graph it: a sensor (the autopilot, or a sensor
+board: any component of the vehicle's system) sends one NAMED_VALUE_FLOAT "SIG<k>" per target frequency
+k, value = intensity I (Eq. 1), at least once per control step. A value <= 0 means nothing was detected
+on that frequency (a sensor may also just not send it). Our simulator's autopilot adds NAMED_VALUE_INT
+"SIGSEQ" = the sample number after each sample's readings, all with the same time_boot_ms: the robot
+may use it to decide the moment a sample is complete, but never needs it.
+
+Over Zenoh (a sensor on the companion computer), under keys.sensor_key(swarm, robot): a JSON object
+{"readings": [I_0, I_1, ...]} with null (or <= 0) where nothing is detected.
+
+Step numbers are shared by the whole swarm: step k is the control period that starts k * step_s
+seconds after STEP_EPOCH_UNIX_S on the vehicles' UTC clock (SYSTEM_TIME.time_unix_usec, GPS time), so
+robots on different vehicles agree on them without talking. A vehicle that knows no UTC falls back on
+its boot clock (only vehicles booted together, like one simulator's, then agree).
 """
 
 from __future__ import annotations
 
+import json
+import math
+
 SIGNAL_PREFIX = "SIG"
 SAMPLE_SEQ_NAME = "SIGSEQ"
 NAME_MAX_CHARS = 10  # NAMED_VALUE_* name is char[10]
+STEP_EPOCH_UNIX_S = 1_767_225_600  # 2026-01-01T00:00:00Z: small step numbers that fit SIGSEQ's int32
 
 
 def signal_name(frequency: int) -> str:
@@ -26,3 +40,41 @@ def frequency_of(name: str) -> int | None:
     if name.startswith(SIGNAL_PREFIX) and digits.isdigit():
         return int(digits)
     return None
+
+
+def detected(value: float) -> bool:
+    """A reading counts as a detection when it is a positive finite intensity."""
+    return math.isfinite(value) and value > 0.0
+
+
+def step_of(mission_s: float, step_s: float) -> int:
+    """The step a moment of mission time (UTC s since STEP_EPOCH_UNIX_S, or boot s) falls in."""
+    return math.floor(mission_s / step_s + 1e-9)
+
+
+class BadSensorPayload(ValueError):
+    """A Zenoh sensor payload that is not {"readings": [...]}."""
+
+
+def encode_readings(readings: list[float | None]) -> bytes:
+    return json.dumps({"readings": readings}, separators=(",", ":")).encode()
+
+
+def decode_readings(payload: bytes, n_frequencies: int) -> dict[int, float]:
+    """{frequency: intensity} of the detections in a Zenoh sensor payload; BadSensorPayload if malformed."""
+    try:
+        obj = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise BadSensorPayload(f"not JSON: {exc}") from None
+    vals = obj.get("readings") if isinstance(obj, dict) else None
+    if not isinstance(vals, list) or len(vals) != n_frequencies:
+        raise BadSensorPayload(f'expected {{"readings": [{n_frequencies} numbers or null]}}')
+    out: dict[int, float] = {}
+    for k, v in enumerate(vals):
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise BadSensorPayload(f"readings[{k}] is not a finite number: {v!r}")
+        if detected(float(v)):
+            out[k] = float(v)
+    return out

@@ -39,10 +39,18 @@ class VehicleHeartbeat:
 
 @dataclass(frozen=True)
 class VehiclePosition:
-    x_m: float
+    x_m: float  # swarm frame (GLOBAL_POSITION_INT around the swarm origin)
     y_m: float
     alt_m: float
     vehicle_time_s: float  # the vehicle's clock (time_boot_ms)
+    east_mps: float = 0.0
+    north_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class SystemTime:
+    unix_s: float  # SYSTEM_TIME.time_unix_usec: the vehicle's UTC (GPS) clock
+    vehicle_time_s: float  # its time_boot_ms at the same moment
 
 
 @dataclass(frozen=True)
@@ -58,9 +66,24 @@ class CommandAck:
 
 @dataclass(frozen=True)
 class SensorSample:
+    """A complete sample from our simulator (its SIGSEQ closed it): the step it belongs to is `seq`."""
+
     seq: int  # the sample number: the control step it belongs to
     readings: dict[int, float]  # frequency -> intensity; a frequency not present was not detected
     vehicle_time_s: float
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """Readings from a sensor that numbers nothing (NAMED_VALUE_FLOAT from any component, or Zenoh)."""
+
+    readings: dict[int, float]  # frequency -> intensity of detections; {} : the sensor detected nothing
+
+
+@dataclass(frozen=True)
+class SensorBad:
+    source: str  # where a reading that cannot be used came from
+    error: str
 
 
 @dataclass(frozen=True)
@@ -95,8 +118,8 @@ class StopRequested:
 
 
 Event = (
-    VehicleHeartbeat | VehiclePosition | VehicleLanded | CommandAck | SensorSample | PeerState | PeerBad | PeerJoined
-    | PeerLeft | RouterStatus | StopRequested
+    VehicleHeartbeat | VehiclePosition | SystemTime | VehicleLanded | CommandAck | SensorSample | SensorReading
+    | SensorBad | PeerState | PeerBad | PeerJoined | PeerLeft | RouterStatus | StopRequested
 )  # fmt: skip
 
 # ------------------------------------------------------------------ actions

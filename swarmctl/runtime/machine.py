@@ -33,14 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from swarmctl.config import RobotConfig, RuntimeSettings
+from swarmctl.config import RobotConfig, RuntimeSettings, SensorSource
 from swarmctl.core.controller import Decision, decide, swept_grid_bytes
 from swarmctl.core.state import NO_TARGET, RobotState, hello_message, initial_state
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState, vehicle_system_id
 from swarmctl.protocol.mission_log import LogEvent
+from swarmctl.protocol.sensor import step_of
 from swarmctl.protocol.state import SearchMode, StateRecord
 
+from .clock import VehicleClock
 from .events import (
     Action,
     CommandAck,
@@ -58,8 +60,11 @@ from .events import (
     SendCommand,
     SendHeartbeat,
     SendSetpoint,
+    SensorBad,
+    SensorReading,
     SensorSample,
     StopRequested,
+    SystemTime,
     VehicleHeartbeat,
     VehicleLanded,
     VehiclePosition,
@@ -71,6 +76,9 @@ LAND_TRIES = 2
 LAND_TIMEOUT_S = 0.5
 BAD_MESSAGES_LOGGED = 20  # the first few bad peer messages go to the mission log; all are counted
 ESTIMATE_LOG_MOVE_M = 1.0  # an estimate is logged again once it moves this far
+# Beyond this the vehicle is not in the swarm's area: a wrong origin (flat-earth metres also stop
+# being metres at this range). The whole area plus a generous approach.
+ORIGIN_REACH_MARGIN_M = 10_000.0
 
 
 class Phase(StrEnum):
@@ -120,6 +128,9 @@ class Telemetry:
     y_m: float = math.nan
     alt_m: float = 0.0
     vehicle_time_s: float = 0.0
+    east_mps: float = 0.0
+    north_mps: float = 0.0
+    position_vt: float = 0.0  # vehicle time of the newest position
     last_heartbeat_s: float | None = None  # wall (the `now_s` it arrived with)
 
     @property
@@ -130,7 +141,10 @@ class Telemetry:
 @dataclass
 class RobotStats:
     steps: int = 0
-    missed_samples: int = 0
+    missed_samples: int = 0  # steps no decision was made for (the robot fell behind, or its vehicle went quiet)
+    stale_steps: int = 0  # steps decided without a fresh sensor reading (the Kalman prediction stood in)
+    sensor_silences: int = 0  # times the sensor fell silent for sensor_silent_after_steps steps
+    bad_readings: int = 0
     bad_messages: int = 0
     decide_ms_max: float = 0.0
     commands_retried: int = 0
@@ -188,6 +202,12 @@ class RobotMachine:
         self._exit_after_landing = Exit(0)
         self._lost_in = Phase.SEARCHING  # the phase the link was lost in
         self._gone: set[int] = set()  # peers whose liveliness token went (until they join again)
+        self.clock = VehicleClock(self.cfg.mission.step_s)
+        self._window: dict[int, float] = {}  # readings since the last decision (sensors that number nothing)
+        self._window_fresh = False
+        self._silent_steps = 0
+        self._origin_checked = False
+        self._first_step: int | None = None  # the step the search began in: the clock decides none before it
 
     # ---------------------------------------------------------------- the one entry point
     @property
@@ -207,6 +227,9 @@ class RobotMachine:
             if isinstance(ev, SensorSample):
                 samples.append(ev)
                 self.telemetry.vehicle_time_s = max(self.telemetry.vehicle_time_s, ev.vehicle_time_s)
+                self.clock.observe(ev.vehicle_time_s, now_s)
+                self._window.update(ev.readings)  # also a sample mark for clock-driven sources
+                self._window_fresh = True
             else:
                 self._on_event(ev, now_s)
         if self.phase != Phase.DONE:
@@ -227,6 +250,22 @@ class RobotMachine:
                     self._start_climb(now_s)
         elif isinstance(ev, VehiclePosition):
             t.x_m, t.y_m, t.alt_m, t.vehicle_time_s = ev.x_m, ev.y_m, ev.alt_m, ev.vehicle_time_s
+            t.east_mps, t.north_mps, t.position_vt = ev.east_mps, ev.north_mps, ev.vehicle_time_s
+            self.clock.observe(ev.vehicle_time_s, now_s)
+            if not self._origin_checked:
+                self._origin_checked = True
+                self._check_origin(now_s)
+        elif isinstance(ev, SystemTime):
+            self.clock.observe_utc(ev.unix_s, ev.vehicle_time_s)
+            self.clock.observe(ev.vehicle_time_s, now_s)
+        elif isinstance(ev, SensorReading):
+            if self.runtime.sensor != SensorSource.SIM:
+                self._window.update(ev.readings)
+                self._window_fresh = True
+        elif isinstance(ev, SensorBad):
+            self.stats.bad_readings += 1
+            if self.stats.bad_readings <= BAD_MESSAGES_LOGGED:
+                self._log(LogEvent.BAD_READING, source=ev.source, error=ev.error)
         elif isinstance(ev, VehicleLanded):
             t.landed_state = ev.landed_state
         elif isinstance(ev, CommandAck):
@@ -402,14 +441,19 @@ class RobotMachine:
         if self.phase == Phase.RECOVERING or self.core is not None:
             self._log(LogEvent.RESUMED)
         else:
-            self._log(LogEvent.AIRBORNE, alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
+            self.clock.freeze()  # steps from here on: on UTC if the vehicle gave it, else its boot clock
+            basis = "utc" if self.clock.use_utc else "boot"
+            self._log(LogEvent.AIRBORNE, alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2),
+                      step_clock=basis, speedup=round(self.clock.rate, 2))  # fmt: skip
             self.core = initial_state(
                 np.array([self.who.robot_id]), np.array([self.who.seed]), np.array([[t.x_m, t.y_m]]),
                 np.zeros((1, 2)), self.cfg.n_targets, self.cfg.model.history_len, swept_grid_bytes(self.cfg),
             )  # fmt: skip
             # Announce where we hover before the first step: neighbours keep clear of us from their first.
             hello = hello_message(self.core, np.array([[t.x_m, t.y_m]]))
-            step = -1 if self._last_seq is None else self._last_seq
+            mission_now = self.clock.mission_now(now_s)
+            step = -1 if mission_now is None else step_of(mission_now, self.cfg.mission.step_s) - 1
+            self._first_step = step + 1
             self._emit(Publish(t.x_m, t.y_m, record_of(hello, step)))
         self.phase = Phase.SEARCHING
         self._pace = _Pacing()
@@ -431,8 +475,7 @@ class RobotMachine:
                 self._log(LogEvent.OPERATOR_OVERRIDE, mode=t.mode, armed=t.armed)
                 self._idle_heartbeat(now_s)
             return
-        if samples:  # decide on the newest sample: older ones are stale (counted as missed by the gap)
-            self._decide(samples[-1])
+        self._step_if_due(now_s, samples)
         vt, rt = t.vehicle_time_s, self.runtime
         if vt - self._pace.setpoint_vt >= rt.setpoint_period_s:
             self._emit(SendSetpoint(*self.command_mps))
@@ -454,30 +497,87 @@ class RobotMachine:
         else:
             self._idle_heartbeat(now_s)  # stay visible to the vehicle while we wait
 
-    def _decide(self, sample: SensorSample) -> None:
+    def _step_if_due(self, now_s: float, samples: list[SensorSample]) -> None:
+        """Decide once per control step: the moment our simulator's sample closes it (`sim`), else on the
+        robot's clock `sensor_latency_s` into the step. A step whose reading never came is decided on
+        the Kalman prediction (stale), and the sample that arrives after it is dropped."""
+        sim, last = self.runtime.sensor == SensorSource.SIM, self._last_seq
+        if sim and samples and (last is None or samples[-1].seq > last):
+            s = samples[-1]  # the newest: older ones are stale (counted as missed by the gap)
+            self._decide(s.seq, s.readings, True, s.vehicle_time_s)
+            return
+        mission_now = self.clock.mission_now(now_s)
+        if mission_now is None:
+            return
+        due = step_of(mission_now - self.runtime.sensor_latency_s, self.cfg.mission.step_s)
+        if sim:
+            due -= 1  # our simulator's own sample closes a step: coast only on one a whole step late
+        if (last is not None and due <= last) or (self._first_step is not None and due < self._first_step):
+            return
+        vt = self.clock.vehicle_now(now_s)
+        assert vt is not None
+        self._decide(due, self._window, self._window_fresh and not sim, vt)
+
+    def _check_origin(self, now_s: float) -> None:
+        """The first position must lie near the swarm's area: far away means a wrong swarm origin."""
+        t, mission = self.telemetry, self.cfg.mission
+        reach = max(mission.area_width_m, mission.area_height_m) + ORIGIN_REACH_MARGIN_M
+        d = math.hypot(t.x_m - 0.5 * mission.area_width_m, t.y_m - 0.5 * mission.area_height_m)
+        if d > reach:
+            o = mission.origin
+            self._give_up(
+                f"vehicle {self.who.vehicle_sysid} is {d / 1000:.1f} km from the swarm's area (origin "
+                f"{o.lat_deg:.6f}, {o.lon_deg:.6f}): is the swarm origin (--origin, [mission] origin_*) right?",
+                now_s,
+            )
+
+    def _position_at(self, vt: float) -> tuple[float, float]:
+        """The newest GLOBAL_POSITION_INT carried forward on its own velocity to vehicle time vt."""
+        t = self.telemetry
+        ahead = min(max(vt - t.position_vt, 0.0), self.cfg.mission.step_s)
+        return t.x_m + t.east_mps * ahead, t.y_m + t.north_mps * ahead
+
+    def _sensor_health(self, fresh: bool, seq: int) -> None:
+        rt = self.runtime
+        if fresh:
+            if self._silent_steps >= rt.sensor_silent_after_steps:
+                self._log(LogEvent.SENSOR_BACK, seq, silent_steps=self._silent_steps)
+            self._silent_steps = 0
+            return
+        self.stats.stale_steps += 1
+        self._silent_steps += 1
+        if self._silent_steps == rt.sensor_silent_after_steps:
+            self.stats.sensor_silences += 1
+            self._log(LogEvent.SENSOR_SILENT, seq, steps=self._silent_steps)
+
+    def _decide(self, seq: int, sample: dict[int, float], fresh: bool, vt: float) -> None:
         assert self.core is not None
-        t, seq, m = self.telemetry, sample.seq, self.cfg.n_targets
+        t, m = self.telemetry, self.cfg.n_targets
         if self._last_seq is not None and seq > self._last_seq + 1:
             self.stats.missed_samples += seq - self._last_seq - 1
         self._last_seq = seq
+        self._sensor_health(fresh, seq)
         readings = np.full((1, m), np.nan)
-        for k, v in sample.readings.items():
+        for k, v in sample.items() if fresh else ():
             if 0 <= k < m:
                 readings[0, k] = v
-        fresh = [r for r in self.neighbours.values() if r.step >= seq - self.runtime.neighbour_fresh_steps]
+        self._window, self._window_fresh = {}, False
+        x_m, y_m = self._position_at(vt)
+        recent = [r for r in self.neighbours.values() if r.step >= seq - self.runtime.neighbour_fresh_steps]
         t0 = self.timer() if self.timer is not None else 0.0
-        inbox = stack(fresh, m, seq, self.cfg.mission.step_s, swept_grid_bytes(self.cfg))
-        dec = decide(self.cfg, self.core, np.array([[t.x_m, t.y_m]]), readings, inbox, seq)
+        inbox = stack(recent, m, seq, self.cfg.mission.step_s, swept_grid_bytes(self.cfg))
+        pos = np.array([[x_m, y_m]])
+        dec = decide(self.cfg, self.core, pos, readings, inbox, seq, fresh=np.array([fresh]))
         self.core = dec.state
         self.command_mps = (float(dec.command_mps[0, 0]), float(dec.command_mps[0, 1]))
         self._emit(SendSetpoint(*self.command_mps))
         self._pace.setpoint_vt = t.vehicle_time_s
-        self._emit(Publish(t.x_m, t.y_m, record_of(dec.message, seq)))
-        self._emit(Follow(t.x_m, t.y_m))
+        self._emit(Publish(x_m, y_m, record_of(dec.message, seq)))
+        self._emit(Follow(x_m, y_m))
         self._log_decision(seq, dec)
         # who the core actually listened to (within Rcom of us): logged as it changes
         rcom = self.cfg.model.comm_range_m
-        heard = {r.robot_id for r in fresh if math.dist((t.x_m, t.y_m), r.pos_m) <= rcom}
+        heard = {r.robot_id for r in recent if math.dist((x_m, y_m), r.pos_m) <= rcom}
         if heard != self._heard:
             self._log(LogEvent.NEIGHBOURS, seq, ids=sorted(heard))
             self._heard = heard

@@ -5,8 +5,13 @@ SITL / serial / TCP URL). It speaks as the vehicle's companion computer (the veh
 component 191), so the vehicle counts its heartbeat as its controller's and tools do not mistake it
 for a ground station. Frames from other systems on the link are counted and ignored (pymavlink's recv
 does not filter by system id). At the edge: GLOBAL_POSITION_INT (degE7, mm, cm/s) becomes swarm-frame
-metres through `Home`; NAMED_VALUE_FLOAT "SIG<k>" ... NAMED_VALUE_INT "SIGSEQ" become one
-`SensorSample`; COMMAND_ACK becomes a `CommandAck` of the request it answers.
+metres and m/s around the swarm origin (`Home`), never the vehicle's own LOCAL_POSITION_NED (whose
+origin is that vehicle's EKF origin, different on every aircraft); SYSTEM_TIME gives the vehicle's
+UTC; NAMED_VALUE_FLOAT "SIG<k>" from any component of the vehicle's system (a sensor board is usually
+not the autopilot) becomes a `SensorReading`, and our simulator's NAMED_VALUE_INT "SIGSEQ" closes a
+`SensorSample`; COMMAND_ACK becomes a `CommandAck` of the request it answers. Setpoints are velocities
+(SET_POSITION_TARGET_LOCAL_NED with position ignored), which mean the same whatever the vehicle's
+local origin is.
 """
 
 from __future__ import annotations
@@ -31,13 +36,16 @@ from swarmctl.protocol.mavlink import (
     ModeFlag,
     SystemStatus,
 )
-from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, frequency_of
+from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, detected, frequency_of
 
 from .events import (
     CommandAck,
     Event,
     Request,
+    SensorBad,
+    SensorReading,
     SensorSample,
+    SystemTime,
     VehicleHeartbeat,
     VehicleLanded,
     VehiclePosition,
@@ -52,6 +60,7 @@ COMMAND_OF: dict[Request, int] = {
     Request.LAND: mav.MAV_CMD_NAV_LAND,
 }
 REQUEST_OF = {cmd: req for req, cmd in COMMAND_OF.items()}
+SYSTEM_TIME_INTERVAL_S = 1.0  # asked for with the position rate: the vehicle's UTC for step numbers
 
 
 class LinkError(RuntimeError):
@@ -63,6 +72,8 @@ class LinkCounters:
     received: int = 0
     bad_data: int = 0
     foreign: int = 0  # frames from other systems on the link
+    sensor_foreign: int = 0  # of which sensor readings (a sensor on the wrong system id)
+    sensor_readings: int = 0
 
 
 def _name(raw: Any) -> str:
@@ -77,8 +88,9 @@ def _speak_mavlink2() -> None:
 
 
 class VehicleLink:
-    def __init__(self, url: str, sysid: int, home: Home = DEFAULT_HOME):
-        self.url, self.sysid, self.home = url, sysid, home
+    def __init__(self, url: str, sysid: int, home: Home = DEFAULT_HOME, sensor_component: int = 0):
+        """`home` is the swarm origin; `sensor_component` the sensor's component id (0: any of the vehicle's)."""
+        self.url, self.sysid, self.home, self.sensor_component = url, sysid, home, sensor_component
         self.counters = LinkCounters()
         _speak_mavlink2()
         try:
@@ -120,6 +132,8 @@ class VehicleLink:
             return None
         if m.get_srcSystem() != self.sysid:
             self.counters.foreign += 1
+            if kind == "NAMED_VALUE_FLOAT" and frequency_of(_name(m.name)) is not None:
+                self.counters.sensor_foreign += 1  # a sensor on another system id is not ours: dropped
             return None
         self.counters.received += 1
         if kind == "HEARTBEAT" and m.get_srcComponent() == AUTOPILOT_COMPONENT:
@@ -128,7 +142,12 @@ class VehicleLink:
             )
         if kind == "GLOBAL_POSITION_INT":
             x, y = self.home.to_local(m.lat * 1e-7, m.lon * 1e-7)
-            return VehiclePosition(x, y, m.relative_alt / 1000.0, m.time_boot_ms / 1000.0)
+            # vx is north, vy east (cm/s)
+            return VehiclePosition(x, y, m.relative_alt / 1000.0, m.time_boot_ms / 1000.0, m.vy / 100.0, m.vx / 100.0)
+        if kind == "SYSTEM_TIME":
+            if m.time_unix_usec == 0:  # no GPS time yet
+                return None
+            return SystemTime(m.time_unix_usec * 1e-6, m.time_boot_ms / 1000.0)
         if kind == "EXTENDED_SYS_STATE":
             try:
                 return VehicleLanded(LandedState(int(m.landed_state)))
@@ -136,9 +155,17 @@ class VehicleLink:
                 return None
         if kind == "NAMED_VALUE_FLOAT":
             k = frequency_of(_name(m.name))
-            if k is not None and math.isfinite(m.value):
-                self._sample[k] = float(m.value)
-            return None
+            if k is None:
+                return None
+            if self.sensor_component and m.get_srcComponent() != self.sensor_component:
+                return None  # another component's values of the same name: not our sensor
+            if not math.isfinite(m.value):
+                return SensorBad(f"mavlink {self.sysid}/{m.get_srcComponent()}", f"{_name(m.name)} = {m.value}")
+            self.counters.sensor_readings += 1
+            v = float(m.value)
+            if detected(v):
+                self._sample[k] = v
+            return SensorReading({k: v} if detected(v) else {})
         if kind == "NAMED_VALUE_INT" and _name(m.name) == SAMPLE_SEQ_NAME:
             sample, self._sample = self._sample, {}
             return SensorSample(int(m.value), sample, m.time_boot_ms / 1000.0)
@@ -177,6 +204,11 @@ class VehicleLink:
         elif request == Request.TAKEOFF:
             p[6] = arg  # altitude
         self.conn.mav.command_long_send(self.sysid, AUTOPILOT_COMPONENT, COMMAND_OF[request], attempt, *p)
+        if request == Request.SET_POSITION_RATE:  # and the vehicle's UTC, for step numbers (no ACK awaited)
+            self.conn.mav.command_long_send(
+                self.sysid, AUTOPILOT_COMPONENT, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                mav.MAVLINK_MSG_ID_SYSTEM_TIME, SYSTEM_TIME_INTERVAL_S * 1e6, 0, 0, 0, 0, 0,
+            )  # fmt: skip
 
     def close(self) -> None:
         self.conn.close()

@@ -15,7 +15,7 @@ import time
 from dataclasses import asdict
 from types import FrameType
 
-from swarmctl.config import RobotConfig, RuntimeSettings
+from swarmctl.config import RobotConfig, RuntimeSettings, SensorSource
 from swarmctl.protocol import mission_log as schema
 from swarmctl.protocol.mission_log import LogEvent, LogRecord
 
@@ -62,12 +62,13 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
     net: ZenohLink | None = None
     next_open_s = 0.0
     try:
-        vehicle = VehicleLink(who.vehicle, who.vehicle_sysid)
+        vehicle = VehicleLink(who.vehicle, who.vehicle_sysid, cfg.mission.origin, runtime.sensor_component)
         while not machine.finished:
             if net is None and time.monotonic() >= next_open_s:  # a robot may start before its router
                 try:
                     net = ZenohLink(who.swarm, who.robot_id, who.zenoh, cell_m=cfg.model.comm_range_m,
-                                    radius_m=cfg.model.comm_range_m, n_targets=cfg.n_targets)  # fmt: skip
+                                    radius_m=cfg.model.comm_range_m, n_targets=cfg.n_targets,
+                                    sensor=runtime.sensor == SensorSource.ZENOH)  # fmt: skip
                 except RouterUnreachable:
                     next_open_s = time.monotonic() + ROUTER_RETRY_S
             vehicle.wait(runtime.loop_wait_s)
@@ -95,8 +96,9 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
         mavlink = asdict(vehicle.counters) if vehicle is not None else {}
         mavlink.update(commands_retried=s.commands_retried, link_losses=s.link_losses)
         log.write(LogRecord(time.time(), LogEvent.STOP, None, {
-            "steps": s.steps, "missed_samples": s.missed_samples, "bad_messages": s.bad_messages,
-            "decide_ms_max": round(s.decide_ms_max, 2), "zenoh": asdict(net.counters) if net is not None else {},
+            "steps": s.steps, "missed_samples": s.missed_samples, "stale_steps": s.stale_steps,
+            "sensor_silences": s.sensor_silences, "bad_readings": s.bad_readings, "bad_messages": s.bad_messages,
+            "decide_ms_max": round(s.decide_ms_max, 2), "speedup": round(machine.clock.rate, 2), "zenoh": asdict(net.counters) if net is not None else {},
             "mavlink": mavlink, "exit": machine.exit_code,
         }))  # fmt: skip
         if net is not None:

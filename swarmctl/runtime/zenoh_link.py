@@ -14,10 +14,11 @@ from dataclasses import dataclass, field
 import zenoh
 
 from swarmctl.protocol import keys
+from swarmctl.protocol.sensor import BadSensorPayload, decode_readings
 from swarmctl.protocol.state import BadMessage, StateRecord, decode, encode
 
 from .cells import cell_of, cells_touching_disc
-from .events import Event, PeerBad, PeerJoined, PeerLeft, PeerState
+from .events import Event, PeerBad, PeerJoined, PeerLeft, PeerState, SensorBad, SensorReading
 
 RING_CAPACITY = 256  # per subscription; at one message per neighbour per step this is many steps
 
@@ -56,6 +57,7 @@ class ZenohLink:
     cell_m: float
     radius_m: float
     n_targets: int  # every state message must list this many frequencies
+    sensor: bool = False  # also read this robot's sensor from keys.sensor_key (a companion-computer sensor)
     counters: LinkCounters = field(default_factory=LinkCounters)
 
     def __post_init__(self) -> None:
@@ -67,6 +69,13 @@ class ZenohLink:
         self._token = self.session.liveliness().declare_token(keys.alive_key(self.swarm, self.robot_id))
         self._alive = self.session.liveliness().declare_subscriber(
             keys.all_alive(self.swarm), zenoh.handlers.RingChannel(RING_CAPACITY), history=True
+        )
+        self._sensor = (
+            self.session.declare_subscriber(
+                keys.sensor_key(self.swarm, self.robot_id), zenoh.handlers.RingChannel(RING_CAPACITY)
+            )  # fmt: skip
+            if self.sensor
+            else None
         )
 
     def router_connected(self) -> bool:
@@ -112,6 +121,12 @@ class ZenohLink:
                 except BadMessage as exc:
                     out.append(PeerBad(str(s.key_expr), str(exc)))
         self.counters.received += len(out) - n
+        if self._sensor is not None:
+            while (s := self._sensor.try_recv()) is not None:
+                try:
+                    out.append(SensorReading(decode_readings(s.payload.to_bytes(), self.n_targets)))
+                except BadSensorPayload as exc:
+                    out.append(SensorBad(f"zenoh {s.key_expr}", str(exc)))
         return out
 
     def close(self) -> None:
@@ -121,6 +136,8 @@ class ZenohLink:
         try:
             self._token.undeclare()
             self._alive.undeclare()
+            if self._sensor is not None:
+                self._sensor.undeclare()
         finally:
             self.session.close()
 

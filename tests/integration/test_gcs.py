@@ -35,8 +35,8 @@ def _gcs(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
 def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes(tmp_path):
     gport, zport = _free_udp_port(), free_tcp_port()
     cfg = SMALL_LAUNCH.replace(targets=((480.0, 480.0),), max_steps=400)  # far: still searching when we look
-    opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False, gcs=True, gcs_port=gport,
-                        zenoh_port=zport)  # fmt: skip
+    opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False,
+                        streams=(("127.0.0.1", gport),), zenoh_port=zport)  # fmt: skip
     th = threading.Thread(target=launch, args=(cfg, opt), daemon=True)
     th.start()
 

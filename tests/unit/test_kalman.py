@@ -60,3 +60,28 @@ def test_a_lost_reading_resets_the_filter_and_a_new_one_initialises_it():
     assert on.tolist() == [True, False] and x[0, 0] == 0.2
     x, p, on = kalman_step(x, p, on, np.array([np.nan, 0.3]), PRM)
     assert on.tolist() == [False, True] and x[1, 0] == 0.3 and x[0, 0] == 0.0
+
+
+def test_a_silent_sensor_keeps_the_prediction_as_filterpy_predict_does():
+    # a step with no sample at all (not an empty one): filters coast on x = F x, P = F P F' + Q
+    z = 1000.0 / np.linspace(140.0, 120.0, 10) ** 2
+    x, p, on = np.zeros((1, 2)), np.zeros((1, 3)), np.zeros(1, bool)
+    ref = _filterpy(z[0])
+    x, p, on = kalman_step(x, p, on, z[:1], PRM)
+    for k in range(1, 6):
+        ref.Q = Q_discrete_white_noise(dim=2, dt=1.0, var=float(PRM.process_var(x[0, 0])))
+        x, p, on = kalman_step(x, p, on, z[k : k + 1], PRM)
+        ref.predict()
+        ref.update(np.array([[z[k]]]))
+    for _ in range(3):  # silent: whatever `z` holds is not looked at
+        ref.Q = Q_discrete_white_noise(dim=2, dt=1.0, var=float(PRM.process_var(x[0, 0])))
+        var_before = p[0, 0]
+        x, p, on = kalman_step(x, p, on, np.array([0.0]), PRM, hold=np.array([True]))
+        ref.predict()
+        assert on[0] and p[0, 0] > var_before
+        np.testing.assert_allclose(x[0], ref.x[:, 0], rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(p[0], [ref.P[0, 0], ref.P[0, 1], ref.P[1, 1]], rtol=1e-9, atol=1e-16)
+    # a filter that was off stays off while its sensor is silent
+    x2, p2, on2 = kalman_step(np.zeros((1, 2)), np.zeros((1, 3)), np.zeros(1, bool), np.array([0.3]), PRM,
+                              hold=np.array([True]))  # fmt: skip
+    assert not on2[0]

@@ -3,7 +3,7 @@ adapters import pymavlink or zenoh, and nobody imports another package's private
 
     swarmctl.protocol, swarmctl.geo      (standard library only)
         ^
-    swarmctl.config                      (+ protocol)
+    swarmctl.config                      (+ protocol, geo)
         ^
     swarmctl.core                        (+ numpy, filterpy; no I/O, clocks, threads, global RNG)
         ^
@@ -34,15 +34,16 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "swarmctl.protocol": (set(), set()),
     "swarmctl.geo": (set(), set()),
     "swarmctl.netutil": (set(), set()),
-    "swarmctl.config": ({"swarmctl.protocol"}, set()),
+    "swarmctl.sessions": ({"swarmctl.protocol"}, set()),
+    "swarmctl.config": ({"swarmctl.protocol", "swarmctl.geo"}, set()),
     "swarmctl.core": ({"swarmctl.protocol", "swarmctl.config"}, {"numpy", "filterpy"}),
     "swarmctl.runtime": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core", "swarmctl.geo"},
                          {"numpy", "pymavlink", "zenoh"}),
     "swarmctl.cliutil": ({"swarmctl.config"}, set()),
     "swarmctl.cli": ({"swarmctl.cliutil", "swarmctl.config", "swarmctl.protocol", "swarmctl.runtime"}, set()),
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm"}),
-    "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.runtime.zenoh_link"},
-            {"pymavlink", "zenoh", "rich", "matplotlib"}),
+    "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions",
+             "swarmctl.runtime.zenoh_link"}, {"pymavlink", "zenoh", "rich", "matplotlib"}),
 }  # fmt: skip
 # Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
 PURE = ("swarmctl.protocol", "swarmctl.core", "swarmctl.config", "swarmctl.runtime.machine",

@@ -7,10 +7,11 @@ import math
 
 import pytest
 
-from swarmctl.config import RuntimeSettings, scenario
+from swarmctl.config import RuntimeSettings, SensorSource, scenario
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
 from swarmctl.protocol.mission_log import LogEvent
+from swarmctl.protocol.sensor import STEP_EPOCH_UNIX_S
 from swarmctl.protocol.state import SearchMode, StateRecord
 from swarmctl.runtime.events import (
     CommandAck,
@@ -27,8 +28,11 @@ from swarmctl.runtime.events import (
     SendCommand,
     SendHeartbeat,
     SendSetpoint,
+    SensorBad,
+    SensorReading,
     SensorSample,
     StopRequested,
+    SystemTime,
     VehicleHeartbeat,
     VehicleLanded,
     VehiclePosition,
@@ -36,7 +40,7 @@ from swarmctl.runtime.events import (
 from swarmctl.runtime.machine import Phase, RobotIdentity, RobotMachine
 
 SC = scenario(robots=4, targets=((300.0, 300.0),), area_width_m=600.0, area_height_m=600.0)
-RT = RuntimeSettings()
+RT = RuntimeSettings(sensor=SensorSource.SIM)  # most tests step on our simulator's samples; see the clock tests
 GUIDED, BRAKE, LAND = CopterMode.GUIDED, CopterMode.BRAKE, CopterMode.LAND
 
 
@@ -121,7 +125,7 @@ def test_the_take_off_sequence_sets_the_rate_guided_arms_takes_off_and_waits_to_
     out = r.step(r.hb(GUIDED, armed=True), VehicleLanded(LandedState.IN_AIR), r.pos(12.0, 34.0), dt=1.0)
     assert r.m.phase == Phase.SEARCHING and r.m.core is not None
     (air,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.AIRBORNE]
-    assert air.fields == {"alt_m": 10.0, "x_m": 12.0, "y_m": 34.0}
+    assert air.fields == {"alt_m": 10.0, "x_m": 12.0, "y_m": 34.0, "step_clock": "boot", "speedup": 1.0}
     assert r.m.core.spiral_center_m.tolist() == [[12.0, 34.0]]
 
 
@@ -440,3 +444,117 @@ def test_a_peer_whose_token_went_is_not_brought_back_by_a_late_message_until_it_
     assert 2 not in r.m.neighbours
     r.step(PeerJoined(2), PeerState(_record(2, 40)))
     assert r.m.neighbours[2].step == 40
+
+
+# ---------------------------------------------------------------- the robot's own step clock
+
+
+class ClockRig(Rig):
+    """A vehicle whose clock runs `speedup` times the robot's, with or without UTC; no SIGSEQ."""
+
+    def __init__(self, runtime: RuntimeSettings, speedup: float = 20.0, utc: bool = True):
+        super().__init__(runtime)
+        self.speedup, self.utc = speedup, utc
+        self.boot_now = self.now
+
+    def tick(self, dt: float, *events) -> list:
+        """dt robot seconds pass; the vehicle reports its position (and UTC) at the end."""
+        self.vt = (self.now + dt - self.boot_now) * self.speedup
+        extra = [SystemTime(STEP_EPOCH_UNIX_S + 1000.0 + self.vt, self.vt)] if self.utc else []
+        return self.step(self.hb(), VehiclePosition(50.0, 60.0, 10.0, self.vt, 1.0, 0.0), *extra, *events, dt=dt)
+
+    def decisions(self, out=None) -> list[int]:
+        return [a.record.step for a in (self.actions if out is None else out)
+                if isinstance(a, Publish) and a.record.sensed is not None and a.record.step >= 0
+                and a.record.sensed]  # fmt: skip
+
+    def published(self) -> list[StateRecord]:
+        return [a.record for a in self.actions if isinstance(a, Publish)]
+
+
+def _fly_on_clock(r: ClockRig) -> None:
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.tick(0.01)
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    r.ack(Request.ARM)
+    r.step(r.hb(GUIDED, armed=True))
+    r.ack(Request.TAKEOFF)
+    for _ in range(40):  # a second of the robot's clock: the rate is learnt
+        r.tick(0.025)
+    r.tick(0.001, VehicleLanded(LandedState.IN_AIR))
+    assert r.m.phase == Phase.SEARCHING
+
+
+def test_without_sigseq_the_robot_steps_on_its_own_clock_at_the_vehicles_pace_on_utc_steps():
+    r = ClockRig(RuntimeSettings(sensor=SensorSource.MAVLINK), speedup=20.0)
+    _fly_on_clock(r)
+    assert r.m.clock.rate == pytest.approx(20.0, rel=0.01)
+    start = len(r.actions)
+    for _ in range(200):  # 2 robot s = 40 vehicle s = 40 steps; readings every 10 ms of robot time
+        r.tick(0.01, SensorReading({0: 0.2}))
+    steps = [a.record.step for a in r.actions[start:] if isinstance(a, Publish)]
+    assert len(steps) in (39, 40, 41) and steps == sorted(set(steps))  # one decision per step, none twice
+    assert steps == list(range(steps[0], steps[0] + len(steps)))  # consecutive: none skipped
+    mission_s = 1000.0 + r.vt  # UTC since STEP_EPOCH_UNIX_S: every robot on UTC numbers steps alike
+    assert steps[-1] == math.floor((mission_s - RuntimeSettings().sensor_latency_s) / SC.world.step_s)
+    assert r.m.stats.stale_steps == 0 and r.m.stats.steps == len(steps)
+    air = next(a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.AIRBORNE)
+    assert air.fields["step_clock"] == "utc"
+
+
+def test_a_silent_sensor_is_coasted_on_counted_logged_and_survived():
+    r = ClockRig(RuntimeSettings(sensor=SensorSource.MAVLINK, sensor_silent_after_steps=3), speedup=10.0)
+    _fly_on_clock(r)
+    for _ in range(50):  # 5 steps with readings
+        r.tick(0.01, SensorReading({0: 0.2}))
+    assert r.m.stats.stale_steps == 0
+    for _ in range(100):  # 10 steps of silence
+        r.tick(0.01)
+    assert r.m.phase == Phase.SEARCHING  # still flying, still deciding
+    assert 9 <= r.m.stats.stale_steps <= 11 and r.m.stats.sensor_silences == 1
+    assert r.logs().count(LogEvent.SENSOR_SILENT) == 1
+    silent = [p for p in r.published()[-5:]]
+    assert all(not p.sensed for p in silent)  # nothing read: neighbours take no negative information from it
+    assert r.m.core is not None and bool(r.m.core.kf_on[0, 0])  # the filter coasts on its prediction
+    for _ in range(20):
+        r.tick(0.01, SensorReading({0: 0.21}))
+    assert r.logs().count(LogEvent.SENSOR_BACK) == 1 and r.published()[-1].sensed
+
+
+def test_with_the_sim_source_a_missing_sigseq_is_coasted_on_one_step_late():
+    r = ClockRig(RuntimeSettings(sensor=SensorSource.SIM), speedup=10.0)
+    _fly_on_clock(r)
+    for _ in range(60):  # no SensorSample at all: steps still come, a step late, all stale
+        r.tick(0.01)
+    assert r.m.stats.steps >= 4 and r.m.stats.stale_steps == r.m.stats.steps
+
+
+def test_without_utc_the_boot_clock_numbers_the_steps():
+    r = ClockRig(RuntimeSettings(sensor=SensorSource.MAVLINK), speedup=5.0, utc=False)
+    _fly_on_clock(r)
+    for _ in range(100):
+        r.tick(0.01, SensorReading({}))
+    air = next(a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.AIRBORNE)
+    assert air.fields["step_clock"] == "boot"
+    assert r.published()[-1].step == math.floor((r.vt - RuntimeSettings().sensor_latency_s) / SC.world.step_s)
+
+
+def test_a_vehicle_far_from_the_swarm_origin_is_refused_in_one_line():
+    r = Rig()
+    out = r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehiclePosition(2.5e6, -1e5, 0.0, 1.0))
+    assert r.m.phase == Phase.LANDING and LogEvent.ERROR in r.logs(out)  # no take-off: a landing, to be sure
+    out = r.ack(Request.LAND)
+    assert r.m.phase == Phase.DONE and r.m.exit_code == 1
+    (ex,) = [a for a in out if isinstance(a, Exit)]
+    assert "km from the swarm's area" in ex.reason and "\n" not in ex.reason and "--origin" in ex.reason
+
+
+def test_bad_sensor_readings_are_counted_and_the_first_logged():
+    r = Rig()
+    r.fly()
+    for k in range(25):
+        r.step(SensorBad("mavlink 1/158", f"SIG0 = nan ({k})"))
+    assert r.m.stats.bad_readings == 25 and r.logs().count(LogEvent.BAD_READING) == 20
+    assert r.m.phase == Phase.SEARCHING

@@ -1,6 +1,7 @@
 """Stage 2, perceive: what the robot's own sensor says, filtered, remembered and turned into an estimate.
 
-* every reading through the robot's Kalman filter (NaN = no detection this step);
+* every reading through the robot's Kalman filter (NaN = no detection this step; a step whose sensor
+  was silent keeps the filters' prediction and adds no best, no history and no negative information);
 * personal bests x* (Eq. 11) and the §4.3 ring buffer of (position, filtered intensity, variance);
 * the single-robot estimate (§4.3), re-solved only where a reading was added;
 * estimate hygiene: estimates expire, and one that contradicts what the robot senses now, or that a
@@ -76,7 +77,7 @@ def negative_reach_m(cfg: RobotConfig) -> float:
     return cfg.mission.detect_range_m - cfg.model.negative_information_slack_m
 
 
-def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, hood: Neighbourhood) -> B8:
+def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, sensed: B8, hood: Neighbourhood) -> B8:
     """(B, M): estimates ruled out by this robot's empty readings or its neighbours' (this step's)."""
     out = np.zeros(kf_on.shape, bool)
     rows = np.nonzero(np.isfinite(est[..., 0]).any(axis=1))[0]
@@ -85,18 +86,22 @@ def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, hood: Neig
     msg, valid = hood.inbox.msg, hood.inbox.valid[rows]
     observers = np.concatenate([pos_m[rows, None, :], msg.pos_m[rows]], axis=1)  # (R, K+1, 2)
     empty_nb = (valid & msg.sensed[rows])[..., None] & np.isnan(msg.intensity[rows])  # (R, K, M)
-    empty = np.concatenate([~kf_on[rows, None, :], empty_nb], axis=1)  # (R, K+1, M)
+    empty_own = ~kf_on[rows] & sensed[rows, None]  # a silent sensor's 'nothing' is no evidence
+    empty = np.concatenate([empty_own[:, None, :], empty_nb], axis=1)  # (R, K+1, M)
     out[rows] = ruled_out(est[rows], observers[:, None, :, :], np.swapaxes(empty, 1, 2), negative_reach_m(cfg))
     return out
 
 
 def perceive(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
     pos_m, readings, step = obs.pos_m, obs.readings, obs.step
-    kf_x, kf_p, kf_on = kalman_step(st.kf_x, st.kf_p, st.kf_on, readings, kalman_params(cfg))
+    sensed = obs.sensed
+    hold = None if obs.fresh is None else np.broadcast_to(~sensed[:, None], readings.shape)
+    kf_x, kf_p, kf_on = kalman_step(st.kf_x, st.kf_p, st.kf_on, readings, kalman_params(cfg), hold)
     own_i = np.where(kf_on, kf_x[..., 0], np.nan)
+    measured = kf_on & sensed[:, None]  # a prediction alone is no reading: no best, no history
 
     # Personal bests and the §4.3 reading history.
-    better = kf_on & ~(own_i <= st.best_intensity)  # NaN best counts as worse
+    better = measured & ~(own_i <= st.best_intensity)  # NaN best counts as worse
     best_intensity = np.where(better, own_i, st.best_intensity)
     best_pos = np.where(better[..., None], pos_m[:, None, :], st.best_pos_m)
     last_improve = np.where(better, step, st.last_improve_step)
@@ -104,12 +109,12 @@ def perceive(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbour
     slot = st.hist_count % h
     hist_pos = st.hist_pos_m.copy()
     hist_i = st.hist_intensity.copy()
-    r_idx, t_idx = np.nonzero(kf_on)
+    r_idx, t_idx = np.nonzero(measured)
     hist_pos[r_idx, t_idx, slot[r_idx, t_idx]] = pos_m[r_idx]
     hist_i[r_idx, t_idx, slot[r_idx, t_idx]] = own_i[r_idx, t_idx]
     hist_v = st.hist_var.copy()
     hist_v[r_idx, t_idx, slot[r_idx, t_idx]] = kf_p[r_idx, t_idx, 0]
-    hist_count = st.hist_count + kf_on
+    hist_count = st.hist_count + measured
 
     # The estimate changes only where a reading was added: solve just those (robot, target) pairs.
     single_est = st.estimate_m.copy()
@@ -133,7 +138,7 @@ def perceive(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbour
     keep = plausible(cfg, single_est, pos_m[:, None, :], own_i, kf_p[..., 0], kf_on)  # kf_p[..., 0]: own_var
     keep &= step - est_step <= cfg.model.ao_estimate_ttl_steps
     if cfg.model.negative_information:
-        keep &= ~_ruled_out_own(cfg, single_est, pos_m, kf_on, hood)
+        keep &= ~_ruled_out_own(cfg, single_est, pos_m, kf_on, sensed, hood)
     single_est = np.where(keep[..., None], single_est, np.nan)
     return Perception(
         kf_x=kf_x,

@@ -13,7 +13,7 @@ import numpy as np
 from swarmctl.config import RobotConfig
 
 from .. import rng, sweep
-from ..state import F64, I64, U8, RobotState, SearchMode, SweepPlan
+from ..state import B8, F64, I64, U8, RobotState, SearchMode, SweepPlan
 from .hear import Neighbourhood
 
 
@@ -36,23 +36,24 @@ class PlanState:
         )  # fmt: skip
 
 
-def update_swept(cfg: RobotConfig, st: RobotState, pos_m: F64, hood: Neighbourhood) -> U8:
-    """The robot's grid after this step: its own coverage now, OR-ed with every grid it heard."""
+def update_swept(cfg: RobotConfig, st: RobotState, pos_m: F64, hood: Neighbourhood, sensed: B8) -> U8:
+    """The robot's grid after this step: its own coverage now (where its sensor answered), OR-ed with
+    every grid it heard."""
     if st.swept.shape[1] == 0:
         return st.swept
     area, rmax = cfg.mission.area_m, cfg.mission.detect_range_m
-    mine = sweep.mark_swept(st.swept, pos_m, np.arange(pos_m.shape[0]), area, rmax)
+    mine = sweep.mark_swept(st.swept, pos_m, np.nonzero(sensed)[0], area, rmax)
     return sweep.merge_heard(mine, hood.inbox.valid, hood.inbox.msg.swept)
 
 
 def sector_roam(
-    cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood, step: int
+    cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood, step: int, sensed: B8
 ) -> tuple[F64, PlanState]:
     """Velocity setpoints (B, 2) for the roaming robots (zero for the rest) and the new plan state."""
     mission = cfg.mission
     area, rmax, vmax, dt = mission.area_m, mission.detect_range_m, mission.vmax_mps, mission.step_s
     ps = PlanState.of(st)
-    ps.swept = update_swept(cfg, st, pos_m, hood)
+    ps.swept = update_swept(cfg, st, pos_m, hood, sensed)
     cmd = np.zeros((mode.shape[0], 2))
     roam = np.nonzero(mode == SearchMode.ROAMING)[0]
     if roam.size == 0:

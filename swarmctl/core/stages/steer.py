@@ -321,7 +321,7 @@ def steer(
     """`st` is the state before this step (its spiral, its last velocity); `modes` the new modes and
     targets. Searching robots' AO estimates are written into `per`'s estimate arrays."""
     if cfg.model.roaming == Roaming.SECTOR:
-        cmd, plan = sector_roam(cfg, st, modes.mode, obs.pos_m, hood, obs.step)
+        cmd, plan = sector_roam(cfg, st, modes.mode, obs.pos_m, hood, obs.step, obs.sensed)
         out = Steering(cmd, st.spiral_center_m, st.spiral_phi, plan)
     else:
         out = _roam(cfg, st, modes.mode, obs.pos_m, hood)

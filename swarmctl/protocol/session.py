@@ -1,0 +1,87 @@
+"""A running launch's session file: where a ground station attaches to it (MAVLink and Zenoh).
+
+`swarmctl launch` writes `runs/<launch>/session.json` and registers it (swarmctl.sessions: a copy
+named by the launch's pid in a per-user folder) while it runs. `swarm-gcs` with no arguments
+attaches to the newest registered launch whose process still runs; `--session FILE` picks one. Two
+launches on one machine have different ports, so each ground station attaches to its own.
+
+    {"v": 1, "pid": 1234, "started_unix": 1.79e9, "swarm": "s1234", "zenoh": "tcp/127.0.0.1:7447",
+     "mavlink": "udpout:127.0.0.1:40123", "vehicles": ["udp:127.0.0.1:40124", ...],
+     "streams": ["udp:127.0.0.1:14550"], "origin": [47.397742, 8.545594, 488.0],
+     "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-..."}
+
+`mavlink` is the vehicle host's ground-station port: a tool that sends it any MAVLink frame (a
+heartbeat) is streamed every vehicle's messages from then on.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from typing import Any
+
+SESSION_VERSION = 1
+SESSION_FILE = "session.json"
+
+
+class BadSession(ValueError):
+    """A session file that cannot be used: one line saying why."""
+
+
+@dataclass(frozen=True)
+class Session:
+    pid: int
+    started_unix: float
+    swarm: str
+    zenoh: str
+    mavlink: str
+    vehicles: list[str]
+    streams: list[str]
+    origin: list[float]  # lat_deg, lon_deg, alt_m of the swarm frame's origin
+    area_m: list[float]
+    robots: int
+    run_dir: str
+    v: int = SESSION_VERSION
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=1) + "\n"
+
+    @property
+    def mavlink_address(self) -> tuple[str, int]:
+        """(host, port) of the ground-station port."""
+        body = self.mavlink.split(":", 1)[1] if self.mavlink.startswith("udpout:") else self.mavlink
+        host, _, port = body.rpartition(":")
+        return host, int(port)
+
+
+_FIELDS: dict[str, tuple[type, ...]] = {
+    "pid": (int,), "started_unix": (int, float), "swarm": (str,), "zenoh": (str,), "mavlink": (str,),
+    "vehicles": (list,), "streams": (list,), "origin": (list,), "area_m": (list,), "robots": (int,),
+    "run_dir": (str,), "v": (int,),
+}  # fmt: skip
+
+
+def parse(text: str, where: str) -> Session:
+    try:
+        obj: Any = json.loads(text)
+    except ValueError as exc:
+        raise BadSession(f"{where} is not a session file (not JSON: {exc})") from None
+    if not isinstance(obj, dict):
+        raise BadSession(f"{where} is not a session file (not a JSON object)")
+    if obj.get("v") != SESSION_VERSION:
+        raise BadSession(f"{where}: session version {obj.get('v')!r}, expected {SESSION_VERSION}")
+    for name, types in _FIELDS.items():
+        if name not in obj:
+            raise BadSession(f"{where}: session file has no {name!r}")
+        if isinstance(obj[name], bool) or not isinstance(obj[name], types):
+            raise BadSession(f"{where}: session field {name!r} has the wrong type")
+    if len(obj["origin"]) != 3 or not all(isinstance(v, int | float) for v in obj["origin"]):
+        raise BadSession(f"{where}: session field 'origin' must be [lat, lon, alt]")
+    s = Session(**{k: obj[k] for k in _FIELDS})
+    try:
+        host, port = s.mavlink_address
+        if not host or not 0 < port < 65536:
+            raise ValueError
+    except ValueError:
+        raise BadSession(f"{where}: session field 'mavlink' is not udpout:HOST:PORT") from None
+    return s
