@@ -98,8 +98,8 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
         log.write(LogRecord(time.time(), LogEvent.STOP, None, {
             "steps": s.steps, "missed_samples": s.missed_samples, "stale_steps": s.stale_steps,
             "sensor_silences": s.sensor_silences, "bad_readings": s.bad_readings, "bad_messages": s.bad_messages,
-            "decide_ms_max": round(s.decide_ms_max, 2), "speedup": round(machine.clock.rate, 2), "zenoh": asdict(net.counters) if net is not None else {},
-            "mavlink": mavlink, "exit": machine.exit_code,
+            "decide_ms_max": round(s.decide_ms_max, 2), "speedup": round(machine.clock.rate, 2),
+            "zenoh": asdict(net.counters) if net is not None else {}, "mavlink": mavlink, "exit": machine.exit_code,
         }))  # fmt: skip
         if net is not None:
             net.close()
