@@ -14,8 +14,10 @@ What it implements (ArduCopter behaviour, custom_mode numbers from its mode tabl
   position or velocity targets, speed clamped to WPNAV_SPEED; NaN/inf or absurd values refused;
 * failsafes: velocity setpoints stale for GUID_TIMEOUT s -> brake and hold (ArduPilot's guided
   timeout); controller heartbeat lost for FS_GCS_TIMEOUT s -> FS_GCS_ENABLE action (5 land, 7 brake);
-* the PARAM protocol over the real parameters above; the mission protocol (upload, download, clear;
-  AUTO is accepted once a mission is loaded and holds position: no mission is flown);
+* the PARAM protocol over the real parameters above; the mission protocol (upload, download, clear,
+  as ArduPilot keeps it: item 0 is always home, so an empty mission has count 1; MISSION_REQUEST is
+  answered with MISSION_ITEM, MISSION_REQUEST_INT with MISSION_ITEM_INT; AUTO is accepted once a
+  mission is loaded and holds position: no mission is flown);
 * a GPS that gets its 3D fix GPS_FIX_DELAY_S after boot: until then EKF_STATUS_REPORT has no good
   position flags and arming is refused with ArduPilot's pre-arm text;
 * STATUSTEXT on mode changes, refusals and failsafes, as ArduPilot words them.
@@ -158,7 +160,7 @@ class Autopilot:
     counters: Counters = field(default_factory=Counters)
     outbox: list[Any] = field(default_factory=list)
     at_fence: bool = False
-    mission: list[Any] = field(default_factory=list)  # MISSION_ITEM_INT of the loaded mission
+    mission: list[Any] = field(default_factory=list)  # MISSION_ITEM_INT 1.. of the loaded mission (0 is home)
     _upload: list[Any] | None = None  # items received so far while a peer uploads
     _upload_count: int = 0
     _upload_peer: tuple[int, int] = (0, 0)
@@ -404,19 +406,30 @@ class Autopilot:
 
     def _on_mission_request_list(self, msg: Any) -> None:
         kind = getattr(msg, "mission_type", 0)
-        n = len(self.mission) if kind == mav.MAV_MISSION_TYPE_MISSION else 0  # no fence or rally points
+        n = 1 + len(self.mission) if kind == mav.MAV_MISSION_TYPE_MISSION else 0  # home first; no fence or rally
         self.outbox.append(mav.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, kind))
+
+    def _home_item(self) -> Any:
+        lat, lon = self.home.to_global(self.home_x_m, self.home_y_m)
+        return mav.MAVLink_mission_item_int_message(
+            0, 0, 0, mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, int(lat * 1e7),
+            int(lon * 1e7), self.home.alt_m, 0,
+        )  # fmt: skip
 
     def _on_mission_request(self, msg: Any) -> None:
         seq = int(msg.seq)
-        if getattr(msg, "mission_type", 0) != mav.MAV_MISSION_TYPE_MISSION or not 0 <= seq < len(self.mission):
+        if getattr(msg, "mission_type", 0) != mav.MAV_MISSION_TYPE_MISSION or not 0 <= seq <= len(self.mission):
             self._mission_ack(msg, mav.MAV_MISSION_INVALID_SEQUENCE, getattr(msg, "mission_type", 0))
             return
-        it = self.mission[seq]
-        self.outbox.append(mav.MAVLink_mission_item_int_message(
-            msg.get_srcSystem(), msg.get_srcComponent(), seq, it.frame, it.command, int(seq == 0), it.autocontinue,
-            it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mav.MAV_MISSION_TYPE_MISSION,
-        ))  # fmt: skip
+        it = self._home_item() if seq == 0 else self.mission[seq - 1]
+        to = (msg.get_srcSystem(), msg.get_srcComponent())
+        common = (it.frame, it.command, int(seq == 0), it.autocontinue, it.param1, it.param2, it.param3, it.param4)
+        if msg.get_type() == "MISSION_REQUEST":  # the float form (DroneKit, older tools)
+            self.outbox.append(mav.MAVLink_mission_item_message(
+                *to, seq, *common, it.x * 1e-7, it.y * 1e-7, it.z, mav.MAV_MISSION_TYPE_MISSION))  # fmt: skip
+        else:
+            self.outbox.append(mav.MAVLink_mission_item_int_message(
+                *to, seq, *common, it.x, it.y, it.z, mav.MAV_MISSION_TYPE_MISSION))  # fmt: skip
 
     def _on_mission_count(self, msg: Any) -> None:
         kind, n = getattr(msg, "mission_type", 0), int(msg.count)
@@ -426,7 +439,7 @@ class Autopilot:
         if n > MAX_MISSION_ITEMS:
             self._mission_ack(msg, mav.MAV_MISSION_NO_SPACE)
             return
-        if n == 0:
+        if n <= 1:  # nothing beyond home
             self.mission = []
             self._mission_ack(msg, mav.MAV_MISSION_ACCEPTED)
             return
@@ -450,7 +463,7 @@ class Autopilot:
         if len(up) < self._upload_count:
             self.outbox.append(mav.MAVLink_mission_request_int_message(*self._upload_peer, len(up), 0))
             return
-        self.mission, self._upload = up, None
+        self.mission, self._upload = up[1:], None  # item 0 is home's place: ArduPilot keeps its own home
         self._mission_ack(_Peer(*self._upload_peer), mav.MAV_MISSION_ACCEPTED)
         self._text(mav.MAV_SEVERITY_INFO, f"Flight plan received: {len(self.mission)} items")
 
