@@ -124,7 +124,7 @@ def _collect(mw, zw, seconds: float) -> None:
 
 
 def _text(snap: dict) -> str:
-    lines = [f"step {snap['step']}, captured {snap['captured']}/{snap['targets_total']}"]
+    lines = [f"step {snap['mission_step']}, captured {snap['captured']}/{snap['targets_total']}"]
     for r in snap["robots"]:
         lines.append(
             f"robot {r['robot_id']} sysid {r['sysid']}: {r['flight_mode']} armed={r['armed']} "

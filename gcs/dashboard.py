@@ -22,7 +22,7 @@ def render(p: SwarmPicture) -> Group:
     snap = p.snapshot()
     head = Text.assemble(
         ("swarm ", "bold"),
-        f"step {snap['step']}   ",
+        f"step {snap['mission_step']}   ",
         ("captured ", "bold"),
         f"{snap['captured']}/{snap['targets_total']}   ",
         ("MAVLink ", "bold"),

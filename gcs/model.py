@@ -68,6 +68,7 @@ class SwarmPicture:
         self.mavlink_count = 0
         self.zenoh_count = 0
         self.bad_zenoh = 0
+        self.first_step: int | None = None  # the first sensed step heard
         self._rate_marks: deque = deque(maxlen=400)  # (t, mavlink_count, zenoh_count)
 
     # ---- feeding
@@ -83,6 +84,8 @@ class SwarmPicture:
         r = self.robots.setdefault(rec.robot_id, RobotView(rec.robot_id))
         if rec.step < r.step:
             return
+        if rec.sensed and rec.step >= 0:  # swarm steps count from 2026-01-01: the mission's from its first
+            self.first_step = rec.step if self.first_step is None else min(self.first_step, rec.step)
         self.n_targets = max(self.n_targets, rec.n_targets)
         name = rec.mode.label
         target = -1 if rec.target is None else rec.target
@@ -120,6 +123,10 @@ class SwarmPicture:
 
     def step(self) -> int:
         return max((r.step for r in self.robots.values()), default=-1)
+
+    def mission_step(self) -> int:
+        """Steps since the first decision heard (the swarm's step numbers are UTC-based)."""
+        return -1 if self.first_step is None else self.step() - self.first_step
 
     def captured(self) -> list[bool]:
         out = [False] * self.n_targets
@@ -175,6 +182,7 @@ class SwarmPicture:
         caps = self.captured()
         return {
             "step": self.step(),
+            "mission_step": self.mission_step(),
             "captured": sum(caps),
             "targets_total": self.n_targets,
             "robots": rows,

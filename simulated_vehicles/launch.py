@@ -151,6 +151,12 @@ class Referee:
         self.book = CaptureBook.empty(1, n_targets, capture_m)
         self.start_seq: int | None = None
         self.pending: list[tuple[int, int, int]] = []  # (seq, robot, target) claims awaiting their truth sample
+        # Where each robot said it was at a step, against where the truth had it at that step's sample:
+        # robots agree on one swarm frame whatever their vehicles' homes (max and sum of errors, count).
+        self.positions: list[tuple[int, int, float, float]] = []  # (seq, robot, x, y) awaiting the truth
+        self.position_error_max_m = 0.0
+        self.position_error_sum_m = 0.0
+        self.position_checks = 0
         self.latest_step: dict[int, int] = {}
         self.messages = 0
         self.bad_messages = 0
@@ -166,6 +172,7 @@ class Referee:
             return
         self.latest_step[rec.robot_id] = max(rec.step, self.latest_step.get(rec.robot_id, rec.step))
         self.start_seq = rec.step if self.start_seq is None else min(self.start_seq, rec.step)
+        self.positions.append((rec.step, rec.robot_id, rec.pos_m[0], rec.pos_m[1]))
         if rec.mode == SearchMode.CAPTURE and rec.target is not None:
             self.pending.append((rec.step, rec.robot_id, rec.target))
 
@@ -178,6 +185,19 @@ class Referee:
             else:
                 self.book.judge(0, tgt, seq, sample.target_distance_m[rid][tgt])
         self.pending = waiting
+        later = []
+        for seq, rid, x, y in self.positions:
+            sample = truth.samples.get(seq)
+            if sample is None:
+                if seq > truth.last_seq:
+                    later.append((seq, rid, x, y))
+                continue  # a step the truth never sampled (the host's first moments): nothing to compare
+            tx, ty = sample.pos_m[rid][0], sample.pos_m[rid][1]
+            err = math.hypot(x - tx, y - ty)
+            self.position_error_max_m = max(self.position_error_max_m, err)
+            self.position_error_sum_m += err
+            self.position_checks += 1
+        self.positions = later
 
     @property
     def captured(self) -> int:
@@ -206,7 +226,8 @@ def _check_udp_free(base: int, count: int) -> None:
         try:
             s.bind(("127.0.0.1", base + k))
         except OSError as exc:
-            raise ConfigError(f"UDP port {base + k} for vehicle {k} is not available: {exc.strerror}") from None
+            what = f"vehicle {k}" if k < count - 1 else "the ground-station port"
+            raise ConfigError(f"UDP port {base + k} for {what} is not available: {exc.strerror}") from None
         finally:
             s.close()
 
@@ -246,7 +267,7 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
     if opt.zenoh_port is not None:
         _check_tcp_free(opt.zenoh_port)
     if opt.base_port is not None:
-        _check_udp_free(opt.base_port, sc.world.robots + 1)  # and the ground-station port after them
+        _check_udp_free(opt.base_port, sc.world.robots + 1)  # the vehicles, then the ground-station port
     if opt.zenoh_port is not None:
         zport = opt.zenoh_port
     else:
@@ -489,6 +510,8 @@ def summarise(sc: Scenario, ref: Referee, truth: TruthFollower) -> dict[str, Any
         "robots": n,
         "false_captures": int(ref.book.false_captures[0]),
         "messages_seen": ref.messages,
+        "position_error_max_m": round(ref.position_error_max_m, 3),
+        "position_error_mean_m": round(ref.position_error_sum_m / max(ref.position_checks, 1), 3),
         "bad_messages": ref.bad_messages,
         "roaming": str(sc.model.roaming),
         "search": str(sc.model.search),

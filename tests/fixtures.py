@@ -72,12 +72,14 @@ def start_host(
     gcs_port: int | None = None,
     seed: int = 1,
     first_sysid: int = 1,
+    **options: Any,
 ) -> RunningHost:
+    """A vehicle host on free ports, running in a thread; `options` go to VehicleHost (homes, sensor, ...)."""
     for _ in range(50):
         base = random.randint(20000, 60000)
         gcs = [("127.0.0.1", gcs_port)] if gcs_port else []
         h = VehicleHost(world or WorldConfig(), count, base_port=base, seed=seed, speedup=speedup, gcs=gcs,
-                        first_sysid=first_sysid)  # fmt: skip
+                        first_sysid=first_sysid, **options)  # fmt: skip
         try:
             h.open()
         except HostError:

@@ -83,6 +83,10 @@ class VehicleClock:
         utc = self.has_utc if self.use_utc is None else self.use_utc
         return vehicle_s + ((self.utc_offset_s or 0.0) if utc else 0.0)
 
+    def vehicle_s_of(self, mission_s: float) -> float:
+        """The vehicle (boot) time of a moment of mission time."""
+        return mission_s - self.mission_s(0.0)
+
     def mission_now(self, now_s: float) -> float | None:
         vt = self.vehicle_now(now_s)
         return None if vt is None else self.mission_s(vt)

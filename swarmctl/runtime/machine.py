@@ -514,8 +514,11 @@ class RobotMachine:
             due -= 1  # our simulator's own sample closes a step: coast only on one a whole step late
         if (last is not None and due <= last) or (self._first_step is not None and due < self._first_step):
             return
-        vt = self.clock.vehicle_now(now_s)
-        assert vt is not None
+        # The step's readings were taken about its start (our simulator's exactly at it): the core is
+        # given where the robot was then, so that readings and position agree as in the batch engine.
+        # Every robot applies its command the same sensor_latency_s late, so the swarm's relative
+        # geometry (what separation keeps) is the batch engine's, shifted in time.
+        vt = self.clock.vehicle_s_of(due * self.cfg.mission.step_s)
         self._decide(due, self._window, self._window_fresh and not sim, vt)
 
     def _check_origin(self, now_s: float) -> None:
@@ -532,9 +535,10 @@ class RobotMachine:
             )
 
     def _position_at(self, vt: float) -> tuple[float, float]:
-        """The newest GLOBAL_POSITION_INT carried forward on its own velocity to vehicle time vt."""
+        """The newest GLOBAL_POSITION_INT carried forward (or back) on its own velocity to vehicle time vt."""
         t = self.telemetry
-        ahead = min(max(vt - t.position_vt, 0.0), self.cfg.mission.step_s)
+        step = self.cfg.mission.step_s
+        ahead = min(max(vt - t.position_vt, -step), step)
         return t.x_m + t.east_mps * ahead, t.y_m + t.north_mps * ahead
 
     def _sensor_health(self, fresh: bool, seq: int) -> None:

@@ -15,6 +15,11 @@ Episodes do not agree step by step: launched vehicles start at rest on the groun
 messages arrive with network timing rather than exactly one step late, and the robots' random
 streams and sensor noise are drawn per process and per vehicle sample.
 
+The launched robots run as they would on real autopilots: each vehicle has its own home a few hundred
+metres from its release point (`homes="own"`: its LOCAL_POSITION_NED would mislead), readings come
+from a separate sensor board with no sample counter (`sensor="component"`), so every robot steps on
+its own clock at the vehicle's pace and numbers its steps from the vehicles' UTC.
+
 The test runs the paper's stack (M1 + M2). The sweep stack agrees exactly in the one-brain test, but
 launched it is about 5 steps (9 %) slower than the batch engine on this 60-step scenario (measured:
 +5.10, 90 % CI +2.91 .. +7.29, against a 10 % margin of 5.86), so a 10 % margin does not hold for it
@@ -51,7 +56,18 @@ BATCH_COMPLETION_FLOOR = 0.95  # the scenario itself must be one the search comp
 
 def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion(tmp_path):
     launched = [
-        launch(SMALL_LAUNCH, LaunchOptions(seed=s, speedup=SPEEDUP, run_dir=tmp_path / f"seed{s}", progress=False))
+        launch(
+            SMALL_LAUNCH,
+            LaunchOptions(
+                seed=s,
+                speedup=SPEEDUP,
+                run_dir=tmp_path / f"seed{s}",
+                progress=False,
+                streams=(),
+                homes="own",
+                sensor="component",
+            ),
+        )  # fmt: skip
         for s in SEEDS
     ]
     batch = run_episodes(SMALL_LAUNCH, BATCH_SEEDS)
@@ -83,3 +99,5 @@ def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion
     assert p_completion < ALPHA, report
     assert -delta < lo and hi < delta and p_tost < ALPHA, report
     assert all(r["false_captures"] == 0 for r in launched), report
+    assert all(r["collisions"] == 0 for r in launched), report
+    assert max(r["position_error_max_m"] for r in launched) < 2.0, report  # one swarm frame, whatever the homes

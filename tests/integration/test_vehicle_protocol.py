@@ -284,7 +284,7 @@ def test_parameters_list_read_and_set_with_echo_and_they_take_effect(vehicles):
 def test_mission_download_answers_an_empty_mission_and_timesync_is_answered(vehicles):
     c = vehicles.client(0)
     c.send(mav.MAVLink_mission_request_list_message(1, 1, 0))
-    assert c.wait("MISSION_COUNT").count == 0
+    assert c.wait("MISSION_COUNT").count == 1  # ArduPilot's item 0 is home: an empty mission has one item
     c.send(mav.MAVLink_timesync_message(0, 123456789))
     ts = c.wait("TIMESYNC", where=lambda m: m.ts1 == 123456789)
     assert ts.tc1 > 0
