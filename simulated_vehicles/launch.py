@@ -294,6 +294,7 @@ class _Swarm:
         self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
         self.robots: list[subprocess.Popen[bytes]] = []
         self.startup_s: float | None = None
+        self.first_capture_s: float | None = None  # wall s from the start to the first confirmed capture
         self.registered: Path | None = None  # the session's copy in the registry, while the launch runs
 
     @property
@@ -390,6 +391,8 @@ class _Swarm:
                 ref.check(truth)
                 if ref.start_seq is not None and self.startup_s is None:
                     self.startup_s = time.monotonic() - self.t0
+                if ref.captured and self.first_capture_s is None:
+                    self.first_capture_s = time.monotonic() - self.t0
                 if time.monotonic() - last_bar > 0.5:
                     bar.n = ref.captured
                     step = (truth.last_seq - ref.start_seq) if ref.start_seq is not None else 0
@@ -444,7 +447,8 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
     wall = time.monotonic() - swarm.t0
     out = summarise(sc, swarm.ref, swarm.truth)
     out.update(seed=opt.seed, wall_s=round(wall, 2), interrupted=interrupted,
-               startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2))  # fmt: skip
+               startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2),
+               first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
     return out
 
 

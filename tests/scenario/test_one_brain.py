@@ -6,7 +6,7 @@ import numpy as np
 
 from simulated_vehicles.batch.engine import StopRule, run_episodes
 from simulated_vehicles.world import InitialConditions, World, initial_conditions
-from swarmctl.config import RuntimeSettings, Scenario, scenario
+from swarmctl.config import RuntimeSettings, Scenario, SensorSource, scenario
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import LandedState
 from swarmctl.runtime.events import (
@@ -26,7 +26,10 @@ from swarmctl.runtime.machine import Phase, RobotIdentity, RobotMachine
 def _airborne_machine(sc: Scenario, robot_id: int, seed: int, pos: np.ndarray, hellos: list[PeerState]) -> RobotMachine:
     """A robot process's machine, brought up to SEARCHING over a vehicle already in the air; what it
     announces on getting there goes into `hellos`."""
-    m = RobotMachine(sc.robot_config(), RuntimeSettings(), RobotIdentity(robot_id, "sim", "sim", seed=seed))
+    # decide on each sample the moment it is complete, as with our simulator's SIGSEQ (the clock-driven
+    # robot is compared with the batch engine statistically: tests/integration/test_equivalence.py)
+    rt = RuntimeSettings(sensor=SensorSource.SIM)
+    m = RobotMachine(sc.robot_config(), rt, RobotIdentity(robot_id, "sim", "sim", seed=seed))
     x, y = float(pos[0]), float(pos[1])
     hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
     m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0.0)], 0.0)
