@@ -78,6 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         importlib.import_module("gcs.plot")  # load matplotlib now: on exit there is only drawing left to do
 
     picture = SwarmPicture()
+    if sess is not None:
+        picture.first_sysid = sess.first_sysid
     try:
         mw = MavlinkWatch(picture, bind, home=origin, attach=attach)
     except OSError as exc:
@@ -93,34 +95,73 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"swarm-gcs: error: cannot open Zenoh session to {args.zenoh}: {exc}", file=sys.stderr)
             mw.close()
             return 2
+    # Started before any launch (no arguments, nothing registered): listen on 14550 meanwhile, and attach
+    # to the first launch that registers (its Zenoh, its origin) while we run.
+    w = _Watchers(mw, zw, late=sess is None and args.mavlink is None and args.zenoh is None and args.action == "watch",
+                  swarm=args.swarm)  # fmt: skip
     try:
         if args.action in ("land-all", "hold-all"):
             return _command_all(mw, args)
         if args.once:
-            _collect(mw, zw, args.listen)
+            _collect(w, args.listen)
             snap = picture.snapshot()
             print(json.dumps(snap) if args.json else _text(snap))
             return 0
-        return _live(mw, zw, picture)
+        return _live(w, picture)
     finally:
         if args.plot is not None:
             from .plot import draw_map
 
             draw_map(picture, args.plot)
-        if zw is not None:
-            zw.close()
+        if w.zw is not None:
+            w.zw.close()
         mw.close()
 
 
-def _collect(mw, zw, seconds: float) -> None:
+class _Watchers:
+    """The MAVLink and Zenoh watches; with `late`, attaches to a launch that registers after we started."""
+
+    def __init__(self, mw, zw, late: bool, swarm: str):
+        self.mw, self.zw, self.late, self.swarm = mw, zw, late, swarm
+        self._checked = -1e9
+
+    def poll(self) -> None:
+        self.mw.poll()
+        if self.zw is not None:
+            self.zw.poll()
+        if self.late and time.monotonic() - self._checked >= REGISTRY_POLL_S:
+            self._checked = time.monotonic()
+            self._attach_late()
+
+    def _attach_late(self) -> None:
+        sess = sessions.newest_running()
+        if sess is None:
+            return
+        from .zenoh_watch import ZenohWatch
+
+        try:
+            self.zw = ZenohWatch(self.mw.picture, sess.zenoh, sess.swarm)
+        except Exception as exc:  # its router is not up (yet): try again at the next poll
+            self.mw.picture.alert(f"launch {sess.pid}: cannot open Zenoh at {sess.zenoh}: {exc}")
+            return
+        self.late = False
+        self.mw.home = Home(*sess.origin)
+        self.mw.picture.first_sysid = sess.first_sysid
+        if f"udp:127.0.0.1:{GCS_UDP_PORT}" not in sess.streams:  # not streaming to us: ask its host
+            self.mw.attach = sess.mavlink_address
+        self.mw.picture.alert(f"attached to the launch in {sess.run_dir} (pid {sess.pid})")
+
+
+REGISTRY_POLL_S = 2.0
+
+
+def _collect(w: _Watchers, seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        mw.poll()
-        if zw is not None:
-            zw.poll()
-        mw.picture.tick_rates()
+        w.poll()
+        w.mw.picture.tick_rates()
         time.sleep(0.02)
-    mw.check_links()
+    w.mw.check_links()
 
 
 def _text(snap: dict) -> str:
@@ -133,7 +174,7 @@ def _text(snap: dict) -> str:
     return "\n".join(lines)
 
 
-def _live(mw, zw, picture) -> int:
+def _live(w: _Watchers, picture) -> int:
     from rich.live import Live
 
     from .dashboard import render
@@ -148,13 +189,11 @@ def _live(mw, zw, picture) -> int:
     with Live(render(picture), refresh_per_second=4, screen=False) as live:
         last = 0.0
         while not stop["now"]:
-            mw.poll()
-            if zw is not None:
-                zw.poll()
+            w.poll()
             now = time.monotonic()
             if now - last >= 0.25:
                 picture.tick_rates()
-                mw.check_links()
+                w.mw.check_links()
                 live.update(render(picture))
                 last = now
             time.sleep(0.01)
@@ -162,7 +201,7 @@ def _live(mw, zw, picture) -> int:
 
 
 def _command_all(mw, args) -> int:
-    _collect(mw, None, args.listen)
+    _collect(_Watchers(mw, None, late=False, swarm="*"), args.listen)
     if not mw.addr:
         print("swarm-gcs: error: no vehicle heard within the listening time", file=sys.stderr)
         return 1

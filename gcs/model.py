@@ -69,6 +69,7 @@ class SwarmPicture:
         self.zenoh_count = 0
         self.bad_zenoh = 0
         self.first_step: int | None = None  # the first sensed step heard
+        self.first_sysid = 1  # robot i flies system id first_sysid + i (a launch's session says)
         self._rate_marks: deque = deque(maxlen=400)  # (t, mavlink_count, zenoh_count)
 
     # ---- feeding
@@ -153,14 +154,15 @@ class SwarmPicture:
         now = self.clock()
         mav_rate, zen_rate = self.rates()
         rows = []
-        ids = sorted(set(self.robots) | {robot_id_of(s) for s in self.vehicles})
+        base = self.first_sysid - 1
+        ids = sorted(set(self.robots) | {robot_id_of(s - base) for s in self.vehicles})
         for rid in ids:
             r = self.robots.get(rid)
-            v = self.vehicles.get(vehicle_system_id(rid))
+            v = self.vehicles.get(vehicle_system_id(rid) + base)
             rows.append(
                 {
                     "robot_id": rid,
-                    "sysid": vehicle_system_id(rid),
+                    "sysid": vehicle_system_id(rid) + base,
                     "flight_mode": v.flight_mode if v else None,
                     "armed": v.armed if v else None,
                     "search_mode": r.mode if r else None,

@@ -55,6 +55,7 @@ DEFAULT_GCS = ("127.0.0.1", GCS_UDP_PORT)
 PHYSICS_HZ = 20.0  # >= 10 Hz inside a control step (§2.5 "segments")
 MAX_PEERS = 4
 MAX_GCS_PEERS = 8  # tools attached to the ground-station port at once
+GCS_PEER_TIMEOUT_S = 10.0  # wall s: a tool silent this long (swarm-gcs heartbeats every second) is dropped
 SENSOR_COMPONENT = 158  # MAV_COMP_ID_PERIPHERAL: the signal sensor board in sensor="component"
 HOMES = ("shared", "own")
 SENSORS = ("autopilot", "component")
@@ -300,7 +301,7 @@ class VehicleHost:
     def _from_gcs(self, msgs: list[Any], addr: tuple[str, int]) -> None:
         if not any(m.get_type() != "BAD_DATA" for m in msgs):
             return  # a stranger's garbage does not subscribe it to the streams
-        self.gcs_peers[addr] = self.sim_s
+        self.gcs_peers[addr] = time.monotonic()
         if len(self.gcs_peers) > MAX_GCS_PEERS:
             del self.gcs_peers[min(self.gcs_peers, key=self.gcs_peers.__getitem__)]
         for m in msgs:
@@ -337,6 +338,7 @@ class VehicleHost:
             v.ap.set_fence_hold(bool(np.any(((p <= lo + 1e-9) & (c < 0)) | ((p >= hi - 1e-9) & (c > 0)))))
         if self.sim_s + 1e-9 >= self.next_sensor_s:
             self._sample_sensor()
+            self._expire_gcs_peers()
         for v in self.vehicles:
             v.ap.emit_due_streams(self.sim_s)
             self._flush(v)
@@ -404,6 +406,11 @@ class VehicleHost:
             for addr in self.gcs_peers:
                 if addr not in self.gcs:
                     self._send(self.gcs_sock, data, addr)
+
+    def _expire_gcs_peers(self) -> None:
+        cutoff = time.monotonic() - GCS_PEER_TIMEOUT_S
+        for addr in [a for a, t in self.gcs_peers.items() if t < cutoff]:
+            del self.gcs_peers[addr]
 
     def _send(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
         try:

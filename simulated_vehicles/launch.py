@@ -45,7 +45,7 @@ from swarmctl.config import ConfigError, Scenario, SensorSource, robot_file_text
 from swarmctl.netutil import free_tcp_port, free_udp_base
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
-from swarmctl.protocol.mavlink import GCS_UDP_PORT
+from swarmctl.protocol.mavlink import GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
 from swarmctl.runtime.zenoh_link import Monitor, open_router
 
@@ -75,7 +75,7 @@ class LaunchOptions:
     homes: str = "shared"  # "own": each vehicle's home (EKF origin) a few hundred metres off (the vehicle host's)
     sensor: str = "autopilot"  # the vehicle host's sensor: "component" = a separate board without SIGSEQ
     robot_sensor: SensorSource | None = None  # how robots read it; None: sim (SIGSEQ) or, for "component", mavlink
-    announce: bool = False  # print where to attach (ports, session file) on the first lines
+    announce: bool = False  # where to attach (ports, session file) on stdout's first lines; else on stderr
 
 
 @dataclass(frozen=True)
@@ -287,8 +287,9 @@ class _Swarm:
         self.sc, self.opt, self.run, self.endpoint, self.base = sc, opt, run, endpoint, base
         self.swarm = f"s{os.getpid()}"
         self.t0 = time.monotonic()
-        self.router = open_router(endpoint)
+        self.router = self._open_router(opt)
         self.monitor = Monitor(self.swarm, self.router)
+        self.first_sysid = _free_sysids(sc.world.robots)
         self.truth = TruthFollower(run.truth_file)
         self.ref = Referee(sc.world.n_targets, sc.world.capture_gain)
         self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
@@ -296,6 +297,20 @@ class _Swarm:
         self.startup_s: float | None = None
         self.first_capture_s: float | None = None  # wall s from the start to the first confirmed capture
         self.registered: Path | None = None  # the session's copy in the registry, while the launch runs
+
+    def _open_router(self, opt: LaunchOptions) -> Any:
+        """The embedded router; if Zenoh's default port was taken meanwhile (another launch starting at
+        the same moment), a free one instead; a port the user asked for is theirs or an error."""
+        try:
+            return open_router(self.endpoint)
+        except Exception as exc:  # zenoh.ZError: the endpoint cannot be listened on
+            if opt.zenoh_port is not None:
+                raise LaunchError(f"cannot open the Zenoh router at {self.endpoint}: {exc}") from None
+        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        try:
+            return open_router(self.endpoint)
+        except Exception as exc:
+            raise LaunchError(f"cannot open the Zenoh router at {self.endpoint}: {exc}") from None
 
     @property
     def gcs_port(self) -> int:
@@ -309,16 +324,17 @@ class _Swarm:
             vehicles=[f"udp:127.0.0.1:{self.base + i}" for i in range(w.robots)],
             streams=[f"udp:{h}:{p}" for h, p in self.opt.streams],
             origin=[w.origin_lat_deg, w.origin_lon_deg, w.origin_alt_m], area_m=[w.area_width_m, w.area_height_m],
-            robots=w.robots, run_dir=str(self.run.root),
+            robots=w.robots, run_dir=str(self.run.root), first_sysid=self.first_sysid,
         )  # fmt: skip
 
     def announce(self, s: session_schema.Session) -> None:
-        n = self.sc.world.robots
+        n, out = self.sc.world.robots, sys.stdout if self.opt.announce else sys.stderr
         streams = ", ".join(s.streams) or "none"
-        print(f"zenoh: {self.endpoint} (swarm {self.swarm})", flush=True)
-        print(f"mavlink: vehicles udp:127.0.0.1:{self.base}..{self.base + n - 1}; ground-station port {s.mavlink}; "
-              f"streaming to {streams}", flush=True)  # fmt: skip
-        print(f"session: {self.run.session_file} (swarm-gcs attaches to the newest launch)", flush=True)
+        sysids = f"system ids {self.first_sysid}..{self.first_sysid + n - 1}"
+        print(f"zenoh: {self.endpoint} (swarm {self.swarm})", file=out, flush=True)
+        print(f"mavlink: vehicles udp:127.0.0.1:{self.base}..{self.base + n - 1} ({sysids}); ground-station port "
+              f"{s.mavlink}; streaming to {streams}", file=out, flush=True)  # fmt: skip
+        print(f"session: {self.run.session_file} (swarm-gcs attaches to the newest launch)", file=out, flush=True)
 
     def start(self) -> None:
         opt, run, n = self.opt, self.run, self.sc.world.robots
@@ -327,6 +343,7 @@ class _Swarm:
             ["simulated_vehicles.cli", "--count", str(n), "--base-port", str(self.base), "--world",
              str(run.scenario_file), "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth",
              str(run.truth_file), "--gcs-port", str(self.gcs_port), "--homes", opt.homes, "--sensor", opt.sensor,
+             "--first-sysid", str(self.first_sysid),
              *gcs_args],
             run.world / "vehicles.out",
         )  # fmt: skip
@@ -335,8 +352,7 @@ class _Swarm:
         s = self.session()
         run.session_file.write_text(s.to_json(), encoding="utf-8")
         self.registered = sessions.register(s)
-        if opt.announce:
-            self.announce(s)
+        self.announce(s)  # on stdout, or on stderr when stdout is kept for --json
         # The robots' random streams get a key of their own: the episode seed also places random
         # targets, and a robot that knew it could re-derive them. Kept with the world, for the record.
         robot_seed = secrets.randbits(63)
@@ -360,6 +376,8 @@ class _Swarm:
                     str(run.robots),
                     "--seed",
                     str(robot_seed),
+                    "--sysid",
+                    str(self.first_sysid + i),
                 ],
                 run.robots / f"robot_{i}.out",
             )  # fmt: skip
@@ -450,6 +468,18 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
                startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2),
                first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
     return out
+
+
+def _free_sysids(count: int) -> int:
+    """The first of `count` MAVLink system ids no other running launch on this machine uses: every
+    launch streams to udp 14550, and a ground station listening there must tell the fleets apart."""
+    taken = [(s.first_sysid, s.first_sysid + s.robots) for s in sessions.running_sessions()]
+    first = 1
+    for lo, hi in sorted(taken):
+        if first + count <= lo:
+            break
+        first = max(first, hi)
+    return first if first + count - 1 <= MAX_VEHICLE_SYSTEM_ID else 1  # no room: overlap rather than fail
 
 
 def _wait_for(cond: Callable[[], bool], timeout_s: float, proc: subprocess.Popen[bytes], what: str) -> None:

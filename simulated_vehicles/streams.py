@@ -98,6 +98,8 @@ class VehicleStreams:
 
     def global_position(self, ap: Autopilot) -> Any:
         x, y, vx, vy = self._state()
+        if not ap.gps_fixed:  # as ArduPilot: stale zeros until the EKF has an origin (robots must wait)
+            return mav.MAVLink_global_position_int_message(self._boot_ms(), 0, 0, 0, 0, 0, 0, 0, 0)
         lat, lon = self.home.to_global(x, y)
         return mav.MAVLink_global_position_int_message(
             self._boot_ms(), int(lat * 1e7), int(lon * 1e7), int((self.home.alt_m + ap.alt_m) * 1000),

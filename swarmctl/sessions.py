@@ -41,6 +41,11 @@ def register(session: Session) -> Path:
 
 def newest_running() -> Session | None:
     """The most recently started registered launch that still runs (stale entries are removed)."""
+    return max(running_sessions(), key=lambda s: s.started_unix, default=None)
+
+
+def running_sessions() -> list[Session]:
+    """Every registered launch that still runs (stale entries are removed)."""
     d = registry_dir()
     found: list[Session] = []
     for f in d.glob("*.json") if d.is_dir() else []:
@@ -52,7 +57,7 @@ def newest_running() -> Session | None:
             found.append(s)
         else:
             f.unlink(missing_ok=True)
-    return max(found, key=lambda s: s.started_unix, default=None)
+    return found
 
 
 def running(session: Session) -> bool:

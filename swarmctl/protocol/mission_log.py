@@ -21,6 +21,7 @@ SCHEMA_VERSION = 1
 class LogEvent(StrEnum):
     START = "start"  # v, robot, vehicle (connection string), seed, pid
     AIRBORNE = "airborne"  # alt_m, x_m, y_m: take-off done, the search begins
+    STEP_CLOCK = "step_clock"  # basis (utc | boot), speedup, first_step: the step clock is fixed, decisions begin
     MODE = "mode"  # from, to (SearchMode labels), target
     JOIN = "join"  # target: joined that target's alliance
     EXIT = "exit"  # target, punished_until: left by the exit rule (no improvement for K steps)

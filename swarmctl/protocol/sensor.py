@@ -2,10 +2,11 @@
 
 Over MAVLink, with standard messages so any tool can graph it: a sensor (the autopilot, or a sensor
 board: any component of the vehicle's system) sends one NAMED_VALUE_FLOAT "SIG<k>" per target frequency
-k, value = intensity I (Eq. 1), at least once per control step. A value <= 0 means nothing was detected
-on that frequency (a sensor may also just not send it). Our simulator's autopilot adds NAMED_VALUE_INT
-"SIGSEQ" = the sample number after each sample's readings, all with the same time_boot_ms: the robot
-may use it to decide the moment a sample is complete, but never needs it.
+k, value = intensity I (Eq. 1), every control step: a value <= 0 means nothing was detected on that
+frequency. A step in which the sensor sends nothing at all is a silent one (the robot coasts on its
+filters), so a sensor must report its empty frequencies too. Our simulator's autopilot reports only
+the detected ones and then NAMED_VALUE_INT "SIGSEQ" = the sample's step number, all with the same
+time_boot_ms: SIGSEQ marks the sample, and a robot may decide the moment it arrives; none needs it.
 
 Over Zenoh (a sensor on the companion computer), under keys.sensor_key(swarm, robot): a JSON object
 {"readings": [I_0, I_1, ...]} with null (or <= 0) where nothing is detected.
@@ -61,7 +62,8 @@ def encode_readings(readings: list[float | None]) -> bytes:
 
 
 def decode_readings(payload: bytes, n_frequencies: int) -> dict[int, float]:
-    """{frequency: intensity} of the detections in a Zenoh sensor payload; BadSensorPayload if malformed."""
+    """{frequency: intensity} for every frequency of a Zenoh sensor payload (NaN: nothing detected);
+    BadSensorPayload if malformed."""
     try:
         obj = json.loads(payload)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -72,9 +74,9 @@ def decode_readings(payload: bytes, n_frequencies: int) -> dict[int, float]:
     out: dict[int, float] = {}
     for k, v in enumerate(vals):
         if v is None:
+            out[k] = math.nan
             continue
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             raise BadSensorPayload(f"readings[{k}] is not a finite number: {v!r}")
-        if detected(float(v)):
-            out[k] = float(v)
+        out[k] = float(v) if detected(float(v)) else math.nan
     return out

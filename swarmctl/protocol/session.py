@@ -8,7 +8,7 @@ launches on one machine have different ports, so each ground station attaches to
     {"v": 1, "pid": 1234, "started_unix": 1.79e9, "swarm": "s1234", "zenoh": "tcp/127.0.0.1:7447",
      "mavlink": "udpout:127.0.0.1:40123", "vehicles": ["udp:127.0.0.1:40124", ...],
      "streams": ["udp:127.0.0.1:14550"], "origin": [47.397742, 8.545594, 488.0],
-     "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-..."}
+     "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-...", "first_sysid": 1}
 
 `mavlink` is the vehicle host's ground-station port: a tool that sends it any MAVLink frame (a
 heartbeat) is streamed every vehicle's messages from then on.
@@ -41,6 +41,7 @@ class Session:
     area_m: list[float]
     robots: int
     run_dir: str
+    first_sysid: int = 1  # robot i flies the vehicle with system id first_sysid + i
     v: int = SESSION_VERSION
 
     def to_json(self) -> str:
@@ -57,7 +58,7 @@ class Session:
 _FIELDS: dict[str, tuple[type, ...]] = {
     "pid": (int,), "started_unix": (int, float), "swarm": (str,), "zenoh": (str,), "mavlink": (str,),
     "vehicles": (list,), "streams": (list,), "origin": (list,), "area_m": (list,), "robots": (int,),
-    "run_dir": (str,), "v": (int,),
+    "run_dir": (str,), "first_sysid": (int,), "v": (int,),
 }  # fmt: skip
 
 
@@ -75,8 +76,16 @@ def parse(text: str, where: str) -> Session:
             raise BadSession(f"{where}: session file has no {name!r}")
         if isinstance(obj[name], bool) or not isinstance(obj[name], types):
             raise BadSession(f"{where}: session field {name!r} has the wrong type")
-    if len(obj["origin"]) != 3 or not all(isinstance(v, int | float) for v in obj["origin"]):
+    o = obj["origin"]
+    if (
+        len(o) != 3
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in o)
+        or not (-90 <= o[0] <= 90 and -180 <= o[1] <= 180)
+    ):
         raise BadSession(f"{where}: session field 'origin' must be [lat, lon, alt]")
+    for name in ("vehicles", "streams"):
+        if not all(isinstance(v, str) for v in obj[name]):
+            raise BadSession(f"{where}: session field {name!r} must be a list of strings")
     s = Session(**{k: obj[k] for k in _FIELDS})
     try:
         host, port = s.mavlink_address

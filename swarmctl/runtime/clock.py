@@ -48,8 +48,10 @@ class VehicleClock:
         """A vehicle timestamp (time_boot_ms) that arrived at robot time now_s. Messages read in one
         burst share a now_s: the newest of them stands for the vehicle's time then."""
         if self._last_vt is not None and vehicle_s < self._last_vt - 1.0:
-            self._anchors.clear()  # the vehicle rebooted: start over
+            self._anchors.clear()  # the vehicle rebooted: start over (its UTC offset with it)
             self._last_vt = None
+            if self.use_utc is None:
+                self.utc_offset_s = None
         if self._last_vt is not None and vehicle_s <= self._last_vt:
             return  # older than what we know (reordered, or an earlier message of the same burst)
         self._last_vt, self._last_now = vehicle_s, now_s
@@ -65,7 +67,11 @@ class VehicleClock:
     def observe_utc(self, unix_s: float, vehicle_s: float) -> None:
         """SYSTEM_TIME: the vehicle's UTC and boot clocks at one moment."""
         if unix_s > STEP_EPOCH_UNIX_S:
-            self.utc_offset_s = (unix_s - STEP_EPOCH_UNIX_S) - vehicle_s
+            self.observe_mission(unix_s - STEP_EPOCH_UNIX_S, vehicle_s)
+
+    def observe_mission(self, mission_s: float, vehicle_s: float) -> None:
+        """Mission time and vehicle time at one moment (from UTC, or a sample numbered on the steps)."""
+        self.utc_offset_s = mission_s - vehicle_s
 
     def vehicle_now(self, now_s: float) -> float | None:
         """The vehicle's boot time now, extrapolated on the robot's clock (None before any message)."""

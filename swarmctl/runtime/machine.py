@@ -35,7 +35,7 @@ import numpy as np
 
 from swarmctl.config import RobotConfig, RuntimeSettings, SensorSource
 from swarmctl.core.controller import Decision, decide, swept_grid_bytes
-from swarmctl.core.state import NO_TARGET, RobotState, hello_message, initial_state
+from swarmctl.core.state import NO_TARGET, RobotState, StateMessage, hello_message, initial_state
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState, vehicle_system_id
 from swarmctl.protocol.mission_log import LogEvent
@@ -79,6 +79,8 @@ ESTIMATE_LOG_MOVE_M = 1.0  # an estimate is logged again once it moves this far
 # Beyond this the vehicle is not in the swarm's area: a wrong origin (flat-earth metres also stop
 # being metres at this range). The whole area plus a generous approach.
 ORIGIN_REACH_MARGIN_M = 10_000.0
+UTC_WAIT_S = 3.0  # wall s an airborne robot waits for the vehicle's UTC before numbering steps on its boot clock
+PEER_STEP_SKEW_LIMIT = 100  # a peer this many steps off ours counts steps on another clock: unusable
 
 
 class Phase(StrEnum):
@@ -98,6 +100,7 @@ class _Climb(Enum):
     RATE = "rate"  # SET_MESSAGE_INTERVAL for positions: any answer will do
     GUIDED = "guided"  # DO_SET_MODE GUIDED sent
     CONFIRM = "confirm"  # GUIDED accepted: waiting for a heartbeat that shows it
+    FIX = "fix"  # waiting for a position: no arming before the vehicle knows where it is (GPS fix)
     ARM = "arm"
     TAKEOFF = "takeoff"
     CLIMB = "climb"  # waiting to be reported in the air, in GUIDED and armed
@@ -208,6 +211,9 @@ class RobotMachine:
         self._silent_steps = 0
         self._origin_checked = False
         self._first_step: int | None = None  # the step the search began in: the clock decides none before it
+        self._airborne_s = 0.0
+        self._hello: StateMessage | None = None  # announced once the step clock is fixed
+        self._skewed: set[int] = set()  # peers whose step numbers are on another clock (logged once each)
 
     # ---------------------------------------------------------------- the one entry point
     @property
@@ -228,6 +234,9 @@ class RobotMachine:
                 samples.append(ev)
                 self.telemetry.vehicle_time_s = max(self.telemetry.vehicle_time_s, ev.vehicle_time_s)
                 self.clock.observe(ev.vehicle_time_s, now_s)
+                if self.runtime.sensor == SensorSource.SIM and not self.clock.has_utc:
+                    # our simulator numbers its samples on the swarm's steps: as good a clock as SYSTEM_TIME
+                    self.clock.observe_mission(ev.seq * self.cfg.mission.step_s, ev.vehicle_time_s)
                 self._window.update(ev.readings)  # also a sample mark for clock-driven sources
                 self._window_fresh = True
             else:
@@ -260,8 +269,12 @@ class RobotMachine:
             self.clock.observe(ev.vehicle_time_s, now_s)
         elif isinstance(ev, SensorReading):
             if self.runtime.sensor != SensorSource.SIM:
-                self._window.update(ev.readings)
-                self._window_fresh = True
+                m = self.cfg.n_targets
+                bad = sorted(k for k in ev.readings if not 0 <= k < m)
+                if bad:
+                    self._on_event(SensorBad("sensor", f"frequency {bad[0]} beyond the mission's {m}"), now_s)
+                self._window.update({k: v for k, v in ev.readings.items() if 0 <= k < m})  # newest per frequency
+                self._window_fresh = self._window_fresh or len(bad) < len(ev.readings) or not ev.readings
         elif isinstance(ev, SensorBad):
             self.stats.bad_readings += 1
             if self.stats.bad_readings <= BAD_MESSAGES_LOGGED:
@@ -295,6 +308,15 @@ class RobotMachine:
 
     def _on_peer(self, rec: StateRecord) -> None:
         if rec.robot_id == self.who.robot_id or rec.robot_id in self._gone:
+            return
+        if self._last_seq is not None and abs(rec.step - self._last_seq) > PEER_STEP_SKEW_LIMIT:
+            # numbered on another clock (a vehicle without UTC among vehicles with it): unusable, and
+            # dangerous to ignore silently, since separation cannot see it
+            self.stats.bad_messages += 1
+            if rec.robot_id not in self._skewed:
+                self._skewed.add(rec.robot_id)
+                self._log(LogEvent.BAD_MESSAGE, key=f"robot {rec.robot_id}",
+                          error=f"step {rec.step} is far from ours ({self._last_seq}): another step clock")  # fmt: skip
             return
         prev = self.neighbours.get(rec.robot_id)
         if prev is None or rec.step >= prev.step:
@@ -373,6 +395,12 @@ class RobotMachine:
                 self._after_guided(now_s)
             elif now_s > self._climb_deadline_s:
                 self._climb_failed(f"vehicle {sysid} accepted GUIDED but never reported it", now_s)
+        if self._climb == _Climb.FIX:
+            if math.isfinite(t.x_m):
+                self._after_guided(now_s)
+            elif now_s > self._climb_deadline_s:
+                self._climb_failed(f"no position (GPS fix) from vehicle {sysid} within {rt.vehicle_wait_s:.0f} s",
+                                   now_s)  # fmt: skip
         if self._climb == _Climb.CLIMB:
             if t.landed_state == LandedState.IN_AIR and t.flying_guided:
                 self._airborne(now_s)
@@ -387,6 +415,11 @@ class RobotMachine:
         if t.armed and t.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
             self._climb = _Climb.CLIMB  # ArduCopter holds in GUIDED: wait to be reported in the air
             self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
+        elif not t.armed and not math.isfinite(t.x_m):
+            # An autopilot sends no GLOBAL_POSITION_INT worth reading before its GPS fix and EKF origin
+            # (the adapter drops ArduPilot's zero-filled ones): wait for one, and check it, before arming.
+            self._climb = _Climb.FIX
+            self._climb_deadline_s = now_s + self.runtime.vehicle_wait_s
         elif not t.armed:
             self._climb = _Climb.ARM
             self._send(Request.ARM, now_s)
@@ -441,22 +474,42 @@ class RobotMachine:
         if self.phase == Phase.RECOVERING or self.core is not None:
             self._log(LogEvent.RESUMED)
         else:
-            self.clock.freeze()  # steps from here on: on UTC if the vehicle gave it, else its boot clock
-            basis = "utc" if self.clock.use_utc else "boot"
-            self._log(LogEvent.AIRBORNE, alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2),
-                      step_clock=basis, speedup=round(self.clock.rate, 2))  # fmt: skip
+            self._airborne_s = now_s
+            self._log(LogEvent.AIRBORNE, alt_m=round(t.alt_m, 2), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
             self.core = initial_state(
                 np.array([self.who.robot_id]), np.array([self.who.seed]), np.array([[t.x_m, t.y_m]]),
                 np.zeros((1, 2)), self.cfg.n_targets, self.cfg.model.history_len, swept_grid_bytes(self.cfg),
             )  # fmt: skip
             # Announce where we hover before the first step: neighbours keep clear of us from their first.
             hello = hello_message(self.core, np.array([[t.x_m, t.y_m]]))
-            mission_now = self.clock.mission_now(now_s)
-            step = -1 if mission_now is None else step_of(mission_now, self.cfg.mission.step_s) - 1
-            self._first_step = step + 1
-            self._emit(Publish(t.x_m, t.y_m, record_of(hello, step)))
+            self._hello = hello
+            self._try_freeze_clock(now_s)
         self.phase = Phase.SEARCHING
+        self._enter_searching()
+
+    def _enter_searching(self) -> None:
         self._pace = _Pacing()
+        self._window, self._window_fresh = {}, False  # readings from before (a hold, a recovery) are old
+
+    def _try_freeze_clock(self, now_s: float) -> bool:
+        """Fix the step clock's basis once: UTC as soon as the vehicle gives it, its boot clock if it has not
+        within UTC_WAIT_S (a robot restarted over a flying vehicle may be airborne before SYSTEM_TIME comes).
+        Then announce where we hover, before the first step: neighbours keep clear of us from their first."""
+        if self.clock.use_utc is not None:
+            return True
+        if not self.clock.has_utc and now_s - self._airborne_s < UTC_WAIT_S:
+            return False
+        self.clock.freeze()
+        mission_now = self.clock.mission_now(now_s)
+        step = -1 if mission_now is None else step_of(mission_now, self.cfg.mission.step_s) - 1
+        self._first_step = step + 1
+        basis = "utc" if self.clock.use_utc else "boot"
+        self._log(LogEvent.STEP_CLOCK, basis=basis, speedup=round(self.clock.rate, 2), first_step=step + 1)
+        if self._hello is not None:
+            t = self.telemetry
+            self._emit(Publish(t.x_m, t.y_m, record_of(self._hello, step)))
+            self._hello = None
+        return True
 
     def _log_recover(self) -> None:
         t = self.telemetry
@@ -489,7 +542,7 @@ class RobotMachine:
         if t.flying_guided:
             self._log(LogEvent.HANDED_BACK)
             self.phase = Phase.SEARCHING
-            self._pace = _Pacing()
+            self._enter_searching()
         elif t.failsafe:
             self.phase = Phase.RECOVERING
             self._log_recover()
@@ -501,6 +554,8 @@ class RobotMachine:
         """Decide once per control step: the moment our simulator's sample closes it (`sim`), else on the
         robot's clock `sensor_latency_s` into the step. A step whose reading never came is decided on
         the Kalman prediction (stale), and the sample that arrives after it is dropped."""
+        if not self._try_freeze_clock(now_s):
+            return  # hover until the step clock's basis is known
         sim, last = self.runtime.sensor == SensorSource.SIM, self._last_seq
         if sim and samples and (last is None or samples[-1].seq > last):
             s = samples[-1]  # the newest: older ones are stale (counted as missed by the gap)
@@ -563,11 +618,12 @@ class RobotMachine:
         self._sensor_health(fresh, seq)
         readings = np.full((1, m), np.nan)
         for k, v in sample.items() if fresh else ():
-            if 0 <= k < m:
+            if 0 <= k < m and math.isfinite(v):  # NaN: reported, nothing detected
                 readings[0, k] = v
         self._window, self._window_fresh = {}, False
         x_m, y_m = self._position_at(vt)
-        recent = [r for r in self.neighbours.values() if r.step >= seq - self.runtime.neighbour_fresh_steps]
+        fresh_from = seq - self.runtime.neighbour_fresh_steps
+        recent = [r for r in self.neighbours.values() if fresh_from <= r.step <= seq + 1]  # none from the future
         t0 = self.timer() if self.timer is not None else 0.0
         inbox = stack(recent, m, seq, self.cfg.mission.step_s, swept_grid_bytes(self.cfg))
         pos = np.array([[x_m, y_m]])
@@ -590,7 +646,7 @@ class RobotMachine:
             self.stats.decide_ms_max = max(self.stats.decide_ms_max, 1000 * (self.timer() - t0))
 
     def _log_decision(self, seq: int, dec: Decision) -> None:
-        ev, st, t = dec.events, dec.state, self.telemetry
+        ev, st = dec.events, dec.state
         before, mode, tgt = int(ev.mode_before[0]), int(st.mode[0]), int(st.target[0])
         if mode != before:
             self._log(LogEvent.MODE, seq, **{"from": SearchMode(before).label, "to": SearchMode(mode).label,
@@ -603,7 +659,8 @@ class RobotMachine:
         if ev.displaced[0] != NO_TARGET:
             self._log(LogEvent.DISPLACED, seq, target=int(ev.displaced[0]))
         for k in np.nonzero(ev.captured_now[0])[0]:
-            self._log(LogEvent.CAPTURE, seq, target=int(k), x_m=round(t.x_m, 2), y_m=round(t.y_m, 2))
+            x, y = (float(v) for v in dec.message.pos_m[0])  # where the robot was when it decided
+            self._log(LogEvent.CAPTURE, seq, target=int(k), x_m=round(x, 2), y_m=round(y, 2))
         if tgt >= 0 and np.isfinite(st.estimate_m[0, tgt, 0]):
             e = (float(st.estimate_m[0, tgt, 0]), float(st.estimate_m[0, tgt, 1]))
             if self._last_estimate is None or math.dist(e, self._last_estimate) > ESTIMATE_LOG_MOVE_M:

@@ -74,6 +74,8 @@ class LinkCounters:
     foreign: int = 0  # frames from other systems on the link
     sensor_foreign: int = 0  # of which sensor readings (a sensor on the wrong system id)
     sensor_readings: int = 0
+    no_fix_positions: int = 0  # GLOBAL_POSITION_INT at 0, 0: sent before the GPS fix, dropped
+    sensor_other_component: int = 0  # SIG<k> from a component other than --sensor-component
 
 
 def _name(raw: Any) -> str:
@@ -141,6 +143,9 @@ class VehicleLink:
                 int(m.custom_mode), bool(m.base_mode & ModeFlag.SAFETY_ARMED), m.system_status == SystemStatus.CRITICAL
             )
         if kind == "GLOBAL_POSITION_INT":
+            if m.lat == 0 and m.lon == 0:  # ArduPilot's stale zeros before its EKF has an origin: no position
+                self.counters.no_fix_positions += 1
+                return None
             x, y = self.home.to_local(m.lat * 1e-7, m.lon * 1e-7)
             # vx is north, vy east (cm/s)
             return VehiclePosition(x, y, m.relative_alt / 1000.0, m.time_boot_ms / 1000.0, m.vy / 100.0, m.vx / 100.0)
@@ -158,14 +163,15 @@ class VehicleLink:
             if k is None:
                 return None
             if self.sensor_component and m.get_srcComponent() != self.sensor_component:
-                return None  # another component's values of the same name: not our sensor
+                self.counters.sensor_other_component += 1  # another component's values of that name
+                return None
             if not math.isfinite(m.value):
                 return SensorBad(f"mavlink {self.sysid}/{m.get_srcComponent()}", f"{_name(m.name)} = {m.value}")
             self.counters.sensor_readings += 1
             v = float(m.value)
             if detected(v):
                 self._sample[k] = v
-            return SensorReading({k: v} if detected(v) else {})
+            return SensorReading({k: v if detected(v) else math.nan})  # NaN: reported, nothing detected
         if kind == "NAMED_VALUE_INT" and _name(m.name) == SAMPLE_SEQ_NAME:
             sample, self._sample = self._sample, {}
             return SensorSample(int(m.value), sample, m.time_boot_ms / 1000.0)

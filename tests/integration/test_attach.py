@@ -12,7 +12,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -177,7 +176,8 @@ def test_a_sensor_on_the_wrong_system_id_is_counted_and_dropped(tmp_path):
             tx.sendto(mav.MAVLink_named_value_float_message(1000, b"SIG1", value).pack(enc), ("127.0.0.1", port))
         events: list = []
         assert wait_for(lambda: bool(events.extend(link.poll()) or len(events) >= 3), 5)
-        assert events == [SensorReading({1: 0.25}), SensorBad("mavlink 3/158", "SIG1 = nan"), SensorReading({})]
+        assert events[:2] == [SensorReading({1: 0.25}), SensorBad("mavlink 3/158", "SIG1 = nan")]
+        assert isinstance(events[2], SensorReading) and math.isnan(events[2].readings[1])  # 0: nothing detected
         assert link.counters.sensor_foreign == 1 and link.counters.foreign == 1
     finally:
         tx.close()
@@ -200,14 +200,17 @@ def test_a_companion_computer_sensor_on_zenoh_becomes_readings_and_bad_payloads_
             got.extend(e for e in net.events() if isinstance(e, SensorReading | SensorBad))
             return len(got) >= n
 
-        time.sleep(0.2)  # the subscription reaches the router (declaration is asynchronous)
+        # the subscription reaches the router asynchronously: announce until the first reading arrives
+        assert wait_for(lambda: bool(pub.put(key, encode_readings([0.3, None]))) or arrived(1), 10)
+        got.clear()
+        net.events()  # whatever else of the announcing arrived
         pub.put(key, encode_readings([0.3, None]))
         pub.put(key, b'{"readings": [1, 2, 3]}')
         pub.put(keys.sensor_key("sw", 5), encode_readings([0.9, 0.9]))  # another robot's sensor: not ours
         pub.put(key, encode_readings([None, 0.0]))
         assert wait_for(lambda: arrived(3), 10)
-        assert got[0] == SensorReading({0: 0.3}) and isinstance(got[1], SensorBad) and got[2] == SensorReading({})
-        assert not math.isnan(got[0].readings[0])
+        assert got[0].readings[0] == 0.3 and math.isnan(got[0].readings[1]) and isinstance(got[1], SensorBad)
+        assert all(math.isnan(v) for v in got[2].readings.values()) and set(got[2].readings) == {0, 1}
     finally:
         pub.close()
         net.close()

@@ -47,7 +47,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
 }  # fmt: skip
 # Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
 PURE = ("swarmctl.protocol", "swarmctl.core", "swarmctl.config", "swarmctl.runtime.machine",
-        "swarmctl.runtime.events", "swarmctl.runtime.neighbours")  # fmt: skip
+        "swarmctl.runtime.events", "swarmctl.runtime.neighbours", "swarmctl.runtime.clock")  # fmt: skip
 ADAPTERS = {"pymavlink": {"swarmctl.runtime.mavlink_link"}, "zenoh": {"swarmctl.runtime.zenoh_link"}}
 
 

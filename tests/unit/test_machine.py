@@ -37,7 +37,7 @@ from swarmctl.runtime.events import (
     VehicleLanded,
     VehiclePosition,
 )
-from swarmctl.runtime.machine import Phase, RobotIdentity, RobotMachine
+from swarmctl.runtime.machine import UTC_WAIT_S, Phase, RobotIdentity, RobotMachine
 
 SC = scenario(robots=4, targets=((300.0, 300.0),), area_width_m=600.0, area_height_m=600.0)
 RT = RuntimeSettings(sensor=SensorSource.SIM)  # most tests step on our simulator's samples; see the clock tests
@@ -118,20 +118,21 @@ def test_the_take_off_sequence_sets_the_rate_guided_arms_takes_off_and_waits_to_
     assert r.commands(out) == [SendCommand(Request.SET_POSITION_RATE, 0, RT.position_interval_s)]
     assert r.commands(r.ack(Request.SET_POSITION_RATE)) == [SendCommand(Request.SET_GUIDED, 0)]
     assert r.commands(r.ack(Request.SET_GUIDED)) == []  # accepted: wait for a heartbeat that shows it
-    assert r.commands(r.step(r.hb(GUIDED, armed=False))) == [SendCommand(Request.ARM, 0)]
+    assert r.commands(r.step(r.hb(GUIDED, armed=False))) == []  # no position yet (no GPS fix): no arming
+    assert r.commands(r.step(r.pos(12.0, 34.0))) == [SendCommand(Request.ARM, 0)]
     assert r.commands(r.ack(Request.ARM)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
     assert r.commands(r.ack(Request.TAKEOFF)) == []
     assert r.m.phase == Phase.TAKING_OFF
     out = r.step(r.hb(GUIDED, armed=True), VehicleLanded(LandedState.IN_AIR), r.pos(12.0, 34.0), dt=1.0)
     assert r.m.phase == Phase.SEARCHING and r.m.core is not None
     (air,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.AIRBORNE]
-    assert air.fields == {"alt_m": 10.0, "x_m": 12.0, "y_m": 34.0, "step_clock": "boot", "speedup": 1.0}
+    assert air.fields == {"alt_m": 10.0, "x_m": 12.0, "y_m": 34.0}
     assert r.m.core.spiral_center_m.tolist() == [[12.0, 34.0]]
 
 
 def test_an_already_armed_vehicle_answering_temporarily_rejected_to_arm_still_takes_off():
     r = Rig()
-    r.step(RouterStatus(True), r.hb(GUIDED, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.step(RouterStatus(True), r.hb(GUIDED, armed=False), VehicleLanded(LandedState.ON_GROUND), r.pos())
     r.ack(Request.SET_POSITION_RATE)
     r.ack(Request.SET_GUIDED)
     r.step(r.hb(GUIDED, armed=False))
@@ -192,7 +193,8 @@ def test_a_sensor_sample_is_decided_on_setpoint_published_and_cells_followed():
     out = r.sample(0)
     kinds = [type(a) for a in out]
     assert SendSetpoint in kinds and Publish in kinds and Follow in kinds
-    pub = next(a for a in out if isinstance(a, Publish))
+    hello, pub = (a for a in out if isinstance(a, Publish))  # the step clock is fixed on the first sample
+    assert not hello.record.sensed and hello.record.step == -1  # where it hovers, before its first step
     assert pub.record.robot_id == 0 and pub.record.step == 0 and pub.record.mode == SearchMode.ROAMING
     sp = next(a for a in out if isinstance(a, SendSetpoint))
     assert math.hypot(sp.east_mps, sp.north_mps) <= SC.world.vmax_mps + 1e-9
@@ -500,8 +502,8 @@ def test_without_sigseq_the_robot_steps_on_its_own_clock_at_the_vehicles_pace_on
     mission_s = 1000.0 + r.vt  # UTC since STEP_EPOCH_UNIX_S: every robot on UTC numbers steps alike
     assert steps[-1] == math.floor((mission_s - RuntimeSettings().sensor_latency_s) / SC.world.step_s)
     assert r.m.stats.stale_steps == 0 and r.m.stats.steps == len(steps)
-    air = next(a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.AIRBORNE)
-    assert air.fields["step_clock"] == "utc"
+    clock = next(a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.STEP_CLOCK)
+    assert clock.fields["basis"] == "utc" and clock.fields["first_step"] == steps[0]
 
 
 def test_a_silent_sensor_is_coasted_on_counted_logged_and_survived():
@@ -534,10 +536,13 @@ def test_with_the_sim_source_a_missing_sigseq_is_coasted_on_one_step_late():
 def test_without_utc_the_boot_clock_numbers_the_steps():
     r = ClockRig(RuntimeSettings(sensor=SensorSource.MAVLINK), speedup=5.0, utc=False)
     _fly_on_clock(r)
+    for _ in range(int(UTC_WAIT_S / 0.01) - 5):  # it hovers, waiting for the vehicle's UTC
+        r.tick(0.01, SensorReading({}))
+    assert r.m.stats.steps == 0 and LogEvent.STEP_CLOCK not in r.logs()
     for _ in range(100):
         r.tick(0.01, SensorReading({}))
-    air = next(a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.AIRBORNE)
-    assert air.fields["step_clock"] == "boot"
+    clock = next(a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.STEP_CLOCK)
+    assert clock.fields["basis"] == "boot" and r.m.stats.steps > 0
     assert r.published()[-1].step == math.floor((r.vt - RuntimeSettings().sensor_latency_s) / SC.world.step_s)
 
 
@@ -558,3 +563,43 @@ def test_bad_sensor_readings_are_counted_and_the_first_logged():
         r.step(SensorBad("mavlink 1/158", f"SIG0 = nan ({k})"))
     assert r.m.stats.bad_readings == 25 and r.logs().count(LogEvent.BAD_READING) == 20
     assert r.m.phase == Phase.SEARCHING
+
+
+def test_a_peer_numbering_steps_on_another_clock_is_dropped_counted_and_logged_once():
+    r = Rig()
+    r.fly()
+    r.sample(5000)
+    for _ in range(3):
+        r.step(PeerState(_record(2, 12)))  # a boot-clock peer among UTC-clock robots
+    assert 2 not in r.m.neighbours and r.m.stats.bad_messages == 3
+    bad = [a for a in r.actions if isinstance(a, Log) and a.event == LogEvent.BAD_MESSAGE]
+    assert len(bad) == 1 and "another step clock" in bad[0].fields["error"]
+    r.step(PeerState(_record(3, 5000)))
+    assert 3 in r.m.neighbours
+
+
+def test_a_later_nothing_detected_overrides_an_earlier_detection_of_the_same_step():
+    r = ClockRig(RuntimeSettings(sensor=SensorSource.MAVLINK), speedup=10.0)
+    _fly_on_clock(r)
+    for _ in range(30):
+        r.tick(0.01, SensorReading({0: 0.2}))
+    assert r.m.core is not None and bool(r.m.core.kf_on[0, 0])
+    for _ in range(30):  # a detection early in each step, then the same frequency reported empty
+        r.tick(0.005, SensorReading({0: 0.2}))
+        r.tick(0.005, SensorReading({0: math.nan}))
+    assert not bool(r.m.core.kf_on[0, 0]) and r.m.stats.stale_steps == 0
+
+
+def test_no_arming_before_the_vehicle_reports_a_position_and_a_clear_error_if_it_never_does():
+    rt = RuntimeSettings(sensor=SensorSource.SIM, vehicle_wait_s=2.0)
+    r = Rig(rt)
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    assert r.commands(r.step(r.hb(GUIDED, armed=False))) == []
+    r.step(r.hb(GUIDED, armed=False), dt=1.0)
+    assert r.m.phase == Phase.TAKING_OFF and not any(c.request == Request.ARM for c in r.commands(r.actions))
+    r.step(r.hb(GUIDED, armed=False), dt=1.5)
+    out = r.ack(Request.LAND)
+    (ex,) = [a for a in out if isinstance(a, Exit)]
+    assert ex.code == 1 and ex.reason == "no position (GPS fix) from vehicle 1 within 2 s"
