@@ -289,7 +289,7 @@ class _Swarm:
         self.t0 = time.monotonic()
         self.router = self._open_router(opt)
         self.monitor = Monitor(self.swarm, self.router)
-        self.first_sysid = _free_sysids(sc.world.robots)
+        self.first_sysid = 1  # chosen when the session is registered (start)
         self.truth = TruthFollower(run.truth_file)
         self.ref = Referee(sc.world.n_targets, sc.world.capture_gain)
         self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
@@ -316,7 +316,7 @@ class _Swarm:
     def gcs_port(self) -> int:
         return self.base + self.sc.world.robots
 
-    def session(self) -> session_schema.Session:
+    def session(self, first_sysid: int) -> session_schema.Session:
         w = self.sc.world
         return session_schema.Session(
             pid=os.getpid(), started_unix=time.time(), swarm=self.swarm, zenoh=self.endpoint,
@@ -324,7 +324,7 @@ class _Swarm:
             vehicles=[f"udp:127.0.0.1:{self.base + i}" for i in range(w.robots)],
             streams=[f"udp:{h}:{p}" for h, p in self.opt.streams],
             origin=[w.origin_lat_deg, w.origin_lon_deg, w.origin_alt_m], area_m=[w.area_width_m, w.area_height_m],
-            robots=w.robots, run_dir=str(self.run.root), first_sysid=self.first_sysid,
+            robots=w.robots, run_dir=str(self.run.root), first_sysid=first_sysid,
         )  # fmt: skip
 
     def announce(self, s: session_schema.Session) -> None:
@@ -338,6 +338,10 @@ class _Swarm:
 
     def start(self) -> None:
         opt, run, n = self.opt, self.run, self.sc.world.robots
+        # Registered first, under the registry's lock: the system-id range is this launch's from now on.
+        s, self.registered = sessions.register_new(n, self.session, MAX_VEHICLE_SYSTEM_ID)
+        self.first_sysid = s.first_sysid
+        run.session_file.write_text(s.to_json(), encoding="utf-8")
         gcs_args = [a for h, p in opt.streams for a in ("--gcs", f"udp:{h}:{p}")] or ["--no-gcs"]
         host = _spawn(
             ["simulated_vehicles.cli", "--count", str(n), "--base-port", str(self.base), "--world",
@@ -349,9 +353,6 @@ class _Swarm:
         )  # fmt: skip
         self.children.append(host)
         _wait_for(lambda: run.truth_file.exists() and run.truth_file.stat().st_size > 0, 30.0, host, "vehicle host")
-        s = self.session()
-        run.session_file.write_text(s.to_json(), encoding="utf-8")
-        self.registered = sessions.register(s)
         self.announce(s)  # on stdout, or on stderr when stdout is kept for --json
         # The robots' random streams get a key of their own: the episode seed also places random
         # targets, and a robot that knew it could re-derive them. Kept with the world, for the record.
@@ -468,18 +469,6 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
                startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2),
                first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
     return out
-
-
-def _free_sysids(count: int) -> int:
-    """The first of `count` MAVLink system ids no other running launch on this machine uses: every
-    launch streams to udp 14550, and a ground station listening there must tell the fleets apart."""
-    taken = [(s.first_sysid, s.first_sysid + s.robots) for s in sessions.running_sessions()]
-    first = 1
-    for lo, hi in sorted(taken):
-        if first + count <= lo:
-            break
-        first = max(first, hi)
-    return first if first + count - 1 <= MAX_VEHICLE_SYSTEM_ID else 1  # no room: overlap rather than fail
 
 
 def _wait_for(cond: Callable[[], bool], timeout_s: float, proc: subprocess.Popen[bytes], what: str) -> None:

@@ -7,8 +7,10 @@ an entry whose process is gone (a launch that was killed) is removed by the next
 
 from __future__ import annotations
 
+import fcntl
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from swarmctl.protocol.session import BadSession, Session, parse
@@ -37,6 +39,26 @@ def register(session: Session) -> Path:
     tmp.write_text(session.to_json(), encoding="utf-8")
     tmp.replace(path)
     return path
+
+
+def register_new(count: int, build: Callable[[int], Session], max_sysid: int) -> tuple[Session, Path]:
+    """Choose the first range of `count` system ids no running launch uses and register the session
+    `build(first_sysid)` with it, under a lock: two launches starting at once get different ranges
+    (a ground station listening on 14550 hears every launch). No room left: ids from 1, overlapping."""
+    d = registry_dir()
+    d.mkdir(parents=True, exist_ok=True, mode=0o700)
+    with open(d / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        taken = sorted((s.first_sysid, s.first_sysid + s.robots) for s in running_sessions())
+        first = 1
+        for lo, hi in taken:
+            if first + count <= lo:
+                break
+            first = max(first, hi)
+        if first + count - 1 > max_sysid:
+            first = 1
+        session = build(first)
+        return session, register(session)
 
 
 def newest_running() -> Session | None:

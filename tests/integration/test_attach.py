@@ -38,8 +38,8 @@ def test_robots_fly_vehicles_with_own_homes_and_a_sensor_board_and_agree_with_th
     # every state message's position against the truth at its step: one swarm frame, whatever the homes
     assert out["position_error_max_m"] < 2.0 and out["position_error_mean_m"] < 0.5, out
     for rid, events in robot_logs(tmp_path).items():
-        air = next(e for e in events if e.event == "airborne")
-        assert air["step_clock"] == "utc", rid  # steps on the vehicles' UTC, no SIGSEQ to lean on
+        clock = next(e for e in events if e.event == "step_clock")
+        assert clock["basis"] == "utc", rid  # steps on the vehicles' UTC, no SIGSEQ to lean on
         stop = events[-1]
         assert stop["mavlink"]["sensor_readings"] > 0 and stop["mavlink"]["sensor_foreign"] == 0, rid
         assert stop["stale_steps"] <= 2 and abs(stop["speedup"] - LAUNCH_SPEEDUP) < 0.1 * LAUNCH_SPEEDUP, rid
@@ -105,6 +105,9 @@ def test_two_launches_run_side_by_side_and_each_ground_station_attaches_to_its_o
         sa = json.loads((tmp_path / "a" / SESSION_FILE).read_text())
         sb = json.loads((tmp_path / "b" / SESSION_FILE).read_text())
         assert sa["zenoh"] != sb["zenoh"] and sa["mavlink"] != sb["mavlink"] and sa["swarm"] != sb["swarm"]
+        ids_a = set(range(sa["first_sysid"], sa["first_sysid"] + 3))
+        ids_b = set(range(sb["first_sysid"], sb["first_sysid"] + 2))
+        assert not ids_a & ids_b  # both stream to 14550: a ground station there tells the fleets apart
         assert "tcp/127.0.0.1:7447" in (sa["zenoh"], sb["zenoh"]) or _port_busy(7447)  # Zenoh's default if free
         for name, n in (("a", 3), ("b", 2)):
             r = _gcs(reg, "--session", str(tmp_path / name / SESSION_FILE), "--once", "--json", "--listen", "3")
@@ -115,6 +118,24 @@ def test_two_launches_run_side_by_side_and_each_ground_station_attaches_to_its_o
     finally:
         _stop(a)
         _stop(b)
+
+
+def test_swarm_gcs_started_before_a_launch_attaches_to_it_when_it_registers(tmp_path):
+    run, reg = tmp_path / "run", tmp_path / "registry"
+    gcs = subprocess.Popen([sys.executable, "-m", "gcs.cli", "--once", "--json", "--listen", "45"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(reg))  # fmt: skip
+    p = _launch(run, reg, 3, "--speedup", "10")
+    try:
+        out, err = gcs.communicate(timeout=90)
+        assert gcs.returncode == 0, err
+        snap = json.loads(out)
+        assert [row["robot_id"] for row in snap["robots"]] == [0, 1, 2], snap
+        assert all(row["search_mode"] is not None for row in snap["robots"])  # Zenoh: attached late
+        assert any("attached to the launch" in a for a in snap["alerts"])
+    finally:
+        if gcs.poll() is None:
+            gcs.kill()
+        _stop(p)
 
 
 def _port_busy(port: int) -> bool:
