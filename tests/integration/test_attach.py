@@ -205,6 +205,12 @@ def test_a_sensor_on_the_wrong_system_id_is_counted_and_dropped(tmp_path):
         link.close()
 
 
+def _after_marker(events: list) -> list:
+    """The events after the announcing ones (readings of 0.125 on both frequencies)."""
+    marks = [i for i, e in enumerate(events) if isinstance(e, SensorReading) and e.readings == {0: 0.125, 1: 0.125}]
+    return events[marks[-1] + 1 :] if marks else []
+
+
 def test_a_companion_computer_sensor_on_zenoh_becomes_readings_and_bad_payloads_are_dropped():
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     router = open_router(endpoint)
@@ -221,15 +227,14 @@ def test_a_companion_computer_sensor_on_zenoh_becomes_readings_and_bad_payloads_
             got.extend(e for e in net.events() if isinstance(e, SensorReading | SensorBad))
             return len(got) >= n
 
-        # the subscription reaches the router asynchronously: announce until the first reading arrives
-        assert wait_for(lambda: bool(pub.put(key, encode_readings([0.3, None]))) or arrived(1), 10)
-        got.clear()
-        net.events()  # whatever else of the announcing arrived
+        # the subscription reaches the router asynchronously: announce (with a marker value) until one arrives
+        assert wait_for(lambda: bool(pub.put(key, encode_readings([0.125, 0.125]))) or arrived(1), 10)
         pub.put(key, encode_readings([0.3, None]))
         pub.put(key, b'{"readings": [1, 2, 3]}')
         pub.put(keys.sensor_key("sw", 5), encode_readings([0.9, 0.9]))  # another robot's sensor: not ours
         pub.put(key, encode_readings([None, 0.0]))
-        assert wait_for(lambda: arrived(3), 10)
+        assert wait_for(lambda: arrived(3) and len(_after_marker(got)) >= 3, 10)
+        got = _after_marker(got)
         assert got[0].readings[0] == 0.3 and math.isnan(got[0].readings[1]) and isinstance(got[1], SensorBad)
         assert all(math.isnan(v) for v in got[2].readings.values()) and set(got[2].readings) == {0, 1}
     finally:

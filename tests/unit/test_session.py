@@ -25,8 +25,9 @@ def test_a_session_round_trips_and_names_its_ground_station_port():
 
 @pytest.mark.parametrize(
     "change, says",
-    [({"v": 2}, "version"), ({"pid": "x"}, "'pid'"), ({"origin": [1, 2]}, "'origin'"), ({"origin": [95, 0, 0]}, "origin"),
-     ({"mavlink": "udpout:host"}, "'mavlink'"), ({"streams": [1]}, "'streams'"), ({"robots": True}, "'robots'")],
+    [({"v": 2}, "version"), ({"pid": "x"}, "'pid'"), ({"origin": [1, 2]}, "'origin'"),
+     ({"origin": [95, 0, 0]}, "origin"), ({"mavlink": "udpout:host"}, "'mavlink'"), ({"streams": [1]}, "'streams'"),
+     ({"robots": True}, "'robots'")],
 )  # fmt: skip
 def test_a_malformed_session_is_refused_in_one_line_naming_the_field(change, says):
     obj = json.loads(_session(1).to_json()) | change
