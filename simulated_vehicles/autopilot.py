@@ -168,6 +168,7 @@ class Autopilot:
     streams: Mapping[int, Callable[[Autopilot], Any]] = field(default_factory=dict)
     intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
     due_s: dict[int, float] = field(default_factory=dict)
+    muted: dict[Any, set[int]] = field(default_factory=dict)  # link -> stream ids turned off on it
 
     def __post_init__(self) -> None:
         self.params = {k: float(v[0]) for k, v in PARAMS.items()}
@@ -192,9 +193,11 @@ class Autopilot:
         }
 
     # ---------------------------------------------------------------- inbound
-    def handle(self, msg: Any, now_s: float) -> None:
-        """One decoded message from a peer (any system). Never raises on peer input."""
+    def handle(self, msg: Any, now_s: float, link: Any = None) -> None:
+        """One decoded message from a peer (any system) on `link` (who it came from, for per-link
+        stream settings). Never raises on peer input."""
         self.now_s = now_s
+        self._link = link
         kind = msg.get_type()
         if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
             self.counters.rx_bad_data += 1
@@ -320,6 +323,14 @@ class Autopilot:
         msg_id, interval_us = int(msg.param1), float(msg.param2)
         if msg_id not in STREAMABLE:
             return mav.MAV_RESULT_DENIED
+        link = getattr(self, "_link", None)
+        if link is not None and interval_us == -1:
+            # As ArduPilot applies SET_MESSAGE_INTERVAL to the channel it came on: "off" silences the
+            # stream on that link only (a robot mutes what it does not read; the GCS copy keeps it).
+            self.muted.setdefault(link, set()).add(msg_id)
+            return mav.MAV_RESULT_ACCEPTED
+        if link is not None:
+            self.muted.get(link, set()).discard(msg_id)
         if interval_us == -1:
             self.intervals_s[msg_id] = None
         elif interval_us == 0:

@@ -57,6 +57,7 @@ MAX_PEERS = 4
 MAX_GCS_PEERS = 8  # tools attached to the ground-station port at once
 GCS_PEER_TIMEOUT_S = 10.0  # wall s: a tool silent this long (swarm-gcs heartbeats every second) is dropped
 SENSOR_COMPONENT = 158  # MAV_COMP_ID_PERIPHERAL: the signal sensor board in sensor="component"
+GCS_LINK = "gcs"  # the ground-station socket's streams, as one link (per-link stream settings)
 HOMES = ("shared", "own")
 SENSORS = ("autopilot", "component")
 HOME_OFFSET_M = (200.0, 400.0)  # homes="own": each vehicle's home this far from where it stands
@@ -290,7 +291,7 @@ class VehicleHost:
     def _from_peer(self, veh: SimVehicle, msgs: list[Any], addr: tuple[str, int]) -> None:
         good = False
         for m in msgs:
-            veh.ap.handle(m, self.sim_s)
+            veh.ap.handle(m, self.sim_s, link=addr)
             good |= m.get_type() != "BAD_DATA"
         if good:
             veh.peers[addr] = self.sim_s
@@ -310,7 +311,7 @@ class VehicleHost:
                 continue  # the radio link carries no broadcast heartbeats into the failsafe
             for v in self.vehicles:
                 if target in (0, v.sysid):
-                    v.ap.handle(m, self.sim_s)
+                    v.ap.handle(m, self.sim_s, link=GCS_LINK)
                     self._flush(v)
 
     # ------------------------------------------------------------ one physics tick
@@ -395,12 +396,14 @@ class VehicleHost:
 
     def _flush(self, v: SimVehicle) -> None:
         for m in v.ap.take_outbox():
-            self._send_all(v, m.pack(v.encoder))
+            self._send_all(v, m.pack(v.encoder), m.get_msgId())
 
-    def _send_all(self, v: SimVehicle, data: bytes) -> None:
+    def _send_all(self, v: SimVehicle, data: bytes, msg_id: int = -1) -> None:
+        muted = v.ap.muted
         for addr in list(v.peers):
-            self._send(v.sock, data, addr)
-        if self.gcs_sock is not None:
+            if msg_id not in muted.get(addr, ()):
+                self._send(v.sock, data, addr)
+        if self.gcs_sock is not None and msg_id not in muted.get(GCS_LINK, ()):
             for addr in self.gcs:
                 self._send(self.gcs_sock, data, addr)
             for addr in self.gcs_peers:

@@ -61,6 +61,13 @@ COMMAND_OF: dict[Request, int] = {
 }
 REQUEST_OF = {cmd: req for req, cmd in COMMAND_OF.items()}
 SYSTEM_TIME_INTERVAL_S = 1.0  # asked for with the position rate: the vehicle's UTC for step numbers
+# Streams a robot does not read, turned off on its link with the position rate (ArduPilot applies
+# SET_MESSAGE_INTERVAL per channel; a ground station's copy keeps them): less to decode every step.
+UNREAD_STREAMS = (
+    mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_VFR_HUD,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS, mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, mav.MAVLINK_MSG_ID_GPS_RAW_INT,
+    mav.MAVLINK_MSG_ID_SYS_STATUS,
+)  # fmt: skip
 
 
 class LinkError(RuntimeError):
@@ -211,10 +218,13 @@ class VehicleLink:
             p[6] = arg  # altitude
         self.conn.mav.command_long_send(self.sysid, AUTOPILOT_COMPONENT, COMMAND_OF[request], attempt, *p)
         if request == Request.SET_POSITION_RATE:  # and the vehicle's UTC, for step numbers (no ACK awaited)
-            self.conn.mav.command_long_send(
-                self.sysid, AUTOPILOT_COMPONENT, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                mav.MAVLINK_MSG_ID_SYSTEM_TIME, SYSTEM_TIME_INTERVAL_S * 1e6, 0, 0, 0, 0, 0,
-            )  # fmt: skip
+            asks = [(mav.MAVLINK_MSG_ID_SYSTEM_TIME, SYSTEM_TIME_INTERVAL_S * 1e6)]
+            asks += [(msg_id, -1.0) for msg_id in UNREAD_STREAMS]
+            for msg_id, interval_us in asks:
+                self.conn.mav.command_long_send(
+                    self.sysid, AUTOPILOT_COMPONENT, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval_us,
+                    0, 0, 0, 0, 0,
+                )  # fmt: skip
 
     def close(self) -> None:
         self.conn.close()
