@@ -26,7 +26,7 @@ class SensorSource(StrEnum):
 class RuntimeSettings:
     altitude_m: float = spec(10.0, real(0, strict=True), "take-off and search altitude")
     setpoint_period_s: float = spec(
-        0.25, real(0, strict=True), "vehicle s between velocity setpoint re-sends: well inside GUID_TIMEOUT (3 s)"
+        0.5, real(0, strict=True), "vehicle s between velocity setpoint re-sends: well inside GUID_TIMEOUT (3 s)"
     )
     heartbeat_period_s: float = spec(1.0, real(0, strict=True), "vehicle s between heartbeats while searching")
     idle_heartbeat_period_s: float = spec(
@@ -41,7 +41,9 @@ class RuntimeSettings:
     vehicle_wait_s: float = spec(30.0, real(0, strict=True), "wall s to wait for the vehicle's first heartbeat")
     router_wait_s: float = spec(10.0, real(0, strict=True), "wall s to wait for the Zenoh router")
     recover_retry_s: float = spec(0.2, real(0, strict=True), "wall s between failed recovery attempts")
-    position_interval_s: float = spec(0.1, real(0, strict=True), "GLOBAL_POSITION_INT interval asked of the vehicle")
+    position_interval_s: float = spec(
+        0.25, real(0, strict=True), "GLOBAL_POSITION_INT interval asked of the vehicle (carried to the step's start)"
+    )
     neighbour_fresh_steps: int = spec(3, integer(0), "neighbour messages older than this many steps are not used")
     loop_wait_s: float = spec(0.005, real(0, strict=True), "wall s one loop iteration may wait for MAVLink traffic")
     sensor: SensorSource = spec(SensorSource.MAVLINK, choice(SensorSource), "mavlink | zenoh | sim (see docs)")

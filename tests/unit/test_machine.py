@@ -201,7 +201,7 @@ def test_a_sensor_sample_is_decided_on_setpoint_published_and_cells_followed():
     assert r.m.stats.steps == 1
 
 
-def test_setpoints_are_resent_every_quarter_vehicle_second_and_heartbeats_every_vehicle_second():
+def test_setpoints_are_resent_every_half_vehicle_second_and_heartbeats_every_vehicle_second():
     r = Rig()
     r.fly()
     r.sample(0)
@@ -211,7 +211,7 @@ def test_setpoints_are_resent_every_quarter_vehicle_second_and_heartbeats_every_
         out = r.step(r.hb(), r.pos(), dt=0.05)
         setpoints += sum(isinstance(a, SendSetpoint) for a in out)
         heartbeats += sum(isinstance(a, SendHeartbeat) for a in out)
-    assert setpoints == 8 and heartbeats == 2
+    assert setpoints == 2 / RT.setpoint_period_s == 4 and heartbeats == 2
 
 
 def test_only_the_newest_of_several_waiting_samples_is_decided_on_and_the_gap_counts_as_missed():
