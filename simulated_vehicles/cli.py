@@ -11,7 +11,8 @@ from pathlib import Path
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, Scenario, load_scenario
 
-from .host import DEFAULT_BASE_PORT, DEFAULT_GCS, HOMES, SENSORS, HostError, VehicleHost
+from .fleet import add_fleet_arguments
+from .host import DEFAULT_BASE_PORT, DEFAULT_GCS, HostError, VehicleHost
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,18 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="UDP port a ground station can attach to (udpout:HOST:PORT; default: a free one)",
     )
-    p.add_argument(
-        "--homes",
-        choices=HOMES,
-        default="shared",
-        help="own: each vehicle's home (EKF origin) a few hundred metres from where it stands",
-    )
-    p.add_argument(
-        "--sensor",
-        choices=SENSORS,
-        default="autopilot",
-        help="component: a separate sensor board sends SIG<k> (no SIGSEQ); autopilot: ours, with SIGSEQ",
-    )
+    add_fleet_arguments(p)
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
     p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")
     return p

@@ -21,6 +21,8 @@ from swarmctl.cli import CommandFailed
 from swarmctl.cliutil import add_scenario_arguments, parse_udp, positive_int, scenario_from_args, seed, tcp_port
 from swarmctl.config import ConfigError, Scenario, SensorSource, load_scenario
 
+from .fleet import add_fleet_arguments
+
 EXIT_INCOMPLETE = 1
 EXIT_INTERRUPTED = 130
 T = TypeVar("T")
@@ -168,18 +170,7 @@ class Launch:
             help="stream every vehicle here (repeat for more; default udp:127.0.0.1:14550, as SITL)",
         )
         p.add_argument("--no-stream", action="store_true", help="stream to no ground station until one attaches")
-        p.add_argument(
-            "--homes",
-            choices=("shared", "own"),
-            default="shared",
-            help="own: each vehicle's home (EKF origin) a few hundred metres from its release point",
-        )
-        p.add_argument(
-            "--sensor",
-            choices=("autopilot", "component"),
-            default="autopilot",
-            help="the vehicles' sensor: ours with SIGSEQ, or a separate board without (robots: mavlink)",
-        )
+        add_fleet_arguments(p)
         p.add_argument(
             "--robot-sensor",
             choices=("sim", "mavlink"),

@@ -46,6 +46,7 @@ from swarmctl.protocol.sensor import STEP_EPOCH_UNIX_S, signal_name, step_of
 from swarmctl.protocol.truth import TruthHeader, TruthSample
 
 from .autopilot import Autopilot
+from .fleet import HOMES, SENSORS
 from .kinematics import warm_up
 from .streams import VehicleStreams
 from .world import World, initial_conditions
@@ -58,8 +59,6 @@ MAX_GCS_PEERS = 8  # tools attached to the ground-station port at once
 GCS_PEER_TIMEOUT_S = 10.0  # wall s: a tool silent this long (swarm-gcs heartbeats every second) is dropped
 SENSOR_COMPONENT = 158  # MAV_COMP_ID_PERIPHERAL: the signal sensor board in sensor="component"
 GCS_LINK = "gcs"  # the ground-station socket's streams, as one link (per-link stream settings)
-HOMES = ("shared", "own")
-SENSORS = ("autopilot", "component")
 HOME_OFFSET_M = (200.0, 400.0)  # homes="own": each vehicle's home this far from where it stands
 RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
 
