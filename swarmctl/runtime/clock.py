@@ -66,7 +66,7 @@ class VehicleClock:
 
     def observe_utc(self, unix_s: float, vehicle_s: float) -> None:
         """SYSTEM_TIME: the vehicle's UTC and boot clocks at one moment."""
-        if unix_s > STEP_EPOCH_UNIX_S:
+        if unix_s >= STEP_EPOCH_UNIX_S:  # (0, or a clock before 2026: no UTC yet)
             self.observe_mission(unix_s - STEP_EPOCH_UNIX_S, vehicle_s)
 
     def observe_mission(self, mission_s: float, vehicle_s: float) -> None:

@@ -9,6 +9,7 @@ from simulated_vehicles.world import InitialConditions, World, initial_condition
 from swarmctl.config import RuntimeSettings, Scenario, SensorSource, scenario
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import LandedState
+from swarmctl.protocol.sensor import STEP_EPOCH_UNIX_S
 from swarmctl.runtime.events import (
     CommandAck,
     PeerState,
@@ -16,6 +17,7 @@ from swarmctl.runtime.events import (
     Request,
     RouterStatus,
     SensorSample,
+    SystemTime,
     VehicleHeartbeat,
     VehicleLanded,
     VehiclePosition,
@@ -32,7 +34,9 @@ def _airborne_machine(sc: Scenario, robot_id: int, seed: int, pos: np.ndarray, h
     m = RobotMachine(sc.robot_config(), rt, RobotIdentity(robot_id, "sim", "sim", seed=seed))
     x, y = float(pos[0]), float(pos[1])
     hb = VehicleHeartbeat(int(CopterMode.GUIDED), True, False)
-    m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0.0)], 0.0)
+    # the vehicle's UTC (SYSTEM_TIME) puts its time 0 on step 0, as our vehicle host's does
+    utc = SystemTime(float(STEP_EPOCH_UNIX_S), 0.0)
+    m.step([RouterStatus(True), hb, VehicleLanded(LandedState.IN_AIR), VehiclePosition(x, y, 10.0, 0.0), utc], 0.0)
     actions = m.step([CommandAck(Request.SET_POSITION_RATE, 0)], 0.0)
     hellos += [PeerState(a.record) for a in actions if isinstance(a, Publish)]
     assert m.phase == Phase.SEARCHING
