@@ -97,8 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     # Started before any launch (no arguments, nothing registered): listen on 14550 meanwhile, and attach
     # to the first launch that registers (its Zenoh, its origin) while we run.
-    w = _Watchers(mw, zw, late=sess is None and args.mavlink is None and args.zenoh is None and args.action == "watch",
-                  swarm=args.swarm)  # fmt: skip
+    w = _Watchers(mw, zw, late=sess is None and args.mavlink is None and args.zenoh is None and args.action == "watch")
     try:
         if args.action in ("land-all", "hold-all"):
             return _command_all(mw, args)
@@ -121,8 +120,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 class _Watchers:
     """The MAVLink and Zenoh watches; with `late`, attaches to a launch that registers after we started."""
 
-    def __init__(self, mw, zw, late: bool, swarm: str):
-        self.mw, self.zw, self.late, self.swarm = mw, zw, late, swarm
+    def __init__(self, mw, zw, late: bool):
+        self.mw, self.zw, self.late = mw, zw, late
         self._checked = -1e9
 
     def poll(self) -> None:
@@ -201,7 +200,7 @@ def _live(w: _Watchers, picture) -> int:
 
 
 def _command_all(mw, args) -> int:
-    _collect(_Watchers(mw, None, late=False, swarm="*"), args.listen)
+    _collect(_Watchers(mw, None, late=False), args.listen)
     if not mw.addr:
         print("swarm-gcs: error: no vehicle heard within the listening time", file=sys.stderr)
         return 1

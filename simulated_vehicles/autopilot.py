@@ -169,6 +169,7 @@ class Autopilot:
     intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
     due_s: dict[int, float] = field(default_factory=dict)
     muted: dict[Any, set[int]] = field(default_factory=dict)  # link -> stream ids turned off on it
+    _link: Any = None  # the link the message being handled came on (None: a caller that names none)
 
     def __post_init__(self) -> None:
         self.params = {k: float(v[0]) for k, v in PARAMS.items()}
@@ -323,7 +324,7 @@ class Autopilot:
         msg_id, interval_us = int(msg.param1), float(msg.param2)
         if msg_id not in STREAMABLE:
             return mav.MAV_RESULT_DENIED
-        link = getattr(self, "_link", None)
+        link = self._link
         if link is not None and interval_us == -1:
             # As ArduPilot applies SET_MESSAGE_INTERVAL to the channel it came on: "off" silences the
             # stream on that link only (a robot mutes what it does not read; the GCS copy keeps it).

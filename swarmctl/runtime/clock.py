@@ -30,15 +30,11 @@ MAX_EXTRAPOLATION_STEPS = 2.0  # a silent vehicle's clock stops this far past it
 class VehicleClock:
     step_s: float
     rate: float = 1.0  # vehicle s per robot s (the simulation's speed-up; 1 on an aircraft)
-    utc_offset_s: float | None = None  # mission s - vehicle boot s, once SYSTEM_TIME has told us
+    utc_offset_s: float | None = None  # mission s - vehicle boot s, once SYSTEM_TIME (or a numbered sample) told us
     use_utc: bool | None = None  # fixed by freeze(): steps must not jump when UTC turns up mid-search
     _last_vt: float | None = None  # newest vehicle (boot) time seen, and when (robot clock)
     _last_now: float = 0.0
     _anchors: deque[tuple[float, float]] = field(default_factory=deque)  # (robot s, vehicle s), 1 s apart
-
-    @property
-    def synced(self) -> bool:
-        return self._last_vt is not None
 
     @property
     def has_utc(self) -> bool:
