@@ -27,6 +27,7 @@ from swarmctl.geo import DEFAULT_HOME, Home
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol.ardupilot import HOLD_MODE
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, ModeFlag, result_name
+from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
 
 from .model import SwarmPicture
 
@@ -42,6 +43,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="with --once: the snapshot as JSON")
     p.add_argument("--listen", type=float, default=3.0, help="seconds to listen for --once and land/hold-all")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the map when the dashboard exits")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing passphrase file (default: the session's): sign commands, check telemetry",
+    )
     return p
 
 
@@ -73,6 +80,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"swarm-gcs: attached to the launch in {sess.run_dir} (pid {sess.pid}): {sess.mavlink}, "
                   f"zenoh {sess.zenoh}", file=sys.stderr)  # fmt: skip
     args.swarm = args.swarm or "*"
+    key_file = args.signing_key or (Path(sess.signing_key) if sess is not None and sess.signing_key else None)
+    try:
+        key = None if key_file is None else load_key_file(key_file)
+    except SigningKeyError as exc:
+        print(f"swarm-gcs: error: {exc}", file=sys.stderr)
+        return 2
     bind = args.mavlink or ("0.0.0.0", GCS_UDP_PORT)
     if args.plot is not None:
         importlib.import_module("gcs.plot")  # load matplotlib now: on exit there is only drawing left to do
@@ -81,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if sess is not None:
         picture.first_sysid = sess.first_sysid
     try:
-        mw = MavlinkWatch(picture, bind, home=origin, attach=attach)
+        mw = MavlinkWatch(picture, bind, home=origin, attach=attach, signing_key=key)
     except OSError as exc:
         print(f"swarm-gcs: error: cannot listen on udp:{bind[0]}:{bind[1]}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -143,6 +156,11 @@ class _Watchers:
         except Exception as exc:  # its router is not up (yet): try again at the next poll
             self.mw.picture.alert(f"launch {sess.pid}: cannot open Zenoh at {sess.zenoh}: {exc}")
             return
+        if sess.signing_key and self.mw.guard is None:
+            try:
+                self.mw.set_key(load_key_file(Path(sess.signing_key)))
+            except SigningKeyError as exc:  # not ours to read: watch, but commands will be refused
+                self.mw.picture.alert(f"launch {sess.pid}: {exc}")
         self.late = False
         self.mw.home = Home(*sess.origin)
         self.mw.picture.first_sysid = sess.first_sysid

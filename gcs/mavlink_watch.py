@@ -21,6 +21,7 @@ from swarmctl.protocol.mavlink import (
     MAX_VEHICLE_SYSTEM_ID,
     SystemStatus,
 )
+from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_outgoing
 
 from .model import SwarmPicture
 
@@ -38,8 +39,9 @@ def parse(data: bytes) -> list[Any]:
 
 class MavlinkWatch:
     def __init__(self, picture: SwarmPicture, bind: tuple[str, int], home: Home = DEFAULT_HOME,
-                 attach: tuple[str, int] | None = None):  # fmt: skip
-        """Listen on `bind`; with `attach`, bind any free port and announce ourselves there instead."""
+                 attach: tuple[str, int] | None = None, signing_key: bytes | None = None):  # fmt: skip
+        """Listen on `bind`; with `attach`, bind any free port and announce ourselves there instead;
+        with `signing_key`, sign what we send and believe only correctly signed vehicle frames."""
         self.picture, self.home, self.attach = picture, home, attach
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -50,6 +52,22 @@ class MavlinkWatch:
         self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
         self.acks: list[tuple[int, int, int]] = []  # (sysid, command, result)
         self.bad = 0
+        self.guard: FrameGuard | None = None
+        self.set_key(signing_key)
+
+    def set_key(self, key: bytes | None) -> None:
+        """Sign with `key` from now on (None: unsigned; vehicles with signing on refuse our commands)."""
+        if key is None:
+            self.guard = None
+            self.enc.signing.secret_key, self.enc.signing.sign_outgoing = None, False
+        else:
+            self.guard = FrameGuard(key)
+            sign_outgoing(self.enc, key)
+
+    @property
+    def unsigned_refused(self) -> int:
+        """Vehicle frames refused by the signing check (forged, replayed, unsigned)."""
+        return 0 if self.guard is None else self.guard.counters.rejected_total
 
     def _announce(self) -> None:
         """A GCS heartbeat to the attach port (the host streams to whoever speaks to it)."""
@@ -64,6 +82,8 @@ class MavlinkWatch:
             pass
 
     def poll(self) -> None:
+        if self.guard is not None:
+            advance_clock(self.enc, self.guard)
         self._announce()
         while True:
             try:
@@ -76,6 +96,8 @@ class MavlinkWatch:
                 if m.get_type() == "BAD_DATA":
                     self.bad += 1
                     continue
+                if self.guard is not None and self.guard.check(m.get_msgbuf()) is not None:
+                    continue  # counted by the guard: not a frame of this swarm's vehicles
                 self._handle(m, addr)
 
     def _handle(self, m: Any, addr: tuple[str, int]) -> None:

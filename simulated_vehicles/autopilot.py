@@ -254,13 +254,13 @@ class Autopilot:
             if self.armed:
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED  # already armed: refuse, do not re-arm
             if self.mode not in ARMABLE_MODES or self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
-                self._text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({CopterMode(self.mode).name})")
+                self.text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({CopterMode(self.mode).name})")
                 return mav.MAV_RESULT_FAILED
             if not self.gps_fixed:
-                self._text(mav.MAV_SEVERITY_CRITICAL, "PreArm: GPS 1: Bad fix")
+                self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: GPS 1: Bad fix")
                 return mav.MAV_RESULT_FAILED
             self.armed, self.armed_at_s = True, self.now_s
-            self._text(mav.MAV_SEVERITY_INFO, "Arming motors")
+            self.text(mav.MAV_SEVERITY_INFO, "Arming motors")
             return mav.MAV_RESULT_ACCEPTED
         if msg.param1 == 0.0:
             if not self.armed:
@@ -273,7 +273,7 @@ class Autopilot:
 
     def _cmd_takeoff(self, msg: Any) -> int:
         if self.mode != CopterMode.GUIDED:
-            self._text(mav.MAV_SEVERITY_WARNING, "Takeoff: not in GUIDED")
+            self.text(mav.MAV_SEVERITY_WARNING, "Takeoff: not in GUIDED")
             return mav.MAV_RESULT_FAILED
         if not self.armed:
             return mav.MAV_RESULT_TEMPORARILY_REJECTED
@@ -304,10 +304,10 @@ class Autopilot:
         try:
             mode = CopterMode(requested)
         except ValueError:  # a mode number ArduCopter has but we do not simulate, or garbage
-            self._text(mav.MAV_SEVERITY_WARNING, f"Mode change to {requested} failed: not supported")
+            self.text(mav.MAV_SEVERITY_WARNING, f"Mode change to {requested} failed: not supported")
             return mav.MAV_RESULT_DENIED
         if mode == CopterMode.AUTO and not self.mission:
-            self._text(mav.MAV_SEVERITY_WARNING, "Mode change to AUTO failed: no mission")
+            self.text(mav.MAV_SEVERITY_WARNING, "Mode change to AUTO failed: no mission")
             return mav.MAV_RESULT_FAILED
         if mode != self.mode:
             self.mode = mode
@@ -317,7 +317,7 @@ class Autopilot:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR  # a landing interrupted: hold where it is
             if mode != CopterMode.LAND and mode != CopterMode.RTL:
                 self.failsafe_active = False
-            self._text(mav.MAV_SEVERITY_INFO, f"Mode {mode.name}")
+            self.text(mav.MAV_SEVERITY_INFO, f"Mode {mode.name}")
         return mav.MAV_RESULT_ACCEPTED
 
     def _cmd_message_interval(self, msg: Any) -> int:
@@ -477,7 +477,7 @@ class Autopilot:
             return
         self.mission, self._upload = up[1:], None  # item 0 is home's place: ArduPilot keeps its own home
         self._mission_ack(_Peer(*self._upload_peer), mav.MAV_MISSION_ACCEPTED)
-        self._text(mav.MAV_SEVERITY_INFO, f"Flight plan received: {len(self.mission)} items")
+        self.text(mav.MAV_SEVERITY_INFO, f"Flight plan received: {len(self.mission)} items")
 
     def _on_mission_clear_all(self, msg: Any) -> None:
         kind = getattr(msg, "mission_type", 0)
@@ -491,14 +491,15 @@ class Autopilot:
         if msg.tc1 == 0:  # a request: answer with our clock, echoing theirs
             self.outbox.append(mav.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
 
-    def _text(self, severity: int, text: str) -> None:
+    def text(self, severity: int, text: str) -> None:
+        """A STATUSTEXT to every listener (at most 50 characters, as MAVLink's field)."""
         self.outbox.append(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
 
     def set_fence_hold(self, held: bool) -> None:
         """The host reports whether the fence is holding the vehicle back this tick."""
         if held and not self.at_fence:
             self.counters.fence_stops += 1
-            self._text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
+            self.text(mav.MAV_SEVERITY_WARNING, "Fence: holding at the area edge")
         self.at_fence = held
 
     # ---------------------------------------------------------------- outbound
@@ -531,7 +532,7 @@ class Autopilot:
         self.armed = False
         self.vel_target = self.pos_target = None
         self.climb_target_m = None
-        self._text(mav.MAV_SEVERITY_INFO, "Disarming motors")
+        self.text(mav.MAV_SEVERITY_INFO, "Disarming motors")
 
     # ---------------------------------------------------------------- state
     @property
@@ -593,7 +594,7 @@ class Autopilot:
             action = CopterMode.LAND if int(p["FS_GCS_ENABLE"]) == GcsFailsafe.LAND else CopterMode.BRAKE
             self.mode = action
             self.vel_target = self.pos_target = None
-            self._text(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: controller lost, {action.name}")
+            self.text(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: controller lost, {action.name}")
         if self.armed and not self.flying and p["DISARM_DELAY"] > 0 and now_s - self.armed_at_s > p["DISARM_DELAY"]:
             self._disarm()
         self._vertical(dt_s)

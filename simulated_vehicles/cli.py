@@ -10,6 +10,7 @@ from pathlib import Path
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, Scenario, load_scenario
+from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
 
 from .fleet import add_fleet_arguments
 from .host import DEFAULT_BASE_PORT, DEFAULT_GCS, HostError, VehicleHost
@@ -41,12 +42,19 @@ def build_parser() -> argparse.ArgumentParser:
     add_fleet_arguments(p)
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
     p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing passphrase file (mode 0600), as if provisioned into every autopilot",
+    )
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        key = None if args.signing_key is None else load_key_file(args.signing_key)
         world = (load_scenario(args.world) if args.world else Scenario()).world
         host = VehicleHost(
             world,
@@ -60,9 +68,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             gcs_port=args.gcs_port,
             homes=args.homes,
             sensor=args.sensor,
+            signing_key=key,
         )
         host.open()
-    except (ConfigError, HostError, ValueError) as exc:
+    except (ConfigError, HostError, SigningKeyError, ValueError) as exc:
         print(f"swarm-vehicles: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
@@ -73,7 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     gcs = ", ".join(f"udp:{h}:{p}" for h, p in host.gcs) or "none"
     print(f"ground-station port: udp:{host.bind_host}:{host.gcs_port} (attach with udpout:); streaming to: {gcs}")
     targets = host.ic.target_pos_m.tolist()
-    print(f"speed-up {args.speedup:g}; homes {args.homes}; sensor {args.sensor}; targets {targets}", flush=True)
+    signing = "off" if key is None else f"on ({args.signing_key})"
+    print(f"speed-up {args.speedup:g}; homes {args.homes}; sensor {args.sensor}; signing {signing}; targets {targets}",
+          flush=True)  # fmt: skip
 
     def _stop(signum: int, frame: object) -> None:
         host.stop()
@@ -83,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         host.run()
     finally:
+        counts = host.signing_counts()  # before close() lets the vehicles go
         host.close()
     s = host.stats
     print(
@@ -90,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{s.sent} datagrams sent, {s.received} received",
         flush=True,
     )
+    if key is not None:
+        refused = ", ".join(f"{n} {k}" for k, n in counts.items() if k != "accepted" and n) or "none"
+        print(f"signing: {counts.get('accepted', 0)} frames accepted; refused: {refused}", flush=True)
     return 0
 
 

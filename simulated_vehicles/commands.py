@@ -172,6 +172,13 @@ class Launch:
         p.add_argument("--no-stream", action="store_true", help="stream to no ground station until one attaches")
         add_fleet_arguments(p)
         p.add_argument(
+            "--signing-key",
+            type=Path,
+            metavar="FILE",
+            help="the swarm's MAVLink 2 signing passphrase file, mode 0600 (default: a new one in the run folder)",
+        )
+        p.add_argument("--no-signing", action="store_true", help="unsigned MAVLink (vehicles take any frame)")
+        p.add_argument(
             "--robot-sensor",
             choices=("sim", "mavlink"),
             help="how robots read it (default: sim for autopilot, mavlink for component)",
@@ -204,7 +211,7 @@ class Launch:
             streams=() if args.no_stream else tuple(args.stream or launch.DEFAULT_STREAMS),
             homes=args.homes, sensor=args.sensor,
             robot_sensor=None if args.robot_sensor is None else SensorSource(args.robot_sensor),
-            announce=not args.json,
+            announce=not args.json, signing=not args.no_signing, signing_key=args.signing_key,
         )  # fmt: skip
         try:
             out = launch.launch(sc, opt)

@@ -21,6 +21,13 @@ endpoint, plus a copy of every stream to a ground-station endpoint.
   "SIG<k>" per detected frequency k, then NAMED_VALUE_INT "SIGSEQ" = the sample number, all with the
   same time_boot_ms. sensor="component": a separate sensor board (component 158, its own heartbeat)
   sends "SIG<k>" for every frequency (0 = nothing detected) and no SIGSEQ, as a real one would.
+* Signing (`signing_key`, as a key provisioned into each autopilot before flight): every frame out is
+  MAVLink 2 signed, and a frame in is taken only if correctly signed and fresh (swarmctl's
+  FrameGuard, signature first); unsigned, wrong-key, replayed, time-reversed and MAVLink 1 frames are
+  counted per vehicle and dropped. Telemetry still reaches every listener (signing authenticates,
+  it does not encrypt). SETUP_SIGNING is taken only from an already trusted path, while disarmed:
+  signed with the current key, or, by a vehicle with no key yet, from its own port on loopback (what
+  ArduPilot's USB port is to a flight controller). An all-zero key turns signing off.
 * Ground truth (true positions, contacts, what each vehicle sensed) is written as JSON lines.
 """
 
@@ -44,6 +51,7 @@ from swarmctl.geo import Home
 from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID, time_boot_ms
 from swarmctl.protocol.sensor import STEP_EPOCH_UNIX_S, signal_name, step_of
 from swarmctl.protocol.truth import TruthHeader, TruthSample
+from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_outgoing
 
 from .autopilot import Autopilot
 from .fleet import HOMES, SENSORS
@@ -84,10 +92,16 @@ class SimVehicle:
     encoder: Any
     peers: dict[tuple[str, int], float] = field(default_factory=dict)
     sensor_encoder: Any = None  # the sensor board's, in sensor="component"
+    guard: FrameGuard | None = None  # signing on: every frame in is checked
+    signing_retired: dict[str, int] = field(default_factory=dict)  # counts of guards replaced by SETUP_SIGNING
 
     @property
     def sysid(self) -> int:
         return self.ap.sysid
+
+
+def _loopback(addr: tuple[str, int] | str) -> bool:
+    return isinstance(addr, tuple) and addr[0].startswith("127.")
 
 
 def parse_datagram(data: bytes) -> list[Any]:
@@ -119,10 +133,12 @@ class VehicleHost:
         homes: str = "shared",
         sensor: str = "autopilot",
         utc_start_s: float | None = None,
+        signing_key: bytes | None = None,
     ):
         """`home` is where the world's origin lies on Earth (default: the scenario's origin);
         `gcs_port` the ground-station socket's port (0: any free one); `utc_start_s` the UTC of
-        simulation time 0 (default: now, on a step boundary)."""
+        simulation time 0 (default: now, on a step boundary); `signing_key` the swarm's MAVLink 2
+        signing secret (None: unsigned)."""
         top = MAX_VEHICLE_SYSTEM_ID
         if count < 1 or count > top:
             raise HostError(f"--count must be 1..{top} (MAVLink system ids), got {count}")
@@ -144,6 +160,7 @@ class VehicleHost:
         self.gcs, self.bind_host = list(gcs), bind_host
         self.home = home if home is not None else cfg.origin
         self.gcs_port, self.homes, self.sensor = gcs_port, homes, sensor
+        self.signing_key = signing_key
         step_s = cfg.step_s
         if utc_start_s is None:  # now, on a step boundary: samples then fall on the swarm's steps
             utc_start_s = STEP_EPOCH_UNIX_S + math.ceil((time.time() - STEP_EPOCH_UNIX_S) / step_s) * step_s
@@ -155,6 +172,7 @@ class VehicleHost:
         ic0 = type(self.ic)(self.ic.robot_pos_m, np.zeros_like(self.ic.robot_vel_mps), self.ic.target_pos_m)
         self.world = World(self.cfg, [seed], [ic0])  # vehicles start at rest on the ground
         self.sensor_seq = step_of(utc_start_s - STEP_EPOCH_UNIX_S, step_s)  # the swarm's step numbers
+        self.first_sensor_seq = self.sensor_seq
         self.next_sensor_s = 0.0
         self.vehicles: list[SimVehicle] = []
         self.gcs_sock: socket.socket | None = None
@@ -187,6 +205,8 @@ class VehicleHost:
                 if self.sensor == "component":
                     veh.sensor_encoder = mav.MAVLink(None, srcSystem=sysid, srcComponent=SENSOR_COMPONENT)
                     ap.intervals_s[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = None  # the autopilot reports none
+                if self.signing_key is not None:
+                    self._set_key(veh, self.signing_key)
                 self.vehicles.append(veh)
             g = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
@@ -287,9 +307,64 @@ class VehicleHost:
                 veh = self._by_fd[s.fileno()]
                 self._from_peer(veh, msgs, addr)
 
+    # ------------------------------------------------------------ signing
+    def _set_key(self, veh: SimVehicle, key: bytes | None) -> None:
+        """Sign with `key` from now on and take only frames signed with it (None: signing off)."""
+        if veh.guard is not None:  # keep the old guard's counts in the vehicle's totals
+            for k, n in veh.guard.counters.rejected.items():
+                veh.signing_retired[k] = veh.signing_retired.get(k, 0) + n
+            veh.signing_retired["accepted"] = veh.signing_retired.get("accepted", 0) + veh.guard.counters.accepted
+        encoders = [e for e in (veh.encoder, veh.sensor_encoder) if e is not None]
+        if key is None:
+            veh.guard = None
+            for e in encoders:
+                e.signing.secret_key, e.signing.sign_outgoing = None, False
+            return
+        veh.guard = FrameGuard(key)
+        for e in encoders:
+            sign_outgoing(e, key)
+
+    def signing_counts(self) -> dict[str, int]:
+        """Frames taken and refused (by reason) over every vehicle, for the host's summary."""
+        out: dict[str, int] = {}
+        for v in self.vehicles:
+            counts = dict(v.signing_retired)
+            if v.guard is not None:
+                counts["accepted"] = counts.get("accepted", 0) + v.guard.counters.accepted
+                for k, n in v.guard.counters.rejected.items():
+                    counts[k] = counts.get(k, 0) + n
+            for k, n in counts.items():
+                out[k] = out.get(k, 0) + n
+        return out
+
+    def _admit(self, veh: SimVehicle, m: Any, addr: tuple[str, int] | str) -> bool:
+        """Whether vehicle `veh` takes frame `m` (decoded from the wire, not yet acted on)."""
+        if m.get_type() == "BAD_DATA":
+            return True  # the autopilot counts it
+        ok = veh.guard is None or veh.guard.check(m.get_msgbuf()) is None
+        if m.get_type() == "SETUP_SIGNING":
+            self._setup_signing(veh, m, ok and (veh.guard is not None or _loopback(addr)))
+            return False
+        return ok
+
+    def _setup_signing(self, veh: SimVehicle, m: Any, trusted: bool) -> None:
+        if int(m.target_system) != veh.sysid:
+            return
+        if not trusted:
+            veh.ap.text(mav.MAV_SEVERITY_WARNING, "Signing setup refused: untrusted link")
+        elif veh.ap.armed:
+            veh.ap.text(mav.MAV_SEVERITY_WARNING, "Signing setup refused: armed")  # as ArduPilot
+        else:
+            key = bytes(m.secret_key)
+            self._set_key(veh, None if not any(key) else key)
+            veh.ap.text(mav.MAV_SEVERITY_INFO, "Signing key set" if any(key) else "Signing disabled")
+        self._flush(veh)
+
     def _from_peer(self, veh: SimVehicle, msgs: list[Any], addr: tuple[str, int]) -> None:
         good = False
         for m in msgs:
+            if not self._admit(veh, m, addr):
+                continue
             veh.ap.handle(m, self.sim_s, link=addr)
             good |= m.get_type() != "BAD_DATA"
         if good:
@@ -309,7 +384,7 @@ class VehicleHost:
             if m.get_type() == "BAD_DATA" or target is None:
                 continue  # the radio link carries no broadcast heartbeats into the failsafe
             for v in self.vehicles:
-                if target in (0, v.sysid):
+                if target in (0, v.sysid) and self._admit(v, m, GCS_LINK):
                     v.ap.handle(m, self.sim_s, link=GCS_LINK)
                     self._flush(v)
 
@@ -339,13 +414,19 @@ class VehicleHost:
         if self.sim_s + 1e-9 >= self.next_sensor_s:
             self._sample_sensor()
             self._expire_gcs_peers()
+            for v in self.vehicles:  # signing timestamps keep up with real time (receivers that join late)
+                for e in (v.encoder, v.sensor_encoder):
+                    if e is not None:
+                        advance_clock(e, v.guard)
         for v in self.vehicles:
             v.ap.emit_due_streams(self.sim_s)
             self._flush(v)
 
     def _sample_sensor(self) -> None:
         w = self.world
-        readings = w.sense(self.sensor_seq)[0]  # (N, M), NaN = not detected
+        # The noise is drawn for the world's own step count (0 at the start, as the batch engine's),
+        # not for the wire's UTC step number: the same seed then gives the same noise in both runtimes.
+        readings = w.sense(self.sensor_seq - self.first_sensor_seq)[0]  # (N, M), NaN = not detected
         t_ms = time_boot_ms(self.sim_s)
         sensed = []
         for v in self.vehicles:

@@ -47,6 +47,7 @@ from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
+from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file, write_key_file
 from swarmctl.runtime.zenoh_link import Monitor, open_router
 
 from .referee import CaptureBook
@@ -76,6 +77,8 @@ class LaunchOptions:
     sensor: str = "autopilot"  # the vehicle host's sensor: "component" = a separate board without SIGSEQ
     robot_sensor: SensorSource | None = None  # how robots read it; None: sim (SIGSEQ) or, for "component", mavlink
     announce: bool = False  # where to attach (ports, session file) on stdout's first lines; else on stderr
+    signing: bool = True  # MAVLink 2 signing on every link (robots, vehicles, ground station)
+    signing_key: Path | None = None  # the swarm's key file; None: a new one in the run folder
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,10 @@ class RunLayout:
     @property
     def truth_file(self) -> Path:
         return self.world / "truth.jsonl"
+
+    @property
+    def signing_key_file(self) -> Path:
+        return self.root / "signing.key"
 
     @property
     def session_file(self) -> Path:
@@ -250,10 +257,27 @@ def _tcp_free(port: int) -> bool:
     return True
 
 
-def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
-    """Check the options, write the run folder's two sides, pick the ports: (run, endpoint, base port)."""
+def _signing_key(opt: LaunchOptions, run: RunLayout) -> Path | None:
+    """The key file every child reads (checked here, so a bad one is one line before anything starts)."""
+    if not opt.signing:
+        return None
+    path = opt.signing_key or run.signing_key_file
+    if opt.signing_key is None and not path.exists():
+        write_key_file(path)  # mode 0600 from its creation
+    try:
+        load_key_file(path)
+    except SigningKeyError as exc:
+        raise ConfigError(str(exc)) from None
+    return path.resolve()
+
+
+def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int, Path | None]:
+    """Check the options, write the run folder's two sides, pick the ports: (run, endpoint, base port,
+    signing key file)."""
     if not (opt.speedup > 0 and math.isfinite(opt.speedup)):
         raise ConfigError(f"--speedup must be a positive number, got {opt.speedup}")
+    if opt.signing_key is not None and not opt.signing:
+        raise ConfigError("--signing-key and --no-signing contradict each other")
     run = RunLayout(opt.run_dir)
     run.robots.mkdir(parents=True, exist_ok=True)
     run.world.mkdir(parents=True, exist_ok=True)
@@ -264,6 +288,7 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
     runtime = dataclasses.replace(sc.runtime, sensor=sensor)
     run.robot_file.write_text(robot_file_text(sc.robot_config(), runtime), encoding="utf-8")
     run.truth_file.unlink(missing_ok=True)
+    key = _signing_key(opt, run)
     if opt.zenoh_port is not None:
         _check_tcp_free(opt.zenoh_port)
     if opt.base_port is not None:
@@ -277,14 +302,17 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int]:
         base = opt.base_port if opt.base_port is not None else free_udp_base(sc.world.robots + 1)
     except OSError as exc:
         raise ConfigError(str(exc)) from None
-    return run, f"tcp/127.0.0.1:{zport}", base
+    return run, f"tcp/127.0.0.1:{zport}", base, key
 
 
 class _Swarm:
     """The children of one launch (vehicle host, robots, ground station) and what watches them."""
 
-    def __init__(self, sc: Scenario, opt: LaunchOptions, run: RunLayout, endpoint: str, base: int):
+    def __init__(self, sc: Scenario, opt: LaunchOptions, run: RunLayout, endpoint: str, base: int,
+                 key: Path | None = None):  # fmt: skip
         self.sc, self.opt, self.run, self.endpoint, self.base = sc, opt, run, endpoint, base
+        self.key = key
+        self.key_args = [] if key is None else ["--signing-key", str(key)]
         self.swarm = f"s{os.getpid()}"
         self.t0 = time.monotonic()
         self.router = self._open_router(opt)
@@ -325,6 +353,7 @@ class _Swarm:
             streams=[f"udp:{h}:{p}" for h, p in self.opt.streams],
             origin=[w.origin_lat_deg, w.origin_lon_deg, w.origin_alt_m], area_m=[w.area_width_m, w.area_height_m],
             robots=w.robots, run_dir=str(self.run.root), first_sysid=first_sysid,
+            signing_key="" if self.key is None else str(self.key),
         )  # fmt: skip
 
     def announce(self, s: session_schema.Session) -> None:
@@ -334,6 +363,8 @@ class _Swarm:
         print(f"zenoh: {self.endpoint} (swarm {self.swarm})", file=out, flush=True)
         print(f"mavlink: vehicles udp:127.0.0.1:{self.base}..{self.base + n - 1} ({sysids}); ground-station port "
               f"{s.mavlink}; streaming to {streams}", file=out, flush=True)  # fmt: skip
+        signing = "off (--no-signing)" if self.key is None else f"MAVLink 2, key file {self.key}"
+        print(f"signing: {signing}", file=out, flush=True)
         print(f"session: {self.run.session_file} (swarm-gcs attaches to the newest launch)", file=out, flush=True)
 
     def start(self) -> None:
@@ -348,7 +379,7 @@ class _Swarm:
              str(run.scenario_file), "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth",
              str(run.truth_file), "--gcs-port", str(self.gcs_port), "--homes", opt.homes, "--sensor", opt.sensor,
              "--first-sysid", str(self.first_sysid),
-             *gcs_args],
+             *gcs_args, *self.key_args],
             run.world / "vehicles.out",
         )  # fmt: skip
         self.children.append(host)
@@ -379,6 +410,7 @@ class _Swarm:
                     str(robot_seed),
                     "--sysid",
                     str(self.first_sysid + i),
+                    *self.key_args,
                 ],
                 run.robots / f"robot_{i}.out",
             )  # fmt: skip
@@ -453,8 +485,8 @@ class _Swarm:
 
 def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
     """Run one swarm against simulated vehicles; the summary `simulate --json` prints, plus launch's own."""
-    run, endpoint, base = _prepare(sc, opt)
-    swarm = _Swarm(sc, opt, run, endpoint, base)
+    run, endpoint, base, key = _prepare(sc, opt)
+    swarm = _Swarm(sc, opt, run, endpoint, base, key)
     interrupted = False
     try:
         swarm.start()

@@ -107,6 +107,13 @@ def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
         help="only this MAVLink component's readings count (default: any of the vehicle's)",
     )
 
+    r.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="the swarm's MAVLink 2 signing passphrase (mode 0600): sign every frame, take only signed ones",
+    )
+
     sc = sub.add_parser("scenario", help="print a scenario in full, or the robot file derived from it")
     sc.add_argument(
         "what", choices=("show", "robot"), help="show: every field by section; robot: what a robot may know"
@@ -135,7 +142,15 @@ def cmd_robot(args: argparse.Namespace) -> int:
         runtime = dataclasses.replace(runtime, sensor=SensorSource(args.sensor))
     if args.sensor_component is not None:
         runtime = dataclasses.replace(runtime, sensor_component=args.sensor_component)  # validated: 0..255
-    who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
+    key = None
+    if args.signing_key is not None:
+        from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
+
+        try:
+            key = load_key_file(args.signing_key)
+        except SigningKeyError as exc:
+            raise ConfigError(str(exc)) from None
+    who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid, key)
     return run_robot(cfg, runtime, who)  # prints its own one-line error when it gives up
 
 

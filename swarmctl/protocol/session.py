@@ -8,7 +8,8 @@ launches on one machine have different ports, so each ground station attaches to
     {"v": 1, "pid": 1234, "started_unix": 1.79e9, "swarm": "s1234", "zenoh": "tcp/127.0.0.1:7447",
      "mavlink": "udpout:127.0.0.1:40123", "vehicles": ["udp:127.0.0.1:40124", ...],
      "streams": ["udp:127.0.0.1:14550"], "origin": [47.397742, 8.545594, 488.0],
-     "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-...", "first_sysid": 1}
+     "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-...", "first_sysid": 1,
+     "signing_key": "/abs/runs/launch-.../signing.key"}
 
 `mavlink` is the vehicle host's ground-station port: a tool that sends it any MAVLink frame (a
 heartbeat) is streamed every vehicle's messages from then on.
@@ -42,6 +43,7 @@ class Session:
     robots: int
     run_dir: str
     first_sysid: int = 1  # robot i flies the vehicle with system id first_sysid + i
+    signing_key: str = ""  # the MAVLink 2 signing key file (a passphrase, mode 0600); "": unsigned
     v: int = SESSION_VERSION
 
     def to_json(self) -> str:
@@ -60,6 +62,7 @@ _FIELDS: dict[str, tuple[type, ...]] = {
     "vehicles": (list,), "streams": (list,), "origin": (list,), "area_m": (list,), "robots": (int,),
     "run_dir": (str,), "first_sysid": (int,), "v": (int,),
 }  # fmt: skip
+_OPTIONAL: dict[str, tuple[type, ...]] = {"signing_key": (str,)}  # absent: its default
 
 
 def parse(text: str, where: str) -> Session:
@@ -86,7 +89,10 @@ def parse(text: str, where: str) -> Session:
     for name in ("vehicles", "streams"):
         if not all(isinstance(v, str) for v in obj[name]):
             raise BadSession(f"{where}: session field {name!r} must be a list of strings")
-    s = Session(**{k: obj[k] for k in _FIELDS})
+    for name, types in _OPTIONAL.items():
+        if name in obj and not isinstance(obj[name], types):
+            raise BadSession(f"{where}: session field {name!r} has the wrong type")
+    s = Session(**{k: obj[k] for k in _FIELDS}, **{k: obj[k] for k in _OPTIONAL if k in obj})
     try:
         host, port = s.mavlink_address
         if not host or not 0 < port < 65536:

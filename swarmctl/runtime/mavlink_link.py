@@ -50,6 +50,7 @@ from .events import (
     VehicleLanded,
     VehiclePosition,
 )
+from .mavlink_signing import FrameGuard, SigningCounters, advance_clock, guard_parser, sign_outgoing
 
 # Each request as the COMMAND_LONG it is (the acknowledgement names the command id).
 COMMAND_OF: dict[Request, int] = {
@@ -97,8 +98,13 @@ def _speak_mavlink2() -> None:
 
 
 class VehicleLink:
-    def __init__(self, url: str, sysid: int, home: Home = DEFAULT_HOME, sensor_component: int = 0):
-        """`home` is the swarm origin; `sensor_component` the sensor's component id (0: any of the vehicle's)."""
+    def __init__(
+        self, url: str, sysid: int, home: Home = DEFAULT_HOME, sensor_component: int = 0,
+        signing_key: bytes | None = None,
+    ):  # fmt: skip
+        """`home` is the swarm origin; `sensor_component` the sensor's component id (0: any of the
+        vehicle's); `signing_key` the swarm's MAVLink 2 signing secret (None: unsigned, as a vehicle
+        without a key expects): every frame out is signed, every frame in must be."""
         self.url, self.sysid, self.home, self.sensor_component = url, sysid, home, sensor_component
         self.counters = LinkCounters()
         _speak_mavlink2()
@@ -109,6 +115,15 @@ class VehicleLink:
         except Exception as exc:  # pymavlink raises bare Exceptions for bad URLs
             raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from None
         self._sample: dict[int, float] = {}
+        self.guard: FrameGuard | None = None
+        if signing_key is not None:
+            self.guard = FrameGuard(signing_key)
+            sign_outgoing(self.conn.mav, signing_key)
+            guard_parser(self.conn.mav, self.guard)
+
+    @property
+    def signing(self) -> SigningCounters | None:
+        return None if self.guard is None else self.guard.counters
 
     # ------------------------------------------------------------ inbound
     def wait(self, timeout_s: float) -> None:
@@ -120,6 +135,7 @@ class VehicleLink:
     def poll(self) -> list[Event]:
         """Everything pending, as events."""
         out: list[Event] = []
+        advance_clock(self.conn.mav, self.guard)  # our signing timestamps keep up with real time
         while True:
             try:
                 m = self.conn.recv_msg()
@@ -136,8 +152,9 @@ class VehicleLink:
 
     def _translate(self, m: Any) -> Event | None:
         kind = m.get_type()
-        if kind == "BAD_DATA":
-            self.counters.bad_data += 1
+        if kind == "BAD_DATA":  # undecodable, or refused by the signing guard (counted there by reason)
+            if not str(getattr(m, "reason", "")).startswith("signing: "):
+                self.counters.bad_data += 1
             return None
         if m.get_srcSystem() != self.sysid:
             self.counters.foreign += 1

@@ -62,7 +62,8 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
     net: ZenohLink | None = None
     next_open_s = 0.0
     try:
-        vehicle = VehicleLink(who.vehicle, who.vehicle_sysid, cfg.mission.origin, runtime.sensor_component)
+        vehicle = VehicleLink(who.vehicle, who.vehicle_sysid, cfg.mission.origin, runtime.sensor_component,
+                              signing_key=who.signing_key)  # fmt: skip
         while not machine.finished:
             if net is None and time.monotonic() >= next_open_s:  # a robot may start before its router
                 try:
@@ -95,6 +96,8 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
         s = machine.stats
         mavlink = asdict(vehicle.counters) if vehicle is not None else {}
         mavlink.update(commands_retried=s.commands_retried, link_losses=s.link_losses)
+        if vehicle is not None and vehicle.signing is not None:
+            mavlink["signing"] = {"accepted": vehicle.signing.accepted, **vehicle.signing.rejected}
         log.write(LogRecord(time.time(), LogEvent.STOP, None, {
             "steps": s.steps, "missed_samples": s.missed_samples, "stale_steps": s.stale_steps,
             "sensor_silences": s.sensor_silences, "bad_readings": s.bad_readings, "bad_messages": s.bad_messages,

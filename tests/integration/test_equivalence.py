@@ -2,15 +2,19 @@
 processes, MAVLink, Zenoh) and through the batch engine are equivalent in mean steps and completion.
 
 Equivalence, not a failure to find a difference:
-* steps: two one-sided paired t-tests (TOST, alpha = 0.05) with a margin of +-10 % of the batch
-  engine's mean steps: the 90 % confidence interval of the mean paired difference must lie inside it;
+* steps: two one-sided Welch t-tests (TOST, alpha = 0.05) with a margin of +-10 % of the batch
+  engine's mean steps: the 90 % confidence interval of the difference between the launched mean (40
+  seeds) and the batch engine's mean (1000 seeds) must lie inside it;
 * completion: an exact one-sided binomial test that the launched completion rate is no more than 15
-  percentage points below the batch engine's (measured on 200 seeds), alpha = 0.05.
-30 seeds give both tests their power. Completion: 29/30 still rejects "15 points worse" (p = 0.048),
-so one straggling launch on a loaded machine does not fail the suite; if launches truly complete 99 %
-of the time the test passes with probability 0.96 (30 seeds cannot give a 10-point margin that power:
-29/30 would not reject it). Steps: the paired differences (same release, same targets) have an SD
-of about 8 steps against a margin of about 9, so the 90 % interval is about +-2.6 steps wide.
+  percentage points below the batch engine's, alpha = 0.05.
+Why two samples and not pairs by seed: a seed fixes only the release (the small scenario's target is
+fixed), and an episode's length is decided by its search, which the two runtimes do not share step by
+step. Measured on 8 seeds (issue 11), a launched episode and the batch episode of its seed correlate
+by about 0.5 (launched SD ~11, batch SD 11.7): pairing leaves an SD of ~12 per pair, so 40 pairs
+give a standard error of ~1.9, while the launched mean against a 1000-episode batch mean (6 s of
+batch engine) gives ~1.8 with no pairing assumption. The 90 % interval is then about +-3 steps wide
+against a margin of about 9.2; a true difference of +2 steps fails the test with probability ~1 %.
+40 seeds give completion its power too: 38/40 still rejects "15 points worse" (p = 0.049).
 Episodes do not agree step by step: launched vehicles start at rest on the ground and take off,
 messages arrive with network timing rather than exactly one step late, and the robots' random
 streams and sensor noise are drawn per process and per vehicle sample.
@@ -46,8 +50,8 @@ SMALL_LAUNCH = _SMALL.replace(roaming=_ROAMING, search=_SEARCH)
 # slowed the launched search by 6-8 % (measured: +5.8, +6.8, +7.2 steps with a CPU hog, +3.7 without).
 # That is the speed-up's cost, not the brain's; at 10x it is halved.
 SPEEDUP = 10.0
-SEEDS = list(range(30))
-BATCH_SEEDS = list(range(200))
+SEEDS = list(range(40))
+BATCH_SEEDS = list(range(1000))
 ALPHA = 0.05
 STEPS_MARGIN = 0.10  # of the batch engine's mean steps
 COMPLETION_MARGIN = 0.15  # completion-rate points
@@ -80,20 +84,25 @@ def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion
     p0 = max(p_batch - COMPLETION_MARGIN, 0.0)
     p_completion = stats.binomtest(k, len(launched), p0, alternative="greater").pvalue
 
-    # steps: paired differences on seeds both runtimes completed; TOST against +-margin
-    pairs = [(r["steps"], by_seed[s].steps) for s, r in zip(SEEDS, launched, strict=True)
-             if r["completed"] and by_seed[s].completed]  # fmt: skip
-    d = np.array([a - b for a, b in pairs], float)
-    delta = STEPS_MARGIN * float(np.mean([r.steps for r in batch if r.completed]))
-    se = d.std(ddof=1) / math.sqrt(d.size)
-    t_crit = stats.t.ppf(1 - ALPHA, d.size - 1)
-    lo, hi = d.mean() - t_crit * se, d.mean() + t_crit * se  # the 90 % CI of the mean difference
-    p_tost = max(stats.t.sf((d.mean() + delta) / se, d.size - 1), stats.t.sf((delta - d.mean()) / se, d.size - 1))
+    # steps: launched mean against the batch engine's, over completed episodes; Welch TOST against +-margin
+    a = np.array([r["steps"] for r in launched if r["completed"]], float)
+    b = np.array([r.steps for r in batch if r.completed], float)
+    delta = STEPS_MARGIN * float(b.mean())
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))  # Welch-Satterthwaite
+    diff = float(a.mean() - b.mean())
+    t_crit = stats.t.ppf(1 - ALPHA, df)
+    lo, hi = diff - t_crit * se, diff + t_crit * se  # the 90 % CI of the difference of means
+    p_tost = max(stats.t.sf((diff + delta) / se, df), stats.t.sf((delta - diff) / se, df))
+    paired = [(r["steps"], by_seed[s].steps) for s, r in zip(SEEDS, launched, strict=True)
+              if r["completed"] and by_seed[s].completed]  # fmt: skip
+    rho = float(np.corrcoef(np.array(paired, float).T)[0, 1]) if len(paired) > 2 else math.nan
     report = (
         f"completion {k}/{len(launched)} launched vs {p_batch:.1%} batch (H0 <= {p0:.0%}: p = {p_completion:.3f}); "
-        f"mean steps {np.mean([a for a, _ in pairs]):.1f} launched vs {np.mean([b for _, b in pairs]):.1f} batch "
-        f"on {d.size} pairs, difference {d.mean():+.2f} (90 % CI {lo:+.2f} .. {hi:+.2f}, SD {d.std(ddof=1):.2f}) "
-        f"within +-{delta:.2f}: TOST p = {p_tost:.4f}"
+        f"mean steps {a.mean():.1f} launched (n {a.size}, SD {a.std(ddof=1):.1f}) vs {b.mean():.1f} batch "
+        f"(n {b.size}, SD {b.std(ddof=1):.1f}), difference {diff:+.2f} (90 % CI {lo:+.2f} .. {hi:+.2f}) "
+        f"within +-{delta:.2f}: TOST p = {p_tost:.4f}; same-seed correlation {rho:.2f}"
     )
     print(report)
     assert p_completion < ALPHA, report

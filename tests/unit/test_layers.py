@@ -43,12 +43,16 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "swarmctl.cli": ({"swarmctl.cliutil", "swarmctl.config", "swarmctl.protocol", "swarmctl.runtime"}, set()),
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm"}),
     "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions",
-             "swarmctl.runtime.zenoh_link"}, {"pymavlink", "zenoh", "rich", "matplotlib"}),
+             "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing"},
+            {"pymavlink", "zenoh", "rich", "matplotlib"}),
 }  # fmt: skip
 # Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
 PURE = ("swarmctl.protocol", "swarmctl.core", "swarmctl.config", "swarmctl.runtime.machine",
         "swarmctl.runtime.events", "swarmctl.runtime.neighbours", "swarmctl.runtime.clock")  # fmt: skip
-ADAPTERS = {"pymavlink": {"swarmctl.runtime.mavlink_link"}, "zenoh": {"swarmctl.runtime.zenoh_link"}}
+ADAPTERS = {
+    "pymavlink": {"swarmctl.runtime.mavlink_link", "swarmctl.runtime.mavlink_signing"},
+    "zenoh": {"swarmctl.runtime.zenoh_link"},
+}
 
 
 @dataclass(frozen=True)
