@@ -21,10 +21,12 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+import swarmctl.credentials as credentials
 import swarmctl.sessions as sessions
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.geo import DEFAULT_HOME, Home
 from swarmctl.protocol import session as session_schema
+from swarmctl.protocol.access import GCS_USER, BadCredentials
 from swarmctl.protocol.ardupilot import HOLD_MODE
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, ModeFlag, result_name
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
@@ -48,6 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="FILE",
         help="MAVLink 2 signing passphrase file (default: the session's): sign commands, check telemetry",
+    )
+    p.add_argument(
+        "--zenoh-credentials",
+        type=Path,
+        metavar="FILE",
+        help="Zenoh credentials file holding the user gcs (default: the session's)",
     )
     return p
 
@@ -81,9 +89,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"zenoh {sess.zenoh}", file=sys.stderr)  # fmt: skip
     args.swarm = args.swarm or "*"
     key_file = args.signing_key or (Path(sess.signing_key) if sess is not None and sess.signing_key else None)
+    cred_file = args.zenoh_credentials or (
+        Path(sess.zenoh_credentials) if sess is not None and sess.zenoh_credentials else None
+    )
     try:
         key = None if key_file is None else load_key_file(key_file)
-    except SigningKeyError as exc:
+        login = None if cred_file is None else credentials.login(cred_file, GCS_USER)
+    except (SigningKeyError, BadCredentials) as exc:
         print(f"swarm-gcs: error: {exc}", file=sys.stderr)
         return 2
     bind = args.mavlink or ("0.0.0.0", GCS_UDP_PORT)
@@ -103,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .zenoh_watch import ZenohWatch
 
         try:
-            zw = ZenohWatch(picture, args.zenoh, args.swarm)
+            zw = ZenohWatch(picture, args.zenoh, args.swarm, login=login)
         except Exception as exc:  # zenoh raises ZError with a message
             print(f"swarm-gcs: error: cannot open Zenoh session to {args.zenoh}: {exc}", file=sys.stderr)
             mw.close()
@@ -152,7 +164,12 @@ class _Watchers:
         from .zenoh_watch import ZenohWatch
 
         try:
-            self.zw = ZenohWatch(self.mw.picture, sess.zenoh, sess.swarm)
+            login = credentials.login(Path(sess.zenoh_credentials), GCS_USER) if sess.zenoh_credentials else None
+            self.zw = ZenohWatch(self.mw.picture, sess.zenoh, sess.swarm, login=login)
+        except BadCredentials as exc:  # not ours to read: MAVLink only
+            self.mw.picture.alert(f"launch {sess.pid}: {exc}")
+            self.late = False
+            return
         except Exception as exc:  # its router is not up (yet): try again at the next poll
             self.mw.picture.alert(f"launch {sess.pid}: cannot open Zenoh at {sess.zenoh}: {exc}")
             return

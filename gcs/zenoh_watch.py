@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import zenoh
 
+from swarmctl.credentials import Login
 from swarmctl.protocol import keys
 from swarmctl.protocol.state import BadMessage, decode
-from swarmctl.runtime.zenoh_link import session_config
+from swarmctl.runtime.zenoh_link import TlsFiles, session_config
 
 from .model import SwarmPicture
 
 
 class ZenohWatch:
-    def __init__(self, picture: SwarmPicture, endpoint: str, swarm: str = keys.ANY_SWARM):
+    def __init__(self, picture: SwarmPicture, endpoint: str, swarm: str = keys.ANY_SWARM, login: Login | None = None,
+                 tls: TlsFiles | None = None):  # fmt: skip
+        """`login`: the ground station's Zenoh user (gcs), which a secured router lets read and nothing else."""
         self.picture = picture
-        self.session = zenoh.open(session_config("client", [endpoint]))
+        self.session = zenoh.open(session_config("client", [endpoint], login=login, tls=tls))
         self._sub = self.session.declare_subscriber(keys.all_states(swarm), zenoh.handlers.RingChannel(10_000))
         self._alive = self.session.liveliness().declare_subscriber(
             keys.all_alive(swarm), zenoh.handlers.RingChannel(10_000), history=True
@@ -25,6 +28,9 @@ class ZenohWatch:
             try:
                 rec = decode(s.payload.to_bytes())
             except BadMessage:
+                self.picture.bad_zenoh += 1
+                continue
+            if keys.robot_id_in(str(s.key_expr)) != rec.robot_id:  # speaking for another robot: not believed
                 self.picture.bad_zenoh += 1
                 continue
             self.picture.zenoh_count += 1

@@ -179,6 +179,9 @@ class Launch:
         )
         p.add_argument("--no-signing", action="store_true", help="unsigned MAVLink (vehicles take any frame)")
         p.add_argument(
+            "--no-zenoh-auth", action="store_true", help="an open Zenoh router (no users, no access control)"
+        )
+        p.add_argument(
             "--robot-sensor",
             choices=("sim", "mavlink"),
             help="how robots read it (default: sim for autopilot, mavlink for component)",
@@ -212,6 +215,7 @@ class Launch:
             homes=args.homes, sensor=args.sensor,
             robot_sensor=None if args.robot_sensor is None else SensorSource(args.robot_sensor),
             announce=not args.json, signing=not args.no_signing, signing_key=args.signing_key,
+            zenoh_auth=not args.no_zenoh_auth,
         )  # fmt: skip
         try:
             out = launch.launch(sc, opt)

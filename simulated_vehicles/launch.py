@@ -40,15 +40,19 @@ from typing import IO, Any
 
 import numpy as np
 
+import swarmctl.credentials as credentials
 import swarmctl.sessions as sessions
 from swarmctl.config import ConfigError, Scenario, SensorSource, robot_file_text, scenario_text
 from swarmctl.netutil import free_tcp_port, free_udp_base
+from swarmctl.private_files import write_private
+from swarmctl.protocol import access
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
+from swarmctl.protocol.keys import robot_id_in
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file, write_key_file
-from swarmctl.runtime.zenoh_link import Monitor, open_router
+from swarmctl.runtime.zenoh_link import Monitor, RouterSecurity, open_router
 
 from .referee import CaptureBook
 
@@ -79,6 +83,7 @@ class LaunchOptions:
     announce: bool = False  # where to attach (ports, session file) on stdout's first lines; else on stderr
     signing: bool = True  # MAVLink 2 signing on every link (robots, vehicles, ground station)
     signing_key: Path | None = None  # the swarm's key file; None: a new one in the run folder
+    zenoh_auth: bool = True  # Zenoh users and passwords (one per robot, one for the ground station) and the ACL
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,14 @@ class RunLayout:
     @property
     def signing_key_file(self) -> Path:
         return self.root / "signing.key"
+
+    @property
+    def zenoh(self) -> Path:
+        """Zenoh credentials (0600): the router's users and dictionary, one file per robot and the GCS's."""
+        return self.root / "zenoh"
+
+    def credentials(self, user: str) -> Path:
+        return self.zenoh / f"{user}.toml"
 
     @property
     def session_file(self) -> Path:
@@ -168,10 +181,13 @@ class Referee:
         self.messages = 0
         self.bad_messages = 0
 
-    def on_message(self, payload: bytes) -> None:
+    def on_message(self, key: str, payload: bytes) -> None:
         try:
             rec = decode(payload, self.n_targets)
         except BadMessage:
+            self.bad_messages += 1
+            return
+        if robot_id_in(key) != rec.robot_id:  # a message speaking for another robot is not its claim
             self.bad_messages += 1
             return
         self.messages += 1
@@ -271,6 +287,22 @@ def _signing_key(opt: LaunchOptions, run: RunLayout) -> Path | None:
     return path.resolve()
 
 
+def _zenoh_security(opt: LaunchOptions, run: RunLayout, swarm: str, robots: int) -> RouterSecurity | None:
+    """New users for this launch (a robot's file holds only its own password) and the router's ACL."""
+    if not opt.zenoh_auth:
+        return None
+    users = {access.robot_user(i): credentials.new_password() for i in range(robots)}
+    users[access.GCS_USER] = credentials.new_password()
+    if run.zenoh.exists():  # a reused run folder: this launch's passwords replace the last one's
+        for old in run.zenoh.glob("*"):
+            old.unlink()
+    for user, pw in users.items():
+        credentials.write(run.credentials(user), {user: pw})
+    dictionary = run.zenoh / "dictionary.txt"
+    write_private(dictionary, access.dictionary_text(users))
+    return RouterSecurity(dictionary, access.swarm_acl(swarm, list(users)))
+
+
 def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int, Path | None]:
     """Check the options, write the run folder's two sides, pick the ports: (run, endpoint, base port,
     signing key file)."""
@@ -315,6 +347,7 @@ class _Swarm:
         self.key_args = [] if key is None else ["--signing-key", str(key)]
         self.swarm = f"s{os.getpid()}"
         self.t0 = time.monotonic()
+        self.security = _zenoh_security(opt, run, self.swarm, sc.world.robots)
         self.router = self._open_router(opt)
         self.monitor = Monitor(self.swarm, self.router)
         self.first_sysid = 1  # chosen when the session is registered (start)
@@ -330,13 +363,13 @@ class _Swarm:
         """The embedded router; if Zenoh's default port was taken meanwhile (another launch starting at
         the same moment), a free one instead; a port the user asked for is theirs or an error."""
         try:
-            return open_router(self.endpoint)
+            return open_router(self.endpoint, security=self.security)
         except Exception as exc:  # zenoh.ZError: the endpoint cannot be listened on
             if opt.zenoh_port is not None:
                 raise LaunchError(f"cannot open the Zenoh router at {self.endpoint}: {exc}") from None
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         try:
-            return open_router(self.endpoint)
+            return open_router(self.endpoint, security=self.security)
         except Exception as exc:
             raise LaunchError(f"cannot open the Zenoh router at {self.endpoint}: {exc}") from None
 
@@ -354,6 +387,7 @@ class _Swarm:
             origin=[w.origin_lat_deg, w.origin_lon_deg, w.origin_alt_m], area_m=[w.area_width_m, w.area_height_m],
             robots=w.robots, run_dir=str(self.run.root), first_sysid=first_sysid,
             signing_key="" if self.key is None else str(self.key),
+            zenoh_credentials="" if self.security is None else str(self.run.credentials(access.GCS_USER).resolve()),
         )  # fmt: skip
 
     def announce(self, s: session_schema.Session) -> None:
@@ -363,9 +397,12 @@ class _Swarm:
         print(f"zenoh: {self.endpoint} (swarm {self.swarm})", file=out, flush=True)
         print(f"mavlink: vehicles udp:127.0.0.1:{self.base}..{self.base + n - 1} ({sysids}); ground-station port "
               f"{s.mavlink}; streaming to {streams}", file=out, flush=True)  # fmt: skip
-        signing = "off (--no-signing)" if self.key is None else f"MAVLink 2, key file {self.key}"
-        print(f"signing: {signing}", file=out, flush=True)
         print(f"session: {self.run.session_file} (swarm-gcs attaches to the newest launch)", file=out, flush=True)
+        signing = "off (--no-signing)" if self.key is None else f"MAVLink 2, key file {self.key}"
+        users = (
+            "off (--no-zenoh-auth)" if self.security is None else f"a user per robot and gcs, ACL; {self.run.zenoh}/"
+        )
+        print(f"signing: {signing}; zenoh auth: {users}", file=out, flush=True)
 
     def start(self) -> None:
         opt, run, n = self.opt, self.run, self.sc.world.robots
@@ -411,6 +448,11 @@ class _Swarm:
                     "--sysid",
                     str(self.first_sysid + i),
                     *self.key_args,
+                    *(
+                        []
+                        if self.security is None
+                        else ["--zenoh-credentials", str(run.credentials(access.robot_user(i)))]
+                    ),
                 ],
                 run.robots / f"robot_{i}.out",
             )  # fmt: skip
@@ -436,8 +478,8 @@ class _Swarm:
         last_bar = 0.0
         try:
             while True:
-                for _key, payload in self.monitor.drain():
-                    ref.on_message(payload)
+                for key, payload in self.monitor.drain():
+                    ref.on_message(key, payload)
                 truth.poll()
                 ref.check(truth)
                 if ref.start_seq is not None and self.startup_s is None:

@@ -17,7 +17,7 @@ import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from swarmctl.cliutil import OneLineErrorParser, origin, seed
 from swarmctl.config import (
@@ -114,6 +114,14 @@ def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
         help="the swarm's MAVLink 2 signing passphrase (mode 0600): sign every frame, take only signed ones",
     )
 
+    r.add_argument(
+        "--zenoh-credentials",
+        type=Path,
+        metavar="FILE",
+        help="Zenoh credentials file (mode 0600) holding this robot's user, robot-<id>",
+    )
+    r.add_argument("--zenoh-ca", type=Path, metavar="PEM", help="CA certificate for tls/ Zenoh endpoints")
+
     sc = sub.add_parser("scenario", help="print a scenario in full, or the robot file derived from it")
     sc.add_argument(
         "what", choices=("show", "robot"), help="show: every field by section; robot: what a robot may know"
@@ -142,16 +150,28 @@ def cmd_robot(args: argparse.Namespace) -> int:
         runtime = dataclasses.replace(runtime, sensor=SensorSource(args.sensor))
     if args.sensor_component is not None:
         runtime = dataclasses.replace(runtime, sensor_component=args.sensor_component)  # validated: 0..255
-    key = None
-    if args.signing_key is not None:
-        from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
+    who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
+    return run_robot(cfg, runtime, who, _robot_secrets(args))  # prints its own one-line error when it gives up
 
-        try:
-            key = load_key_file(args.signing_key)
-        except SigningKeyError as exc:
-            raise ConfigError(str(exc)) from None
-    who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid, key)
-    return run_robot(cfg, runtime, who)  # prints its own one-line error when it gives up
+
+def _robot_secrets(args: argparse.Namespace) -> Any:
+    """The robot's signing key and Zenoh login, read and checked before anything starts."""
+    import swarmctl.credentials as credentials
+    from swarmctl.protocol.access import BadCredentials, robot_user
+    from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
+    from swarmctl.runtime.robot import RobotSecrets
+    from swarmctl.runtime.zenoh_link import TlsFiles
+
+    try:
+        key = None if args.signing_key is None else load_key_file(args.signing_key)
+        login = (
+            None if args.zenoh_credentials is None else credentials.login(args.zenoh_credentials, robot_user(args.id))
+        )
+    except (SigningKeyError, BadCredentials) as exc:
+        raise ConfigError(str(exc)) from None
+    if args.zenoh_ca is not None and not args.zenoh_ca.is_file():
+        raise ConfigError(f"--zenoh-ca {args.zenoh_ca} is not a file")
+    return RobotSecrets(key, login, None if args.zenoh_ca is None else TlsFiles(args.zenoh_ca))
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:

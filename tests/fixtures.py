@@ -55,8 +55,12 @@ class RunningHost:
         self.thread = threading.Thread(target=host.run, daemon=True)
         self.clients: list[MavClient] = []
 
-    def client(self, vehicle: int = 0, sysid: int = 245, heartbeat_every_s: float | None = 0.05) -> MavClient:
-        c = MavClient(self.host.base_port + vehicle, sysid, heartbeat_every_s=heartbeat_every_s)
+    def client(
+        self, vehicle: int = 0, sysid: int = 245, heartbeat_every_s: float | None = 0.05,
+        signing_key: bytes | None = None,
+    ) -> MavClient:  # fmt: skip
+        c = MavClient(self.host.base_port + vehicle, sysid, heartbeat_every_s=heartbeat_every_s,
+                      signing_key=signing_key)  # fmt: skip
         c.heartbeat()  # the vehicle streams to whoever has spoken to it
         self.clients.append(c)
         return c

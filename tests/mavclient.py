@@ -12,15 +12,21 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from simulated_vehicles.host import parse_datagram
 from swarmctl.protocol.mavlink import FRAME_LOCAL_NED, VELOCITY_ONLY
+from swarmctl.runtime.mavlink_signing import sign_outgoing
 
 
 class MavClient:
-    def __init__(self, port: int, sysid: int = 245, host: str = "127.0.0.1", heartbeat_every_s: float | None = 0.05):
+    def __init__(
+        self, port: int, sysid: int = 245, host: str = "127.0.0.1", heartbeat_every_s: float | None = 0.05,
+        signing_key: bytes | None = None,
+    ):  # fmt: skip
         self.addr = (host, port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=mav.MAV_COMP_ID_MISSIONPLANNER)
+        if signing_key is not None:  # sign every frame we send (what we receive is parsed unchecked)
+            sign_outgoing(self.mav, signing_key)
         self.log: list[tuple[float, Any]] = []
         self._pending: list[Any] = []  # received but not yet consumed by wait()
         # A controller heartbeats while it talks (wall seconds; None = silent, to test the failsafe).

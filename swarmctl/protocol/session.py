@@ -9,7 +9,8 @@ launches on one machine have different ports, so each ground station attaches to
      "mavlink": "udpout:127.0.0.1:40123", "vehicles": ["udp:127.0.0.1:40124", ...],
      "streams": ["udp:127.0.0.1:14550"], "origin": [47.397742, 8.545594, 488.0],
      "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-...", "first_sysid": 1,
-     "signing_key": "/abs/runs/launch-.../signing.key"}
+     "signing_key": "/abs/runs/launch-.../signing.key",
+     "zenoh_credentials": "/abs/runs/launch-.../zenoh/gcs.toml"}
 
 `mavlink` is the vehicle host's ground-station port: a tool that sends it any MAVLink frame (a
 heartbeat) is streamed every vehicle's messages from then on.
@@ -44,6 +45,7 @@ class Session:
     run_dir: str
     first_sysid: int = 1  # robot i flies the vehicle with system id first_sysid + i
     signing_key: str = ""  # the MAVLink 2 signing key file (a passphrase, mode 0600); "": unsigned
+    zenoh_credentials: str = ""  # the ground station's Zenoh credentials file (user gcs); "": no authentication
     v: int = SESSION_VERSION
 
     def to_json(self) -> str:
@@ -62,7 +64,7 @@ _FIELDS: dict[str, tuple[type, ...]] = {
     "vehicles": (list,), "streams": (list,), "origin": (list,), "area_m": (list,), "robots": (int,),
     "run_dir": (str,), "first_sysid": (int,), "v": (int,),
 }  # fmt: skip
-_OPTIONAL: dict[str, tuple[type, ...]] = {"signing_key": (str,)}  # absent: its default
+_OPTIONAL: dict[str, tuple[type, ...]] = {"signing_key": (str,), "zenoh_credentials": (str,)}  # absent: default
 
 
 def parse(text: str, where: str) -> Session:

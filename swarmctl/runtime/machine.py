@@ -115,7 +115,6 @@ class RobotIdentity:
     log_dir: Path = Path("runs/robots")
     seed: int = 1  # keys the robot's random stream
     sysid: int | None = None  # the vehicle's system id; default robot_id + 1
-    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing secret (never logged)
 
     @property
     def vehicle_sysid(self) -> int:

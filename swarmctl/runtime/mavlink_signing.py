@@ -21,9 +21,7 @@ from __future__ import annotations
 
 import base64
 import hashlib
-import os
 import secrets
-import stat
 import time
 from collections import deque
 from collections.abc import Callable
@@ -33,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarmctl.private_files import PrivateFileError, read_private, write_private
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01 00:00:00 UTC, the signing timestamps' origin
 TICKS_PER_S = 100_000  # signing timestamps count 10 us
@@ -72,34 +72,17 @@ def new_passphrase() -> str:
 
 def write_key_file(path: Path) -> bytes:
     """A new passphrase in `path`, created with mode 0600 (never readable by others, even briefly)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     passphrase = new_passphrase()
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w", encoding="ascii") as f:
-        f.write(passphrase + "\n")
+    write_private(path, passphrase + "\n")
     return key_from_passphrase(passphrase)
 
 
 def load_key_file(path: Path) -> bytes:
     """The secret from a key file; SigningKeyError (one line) when it cannot be trusted or read."""
     try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise SigningKeyError(f"signing key file {path} does not exist") from None
-    except OSError as exc:
-        raise SigningKeyError(f"signing key file {path}: {exc.strerror}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise SigningKeyError(f"signing key file {path} is not a regular file")
-    if st.st_mode & 0o077:
-        raise SigningKeyError(
-            f"signing key file {path} is readable by others (mode {stat.S_IMODE(st.st_mode):04o}): chmod 600 it"
-        )
-    try:
-        text = path.read_text(encoding="ascii").strip()
-    except UnicodeDecodeError:
-        raise SigningKeyError(f"signing key file {path} is not ASCII text (one passphrase line)") from None
-    except OSError as exc:
-        raise SigningKeyError(f"signing key file {path}: {exc.strerror}") from None
+        text = read_private(path, "signing key file").strip()
+    except PrivateFileError as exc:
+        raise SigningKeyError(str(exc)) from None
     if "\n" in text or len(text) < MIN_PASSPHRASE_CHARS or any(c.isspace() for c in text):
         raise SigningKeyError(
             f"signing key file {path} must hold one passphrase of at least {MIN_PASSPHRASE_CHARS} "

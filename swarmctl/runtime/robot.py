@@ -12,10 +12,11 @@ import os
 import signal
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from types import FrameType
 
 from swarmctl.config import RobotConfig, RuntimeSettings, SensorSource
+from swarmctl.credentials import Login
 from swarmctl.protocol import mission_log as schema
 from swarmctl.protocol.mission_log import LogEvent, LogRecord
 
@@ -36,14 +37,26 @@ from .events import (
 from .machine import RobotIdentity, RobotMachine
 from .mavlink_link import LinkError, VehicleLink
 from .mission_log import MissionLog
-from .zenoh_link import RouterUnreachable, ZenohLink
+from .zenoh_link import RouterUnreachable, TlsFiles, ZenohLink
 
-__all__ = ["RobotIdentity", "run_robot"]
+__all__ = ["RobotIdentity", "RobotSecrets", "run_robot"]
+
+
+@dataclass(frozen=True)
+class RobotSecrets:
+    """What proves a robot is one of the swarm's (kept apart from RobotIdentity, which is logged)."""
+
+    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing secret
+    zenoh_login: Login | None = None  # its Zenoh user robot-<id>
+    zenoh_tls: TlsFiles | None = None  # CA (and own certificate) for tls/ endpoints
+
 
 ROUTER_RETRY_S = 0.5  # wall s between attempts to open the Zenoh session while no router answers
 
 
-def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) -> int:
+def run_robot(
+    cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity, secrets: RobotSecrets | None = None
+) -> int:
     """Run one robot until it is stopped (SIGINT/SIGTERM: land, exit 0) or gives up (exit 1)."""
     log = MissionLog(who.log_dir / f"robot_{who.robot_id}.jsonl")
     log.write(LogRecord(time.time(), LogEvent.START, None, {
@@ -51,6 +64,7 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
         "pid": os.getpid(),
     }))  # fmt: skip
     machine = RobotMachine(cfg, runtime, who, timer=time.perf_counter)
+    secrets = secrets or RobotSecrets()
     stop: list[StopRequested] = []
 
     def _stop(signum: int, frame: FrameType | None) -> None:
@@ -63,13 +77,14 @@ def run_robot(cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity) ->
     next_open_s = 0.0
     try:
         vehicle = VehicleLink(who.vehicle, who.vehicle_sysid, cfg.mission.origin, runtime.sensor_component,
-                              signing_key=who.signing_key)  # fmt: skip
+                              signing_key=secrets.signing_key)  # fmt: skip
         while not machine.finished:
             if net is None and time.monotonic() >= next_open_s:  # a robot may start before its router
                 try:
                     net = ZenohLink(who.swarm, who.robot_id, who.zenoh, cell_m=cfg.model.comm_range_m,
                                     radius_m=cfg.model.comm_range_m, n_targets=cfg.n_targets,
-                                    sensor=runtime.sensor == SensorSource.ZENOH)  # fmt: skip
+                                    sensor=runtime.sensor == SensorSource.ZENOH, login=secrets.zenoh_login,
+                                    tls=secrets.zenoh_tls)  # fmt: skip
                 except RouterUnreachable:
                     next_open_s = time.monotonic() + ROUTER_RETRY_S
             vehicle.wait(runtime.loop_wait_s)

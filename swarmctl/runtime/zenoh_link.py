@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import zenoh
 
+from swarmctl.credentials import Login
 from swarmctl.protocol import keys
 from swarmctl.protocol.sensor import BadSensorPayload, decode_readings
 from swarmctl.protocol.state import BadMessage, StateRecord, decode, encode
@@ -23,17 +26,64 @@ from .events import Event, PeerBad, PeerJoined, PeerLeft, PeerState, SensorBad, 
 RING_CAPACITY = 256  # per subscription; at one message per neighbour per step this is many steps
 
 
-def session_config(mode: str, endpoints: list[str], listen: bool = False) -> zenoh.Config:
+@dataclass(frozen=True)
+class TlsFiles:
+    """PEM files for `tls/` endpoints: the swarm's CA (to check the other side), and this node's own
+    certificate and key (a router's for listening; also sent when connecting, for mutual TLS)."""
+
+    ca: Path
+    cert: Path | None = None
+    key: Path | None = None
+
+
+def session_config(
+    mode: str, endpoints: list[str], listen: bool = False, login: Login | None = None, tls: TlsFiles | None = None,
+    connect: list[str] | None = None,
+) -> zenoh.Config:  # fmt: skip
+    """A session's configuration: `endpoints` to connect to (or, with `listen`, to listen on, and
+    then `connect` for other routers), user/password authentication, TLS files."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("scouting/multicast/enabled", "false")  # loopback, explicit endpoints only
+    conf.insert_json5("scouting/multicast/enabled", "false")  # explicit endpoints only
     conf.insert_json5("listen/endpoints" if listen else "connect/endpoints", json.dumps(endpoints))
+    if listen and connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if login is not None:
+        conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": login.user, "password": login.password}))
+    if tls is not None:
+        t: dict[str, str | bool] = {"root_ca_certificate": str(tls.ca)}
+        if tls.cert is not None and tls.key is not None:
+            t |= {"listen_certificate": str(tls.cert), "listen_private_key": str(tls.key),
+                  "connect_certificate": str(tls.cert), "connect_private_key": str(tls.key)}  # fmt: skip
+        conf.insert_json5("transport/link/tls", json.dumps(t))
     return conf
 
 
-def open_router(endpoint: str) -> zenoh.Session:
-    """An embedded router (the Python package is one): no daemon to install."""
-    return zenoh.open(session_config("router", [endpoint], listen=True))
+@dataclass(frozen=True)
+class RouterSecurity:
+    """What a router enforces: who may connect (a Zenoh usrpwd dictionary file) and what each may do
+    (an `access_control` section, swarmctl.protocol.access); `login` for meshing with other routers."""
+
+    dictionary_file: Path
+    acl: dict[str, Any]
+    login: Login | None = None
+
+
+def open_router(
+    endpoint: str | list[str], connect: list[str] | None = None, security: RouterSecurity | None = None,
+    tls: TlsFiles | None = None,
+) -> zenoh.Session:  # fmt: skip
+    """A router (the Python package is one: no daemon to install), listening on `endpoint`(s)."""
+    listen = [endpoint] if isinstance(endpoint, str) else list(endpoint)
+    conf = session_config("router", listen, listen=True, login=None if security is None else security.login,
+                          tls=tls, connect=connect)  # fmt: skip
+    if security is not None:
+        usrpwd: dict[str, str] = {"dictionary_file": str(security.dictionary_file)}
+        if security.login is not None:
+            usrpwd |= {"user": security.login.user, "password": security.login.password}
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
+        conf.insert_json5("access_control", json.dumps(security.acl))
+    return zenoh.open(conf)
 
 
 @dataclass
@@ -43,6 +93,7 @@ class LinkCounters:
     resubscribed: int = 0
     joins: int = 0
     leaves: int = 0
+    impersonations: int = 0  # state messages whose robot_id is not their key's (dropped, also a PeerBad)
 
 
 class RouterUnreachable(RuntimeError):
@@ -58,11 +109,13 @@ class ZenohLink:
     radius_m: float
     n_targets: int  # every state message must list this many frequencies
     sensor: bool = False  # also read this robot's sensor from keys.sensor_key (a companion-computer sensor)
+    login: Login | None = None  # the robot's Zenoh user (robot-<id>) and password
+    tls: TlsFiles | None = None  # for tls/ endpoints
     counters: LinkCounters = field(default_factory=LinkCounters)
 
     def __post_init__(self) -> None:
         try:
-            self.session = zenoh.open(session_config("client", [self.endpoint]))
+            self.session = zenoh.open(session_config("client", [self.endpoint], login=self.login, tls=self.tls))
         except zenoh.ZError as exc:
             raise RouterUnreachable(str(exc).split("  at ", 1)[0]) from None
         self._subs: dict[tuple[int, int], zenoh.Subscriber] = {}
@@ -116,10 +169,17 @@ class ZenohLink:
         n = len(out)
         for sub in self._subs.values():
             while (s := sub.try_recv()) is not None:
+                key = str(s.key_expr)
                 try:
-                    out.append(PeerState(decode(s.payload.to_bytes(), self.n_targets)))
+                    rec = decode(s.payload.to_bytes(), self.n_targets)
                 except BadMessage as exc:
-                    out.append(PeerBad(str(s.key_expr), str(exc)))
+                    out.append(PeerBad(key, str(exc)))
+                    continue
+                if keys.robot_id_in(key) != rec.robot_id:  # a sender speaking for another robot
+                    out.append(PeerBad(key, f"robot_id {rec.robot_id} under another robot's key"))
+                    self.counters.impersonations += 1
+                    continue
+                out.append(PeerState(rec))
         self.counters.received += len(out) - n
         if self._sensor is not None:
             while (s := self._sensor.try_recv()) is not None:

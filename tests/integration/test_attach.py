@@ -90,9 +90,11 @@ def test_swarm_gcs_started_after_a_plain_launch_attaches_to_it_and_sees_every_ro
         assert snap["mission_step"] >= 0 and snap["zenoh_msgs_per_s"] > 0
     finally:
         out = _stop(p)
-    first = out.splitlines()[:3]
+    first = out.splitlines()[:4]
     assert first[0].startswith("zenoh: tcp/127.0.0.1:") and first[1].startswith("mavlink: vehicles udp:127.0.0.1:")
     assert first[2].startswith("session: ") and (run / SESSION_FILE).exists()
+    assert first[3].startswith(f"signing: MAVLink 2, key file {(run / 'signing.key').resolve()}; zenoh auth: a user")
+    assert (run / "signing.key").stat().st_mode & 0o777 == 0o600
     assert not list((reg / "swarmctl" / "sessions").glob("*.json"))  # unregistered when it ended
 
 
