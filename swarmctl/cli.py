@@ -62,7 +62,7 @@ def _robot_id(text: str) -> int:
     return v
 
 
-OWN_COMMANDS = ("robot", "scenario")
+OWN_COMMANDS = ("robot", "scenario", "router", "secrets")
 
 
 def plugins(argv: Sequence[str]) -> list[Command]:
@@ -128,6 +128,26 @@ def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
     )
     sc.add_argument("file", type=Path, nargs="?", help="scenario TOML (default: the built-in defaults)")
 
+    ro = sub.add_parser("router", help="a Zenoh router for the swarm on this host (routers mesh across hosts)")
+    ro.add_argument("--listen", action="append", metavar="ENDPOINT",
+                    help=f"where robots and other routers connect (repeat; default {DEFAULT_ZENOH})")  # fmt: skip
+    ro.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="another host's router (repeat)")
+    ro.add_argument("--secrets", type=Path, metavar="DIR", help="the swarm's secrets directory (swarmctl secrets)")
+    ro.add_argument("--name", help="this router's name in the secrets directory (its user and certificate)")
+    ro.add_argument("--credentials", type=Path, metavar="FILE", help="Zenoh users file (without --secrets)")
+    ro.add_argument("--swarm", help="the swarm whose keys the ACL covers (without --secrets)")
+    ro.add_argument("--acl", type=Path, metavar="FILE.json", help="an access_control section of your own (JSON)")
+    ro.add_argument("--tls-ca", type=Path, metavar="PEM")
+    ro.add_argument("--tls-cert", type=Path, metavar="PEM")
+    ro.add_argument("--tls-key", type=Path, metavar="PEM")
+
+    se = sub.add_parser("secrets", help="make a swarm's secrets directory (signing key, Zenoh users, TLS CA)")
+    se.add_argument("dir", type=Path)
+    se.add_argument("--robots", type=int, required=True)
+    se.add_argument("--swarm", required=True, help="the swarm's name (its Zenoh keys)")
+    se.add_argument("--router", action="append", default=[], metavar="NAME=HOST[,HOST]",
+                    help="a router and the host names / addresses its certificate is for (repeat)")  # fmt: skip
+
     for cmd in extra:
         cmd.add_arguments(sub.add_parser(cmd.name, help=cmd.help))
     return p
@@ -174,6 +194,68 @@ def _robot_secrets(args: argparse.Namespace) -> Any:
     return RobotSecrets(key, login, None if args.zenoh_ca is None else TlsFiles(args.zenoh_ca))
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    import json
+
+    import swarmctl.credentials as credentials
+    import swarmctl.secrets_dir as secrets_dir
+    from swarmctl.protocol import access
+    from swarmctl.runtime.router import run_router
+    from swarmctl.runtime.zenoh_link import TlsFiles
+
+    listen = args.listen or [DEFAULT_ZENOH]
+    users, own, swarm, tls = None, None, args.swarm or "", None
+    try:
+        if args.secrets is not None:
+            if args.name is None:
+                raise ConfigError("--secrets needs --name (which of its routers this is)")
+            sec = secrets_dir.load(args.secrets)
+            if args.name not in sec.routers:
+                raise ConfigError(f"{args.secrets} has no router {args.name!r} (it has {', '.join(sec.routers)})")
+            users, own, swarm = credentials.load(sec.users_file), access.router_user(args.name), sec.swarm
+            cert, key = sec.router_cert(args.name)
+            tls = TlsFiles(sec.ca, cert, key)
+        elif args.credentials is not None:
+            if not args.swarm:
+                raise ConfigError("--credentials needs --swarm (the swarm its ACL covers)")
+            users = credentials.load(args.credentials)
+        acl = None
+        if args.acl is not None:
+            try:
+                acl = json.loads(args.acl.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"--acl {args.acl}: {exc}") from None
+            if not isinstance(acl, dict):
+                raise ConfigError(f"--acl {args.acl}: expected a JSON object (an access_control section)")
+        if args.tls_ca is not None:
+            for p in (args.tls_ca, args.tls_cert, args.tls_key):
+                if p is not None and not p.is_file():
+                    raise ConfigError(f"TLS file {p} does not exist")
+            tls = TlsFiles(args.tls_ca, args.tls_cert, args.tls_key)
+        if any(e.startswith("tls/") for e in listen) and (tls is None or tls.cert is None):
+            raise ConfigError("a tls/ endpoint needs the router's certificate: --secrets/--name or --tls-*")
+    except (secrets_dir.BadSecrets, access.BadCredentials) as exc:
+        raise ConfigError(str(exc)) from None
+    return run_router(listen, args.connect, swarm, users, acl, own, tls)
+
+
+def cmd_secrets(args: argparse.Namespace) -> int:
+    import swarmctl.secrets_dir as secrets_dir
+
+    routers: dict[str, list[str]] = {}
+    for spec in args.router:
+        name, _, hosts = spec.partition("=")
+        if not name or not hosts:
+            raise ConfigError(f"--router expects NAME=HOST[,HOST], got {spec!r}")
+        routers[name] = [h for h in hosts.split(",") if h]
+    try:
+        s = secrets_dir.create(args.dir, args.swarm, args.robots, routers)
+    except secrets_dir.BadSecrets as exc:
+        raise ConfigError(str(exc)) from None
+    print(f"secrets for swarm {s.swarm} ({s.robots} robots, routers {', '.join(routers) or 'none'}) in {s.root}")
+    return 0
+
+
 def cmd_scenario(args: argparse.Namespace) -> int:
     from swarmctl.config import Scenario
 
@@ -186,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     extra = plugins(argv)
     args = build_parser(extra).parse_args(argv)
-    own = dict(zip(OWN_COMMANDS, (cmd_robot, cmd_scenario), strict=True))
+    own = dict(zip(OWN_COMMANDS, (cmd_robot, cmd_scenario, cmd_router, cmd_secrets), strict=True))
     try:
         if args.command in own:
             return own[args.command](args)

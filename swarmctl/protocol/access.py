@@ -119,4 +119,7 @@ def swarm_acl(swarm: str, users: list[str]) -> dict[str, Any]:
             continue
         subjects.append({"id": user, "usernames": [user]})
         policies.append({"rules": own, "subjects": [user]})
+        if user.startswith("router-"):  # a router we connected to presents its certificate, not a password
+            subjects.append({"id": f"{user}-tls", "cert_common_names": [user]})
+            policies.append({"rules": own, "subjects": [f"{user}-tls"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -28,8 +28,8 @@ RING_CAPACITY = 256  # per subscription; at one message per neighbour per step t
 
 @dataclass(frozen=True)
 class TlsFiles:
-    """PEM files for `tls/` endpoints: the swarm's CA (to check the other side), and this node's own
-    certificate and key (a router's for listening; also sent when connecting, for mutual TLS)."""
+    """PEM files for `tls/` endpoints: the swarm's CA (to check the router connected to), and, for a
+    router, its own certificate and key (presented to whoever connects to it)."""
 
     ca: Path
     cert: Path | None = None
@@ -51,10 +51,13 @@ def session_config(
     if login is not None:
         conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": login.user, "password": login.password}))
     if tls is not None:
-        t: dict[str, str | bool] = {"root_ca_certificate": str(tls.ca)}
+        t = {"root_ca_certificate": str(tls.ca)}
         if tls.cert is not None and tls.key is not None:
-            t |= {"listen_certificate": str(tls.cert), "listen_private_key": str(tls.key),
-                  "connect_certificate": str(tls.cert), "connect_private_key": str(tls.key)}  # fmt: skip
+            # A router's own certificate, for its listener (clients and the routers that connect to it
+            # check it against the swarm's CA, and the connecting router's ACL knows it by its common
+            # name). Not mutual TLS: that would turn away robots, which have no certificate; a router
+            # connecting to this one proves itself with its user and password instead.
+            t |= {"listen_certificate": str(tls.cert), "listen_private_key": str(tls.key)}
         conf.insert_json5("transport/link/tls", json.dumps(t))
     return conf
 
