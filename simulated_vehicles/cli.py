@@ -42,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_fleet_arguments(p)
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
     p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")
+    p.add_argument("--fleet-size", type=int, help="these vehicles are a share of a swarm this large (several hosts)")
+    p.add_argument("--first-index", type=int, default=0, help="with --fleet-size: the swarm index of vehicle 0")
     p.add_argument(
         "--signing-key",
         type=Path,
@@ -69,6 +71,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             homes=args.homes,
             sensor=args.sensor,
             signing_key=key,
+            fleet_size=args.fleet_size,
+            first_index=args.first_index,
         )
         host.open()
     except (ConfigError, HostError, SigningKeyError, ValueError) as exc:

@@ -181,6 +181,14 @@ class Launch:
         p.add_argument(
             "--no-zenoh-auth", action="store_true", help="an open Zenoh router (no users, no access control)"
         )
+        g = p.add_argument_group("one part of a swarm spread over several hosts (docs/security.md)")
+        g.add_argument("--part", metavar="I/P", help="run this host's share: part I of P (robots in blocks)")
+        g.add_argument("--secrets", type=Path, metavar="DIR", help="the swarm's secrets directory (swarmctl secrets)")
+        g.add_argument("--router-name", metavar="NAME", help="this host's router in the secrets directory")
+        g.add_argument("--router-listen", action="append", default=[], metavar="ENDPOINT",
+                       help="where the other hosts' routers connect, e.g. tls/10.0.0.1:7447 (repeat)")  # fmt: skip
+        g.add_argument("--router-connect", action="append", default=[], metavar="ENDPOINT",
+                       help="another host's router (repeat)")  # fmt: skip
         p.add_argument(
             "--robot-sensor",
             choices=("sim", "mavlink"),
@@ -208,6 +216,16 @@ class Launch:
             world.initial_conditions(sc.world, args.seed)  # fail here, in one line, if targets cannot be placed
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
+        part = None
+        if args.part is not None:
+            from .parts import BadPart, PartSpec
+
+            try:
+                part = PartSpec.parse(args.part, sc.world.robots)
+            except BadPart as exc:
+                raise ConfigError(str(exc)) from None
+        elif args.secrets or args.router_name or args.router_listen or args.router_connect:
+            raise ConfigError("--secrets, --router-name, --router-listen and --router-connect go with --part")
         opt = launch.LaunchOptions(
             seed=args.seed, speedup=args.speedup, run_dir=run_dir, dashboard=args.gcs, progress=not args.no_progress,
             zenoh_port=args.zenoh_port, base_port=args.base_port,
@@ -215,7 +233,8 @@ class Launch:
             homes=args.homes, sensor=args.sensor,
             robot_sensor=None if args.robot_sensor is None else SensorSource(args.robot_sensor),
             announce=not args.json, signing=not args.no_signing, signing_key=args.signing_key,
-            zenoh_auth=not args.no_zenoh_auth,
+            zenoh_auth=not args.no_zenoh_auth, part=part, secrets=args.secrets, router_name=args.router_name,
+            router_listen=tuple(args.router_listen), router_connect=tuple(args.router_connect),
         )  # fmt: skip
         try:
             out = launch.launch(sc, opt)

@@ -134,11 +134,15 @@ class VehicleHost:
         sensor: str = "autopilot",
         utc_start_s: float | None = None,
         signing_key: bytes | None = None,
+        fleet_size: int | None = None,
+        first_index: int = 0,
     ):
         """`home` is where the world's origin lies on Earth (default: the scenario's origin);
         `gcs_port` the ground-station socket's port (0: any free one); `utc_start_s` the UTC of
         simulation time 0 (default: now, on a step boundary); `signing_key` the swarm's MAVLink 2
-        signing secret (None: unsigned)."""
+        signing secret (None: unsigned); `fleet_size` and `first_index`: these vehicles are robots
+        first_index .. first_index + count - 1 of a swarm of fleet_size spread over several hosts
+        (released where that swarm's robots are; default: the whole swarm)."""
         top = MAX_VEHICLE_SYSTEM_ID
         if count < 1 or count > top:
             raise HostError(f"--count must be 1..{top} (MAVLink system ids), got {count}")
@@ -149,7 +153,11 @@ class VehicleHost:
             raise HostError(f"--speedup must be a positive number, got {speedup}")
         if not 1 <= base_port <= 65535 - count:
             raise HostError(f"--base-port {base_port} leaves no room for {count} vehicles")
+        fleet = count if fleet_size is None else fleet_size
+        if not 0 <= first_index <= fleet - count:
+            raise HostError(f"vehicles {first_index}..{first_index + count - 1} are not in a fleet of {fleet}")
         self.cfg = dataclasses.replace(cfg, robots=count)
+        self.fleet_size, self.first_index = fleet, first_index
         self.count, self.base_port, self.seed, self.speedup = count, base_port, seed, speedup
         if homes not in HOMES:
             raise HostError(f"--homes must be one of {', '.join(HOMES)}, got {homes!r}")
@@ -168,7 +176,9 @@ class VehicleHost:
         self.tick_s = 1.0 / physics_hz
         self.sim_s = 0.0
         self.stats = HostStats()
-        self.ic = initial_conditions(self.cfg, seed)
+        whole = initial_conditions(dataclasses.replace(cfg, robots=fleet), seed)  # the swarm's release
+        part = slice(first_index, first_index + count)
+        self.ic = type(whole)(whole.robot_pos_m[part], whole.robot_vel_mps[part], whole.target_pos_m)
         ic0 = type(self.ic)(self.ic.robot_pos_m, np.zeros_like(self.ic.robot_vel_mps), self.ic.target_pos_m)
         self.world = World(self.cfg, [seed], [ic0])  # vehicles start at rest on the ground
         self.sensor_seq = step_of(utc_start_s - STEP_EPOCH_UNIX_S, step_s)  # the swarm's step numbers
@@ -199,7 +209,7 @@ class VehicleHost:
                 x, y = (float(v) for v in self.ic.robot_pos_m[k])
                 sysid = self.first_sysid + k  # consecutive ids from the first (several hosts: several ranges)
                 streams = VehicleStreams(self.world, k, self.home, lambda: self.sim_s, self.utc_start_s).table()
-                hx, hy = self._home_of(k, x, y)
+                hx, hy = self._home_of(self.first_index + k, x, y)
                 ap = Autopilot(sysid=sysid, home=self.home, home_x_m=hx, home_y_m=hy, streams=streams)
                 veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT))
                 if self.sensor == "component":
@@ -270,6 +280,12 @@ class VehicleHost:
         """Run until stop() (or for a stretch of simulation time)."""
         self._running = True
         period = self.tick_s / self.speedup
+        if self.speedup == 1.0 and self.sim_s == 0.0:
+            # real time: the vehicles' UTC is the real one (as a GPS gives), so hosts on several machines
+            # sample on the same steps. Start the clock at utc_start_s (at most a step from now).
+            delay = self.utc_start_s - time.time()
+            if 0.0 < delay <= self.cfg.step_s:
+                time.sleep(delay)
         next_wall = time.monotonic()
         end = None if duration_sim_s is None else self.sim_s + duration_sim_s
         socks = [v.sock for v in self.vehicles] + ([self.gcs_sock] if self.gcs_sock else [])

@@ -41,19 +41,22 @@ from typing import IO, Any
 import numpy as np
 
 import swarmctl.credentials as credentials
+import swarmctl.secrets_dir as secrets_dir
 import swarmctl.sessions as sessions
 from swarmctl.config import ConfigError, Scenario, SensorSource, robot_file_text, scenario_text
 from swarmctl.netutil import free_tcp_port, free_udp_base
 from swarmctl.private_files import write_private
-from swarmctl.protocol import access
+from swarmctl.protocol import access, keys
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
 from swarmctl.protocol.keys import robot_id_in
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file, write_key_file
-from swarmctl.runtime.zenoh_link import Monitor, RouterSecurity, open_router
+from swarmctl.runtime.router import security_for
+from swarmctl.runtime.zenoh_link import Monitor, Relay, RouterSecurity, TlsFiles, open_router
 
+from .parts import MergedTruth, PartSpec
 from .referee import CaptureBook
 
 STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
@@ -84,6 +87,13 @@ class LaunchOptions:
     signing: bool = True  # MAVLink 2 signing on every link (robots, vehicles, ground station)
     signing_key: Path | None = None  # the swarm's key file; None: a new one in the run folder
     zenoh_auth: bool = True  # Zenoh users and passwords (one per robot, one for the ground station) and the ACL
+    # One part of a swarm spread over several hosts (simulated_vehicles/parts.py): this host's share,
+    # the swarm's secrets directory (swarmctl secrets), this host's router and the routers it meshes with.
+    part: PartSpec | None = None
+    secrets: Path | None = None
+    router_name: str | None = None
+    router_listen: tuple[str, ...] = ()
+    router_connect: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -277,7 +287,7 @@ def _signing_key(opt: LaunchOptions, run: RunLayout) -> Path | None:
     """The key file every child reads (checked here, so a bad one is one line before anything starts)."""
     if not opt.signing:
         return None
-    path = opt.signing_key or run.signing_key_file
+    path = opt.signing_key or (run.signing_key_file if opt.secrets is None else opt.secrets / "signing.key")
     if opt.signing_key is None and not path.exists():
         write_key_file(path)  # mode 0600 from its creation
     try:
@@ -303,6 +313,24 @@ def _zenoh_security(opt: LaunchOptions, run: RunLayout, swarm: str, robots: int)
     return RouterSecurity(dictionary, access.swarm_acl(swarm, list(users)))
 
 
+def _check_part(sc: Scenario, opt: LaunchOptions) -> None:
+    """A part of a multi-host swarm needs the swarm's secrets, its router's name, and real time."""
+    if opt.secrets is None or opt.router_name is None:
+        raise ConfigError("--part needs --secrets DIR and --router-name NAME (swarmctl secrets made them)")
+    if not (opt.signing and opt.zenoh_auth):
+        raise ConfigError("--part runs secured (the hosts share the secrets directory's key and users)")
+    if opt.speedup != 1.0:  # every host's simulated UTC must agree with the others': real time
+        raise ConfigError("--part runs at --speedup 1 (the hosts' clocks must agree on the swarm's steps)")
+    try:
+        sec = secrets_dir.load(opt.secrets)
+    except secrets_dir.BadSecrets as exc:
+        raise ConfigError(str(exc)) from None
+    if sec.robots != sc.world.robots:
+        raise ConfigError(f"the secrets are for {sec.robots} robots, the scenario has {sc.world.robots}")
+    if opt.router_name not in sec.routers:
+        raise ConfigError(f"{opt.secrets} has no router {opt.router_name!r} (it has {', '.join(sec.routers)})")
+
+
 def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int, Path | None]:
     """Check the options, write the run folder's two sides, pick the ports: (run, endpoint, base port,
     signing key file)."""
@@ -310,6 +338,8 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int, Pat
         raise ConfigError(f"--speedup must be a positive number, got {opt.speedup}")
     if opt.signing_key is not None and not opt.signing:
         raise ConfigError("--signing-key and --no-signing contradict each other")
+    if opt.part is not None:
+        _check_part(sc, opt)
     run = RunLayout(opt.run_dir)
     run.robots.mkdir(parents=True, exist_ok=True)
     run.world.mkdir(parents=True, exist_ok=True)
@@ -345,13 +375,34 @@ class _Swarm:
         self.sc, self.opt, self.run, self.endpoint, self.base = sc, opt, run, endpoint, base
         self.key = key
         self.key_args = [] if key is None else ["--signing-key", str(key)]
-        self.swarm = f"s{os.getpid()}"
+        self.part = opt.part
+        self.secrets = None if opt.secrets is None else secrets_dir.load(opt.secrets)
+        self.swarm = f"s{os.getpid()}" if self.secrets is None else self.secrets.swarm
+        # this host's robots: all of them, or the part's block of ids
+        self.first_id, self.n_local = (0, sc.world.robots) if self.part is None else (self.part.first, self.part.count)
         self.t0 = time.monotonic()
-        self.security = _zenoh_security(opt, run, self.swarm, sc.world.robots)
+        self.tls: TlsFiles | None = None
+        self.security: RouterSecurity | None
+        if self.secrets is not None:
+            assert opt.router_name is not None
+            run.zenoh.mkdir(parents=True, exist_ok=True)
+            (run.zenoh / "dictionary.txt").unlink(missing_ok=True)  # a reused run folder
+            users = credentials.load(self.secrets.users_file)
+            self.security = security_for(self.swarm, users, run.zenoh, own=access.router_user(opt.router_name))
+            cert, tls_key = self.secrets.router_cert(opt.router_name)
+            self.tls = TlsFiles(self.secrets.ca, cert, tls_key)
+        else:
+            self.security = _zenoh_security(opt, run, self.swarm, sc.world.robots)
         self.router = self._open_router(opt)
         self.monitor = Monitor(self.swarm, self.router)
         self.first_sysid = 1  # chosen when the session is registered (start)
-        self.truth = TruthFollower(run.truth_file)
+        self.relay: Relay | None = None
+        self.truth: Any = TruthFollower(run.truth_file)
+        if self.part is not None:  # the whole swarm's truth, from every host's referee
+            self.relay = Relay(self.router, keys.referee_truth_key(self.swarm, self.part.index),
+                               keys.all_referee_truth(self.swarm))  # fmt: skip
+            self.truth = MergedTruth(self.part, self.truth, sc.world.robot_radius_m, self.relay.publish,
+                                     self.relay.drain)  # fmt: skip
         self.ref = Referee(sc.world.n_targets, sc.world.capture_gain)
         self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
         self.robots: list[subprocess.Popen[bytes]] = []
@@ -362,36 +413,40 @@ class _Swarm:
     def _open_router(self, opt: LaunchOptions) -> Any:
         """The embedded router; if Zenoh's default port was taken meanwhile (another launch starting at
         the same moment), a free one instead; a port the user asked for is theirs or an error."""
+        listen, connect = list(opt.router_listen), list(opt.router_connect)
         try:
-            return open_router(self.endpoint, security=self.security)
+            return open_router([self.endpoint, *listen], connect, security=self.security, tls=self.tls)
         except Exception as exc:  # zenoh.ZError: the endpoint cannot be listened on
-            if opt.zenoh_port is not None:
-                raise LaunchError(f"cannot open the Zenoh router at {self.endpoint}: {exc}") from None
+            if opt.zenoh_port is not None or listen:
+                raise LaunchError(f"cannot open the Zenoh router at {[self.endpoint, *listen]}: {exc}") from None
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         try:
-            return open_router(self.endpoint, security=self.security)
+            return open_router([self.endpoint, *listen], connect, security=self.security, tls=self.tls)
         except Exception as exc:
             raise LaunchError(f"cannot open the Zenoh router at {self.endpoint}: {exc}") from None
 
     @property
     def gcs_port(self) -> int:
-        return self.base + self.sc.world.robots
+        return self.base + self.n_local
 
     def session(self, first_sysid: int) -> session_schema.Session:
         w = self.sc.world
         return session_schema.Session(
             pid=os.getpid(), started_unix=time.time(), swarm=self.swarm, zenoh=self.endpoint,
             mavlink=f"udpout:127.0.0.1:{self.gcs_port}",
-            vehicles=[f"udp:127.0.0.1:{self.base + i}" for i in range(w.robots)],
+            vehicles=[f"udp:127.0.0.1:{self.base + i}" for i in range(self.n_local)],
             streams=[f"udp:{h}:{p}" for h, p in self.opt.streams],
             origin=[w.origin_lat_deg, w.origin_lon_deg, w.origin_alt_m], area_m=[w.area_width_m, w.area_height_m],
-            robots=w.robots, run_dir=str(self.run.root), first_sysid=first_sysid,
+            robots=self.n_local, run_dir=str(self.run.root), first_sysid=first_sysid,
             signing_key="" if self.key is None else str(self.key),
-            zenoh_credentials="" if self.security is None else str(self.run.credentials(access.GCS_USER).resolve()),
+            zenoh_credentials="" if self.security is None else str(self._credentials(access.GCS_USER).resolve()),
         )  # fmt: skip
 
+    def _credentials(self, user: str) -> Path:
+        return self.run.credentials(user) if self.secrets is None else self.secrets.credentials(user)
+
     def announce(self, s: session_schema.Session) -> None:
-        n, out = self.sc.world.robots, sys.stdout if self.opt.announce else sys.stderr
+        n, out = self.n_local, sys.stdout if self.opt.announce else sys.stderr
         streams = ", ".join(s.streams) or "none"
         sysids = f"system ids {self.first_sysid}..{self.first_sysid + n - 1}"
         print(f"zenoh: {self.endpoint} (swarm {self.swarm})", file=out, flush=True)
@@ -405,9 +460,13 @@ class _Swarm:
         print(f"signing: {signing}; zenoh auth: {users}", file=out, flush=True)
 
     def start(self) -> None:
-        opt, run, n = self.opt, self.run, self.sc.world.robots
-        # Registered first, under the registry's lock: the system-id range is this launch's from now on.
-        s, self.registered = sessions.register_new(n, self.session, MAX_VEHICLE_SYSTEM_ID)
+        opt, run, n = self.opt, self.run, self.n_local
+        if self.part is None:
+            # Registered first, under the registry's lock: the system-id range is this launch's from now on.
+            s, self.registered = sessions.register_new(n, self.session, MAX_VEHICLE_SYSTEM_ID)
+        else:  # a part of a swarm: its system ids are the swarm's (robot id + 1)
+            s = self.session(self.first_id + 1)
+            self.registered = sessions.register(s)
         self.first_sysid = s.first_sysid
         run.session_file.write_text(s.to_json(), encoding="utf-8")
         gcs_args = [a for h, p in opt.streams for a in ("--gcs", f"udp:{h}:{p}")] or ["--no-gcs"]
@@ -416,6 +475,7 @@ class _Swarm:
              str(run.scenario_file), "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth",
              str(run.truth_file), "--gcs-port", str(self.gcs_port), "--homes", opt.homes, "--sensor", opt.sensor,
              "--first-sysid", str(self.first_sysid),
+             "--fleet-size", str(self.sc.world.robots), "--first-index", str(self.first_id),
              *gcs_args, *self.key_args],
             run.world / "vehicles.out",
         )  # fmt: skip
@@ -432,7 +492,7 @@ class _Swarm:
                     "swarmctl.cli",
                     "robot",
                     "--id",
-                    str(i),
+                    str(self.first_id + i),
                     "--vehicle",
                     f"udpout:127.0.0.1:{self.base + i}",
                     "--zenoh",
@@ -451,10 +511,10 @@ class _Swarm:
                     *(
                         []
                         if self.security is None
-                        else ["--zenoh-credentials", str(run.credentials(access.robot_user(i)))]
+                        else ["--zenoh-credentials", str(self._credentials(access.robot_user(self.first_id + i)))]
                     ),
                 ],
-                run.robots / f"robot_{i}.out",
+                run.robots / f"robot_{self.first_id + i}.out",
             )  # fmt: skip
             for i in range(n)
         ]
@@ -521,6 +581,8 @@ class _Swarm:
         self.truth.poll()
         self.ref.check(self.truth)
         self.monitor.close()
+        if self.relay is not None:
+            self.relay.close()
         self.router.close()
         self.truth.close()
 

@@ -45,6 +45,9 @@ class RuntimeSettings:
         0.25, real(0, strict=True), "GLOBAL_POSITION_INT interval asked of the vehicle (carried to the step's start)"
     )
     neighbour_fresh_steps: int = spec(3, integer(0), "neighbour messages older than this many steps are not used")
+    lost_neighbour_after_steps: int = spec(
+        2, integer(1), "steps without a close neighbour's message before the robot holds still until it is heard"
+    )
     loop_wait_s: float = spec(0.005, real(0, strict=True), "wall s one loop iteration may wait for MAVLink traffic")
     sensor: SensorSource = spec(SensorSource.MAVLINK, choice(SensorSource), "mavlink | zenoh | sim (see docs)")
     sensor_component: int = spec(0, integer(0, 255), "MAVLink component of the sensor; 0: any of the vehicle's")

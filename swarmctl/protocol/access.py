@@ -5,7 +5,9 @@ Users (Zenoh's user/password authentication, `transport/auth/usrpwd`):
     robot-<id>    one per robot: publishes only its own state and liveliness token
     sensor-<id>   a sensor on robot <id>'s companion computer: publishes only that robot's readings
     gcs           the ground station: reads only (its commands go over signed MAVLink, never Zenoh)
-    router-<name> a router meshing with the others: forwards anything of the swarm
+    router-<name> a router meshing with the others: forwards anything of the swarm, and the
+                  referees' ground truth between hosts (swarmctl-referee/<swarm>/**), which no
+                  robot or ground station may read
 
 A credentials file is TOML, mode 0600, one table of users:
 
@@ -96,7 +98,8 @@ def swarm_acl(swarm: str, users: list[str]) -> dict[str, Any]:
         # routers forward the whole swarm both ways
         _rule("forward", ["ingress", "egress"],
               ["put", "delete", "declare_subscriber", "declare_liveliness_subscriber", "liveliness_token",
-               "liveliness_query", "reply", "query", "declare_queryable"], [everything]),
+               "liveliness_query", "reply", "query", "declare_queryable"],
+              [everything, f"{keys.REFEREE_ROOT}/{swarm}/**"]),  # and the referees' truth between hosts
     ]  # fmt: skip
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []

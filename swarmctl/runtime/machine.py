@@ -24,6 +24,7 @@ a blind robot falls back on its own GCS failsafe (FS_GCS_TIMEOUT) instead of bei
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -69,7 +70,7 @@ from .events import (
     VehicleLanded,
     VehiclePosition,
 )
-from .neighbours import record_of, stack
+from .neighbours import predicted_position, record_of, stack
 
 # Landing on the way out is best effort: a process told to stop should be gone within seconds.
 LAND_TRIES = 2
@@ -146,6 +147,7 @@ class RobotStats:
     steps: int = 0
     missed_samples: int = 0  # steps no decision was made for (the robot fell behind, or its vehicle went quiet)
     stale_steps: int = 0  # steps decided without a fresh sensor reading (the Kalman prediction stood in)
+    lost_neighbour_holds: int = 0  # steps held still because a close neighbour fell silent
     sensor_silences: int = 0  # times the sensor fell silent for sensor_silent_after_steps steps
     bad_readings: int = 0
     bad_messages: int = 0
@@ -205,6 +207,11 @@ class RobotMachine:
         self._exit_after_landing = Exit(0)
         self._lost_in = Phase.SEARCHING  # the phase the link was lost in
         self._gone: set[int] = set()  # peers whose liveliness token went (until they join again)
+        # Close neighbours that fell silent (a partition, a dead radio, a robot gone): where they were
+        # last, until they are heard again. Separation cannot see them, so we do not move while one
+        # might be within reach (see _lost_hold).
+        self._ghosts: dict[int, StateRecord] = {}
+        self._ghost_since: dict[int, int] = {}
         self.clock = VehicleClock(self.cfg.mission.step_s)
         self._window: dict[int, float] = {}  # readings since the last decision (sensors that number nothing)
         self._window_fresh = False
@@ -298,8 +305,10 @@ class RobotMachine:
                 if joined:
                     self._gone.discard(ev.robot_id)
                 else:  # its liveliness token went: forget it, and ignore what it sent before it went
-                    self.neighbours.pop(ev.robot_id, None)
+                    last = self.neighbours.pop(ev.robot_id, None)
                     self._gone.add(ev.robot_id)
+                    if last is not None:  # but where it was matters if it was close (a partition, not a landing)
+                        self._ghosts.setdefault(ev.robot_id, last)
                 self._log(LogEvent.PEER_JOINED if joined else LogEvent.PEER_LEFT, peer=ev.robot_id)
         elif isinstance(ev, RouterStatus):
             self._router_ok = self._router_ok or ev.connected
@@ -321,6 +330,12 @@ class RobotMachine:
         prev = self.neighbours.get(rec.robot_id)
         if prev is None or rec.step >= prev.step:
             self.neighbours[rec.robot_id] = rec
+        ghost = self._ghosts.get(rec.robot_id)
+        if ghost is not None and rec.step > ghost.step:  # heard again: separation sees it once more
+            del self._ghosts[rec.robot_id]
+            since = self._ghost_since.pop(rec.robot_id, None)
+            if since is not None:
+                self._log(LogEvent.NEIGHBOUR_BACK, peer=rec.robot_id, steps=rec.step - since)
 
     # ---------------------------------------------------------------- time
     def _on_time(self, now_s: float, samples: list[SensorSample]) -> None:
@@ -624,15 +639,25 @@ class RobotMachine:
         x_m, y_m = self._position_at(vt)
         fresh_from = seq - self.runtime.neighbour_fresh_steps
         recent = [r for r in self.neighbours.values() if fresh_from <= r.step <= seq + 1]  # none from the future
+        lost_before = seq - self.runtime.lost_neighbour_after_steps
+        for rid, r in self.neighbours.items():
+            if r.step < lost_before and rid not in self._ghosts:
+                self._ghosts[rid] = r  # fell silent: a ghost where it was last (it holds us only if close)
         t0 = self.timer() if self.timer is not None else 0.0
         inbox = stack(recent, m, seq, self.cfg.mission.step_s, swept_grid_bytes(self.cfg))
         pos = np.array([[x_m, y_m]])
         dec = decide(self.cfg, self.core, pos, readings, inbox, seq, fresh=np.array([fresh]))
         self.core = dec.state
         self.command_mps = (float(dec.command_mps[0, 0]), float(dec.command_mps[0, 1]))
+        record = record_of(dec.message, seq)
+        if self._lost_hold(seq, x_m, y_m):
+            # hold still, and say so: our neighbours must not expect us where the core meant to go
+            self.command_mps = (0.0, 0.0)
+            record = dataclasses.replace(record, vel_mps=(0.0, 0.0), pos_next_m=(x_m, y_m))
+            self.stats.lost_neighbour_holds += 1
         self._emit(SendSetpoint(*self.command_mps))
         self._pace.setpoint_vt = t.vehicle_time_s
-        self._emit(Publish(x_m, y_m, record_of(dec.message, seq)))
+        self._emit(Publish(x_m, y_m, record))
         self._emit(Follow(x_m, y_m))
         self._log_decision(seq, dec)
         # who the core actually listened to (within Rcom of us): logged as it changes
@@ -644,6 +669,33 @@ class RobotMachine:
         self.stats.steps += 1
         if self.timer is not None:
             self.stats.decide_ms_max = max(self.stats.decide_ms_max, 1000 * (self.timer() - t0))
+
+    def _lost_hold(self, seq: int, x_m: float, y_m: float) -> bool:
+        """Whether a ghost (a neighbour that fell silent) may be within reach: it was last within
+        lost_hold_m of us. It may still be moving on its last command until it notices the silence
+        too (lost_neighbour_after_steps) and holds, as we do; both holding, the gap cannot close. Held
+        until it is heard again: a partition that never heals keeps these robots still. Not covered:
+        what both do in the steps before they notice (separation then works on the other's predicted
+        position, as for any late message)."""
+        reach = self.lost_hold_m
+        step_s = self.cfg.mission.step_s
+        near = []
+        for rid, g in self._ghosts.items():
+            gx, gy = predicted_position(g, g.step + 1, step_s)
+            if math.dist((gx, gy), (x_m, y_m)) <= reach:
+                near.append(rid)
+                if rid not in self._ghost_since:
+                    self._ghost_since[rid] = g.step
+                    self._log(LogEvent.NEIGHBOUR_LOST, seq, peer=rid, x_m=round(gx, 2), y_m=round(gy, 2))
+        return bool(near)
+
+    @property
+    def lost_hold_m(self) -> float:
+        """How close a silent neighbour may have been for us to hold: what both of us can cover before
+        we notice (lost_neighbour_after_steps + 1 steps each at Vmax), plus the separation margin."""
+        m = self.cfg.mission
+        steps = self.runtime.lost_neighbour_after_steps + 1
+        return 2.0 * steps * m.vmax_mps * m.step_s + self.cfg.model.separation_margin_m
 
     def _log_decision(self, seq: int, dec: Decision) -> None:
         ev, st = dec.events, dec.state

@@ -220,3 +220,24 @@ class Monitor:
 
     def close(self) -> None:
         self._sub.undeclare()
+
+
+class Relay:
+    """Puts on one key and a subscription to a key expression, on an existing session (a launch's
+    router): the referees of a swarm on several hosts exchange their ground truth this way."""
+
+    def __init__(self, session: zenoh.Session, publish_key: str, subscribe: str):
+        self.session, self.publish_key = session, publish_key
+        self._sub = session.declare_subscriber(subscribe, zenoh.handlers.FifoChannel(10_000))
+
+    def publish(self, payload: bytes) -> None:
+        self.session.put(self.publish_key, payload)
+
+    def drain(self) -> list[tuple[str, bytes]]:
+        out = []
+        while (s := self._sub.try_recv()) is not None:
+            out.append((str(s.key_expr), s.payload.to_bytes()))
+        return out
+
+    def close(self) -> None:
+        self._sub.undeclare()

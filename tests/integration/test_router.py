@@ -74,10 +74,15 @@ def test_two_routers_mesh_over_tls_and_keep_the_acl(tmp_path):
     finally:
         r1.close()
         r0.close()
+        outs = []
         for p in (rb, ra):
             p.send_signal(signal.SIGINT)
-            out, _ = p.communicate(timeout=10)
-            assert p.returncode == 0 and "router: stopped" in out
+            try:
+                outs.append(p.communicate(timeout=10)[0])
+            except subprocess.TimeoutExpired:  # never leave a router behind, whatever failed above
+                p.kill()
+                outs.append(p.communicate()[0] + "\n(killed: it did not stop on SIGINT)")
+        assert all(p.returncode == 0 for p in (rb, ra)) and all("router: stopped" in o for o in outs), outs
 
 
 @pytest.mark.parametrize(

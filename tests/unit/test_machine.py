@@ -603,3 +603,44 @@ def test_no_arming_before_the_vehicle_reports_a_position_and_a_clear_error_if_it
     out = r.ack(Request.LAND)
     (ex,) = [a for a in out if isinstance(a, Exit)]
     assert ex.code == 1 and ex.reason == "no position (GPS fix) from vehicle 1 within 2 s"
+
+
+def _published(out) -> list[StateRecord]:
+    return [a.record for a in out if isinstance(a, Publish)]
+
+
+def test_a_close_neighbour_falling_silent_makes_the_robot_hold_still_until_it_is_heard_again():
+    """A partition (or a dead radio): separation cannot see a neighbour it no longer hears, so a robot
+    that was close holds still, says so in its own message, and moves again once it is heard."""
+    r = Rig()
+    r.fly()
+    r.step(PeerState(_record(2, 0, x=60.0)))  # 10 m away
+    r.step(PeerState(_record(3, 0, x=500.0)))  # 450 m away: its silence holds nobody
+    out = r.sample(1)
+    assert LogEvent.NEIGHBOUR_LOST not in r.logs(out)
+    r.sample(2)
+    out = r.sample(3)  # nothing from robot 2 since step 0: lost_neighbour_after_steps (2) have passed
+    (lost,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.NEIGHBOUR_LOST]
+    assert lost.fields["peer"] == 2
+    sp = [a for a in out if isinstance(a, SendSetpoint)]
+    assert sp and sp[-1].east_mps == 0.0 and sp[-1].north_mps == 0.0
+    (rec,) = _published(out)
+    assert rec.vel_mps == (0.0, 0.0) and rec.pos_next_m == rec.pos_m  # neighbours must not expect it to move
+    r.sample(4)
+    assert r.m.stats.lost_neighbour_holds == 2
+    out = r.step(PeerState(_record(2, 4, x=60.0)))  # heard again
+    assert [a.fields for a in out if isinstance(a, Log) and a.event == LogEvent.NEIGHBOUR_BACK] == [
+        {"peer": 2, "steps": 4}]  # fmt: skip
+    r.sample(5)
+    assert r.m.stats.lost_neighbour_holds == 2  # free again
+
+
+def test_a_close_neighbour_whose_token_goes_is_held_for_too():
+    r = Rig()
+    r.fly()
+    r.step(PeerState(_record(2, 0, x=70.0)))
+    r.sample(1)
+    r.step(PeerLeft(2))  # a partition also takes the liveliness token away
+    out = r.sample(2)
+    assert LogEvent.NEIGHBOUR_LOST in r.logs(out) and r.m.stats.lost_neighbour_holds == 1
+    assert r.m.lost_hold_m == 2 * (RT.lost_neighbour_after_steps + 1) * 5.0 * 1.0 + SC.model.separation_margin_m
