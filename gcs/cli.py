@@ -98,6 +98,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SigningKeyError, BadCredentials) as exc:
         print(f"swarm-gcs: error: {exc}", file=sys.stderr)
         return 2
+    if login is not None and args.swarm == "*":
+        print("swarm-gcs: error: --zenoh-credentials needs --swarm NAME (a secured router lets the ground station "
+              "read only its own swarm)", file=sys.stderr)  # fmt: skip
+        return 2
     bind = args.mavlink or ("0.0.0.0", GCS_UDP_PORT)
     if args.plot is not None:
         importlib.import_module("gcs.plot")  # load matplotlib now: on exit there is only drawing left to do

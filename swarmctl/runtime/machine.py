@@ -292,7 +292,7 @@ class RobotMachine:
             p = self._pending
             if p is not None and p.request == ev.request:
                 self._pending = None
-                self._on_result(ev.request, ev.result, now_s)
+                self._on_result(ev.request, ev.result, now_s, retried=p.attempt > 0)
         elif isinstance(ev, PeerState):
             self._on_peer(ev.record)
         elif isinstance(ev, PeerBad):
@@ -442,7 +442,7 @@ class RobotMachine:
             self._climb = _Climb.TAKEOFF
             self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
 
-    def _on_result(self, request: Request, result: int, now_s: float) -> None:
+    def _on_result(self, request: Request, result: int, now_s: float, retried: bool = False) -> None:
         if self.phase == Phase.LANDING:
             self._finish()
             return
@@ -468,9 +468,10 @@ class RobotMachine:
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
         elif request == Request.TAKEOFF:
-            if result != CommandResult.ACCEPTED:
+            if result != CommandResult.ACCEPTED and not retried:
                 self._climb_failed(f"vehicle {sysid} refused take-off (result {result})", now_s)
-            else:
+            else:  # accepted; or a retry refused because the first, whose ACK was lost, is climbing already:
+                # the climb decides (airborne, or the take-off timeout gives up)
                 self._climb = _Climb.CLIMB
                 self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
 

@@ -53,6 +53,10 @@ def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes
         f"udp:127.0.0.1:{gport}",
         "--zenoh",
         f"tcp/127.0.0.1:{zport}",
+        "--zenoh-credentials",  # the launch's router admits only its users: the ground station's login
+        str(tmp_path / "zenoh" / "gcs.toml"),
+        "--swarm",  # and lets it read only that swarm
+        json.loads((tmp_path / "session.json").read_text())["swarm"],
         "--listen",
         "3",
         "--plot",

@@ -644,3 +644,31 @@ def test_a_close_neighbour_whose_token_goes_is_held_for_too():
     out = r.sample(2)
     assert LogEvent.NEIGHBOUR_LOST in r.logs(out) and r.m.stats.lost_neighbour_holds == 1
     assert r.m.lost_hold_m == 2 * (RT.lost_neighbour_after_steps + 1) * 5.0 * 1.0 + SC.model.separation_margin_m
+
+
+def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused():
+    """The first NAV_TAKEOFF was taken but its ACK lost; the retry is refused (already taking off):
+    the climb decides, not the refusal (found by the fault suite's ACK-dropping proxy)."""
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND), r.pos())
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    r.ack(Request.ARM)
+    out = r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # the take-off's ACK never came: retried
+    assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
+    r.ack(Request.TAKEOFF, CommandResult.FAILED)
+    assert r.m.phase == Phase.TAKING_OFF
+    out = r.step(VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
+    assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
+
+
+def test_a_first_take_off_refused_is_still_a_clear_failure():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND), r.pos())
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    r.ack(Request.ARM)
+    r.ack(Request.TAKEOFF, CommandResult.FAILED)
+    assert r.m.phase == Phase.LANDING

@@ -1,0 +1,140 @@
+"""A UDP chaos proxy: what a lossy radio does to a MAVLink link, made on purpose and reproducibly.
+
+This kernel has no `tc netem`, so the faults are ours: between a robot (which connects to the
+proxy's port) and its vehicle, each datagram is dropped with probability `loss`, duplicated with
+probability `duplicate`, held back and sent after the next one with probability `reorder`, and every
+`stall_every_s` the link freezes for `stall_s` (everything queued, then released at once, as a radio
+that lost its lock does). `drop_acks` / `duplicate_acks` act on the vehicle's COMMAND_ACKs only.
+Seeded: the same seed gives the same faults for the same traffic.
+"""
+
+from __future__ import annotations
+
+import random
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+
+@dataclass
+class Chaos:
+    loss: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    stall_every_s: float = 0.0  # 0: never
+    stall_s: float = 0.5
+    drop_acks: float = 0.0  # of the vehicle's COMMAND_ACKs
+    duplicate_acks: float = 0.0
+    seed: int = 1
+
+
+@dataclass
+class ChaosCounts:
+    forwarded: int = 0
+    dropped: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    stalls: int = 0
+    acks_dropped: int = 0
+    acks_duplicated: int = 0
+    by_direction: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+
+
+def _is_ack(data: bytes) -> bool:
+    """A MAVLink 2 COMMAND_ACK frame (message id 77), signed or not."""
+    return len(data) > 10 and data[0] == mav.PROTOCOL_MARKER_V2 and (data[7] | data[8] << 8 | data[9] << 16) == 77
+
+
+class ChaosProxy:
+    """Listens on 127.0.0.1:<port>; forwards to `target` and back to whoever spoke to it last."""
+
+    def __init__(self, target: tuple[str, int], chaos: Chaos):
+        self.target, self.chaos = target, chaos
+        self.rng = random.Random(chaos.seed)
+        self.counts = ChaosCounts()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the robot's side
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the vehicle's side
+        self.up.bind(("127.0.0.1", 0))
+        self.client: tuple[str, int] | None = None
+        self._held: dict[str, bytes | None] = {"up": None, "down": None}
+        self._stalled: list[tuple[socket.socket, bytes, tuple[str, int]]] = []
+        self._stall_until = 0.0
+        self._next_stall = time.monotonic() + chaos.stall_every_s if chaos.stall_every_s > 0 else float("inf")
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2)
+        self.sock.close()
+        self.up.close()
+
+    def _send(self, s: socket.socket, data: bytes, to: tuple[str, int]) -> None:
+        now = time.monotonic()
+        if now < self._stall_until:
+            self._stalled.append((s, data, to))
+            return
+        try:
+            s.sendto(data, to)
+            self.counts.forwarded += 1
+        except OSError:
+            pass
+
+    def _forward(self, direction: str, data: bytes) -> None:
+        c, r = self.chaos, self.rng
+        s, to = (self.up, self.target) if direction == "up" else (self.sock, self.client)
+        if to is None:
+            return
+        self.counts.by_direction[direction] += 1
+        if direction == "down" and _is_ack(data):
+            if r.random() < c.drop_acks:
+                self.counts.acks_dropped += 1
+                return
+            if r.random() < c.duplicate_acks:
+                self.counts.acks_duplicated += 1
+                self._send(s, data, to)
+        if r.random() < c.loss:
+            self.counts.dropped += 1
+            return
+        copies = 2 if r.random() < c.duplicate else 1
+        self.counts.duplicated += copies - 1
+        held = self._held[direction]
+        if held is None and r.random() < c.reorder:
+            self._held[direction] = data  # goes out after the next one
+            self.counts.reordered += 1
+            return
+        for _ in range(copies):
+            self._send(s, data, to)
+        if held is not None:
+            self._held[direction] = None
+            self._send(s, held, to)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= self._next_stall:
+                self._stall_until = now + self.chaos.stall_s
+                self._next_stall = now + self.chaos.stall_every_s
+                self.counts.stalls += 1
+            if self._stalled and now >= self._stall_until:
+                queued, self._stalled = self._stalled, []
+                for s, data, to in queued:
+                    self._send(s, data, to)
+            readable, _, _ = select.select([self.sock, self.up], [], [], 0.01)
+            for s in readable:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.sock:
+                    self.client = addr
+                    self._forward("up", data)
+                else:
+                    self._forward("down", data)
