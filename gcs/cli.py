@@ -177,7 +177,7 @@ class _Watchers:
         except Exception as exc:  # its router is not up (yet): try again at the next poll
             self.mw.picture.alert(f"launch {sess.pid}: cannot open Zenoh at {sess.zenoh}: {exc}")
             return
-        if sess.signing_key and self.mw.guard is None:
+        if sess.signing_key and self.mw.key is None:
             try:
                 self.mw.set_key(load_key_file(Path(sess.signing_key)))
             except SigningKeyError as exc:  # not ours to read: watch, but commands will be refused

@@ -52,22 +52,31 @@ class MavlinkWatch:
         self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
         self.acks: list[tuple[int, int, int]] = []  # (sysid, command, result)
         self.bad = 0
-        self.guard: FrameGuard | None = None
+        self.key: bytes | None = None
+        self.guards: dict[int, FrameGuard] = {}  # one per vehicle (system id): its own streams to remember
         self.set_key(signing_key)
 
     def set_key(self, key: bytes | None) -> None:
         """Sign with `key` from now on (None: unsigned; vehicles with signing on refuse our commands)."""
+        self.key, self.guards = key, {}
         if key is None:
-            self.guard = None
             self.enc.signing.secret_key, self.enc.signing.sign_outgoing = None, False
         else:
-            self.guard = FrameGuard(key)
             sign_outgoing(self.enc, key)
 
     @property
     def unsigned_refused(self) -> int:
         """Vehicle frames refused by the signing check (forged, replayed, unsigned)."""
-        return 0 if self.guard is None else self.guard.counters.rejected_total
+        return sum(g.counters.rejected_total for g in self.guards.values())
+
+    def _believed(self, m: Any) -> bool:
+        """With the key: only a correctly signed, fresh frame of its vehicle is believed."""
+        if self.key is None:
+            return True
+        g = self.guards.get(m.get_srcSystem())
+        if g is None:
+            g = self.guards[m.get_srcSystem()] = FrameGuard(self.key)
+        return g.check(m.get_msgbuf()) is None
 
     def _announce(self) -> None:
         """A GCS heartbeat to the attach port (the host streams to whoever speaks to it)."""
@@ -82,8 +91,8 @@ class MavlinkWatch:
             pass
 
     def poll(self) -> None:
-        if self.guard is not None:
-            advance_clock(self.enc, self.guard)
+        if self.key is not None:
+            advance_clock(self.enc)
         self._announce()
         while True:
             try:
@@ -96,8 +105,8 @@ class MavlinkWatch:
                 if m.get_type() == "BAD_DATA":
                     self.bad += 1
                     continue
-                if self.guard is not None and self.guard.check(m.get_msgbuf()) is not None:
-                    continue  # counted by the guard: not a frame of this swarm's vehicles
+                if not self._believed(m):
+                    continue  # counted by its guard: not a frame of this swarm's vehicles
                 self._handle(m, addr)
 
     def _handle(self, m: Any, addr: tuple[str, int]) -> None:

@@ -100,6 +100,11 @@ class SimVehicle:
         return self.ap.sysid
 
 
+def _signed(m: Any) -> bool:
+    buf = m.get_msgbuf()
+    return len(buf) > 2 and buf[0] == mav.PROTOCOL_MARKER_V2 and bool(buf[2] & mav.MAVLINK_IFLAG_SIGNED)
+
+
 def _loopback(addr: tuple[str, int] | str) -> bool:
     return isinstance(addr, tuple) and addr[0].startswith("127.")
 
@@ -187,6 +192,8 @@ class VehicleHost:
         self.vehicles: list[SimVehicle] = []
         self.gcs_sock: socket.socket | None = None
         self.gcs_peers: dict[tuple[str, int], float] = {}
+        self.gcs_proven: set[tuple[str, int]] = set()  # ground stations that sent a correctly signed frame
+        self.gcs_guard: FrameGuard | None = None if signing_key is None else FrameGuard(signing_key)
         self._truth: IO[str] | None = None
         self._by_fd: dict[int, SimVehicle] = {}
         self._truth_path = truth_path
@@ -382,7 +389,9 @@ class VehicleHost:
             if not self._admit(veh, m, addr):
                 continue
             veh.ap.handle(m, self.sim_s, link=addr)
-            good |= m.get_type() != "BAD_DATA"
+            # streamed to only once it proved itself: with signing on, by a signed frame (an unsigned
+            # RADIO_STATUS is taken, but must not let a stranger push the robot off the peer list)
+            good |= m.get_type() != "BAD_DATA" and (veh.guard is None or _signed(m))
         if good:
             veh.peers[addr] = self.sim_s
             if len(veh.peers) > MAX_PEERS:
@@ -392,9 +401,15 @@ class VehicleHost:
     def _from_gcs(self, msgs: list[Any], addr: tuple[str, int]) -> None:
         if not any(m.get_type() != "BAD_DATA" for m in msgs):
             return  # a stranger's garbage does not subscribe it to the streams
-        self.gcs_peers[addr] = time.monotonic()
-        if len(self.gcs_peers) > MAX_GCS_PEERS:
-            del self.gcs_peers[min(self.gcs_peers, key=self.gcs_peers.__getitem__)]
+        # Any MAVLink sender is streamed to (watching needs no key), but with signing on a ground station
+        # that proved itself (a correctly signed, fresh frame) keeps its place: unproven senders take
+        # only free places and are the first to go, so strangers cannot push swarm-gcs off the list.
+        proven = self.gcs_guard is not None and any(
+            m.get_type() != "BAD_DATA" and self.gcs_guard.check(m.get_msgbuf()) is None for m in msgs
+        )
+        if proven:
+            self.gcs_proven.add(addr)
+        self._add_gcs_peer(addr)
         for m in msgs:
             target = getattr(m, "target_system", None)
             if m.get_type() == "BAD_DATA" or target is None:
@@ -506,10 +521,23 @@ class VehicleHost:
                 if addr not in self.gcs:
                     self._send(self.gcs_sock, data, addr)
 
+    def _add_gcs_peer(self, addr: tuple[str, int]) -> None:
+        peers, proven = self.gcs_peers, self.gcs_proven
+        if addr not in peers and len(peers) >= MAX_GCS_PEERS:
+            unproven = [a for a in peers if a not in proven]
+            if unproven:
+                del peers[min(unproven, key=peers.__getitem__)]
+            elif addr in proven:
+                del peers[min(peers, key=peers.__getitem__)]
+            else:
+                return  # full of ground stations that proved themselves: no room for a stranger
+        peers[addr] = time.monotonic()
+
     def _expire_gcs_peers(self) -> None:
         cutoff = time.monotonic() - GCS_PEER_TIMEOUT_S
         for addr in [a for a, t in self.gcs_peers.items() if t < cutoff]:
             del self.gcs_peers[addr]
+            self.gcs_proven.discard(addr)
 
     def _send(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
         try:

@@ -288,8 +288,8 @@ def _signing_key(opt: LaunchOptions, run: RunLayout) -> Path | None:
     if not opt.signing:
         return None
     path = opt.signing_key or (run.signing_key_file if opt.secrets is None else opt.secrets / "signing.key")
-    if opt.signing_key is None and not path.exists():
-        write_key_file(path)  # mode 0600 from its creation
+    if opt.signing_key is None and opt.secrets is None and not path.exists():
+        write_key_file(path)  # mode 0600 from its creation (a part's key is the swarm's: never made here)
     try:
         load_key_file(path)
     except SigningKeyError as exc:
@@ -324,6 +324,13 @@ def _check_part(sc: Scenario, opt: LaunchOptions) -> None:
     try:
         sec = secrets_dir.load(opt.secrets)
     except secrets_dir.BadSecrets as exc:
+        raise ConfigError(str(exc)) from None
+    try:
+        credentials.load(sec.users_file)  # the router's dictionary: checked now, one line if unusable
+        assert opt.part is not None
+        for i in range(opt.part.first, opt.part.first + opt.part.count):  # this host's robots only
+            credentials.login(sec.credentials(access.robot_user(i)), access.robot_user(i))
+    except access.BadCredentials as exc:
         raise ConfigError(str(exc)) from None
     if sec.robots != sc.world.robots:
         raise ConfigError(f"the secrets are for {sec.robots} robots, the scenario has {sc.world.robots}")

@@ -219,6 +219,15 @@ def cmd_router(args: argparse.Namespace) -> int:
             if not args.swarm:
                 raise ConfigError("--credentials needs --swarm (the swarm its ACL covers)")
             users = credentials.load(args.credentials)
+            if args.name is not None:
+                own = access.router_user(args.name)
+                if own not in users:
+                    raise ConfigError(f"{args.credentials} has no user {own!r} (this router's, for --connect)")
+            elif args.connect:
+                raise ConfigError("--connect with --credentials needs --name (this router's user router-NAME, "
+                                  "to log in to the others)")  # fmt: skip
+        if args.acl is not None and users is None:
+            raise ConfigError("--acl needs --credentials or --secrets (an ACL names users; an open router has none)")
         acl = None
         if args.acl is not None:
             try:
@@ -234,6 +243,9 @@ def cmd_router(args: argparse.Namespace) -> int:
             tls = TlsFiles(args.tls_ca, args.tls_cert, args.tls_key)
         if any(e.startswith("tls/") for e in listen) and (tls is None or tls.cert is None):
             raise ConfigError("a tls/ endpoint needs the router's certificate: --secrets/--name or --tls-*")
+        if users is not None and any(not e.startswith("tls/") for e in args.connect):
+            raise ConfigError("a secured router connects to others over tls/ only (over tcp/ it cannot tell who it "
+                              "reached, and its ACL would drop what that router forwards)")  # fmt: skip
     except (secrets_dir.BadSecrets, access.BadCredentials) as exc:
         raise ConfigError(str(exc)) from None
     return run_router(listen, args.connect, swarm, users, acl, own, tls)
@@ -252,6 +264,8 @@ def cmd_secrets(args: argparse.Namespace) -> int:
         s = secrets_dir.create(args.dir, args.swarm, args.robots, routers)
     except secrets_dir.BadSecrets as exc:
         raise ConfigError(str(exc)) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot write the secrets in {args.dir}: {exc.strerror or exc}") from None
     print(f"secrets for swarm {s.swarm} ({s.robots} robots, routers {', '.join(routers) or 'none'}) in {s.root}")
     return 0
 

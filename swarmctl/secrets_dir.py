@@ -62,11 +62,16 @@ class SwarmSecrets:
 
 def create(root: Path, swarm: str, robots: int, routers: dict[str, list[str]]) -> SwarmSecrets:
     """Write a new secrets directory (refuses to overwrite one)."""
-    import swarmctl.tls as tls
     from swarmctl.runtime.mavlink_signing import write_key_file
 
-    if (root / MANIFEST).exists():
-        raise BadSecrets(f"{root} already holds a swarm's secrets ({MANIFEST}): refusing to overwrite them")
+    if (root / MANIFEST).exists() or (root / "signing.key").exists() or (root / "zenoh").exists():
+        raise BadSecrets(f"{root} already holds a swarm's secrets (or part of them): refusing to overwrite them")
+    import swarmctl.tls as tls
+
+    try:
+        tls.require()  # fail before writing anything when cryptography is missing
+    except tls.TlsUnavailable as exc:
+        raise BadSecrets(str(exc)) from None
     if not access.USER_RE.match(swarm) or not robots >= 1:
         raise BadSecrets("a swarm needs a name of A-Z a-z 0-9 _ . - and at least one robot")
     s = SwarmSecrets(root, swarm, robots, routers)

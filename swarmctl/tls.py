@@ -2,8 +2,9 @@
 
 One CA per swarm (EC P-256, 10 years), one certificate per router, issued for the router's host
 names and IP addresses (subject alternative names, which Zenoh's TLS client checks on connect).
-Robots and ground stations only need the CA certificate to check their router; routers present
-their own certificate both when listening and when connecting to another router (mutual TLS).
+Robots and ground stations only need the CA certificate to check their router; a router presents
+its own certificate to whoever connects to it (routers connecting to it log in with their user: not
+mutual TLS, which would turn away robots, which have no certificate).
 Generated with `cryptography` (the `secure` extra): the de-facto Python X.509 library, maintained by
 the PyCA group. Private keys are written 0600.
 """
@@ -42,6 +43,11 @@ def _crypto() -> Any:
             "TLS certificates need the 'cryptography' package: pip install 'swarmctl[secure]'"
         ) from None
     return x509, hashes, serialization, ec, NameOID
+
+
+def require() -> None:
+    """TlsUnavailable now, before anything is written, if `cryptography` is missing."""
+    _crypto()
 
 
 def _write_key(path: Path, key: object) -> None:

@@ -33,6 +33,7 @@ class LogEvent(StrEnum):
     PEER_LEFT = "peer_left"  # peer: a liveliness token went
     NEIGHBOUR_LOST = "neighbour_lost"  # peer, x_m, y_m: a close neighbour fell silent (or left); we hold near it
     NEIGHBOUR_BACK = "neighbour_back"  # peer, steps: heard again after that many steps; no longer a ghost
+    NEIGHBOUR_FORGOTTEN = "neighbour_forgotten"  # peer, steps: silent so long it is taken as gone; no more holding
     LINK_LOST = "link_lost"  # the vehicle's heartbeat fell silent; the robot holds
     LINK_RESTORED = "link_restored"  # the vehicle speaks again
     OPERATOR_OVERRIDE = "operator_override"  # mode, armed: someone else took the vehicle; the robot yields

@@ -373,7 +373,8 @@ class RobotMachine:
         rt = self.runtime
         if not self._router_ok:
             if now_s - self._t0 > rt.router_wait_s:
-                self._give_up(f"no Zenoh router at {self.who.zenoh}", now_s)
+                self._give_up(f"no Zenoh router at {self.who.zenoh} (or it refused this robot's user and password)",
+                              now_s)  # fmt: skip
             return
         if self._router_s is None:
             self._router_s = now_s
@@ -675,13 +676,21 @@ class RobotMachine:
         """Whether a ghost (a neighbour that fell silent) may be within reach: it was last within
         lost_hold_m of us. It may still be moving on its last command until it notices the silence
         too (lost_neighbour_after_steps) and holds, as we do; both holding, the gap cannot close. Held
-        until it is heard again: a partition that never heals keeps these robots still. Not covered:
-        what both do in the steps before they notice (separation then works on the other's predicted
-        position, as for any late message)."""
+        until it is heard again, or for at most lost_neighbour_hold_max_steps (then it is taken as gone
+        for good: a robot that died must not freeze its neighbours for the rest of the mission; a
+        partition that long ends the guarantee). Not covered: what both do in the steps before they
+        notice (separation then works on the other's predicted position, as for any late message)."""
         reach = self.lost_hold_m
         step_s = self.cfg.mission.step_s
         near = []
-        for rid, g in self._ghosts.items():
+        for rid, g in list(self._ghosts.items()):
+            since = self._ghost_since.get(rid)
+            if since is not None and seq - since > self.runtime.lost_neighbour_hold_max_steps:
+                # silent this long: gone for good (a robot that died or landed), not a partition
+                del self._ghosts[rid], self._ghost_since[rid]
+                self.neighbours.pop(rid, None)  # its stale record must not make it a ghost again
+                self._log(LogEvent.NEIGHBOUR_FORGOTTEN, seq, peer=rid, steps=seq - since)
+                continue
             gx, gy = predicted_position(g, g.step + 1, step_s)
             if math.dist((gx, gy), (x_m, y_m)) <= reach:
                 near.append(rid)

@@ -30,14 +30,18 @@ MISSION_S = 240.0  # wall bound of a broken run; a healthy mission takes well un
 
 
 def _finish(sw: MiniSwarm, case: str, **measured: object) -> dict:
-    """The common end: the mission completes; no contact; no false capture; one capture per target."""
+    """The common end: the mission completes (the truth confirms every target); no contact; no false
+    capture. Measured too: how many robots claimed each capture (the alliance's members may each
+    reach the standard; a robot that claims a target the swarm had captured long before did not hear)."""
     assert sw.run_until(lambda: sw.completed, MISSION_S), f"{case}: the mission did not complete"
     assert sw.contacts == 0, f"{case}: {sw.contacts} contacts"
     assert int(sw.ref.book.false_captures[0]) == 0
-    caps = [c for c in sw.ref.book.capture_steps(0) if c is not None]
-    assert len(caps) == sw.sc.world.n_targets  # each target confirmed once
     codes = sw.stop_robots()
     stops = sw.stops()
+    claims = [e for i in range(sw.n) for e in sw.log(i) if e.event == "capture"]
+    first = min((e.step for e in claims), default=None)
+    late = [e for e in claims if first is not None and e.step - first > 5]  # claimed 5+ steps after the first
+    measured = {"capture_claims": len(claims), "late_claims": len(late), **measured}
     out = {"case": case, "completed": True, "contacts": sw.contacts, "exit_codes": sorted(set(codes.values())),
            "missed_samples": sum(s["missed_samples"] for s in stops.values()),
            "decide_ms_max": max(s["decide_ms_max"] for s in stops.values()), **measured}  # fmt: skip

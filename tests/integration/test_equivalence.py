@@ -13,7 +13,8 @@ step. Measured on 8 seeds (issue 11), a launched episode and the batch episode o
 by about 0.5 (launched SD ~11, batch SD 11.7): pairing leaves an SD of ~12 per pair, so 40 pairs
 give a standard error of ~1.9, while the launched mean against a 1000-episode batch mean (6 s of
 batch engine) gives ~1.8 with no pairing assumption. The 90 % interval is then about +-3 steps wide
-against a margin of about 9.2; a true difference of +2 steps fails the test with probability ~1 %.
+against a margin of about 9.2; by that estimate (not measured) a true difference of +2 steps fails the test
+with probability ~1 %.
 40 seeds give completion its power too: 38/40 still rejects "15 points worse" (p = 0.049).
 Episodes do not agree step by step: launched vehicles start at rest on the ground and take off,
 messages arrive with network timing rather than exactly one step late, and the robots' random

@@ -102,8 +102,8 @@ def test_a_swarm_on_two_hosts_hears_across_the_link_survives_a_partition_and_com
         healed = time.time()
         # state re-converges: robots hear across the link again
         assert wait_for(lambda: _heard_across(runs["a"], ids["b"], after=healed)
-                        or _heard_across(runs["b"], ids["a"], after=healed)
-                        or any(p.poll() is not None for p in procs.values()), 120)  # fmt: skip
+                        and _heard_across(runs["b"], ids["a"], after=healed), 120), (
+            "the two halves did not hear each other again after the heal")  # fmt: skip
         outs = {}
         for name, p in procs.items():
             out, err = p.communicate(timeout=600)
@@ -117,11 +117,11 @@ def test_a_swarm_on_two_hosts_hears_across_the_link_survives_a_partition_and_com
     for name, out in outs.items():
         assert out["completed"] and out["collisions"] == 0 and out["false_captures"] == 0, (name, out)
     assert outs["a"]["capture_steps"] == outs["b"]["capture_steps"]  # one capture per target, seen alike
-    # both halves kept flying through the partition: every robot decided during it
+    # both halves kept flying through the partition: every robot decided (nearly) every step of the mission
     for name in ("a", "b"):
         for f in (runs[name] / "robots").glob("robot_*.jsonl"):
             stop = [e for e in read_log(f) if e.event == "stop"]
-            assert stop and stop[0]["steps"] > PARTITION_S, (f, stop)
+            assert stop and stop[0]["steps"] >= 0.8 * outs[name]["steps"] and stop[0]["missed_samples"] <= 2, (f, stop)
     # robots that held for a neighbour they stopped hearing were released when they heard it again
     holds = 0
     for name in ("a", "b"):

@@ -66,8 +66,7 @@ def test_two_routers_mesh_over_tls_and_keep_the_acl(tmp_path):
 
         # robot 0 publishes on router a; robot 1 hears it through router b
         assert wait_for(lambda: bool(r0.publish(50.0, 50.0, _record(0, 1))) or heard(1), 20)
-        spoof = r0.session.put(keys.state_key(SWARM, (0, 0), 1), encode(_record(1, 7)))  # as robot 1
-        assert spoof is None
+        r0.session.put(keys.state_key(SWARM, (0, 0), 1), encode(_record(1, 7)))  # as robot 1: dropped at router a
         r0.publish(50.0, 50.0, _record(0, 8))
         assert wait_for(lambda: heard(8), 10)
         assert not any(e.record.robot_id == 1 for e in got)  # dropped at router a
@@ -93,6 +92,24 @@ def test_two_routers_mesh_over_tls_and_keep_the_acl(tmp_path):
         (["--secrets", "{missing}", "--name", "a"], "is not a secrets directory"),
         (["--listen", "tls/127.0.0.1:7999"], "a tls/ endpoint needs the router's certificate"),
         (["--credentials", "{d}/zenoh/users.toml"], "--credentials needs --swarm"),
+        (["--acl", "{d}/swarm.json"], "--acl needs --credentials or --secrets"),
+        (
+            ["--credentials", "{d}/zenoh/users.toml", "--swarm", "mesh", "--connect", "tls/127.0.0.1:7998"],
+            "--connect with --credentials needs --name",
+        ),
+        (
+            [
+                "--credentials",
+                "{d}/zenoh/users.toml",
+                "--swarm",
+                "mesh",
+                "--name",
+                "a",
+                "--connect",
+                "tcp/127.0.0.1:7998",
+            ],
+            "connects to others over tls/ only",
+        ),
     ],
 )
 def test_bad_router_arguments_are_one_line(tmp_path, args, message):

@@ -307,6 +307,8 @@ def test_a_robot_without_a_router_gives_up_in_one_line(tmp_path, endpoint):
     r = _run_cli("robot", "--id", "0", "--vehicle", "udpout:127.0.0.1:9", "--zenoh", endpoint, "--config",
                  str(robot_file), "--log-dir", str(tmp_path), timeout=60)  # fmt: skip
     assert r.returncode == 1
-    assert r.stderr.strip().splitlines()[-1] == f"swarmctl robot 0: error: no Zenoh router at {endpoint}"
+    assert r.stderr.strip().splitlines()[-1] == (
+        f"swarmctl robot 0: error: no Zenoh router at {endpoint} (or it refused this robot's user and password)"
+    )
     kinds = _events(tmp_path)
     assert kinds[0] == "start" and "error" in kinds and kinds[-1] == "stop"

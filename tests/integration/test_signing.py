@@ -110,6 +110,30 @@ def test_a_forged_far_future_frame_does_not_lock_genuine_commands_out(signed):
     assert signed.vehicle(0).mode == CopterMode.LOITER
 
 
+def test_unsigned_radio_status_is_taken_but_cannot_push_the_controller_off_the_stream(signed):
+    """RADIO_STATUS may come unsigned (a radio cannot sign), but a stranger sending it from many ports
+    must not take the vehicle's peer places from the signed controller."""
+    c = signed.client(signing_key=KEY)
+    assert c.set_mode(CopterMode.LOITER) == mav.MAV_RESULT_ACCEPTED
+    strangers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(8)]
+    radio = mav.MAVLink_radio_status_message(200, 190, 100, 90, 80, 0, 0).pack(mav.MAVLink(None, 51, 68))
+    for s in strangers:
+        s.bind(("127.0.0.1", 0))  # so their addresses are the ones the vehicle sees
+    try:
+        for s in strangers:
+            s.sendto(radio, ("127.0.0.1", signed.host.base_port))
+        wait = time.monotonic() + 1.0
+        while time.monotonic() < wait:
+            c.pump(0.1)
+        peers = set(signed.host.vehicles[0].peers)
+        assert c.sock.getsockname() in peers and not peers & {s.getsockname() for s in strangers}
+        assert signed.host.vehicles[0].ap is not None and len(strangers) > 4  # more strangers than places
+        assert c.wait("HEARTBEAT", 2.0, sysid=1) is not None  # still streamed to
+    finally:
+        for s in strangers:
+            s.close()
+
+
 def _setup_signing(enc: mav.MAVLink, key: bytes, target: int = 1) -> bytes:
     return mav.MAVLink_setup_signing_message(target, 1, list(key), timestamp_now()).pack(enc)
 

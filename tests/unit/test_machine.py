@@ -98,7 +98,7 @@ def test_it_waits_for_the_router_and_gives_up_in_one_line_after_router_wait():
     assert r.step(RouterStatus(False)) == []
     out = r.step(RouterStatus(False), dt=RT.router_wait_s + 0.1)
     assert r.m.phase == Phase.DONE and r.m.exit_code == 1
-    assert out[-1] == Exit(1, "no Zenoh router at tcp/test:1")
+    assert out[-1] == Exit(1, "no Zenoh router at tcp/test:1 (or it refused this robot's user and password)")
     assert LogEvent.ERROR in r.logs(out)
 
 
@@ -672,3 +672,17 @@ def test_a_first_take_off_refused_is_still_a_clear_failure():
     r.ack(Request.ARM)
     r.ack(Request.TAKEOFF, CommandResult.FAILED)
     assert r.m.phase == Phase.LANDING
+
+
+def test_a_neighbour_silent_beyond_the_hold_limit_is_forgotten_and_the_robot_moves_again():
+    rt = RuntimeSettings(sensor=SensorSource.SIM, lost_neighbour_hold_max_steps=5)
+    r = Rig(rt)
+    r.fly()
+    r.step(PeerState(_record(2, 0, x=60.0)))
+    for seq in range(1, 10):
+        out = r.sample(seq)
+    # held at steps 3, 4, 5 (the limit counts from the step it was last heard, 0); forgotten at 6, for good
+    assert r.m.stats.lost_neighbour_holds == 3
+    assert [a.fields for a in r.actions if isinstance(a, Log) and a.event == LogEvent.NEIGHBOUR_FORGOTTEN] == [
+        {"peer": 2, "steps": 6}]  # fmt: skip
+    assert LogEvent.NEIGHBOUR_LOST not in r.logs(out) and 2 not in r.m.neighbours
