@@ -205,12 +205,11 @@ class ZenohLink:
             self.session.close()
 
 
-class Monitor:
-    """Every state message of a swarm (a launcher's or a ground station's view): read only."""
+class _Inbox:
+    """A subscription drained on demand: (key, payload) of every sample since the last drain."""
 
-    def __init__(self, swarm: str, session: zenoh.Session):
-        self.swarm = swarm
-        self._sub = session.declare_subscriber(keys.all_states(swarm), zenoh.handlers.FifoChannel(100_000))
+    def __init__(self, session: zenoh.Session, key_expr: str, capacity: int):
+        self._sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
 
     def drain(self) -> list[tuple[str, bytes]]:
         out = []
@@ -222,22 +221,21 @@ class Monitor:
         self._sub.undeclare()
 
 
-class Relay:
+class Monitor(_Inbox):
+    """Every state message of a swarm (a launcher's or a ground station's view): read only."""
+
+    def __init__(self, swarm: str, session: zenoh.Session):
+        self.swarm = swarm
+        super().__init__(session, keys.all_states(swarm), 100_000)
+
+
+class Relay(_Inbox):
     """Puts on one key and a subscription to a key expression, on an existing session (a launch's
     router): the referees of a swarm on several hosts exchange their ground truth this way."""
 
     def __init__(self, session: zenoh.Session, publish_key: str, subscribe: str):
         self.session, self.publish_key = session, publish_key
-        self._sub = session.declare_subscriber(subscribe, zenoh.handlers.FifoChannel(10_000))
+        super().__init__(session, subscribe, 10_000)
 
     def publish(self, payload: bytes) -> None:
         self.session.put(self.publish_key, payload)
-
-    def drain(self) -> list[tuple[str, bytes]]:
-        out = []
-        while (s := self._sub.try_recv()) is not None:
-            out.append((str(s.key_expr), s.payload.to_bytes()))
-        return out
-
-    def close(self) -> None:
-        self._sub.undeclare()

@@ -646,15 +646,21 @@ def test_a_close_neighbour_whose_token_goes_is_held_for_too():
     assert r.m.lost_hold_m == 2 * (RT.lost_neighbour_after_steps + 1) * 5.0 * 1.0 + SC.model.separation_margin_m
 
 
-def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused():
-    """The first NAV_TAKEOFF was taken but its ACK lost; the retry is refused (already taking off):
-    the climb decides, not the refusal (found by the fault suite's ACK-dropping proxy)."""
+def _armed_awaiting_take_off() -> Rig:
+    """A rig whose vehicle is in GUIDED and armed, its NAV_TAKEOFF just sent (attempt 0)."""
     r = Rig()
     r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND), r.pos())
     r.ack(Request.SET_POSITION_RATE)
     r.ack(Request.SET_GUIDED)
     r.step(r.hb(GUIDED, armed=False))
     r.ack(Request.ARM)
+    return r
+
+
+def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused():
+    """The first NAV_TAKEOFF was taken but its ACK lost; the retry is refused (already taking off):
+    the climb decides, not the refusal (found by the fault suite's ACK-dropping proxy)."""
+    r = _armed_awaiting_take_off()
     out = r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # the take-off's ACK never came: retried
     assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
     r.ack(Request.TAKEOFF, CommandResult.FAILED)
@@ -664,12 +670,7 @@ def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused(
 
 
 def test_a_first_take_off_refused_is_still_a_clear_failure():
-    r = Rig()
-    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND), r.pos())
-    r.ack(Request.SET_POSITION_RATE)
-    r.ack(Request.SET_GUIDED)
-    r.step(r.hb(GUIDED, armed=False))
-    r.ack(Request.ARM)
+    r = _armed_awaiting_take_off()
     r.ack(Request.TAKEOFF, CommandResult.FAILED)
     assert r.m.phase == Phase.LANDING
 
