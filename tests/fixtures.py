@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,40 @@ def wait_for(cond: Callable[[], bool], timeout_s: float, every_s: float = 0.05) 
             return True
         time.sleep(every_s)
     return cond()
+
+
+def kill_processes_of(run_dir: Path) -> int:
+    """SIGKILL every process whose command line names `run_dir` (a launch's children: the vehicle
+    host's --world, the robots' --config): a launch run in a thread cannot be Ctrl-C'd, and its
+    children live in their own sessions, so a failing test must not leave them running."""
+    import os
+    import signal
+
+    killed = 0
+    mark = str(run_dir).encode()
+    for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            if mark in Path(f"/proc/{pid}/cmdline").read_bytes() and pid != os.getpid():
+                os.kill(pid, signal.SIGKILL)
+                killed += 1
+        except OSError:
+            continue
+    return killed
+
+
+@contextlib.contextmanager
+def launch_in_thread(sc: Any, opt: Any, join_s: float = 180.0) -> Iterator[threading.Thread]:
+    """`launch` in a thread for the test to watch; whatever happens, nothing it started outlives the test."""
+    from simulated_vehicles.launch import launch
+
+    th = threading.Thread(target=launch, args=(sc, opt), daemon=True)
+    th.start()
+    try:
+        yield th
+        th.join(timeout=join_s)
+    finally:
+        if th.is_alive():
+            kill_processes_of(opt.run_dir)
 
 
 # ------------------------------------------------------------ vehicle hosts in this process

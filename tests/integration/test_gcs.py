@@ -6,18 +6,17 @@ import json
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.mavlink_watch import MavlinkWatch
 from gcs.model import SwarmPicture
-from simulated_vehicles.launch import LaunchOptions, launch
+from simulated_vehicles.launch import LaunchOptions
 from swarmctl.netutil import free_tcp_port
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
-from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, robot_logs, start_host, stop_host, wait_for
+from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, launch_in_thread, robot_logs, start_host, stop_host, wait_for
 
 
 def _free_udp_port() -> int:
@@ -37,42 +36,40 @@ def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes
     cfg = SMALL_LAUNCH.replace(targets=((480.0, 480.0),), max_steps=400)  # far: still searching when we look
     opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False,
                         streams=(("127.0.0.1", gport),), zenoh_port=zport)  # fmt: skip
-    th = threading.Thread(target=launch, args=(cfg, opt), daemon=True)
-    th.start()
+    with launch_in_thread(cfg, opt, join_s=120):
 
-    def searching() -> bool:  # every robot airborne and past its first few decisions
-        logs = robot_logs(tmp_path) if (tmp_path / "robots").exists() else {}
-        return len(logs) == 6 and all(sum(e.event == "airborne" for e in ev) == 1 for ev in logs.values())
+        def searching() -> bool:  # every robot airborne and past its first few decisions
+            logs = robot_logs(tmp_path) if (tmp_path / "robots").exists() else {}
+            return len(logs) == 6 and all(sum(e.event == "airborne" for e in ev) == 1 for ev in logs.values())
 
-    assert wait_for(searching, 90)
-    plot = tmp_path / "map.png"
-    r = _gcs(
-        "--once",
-        "--json",
-        "--mavlink",
-        f"udp:127.0.0.1:{gport}",
-        "--zenoh",
-        f"tcp/127.0.0.1:{zport}",
-        "--zenoh-credentials",  # the launch's router admits only its users: the ground station's login
-        str(tmp_path / "zenoh" / "gcs.toml"),
-        "--swarm",  # and lets it read only that swarm
-        json.loads((tmp_path / "session.json").read_text())["swarm"],
-        "--listen",
-        "3",
-        "--plot",
-        str(plot),
-    )
-    assert r.returncode == 0, r.stderr
-    snap = json.loads(r.stdout)
-    assert [row["robot_id"] for row in snap["robots"]] == list(range(6))
-    for row in snap["robots"]:
-        assert row["flight_mode"] == "GUIDED" and row["armed"] is True and row["link"] == "OK"
-        assert row["search_mode"] in ("roaming", "search")
-        assert row["heartbeat_age_s"] < 1.5 and row["position_m"] is not None
-    assert snap["step"] > 0 and snap["targets_total"] == 1 and snap["mavlink_msgs_per_s"] > 0
-    assert snap["zenoh_msgs_per_s"] > 0
-    assert plot.exists() and plot.stat().st_size > 10_000
-    th.join(timeout=120)
+        assert wait_for(searching, 90)
+        plot = tmp_path / "map.png"
+        r = _gcs(
+            "--once",
+            "--json",
+            "--mavlink",
+            f"udp:127.0.0.1:{gport}",
+            "--zenoh",
+            f"tcp/127.0.0.1:{zport}",
+            "--zenoh-credentials",  # the launch's router admits only its users: the ground station's login
+            str(tmp_path / "zenoh" / "gcs.toml"),
+            "--swarm",  # and lets it read only that swarm
+            json.loads((tmp_path / "session.json").read_text())["swarm"],
+            "--listen",
+            "3",
+            "--plot",
+            str(plot),
+        )
+        assert r.returncode == 0, r.stderr
+        snap = json.loads(r.stdout)
+        assert [row["robot_id"] for row in snap["robots"]] == list(range(6))
+        for row in snap["robots"]:
+            assert row["flight_mode"] == "GUIDED" and row["armed"] is True and row["link"] == "OK"
+            assert row["search_mode"] in ("roaming", "search")
+            assert row["heartbeat_age_s"] < 1.5 and row["position_m"] is not None
+        assert snap["step"] > 0 and snap["targets_total"] == 1 and snap["mavlink_msgs_per_s"] > 0
+        assert snap["zenoh_msgs_per_s"] > 0
+        assert plot.exists() and plot.stat().st_size > 10_000
 
 
 def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_stay_ok():

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -23,7 +24,7 @@ import pytest
 import swarmctl.secrets_dir as secrets_dir
 from swarmctl.config import scenario_text
 from swarmctl.runtime.mission_log import read_log
-from tests.fixtures import SMALL_LAUNCH, wait_for
+from tests.fixtures import SMALL_LAUNCH, kill_processes_of, wait_for
 
 SUBNET = "10.231.77"
 PARTITION_S = 20.0
@@ -109,11 +110,17 @@ def test_a_swarm_on_two_hosts_hears_across_the_link_survives_a_partition_and_com
             out, err = p.communicate(timeout=600)
             assert p.returncode == 0, f"part {name} exit {p.returncode}: {err[-2000:]}"
             outs[name] = json.loads(out.strip().splitlines()[-1])
-    finally:
+    finally:  # nothing outlives the test: each launch lands its swarm on SIGINT; what lingers is killed
         for p in procs.values():
             if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for name, p in procs.items():
+            try:
+                p.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
                 p.kill()
                 p.communicate()
+            kill_processes_of(runs[name])
     for name, out in outs.items():
         assert out["completed"] and out["collisions"] == 0 and out["false_captures"] == 0, (name, out)
     assert outs["a"]["capture_steps"] == outs["b"]["capture_steps"]  # one capture per target, seen alike

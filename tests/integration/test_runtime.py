@@ -29,6 +29,7 @@ from tests.fixtures import (
     LAUNCH_SPEEDUP,
     SMALL_LAUNCH,
     RunningHost,
+    launch_in_thread,
     robot_logs,
     start_host,
     stop_host,
@@ -94,20 +95,18 @@ def _pids(run_dir: Path) -> dict[int, int]:
 
 def test_a_robot_process_is_never_handed_the_worlds_ground_truth(tmp_path):
     sc = SMALL_LAUNCH.replace(targets=((333.125, 222.375),), max_steps=300)
-    th = threading.Thread(target=launch, args=(sc, _opts(tmp_path, 4)), daemon=True)
-    th.start()
-    assert wait_for(lambda: len(_pids(tmp_path)) == 6, 60)
-    secrets = ("333.125", "222.375", str(tmp_path / "world"))
-    for rid, pid in _pids(tmp_path).items():
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        environ = Path(f"/proc/{pid}/environ").read_bytes().decode(errors="replace")
-        opened = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
-        for text in (cmdline, environ, *opened):
-            assert not any(s in text for s in secrets), (rid, text)
-        assert "--config" in cmdline and str(tmp_path / "robots" / "robot.toml") in cmdline
-    robot_file = (tmp_path / "robots" / "robot.toml").read_text()
-    assert "[world]" not in robot_file and "333.125" not in robot_file and "targets" not in robot_file
-    th.join(timeout=180)
+    with launch_in_thread(sc, _opts(tmp_path, 4)):
+        assert wait_for(lambda: len(_pids(tmp_path)) == 6, 60)
+        secrets = ("333.125", "222.375", str(tmp_path / "world"))
+        for rid, pid in _pids(tmp_path).items():
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+            environ = Path(f"/proc/{pid}/environ").read_bytes().decode(errors="replace")
+            opened = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
+            for text in (cmdline, environ, *opened):
+                assert not any(s in text for s in secrets), (rid, text)
+            assert "--config" in cmdline and str(tmp_path / "robots" / "robot.toml") in cmdline
+        robot_file = (tmp_path / "robots" / "robot.toml").read_text()
+        assert "[world]" not in robot_file and "333.125" not in robot_file and "targets" not in robot_file
 
 
 def test_swarmctl_robot_refuses_a_scenario_file_in_one_line(tmp_path):
