@@ -5,6 +5,7 @@ truth puts the claiming robot within capture distance."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -29,7 +30,9 @@ SPEEDUP = 10.0
 
 
 class MiniSwarm:
-    def __init__(self, tmp: Path, robots: int = 4, chaos: dict[int, Chaos] | None = None, speedup: float = SPEEDUP):
+    def __init__(self, tmp: Path, robots: int = 4, chaos: dict[int, Chaos] | None = None, speedup: float = SPEEDUP,
+                 **runtime: Any):  # fmt: skip
+        """`runtime`: [runtime] settings of the robots' file that differ from the defaults."""
         self.tmp, self.n, self.speedup = tmp, robots, speedup
         tmp.mkdir(parents=True, exist_ok=True)
         self.sc = SMALL_LAUNCH.replace(robots=robots)
@@ -42,7 +45,8 @@ class MiniSwarm:
         for u, pw in self.users.items():
             credentials.write(tmp / f"{u}.toml", {u: pw})
         self.robot_file = tmp / "robot.toml"
-        self.robot_file.write_text(robot_file_text(self.sc.robot_config(), self.sc.runtime))
+        rt = dataclasses.replace(self.sc.runtime, **runtime)
+        self.robot_file.write_text(robot_file_text(self.sc.robot_config(), rt))
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         self.router = self.start_router()
         self.host: RunningHost = start_host(self.sc.world, count=robots, speedup=speedup, seed=4,

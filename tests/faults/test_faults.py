@@ -64,9 +64,12 @@ def swarm_factory(tmp_path):
 
 
 def test_a_lossy_reordering_duplicating_stalling_radio_link_is_flown_through(swarm_factory):
-    """20 % loss, 5 % duplicates, 5 % reordered, a 500 ms stall every 5 s, on two robots' links."""
+    """20 % loss, 5 % duplicates, 5 % reordered, a 500 ms stall every 5 s, on two robots' links.
+    A command and its ACK both cross the link, so a try fails a third of the time (more during a
+    stall): the robots get command_tries = 10 (as a lossy radio calls for; 5 by default, which gave
+    up once in CI: 5 tries lost in a row at ~0.6 % per command, times the take-off's commands)."""
     radio = Chaos(loss=0.2, duplicate=0.05, reorder=0.05, stall_every_s=5.0, stall_s=0.5, seed=7)
-    sw = swarm_factory(chaos={0: radio, 1: Chaos(**{**radio.__dict__, "seed": 8})}, speedup=2.0)
+    sw = swarm_factory(chaos={0: radio, 1: Chaos(**{**radio.__dict__, "seed": 8})}, speedup=2.0, command_tries=10)
     wait_deciding(sw)
     out = _finish(sw, "lossy radio")
     px = sw.proxies[0].counts
