@@ -64,11 +64,6 @@ class MavlinkWatch:
         else:
             sign_outgoing(self.enc, key)
 
-    @property
-    def unsigned_refused(self) -> int:
-        """Vehicle frames refused by the signing check (forged, replayed, unsigned)."""
-        return sum(g.counters.rejected_total for g in self.guards.values())
-
     def _believed(self, m: Any) -> bool:
         """With the key: only a correctly signed, fresh frame of its vehicle is believed."""
         if self.key is None:

@@ -611,6 +611,10 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
     out.update(seed=opt.seed, wall_s=round(wall, 2), interrupted=interrupted,
                startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2),
                first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
+    if isinstance(swarm.truth, MergedTruth):  # a part: what the referee saw between hosts
+        d = swarm.truth.min_cross_distance_m
+        out.update(cross_host_min_distance_m=round(d, 2) if math.isfinite(d) else None,
+                   bad_truth_relays=swarm.truth.bad_relays)  # fmt: skip
     return out
 
 

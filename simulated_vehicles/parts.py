@@ -6,7 +6,7 @@ every part's referee sees the whole swarm's ground truth.
   same seed), so the targets and the release are the same everywhere.
 * Each part's launch follows its own vehicle host's truth file and publishes it, through its router,
   on `swarmctl-referee/<swarm>/truth/<part>` (the ACL lets only routers carry that root: robots never
-  see it). Each message carries the header and the part's last TRUTH_WINDOW samples, so a part that
+  see it). Each message carries the part's last TRUTH_WINDOW samples, so a part that
   missed some (a partition) catches up as soon as the link is back.
 * `MergedTruth` joins every part's samples of a step into one sample of the whole swarm (robots in
   swarm order), with the vehicle hosts' own contact counts plus the contacts between robots of
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from swarmctl.protocol import truth as truth_schema
-from swarmctl.protocol.truth import TruthHeader, TruthSample
+from swarmctl.protocol.truth import TruthSample
 
 TRUTH_WINDOW = 64  # samples per message: a partition shorter than this many steps loses nothing
 
@@ -65,14 +65,13 @@ class PartSpec:
         return self.bounds(self.index)[1]
 
 
-def relay_payload(header: TruthHeader | None, samples: deque[TruthSample]) -> bytes:
-    return json.dumps({"header": None if header is None else header.to_line(),
-                       "samples": [s.to_line() for s in samples]}).encode()  # fmt: skip
+def relay_payload(samples: deque[TruthSample]) -> bytes:
+    return json.dumps({"samples": [s.to_line() for s in samples]}).encode()
 
 
 class MergedTruth:
     """The whole swarm's truth from every part's (the local part's file, the others' relayed samples);
-    the same interface the referee reads a TruthFollower by: header, samples, last_seq, poll, close."""
+    the same interface the referee reads a TruthFollower by: samples, last_seq, poll, close."""
 
     def __init__(self, spec: PartSpec, local: Any, robot_radius_m: float, publish: Any, drain: Any):
         """`local` follows this part's truth file; `publish(bytes)` and `drain() -> [(key, bytes)]` are the
@@ -80,7 +79,6 @@ class MergedTruth:
         self.spec, self.local, self.robot_radius_m = spec, local, robot_radius_m
         self._publish, self._drain = publish, drain
         self.parts: dict[int, dict[int, TruthSample]] = {i: {} for i in range(1, spec.parts + 1)}
-        self.headers: dict[int, TruthHeader] = {}
         self.samples: dict[int, TruthSample] = {}
         self.last_seq = -1
         self.bad_relays = 0
@@ -90,20 +88,14 @@ class MergedTruth:
         self._window: deque[TruthSample] = deque(maxlen=TRUTH_WINDOW)
         self._published = -1
 
-    @property
-    def header(self) -> TruthHeader | None:
-        return self.headers.get(1)
-
     def poll(self) -> None:
         self.local.poll()
-        if self.local.header is not None:
-            self.headers[self.spec.index] = self.local.header
         mine = self.parts[self.spec.index]
         for seq in sorted(s for s in self.local.samples if s > self._published):
             mine[seq] = self.local.samples[seq]
             self._window.append(self.local.samples[seq])
             self._published = seq
-            self._publish(relay_payload(self.local.header, self._window))
+            self._publish(relay_payload(self._window))
         for key, payload in self._drain():
             self._take(key, payload)
         self._merge()
@@ -114,10 +106,6 @@ class MergedTruth:
             obj = json.loads(payload)
             if part == self.spec.index or part not in self.parts:
                 return  # our own, echoed; or a part this swarm does not have
-            if obj.get("header"):
-                h = truth_schema.decode_line(obj["header"])
-                if isinstance(h, TruthHeader):
-                    self.headers[part] = h
             for line in obj.get("samples", []):
                 s = truth_schema.decode_line(line)
                 if isinstance(s, TruthSample) and len(s.pos_m) == self.spec.bounds(part)[1]:

@@ -123,6 +123,7 @@ def test_a_swarm_on_two_hosts_hears_across_the_link_survives_a_partition_and_com
             kill_processes_of(runs[name])
     for name, out in outs.items():
         assert out["completed"] and out["collisions"] == 0 and out["false_captures"] == 0, (name, out)
+        assert out["bad_truth_relays"] == 0 and out["cross_host_min_distance_m"] is not None, (name, out)
     assert outs["a"]["capture_steps"] == outs["b"]["capture_steps"]  # one capture per target, seen alike
     # both halves kept flying through the partition: every robot decided (nearly) every step of the mission
     for name in ("a", "b"):
