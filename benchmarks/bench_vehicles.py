@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import re
+import select
 import signal
 import socket
 import statistics
@@ -111,12 +112,15 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
     c0, t0 = cpu_seconds(p.pid), time.monotonic()
     import threading
 
-    def drain() -> None:
+    def drain() -> None:  # a ground station reading the stream: woken when there is something to read
         while p.poll() is None:
+            if not select.select([sink], [], [], 0.2)[0]:
+                continue
             try:
-                sink.recv(65535)
+                while True:
+                    sink.recv(65535)
             except BlockingIOError:
-                time.sleep(0.001)
+                pass
             except OSError:
                 return
 

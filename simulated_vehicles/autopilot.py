@@ -120,6 +120,15 @@ DEFAULT_INTERVALS_S: dict[int, float | None] = {
     mav.MAVLINK_MSG_ID_VFR_HUD: 0.25,
     mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
+
+
+def _stream_phase(sysid: int, msg_id: int) -> float:
+    """Where in its interval a stream starts, in [0, 1): spread over vehicles and messages, so that a
+    host flying many vehicles does not pack every 1 Hz message of every vehicle in the same tick (a
+    burst that made ticks late at high speed-ups). Real autopilots' streams are not aligned either."""
+    return ((sysid * 7 + msg_id * 13) % 20) / 20.0
+
+
 STREAMABLE = set(DEFAULT_INTERVALS_S) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 MIN_INTERVAL_S = 0.02
 
@@ -168,6 +177,7 @@ class Autopilot:
     streams: Mapping[int, Callable[[Autopilot], Any]] = field(default_factory=dict)
     intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
     due_s: dict[int, float] = field(default_factory=dict)
+    _next_stream_s: float = 0.0  # the earliest due_s: ticks before it have no stream to send (most ticks)
     muted: dict[Any, set[int]] = field(default_factory=dict)  # link -> stream ids turned off on it
     _link: Any = None  # the link the message being handled came on (None: a caller that names none)
 
@@ -332,6 +342,7 @@ class Autopilot:
             return mav.MAV_RESULT_ACCEPTED
         if link is not None:
             self.muted.get(link, set()).discard(msg_id)
+        self._next_stream_s = 0.0  # the schedule changed: the next tick looks at every stream
         if interval_us == -1:
             self.intervals_s[msg_id] = None
         elif interval_us == 0:
@@ -505,12 +516,20 @@ class Autopilot:
     # ---------------------------------------------------------------- outbound
     def emit_due_streams(self, now_s: float) -> None:
         """Every streamed message whose interval has come round (the sensor is reported separately)."""
+        if now_s + 1e-9 < self._next_stream_s:
+            return
+        soonest = math.inf
         for msg_id, interval in self.intervals_s.items():
             if interval is None or msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
                 continue
-            if now_s + 1e-9 >= self.due_s.get(msg_id, 0.0):
+            due = self.due_s.get(msg_id)
+            if due is None:  # first scheduled: a phase of its own (see _stream_phase)
+                due = self.due_s[msg_id] = now_s + interval * _stream_phase(self.sysid, msg_id)
+            if now_s + 1e-9 >= due:
                 self.outbox.append(self.streams[msg_id](self))
-                self.due_s[msg_id] = now_s + interval
+                due = self.due_s[msg_id] = now_s + interval
+            soonest = min(soonest, due)
+        self._next_stream_s = soonest
 
     def report_signal(self, time_boot_ms: int, seq: int, hits: list[tuple[int, float]]) -> None:
         """One sensor sample, if the sensor's stream is on: SIG<k> per detected frequency, then SIGSEQ."""

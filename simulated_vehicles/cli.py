@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import signal
 import sys
 from collections.abc import Sequence
@@ -41,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_fleet_arguments(p)
     p.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
+    p.add_argument("--stats", type=Path, metavar="FILE.json", help="on exit, write the host's counters here")
     p.add_argument("--first-sysid", type=int, default=1, help="system id of vehicle 0 (then +1 each)")
     p.add_argument("--fleet-size", type=int, help="these vehicles are a share of a swarm this large (several hosts)")
     p.add_argument("--first-index", type=int, default=0, help="with --fleet-size: the swarm index of vehicle 0")
@@ -101,6 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         counts = host.signing_counts()  # before close() lets the vehicles go
         host.close()
     s = host.stats
+    if args.stats is not None:
+        args.stats.write_text(json.dumps(dataclasses.asdict(s) | {"sim_s": round(host.sim_s, 3)}) + "\n")
     print(
         f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late, "
         f"{s.sent} datagrams sent, {s.received} received",

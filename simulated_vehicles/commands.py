@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -147,7 +148,7 @@ class Launch:
     def add_arguments(self, p: argparse.ArgumentParser) -> None:
         add_scenario_arguments(p)
         p.add_argument("--seed", type=seed, default=1)
-        p.add_argument("--speedup", type=float, default=20.0, help="simulation time / wall time (default 20)")
+        p.add_argument("--speedup", type=float, default=10.0, help="simulation time / wall time (default 10)")
         p.add_argument("--gcs", action="store_true", help="open the swarm-gcs dashboard beside the run")
         p.add_argument("--json", action="store_true")
         p.add_argument("--log-dir", type=Path, help="the run folder (default runs/launch-<time>)")
@@ -194,6 +195,12 @@ class Launch:
             choices=("sim", "mavlink"),
             help="how robots read it (default: sim for autopilot, mavlink for component)",
         )
+        p.add_argument(
+            "--robot-start",
+            choices=("fork", "exec"),
+            default="fork",
+            help="fork robots from one preloaded server (default), or start an interpreter per robot",
+        )
 
     def run(self, args: argparse.Namespace) -> int:
         def _terminate(signum: int, frame: FrameType | None) -> None:
@@ -235,6 +242,7 @@ class Launch:
             announce=not args.json, signing=not args.no_signing, signing_key=args.signing_key,
             zenoh_auth=not args.no_zenoh_auth, part=part, secrets=args.secrets, router_name=args.router_name,
             router_listen=tuple(args.router_listen), router_connect=tuple(args.router_connect),
+            fork_robots=args.robot_start == "fork",
         )  # fmt: skip
         try:
             out = launch.launch(sc, opt)
@@ -245,6 +253,10 @@ class Launch:
         else:
             print(summary_line(out, f"{out['robots']} robot processes, seed {out['seed']}; {out['wall_s']:.1f} s wall; "
                                     f"logs in {run_dir}"))  # fmt: skip
+        if out["robots_missed_samples"]:  # the separation guarantee assumes a decision every step
+            print(f"warning: the robots fell behind the vehicles ({out['robots_missed_samples']} sensor samples "
+                  f"missed): this machine cannot run {out['robots']} robots at speed-up {opt.speedup:g}; "
+                  f"lower --speedup", file=sys.stderr)  # fmt: skip
         if out["interrupted"]:
             return EXIT_INTERRUPTED
         return 0 if out["completed"] else EXIT_INCOMPLETE

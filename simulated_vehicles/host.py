@@ -34,6 +34,7 @@ endpoint, plus a copy of every stream to a ground-station endpoint.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import select
 import socket
@@ -239,6 +240,7 @@ class VehicleHost:
             raise
         warm_up()  # load (or compile) the numba kernel now, not inside the first tick
         self._by_fd = {v.sock.fileno(): v for v in self.vehicles}
+        self._indices = np.array([v.index for v in self.vehicles], dtype=np.intp)
         if self._truth_path is not None:
             self._truth = open(self._truth_path, "w", encoding="utf-8")
             self._write_truth(
@@ -287,6 +289,10 @@ class VehicleHost:
         """Run until stop() (or for a stretch of simulation time)."""
         self._running = True
         period = self.tick_s / self.speedup
+        # What start-up built (dialect classes, sockets, the world) stays: the collector's full passes
+        # over it were the ticks' longest pauses (several ms: a late tick at speed-up 20).
+        gc.collect()
+        gc.freeze()
         if self.speedup == 1.0 and self.sim_s == 0.0:
             # real time: the vehicles' UTC is the real one (as a GPS gives), so hosts on several machines
             # sample on the same steps. Start the clock at utc_start_s (at most a step from now).
@@ -426,22 +432,24 @@ class VehicleHost:
         self.stats.ticks += 1
         w = self.world
         cmd = np.zeros((1, self.count, 2))
+        pos = w.pos_m[0].tolist()  # python floats once, not a numpy scalar per vehicle
         for v in self.vehicles:
             v.ap.tick(self.sim_s, dt)
-            x, y = w.pos_m[0, v.index]
-            cmd[0, v.index] = v.ap.horizontal_command(float(x), float(y))
+            x, y = pos[v.index]
+            cmd[0, v.index] = v.ap.horizontal_command(x, y)
         before = w.pos_m.copy()
         w.advance(cmd, dt_s=dt, segments=1)
         lo = self.cfg.robot_radius_m
         hi = np.array([self.cfg.area_width_m, self.cfg.area_height_m]) - lo
-        for v in self.vehicles:
-            i = v.index
-            if v.ap.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:  # on the ground nothing slides
-                w.pos_m[0, i] = before[0, i]
-                w.vel_mps[0, i] = 0.0
-            p, c = w.pos_m[0, i], cmd[0, i]
-            # held by the fence: at an edge with a command pointing out of the area (not sliding along it)
-            v.ap.set_fence_hold(bool(np.any(((p <= lo + 1e-9) & (c < 0)) | ((p >= hi - 1e-9) & (c > 0)))))
+        idx = self._indices
+        grounded = idx[[v.ap.landed_state == mav.MAV_LANDED_STATE_ON_GROUND for v in self.vehicles]]
+        w.pos_m[0, grounded] = before[0, grounded]  # on the ground nothing slides
+        w.vel_mps[0, grounded] = 0.0
+        # held by the fence: at an edge with a command pointing out of the area (not sliding along it)
+        p, c = w.pos_m[0, idx], cmd[0, idx]
+        held = (((p <= lo + 1e-9) & (c < 0)) | ((p >= hi - 1e-9) & (c > 0))).any(axis=1).tolist()
+        for v, h in zip(self.vehicles, held, strict=True):
+            v.ap.set_fence_hold(h)
         if self.sim_s + 1e-9 >= self.next_sensor_s:
             self._sample_sensor()
             self._expire_gcs_peers()

@@ -51,14 +51,22 @@ from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
 from swarmctl.protocol.keys import robot_id_in
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID
+from swarmctl.protocol.mission_log import LogEvent
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file, write_key_file
+from swarmctl.runtime.mission_log import read_log
 from swarmctl.runtime.router import security_for
 from swarmctl.runtime.zenoh_link import Monitor, Relay, RouterSecurity, TlsFiles, open_router
 
 from .parts import MergedTruth, PartSpec
 from .referee import CaptureBook
+from .robot_forks import Child, ForkServerError, RobotForks
 
+# The vehicle host is the world: it must start a tick every 50 ms of wall time at speed-up 1 (2.5 ms at
+# 20), whatever the robots are doing, while a robot has a whole step to decide. On a machine that runs
+# both, the scheduler should serve the tighter deadline first: the robots (one fork server, one
+# session, so one scheduling group under Linux's autogroup) run this many nice levels below it.
+ROBOT_NICE = 10
 STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
 # Start-up (imports, take-off) of 100 robot processes takes ~65 s on two cores; beyond this, give up.
 START_TIMEOUT_S = 240.0
@@ -73,7 +81,7 @@ class LaunchError(RuntimeError):
 @dataclass(frozen=True)
 class LaunchOptions:
     seed: int = 1
-    speedup: float = 20.0
+    speedup: float = 10.0  # 12 robots keep up on two cores (at 20 they fall behind: docs/results.md)
     run_dir: Path = Path("runs/launch")
     streams: tuple[tuple[str, int], ...] = DEFAULT_STREAMS  # where every vehicle's messages are sent
     dashboard: bool = False  # open swarm-gcs beside the run, attached through the session file
@@ -94,6 +102,7 @@ class LaunchOptions:
     router_name: str | None = None
     router_listen: tuple[str, ...] = ()
     router_connect: tuple[str, ...] = ()
+    fork_robots: bool = True  # robots forked from a preloaded server (robot_forks); False: one interpreter each
 
 
 @dataclass(frozen=True)
@@ -411,9 +420,11 @@ class _Swarm:
             self.truth = MergedTruth(self.part, self.truth, sc.world.robot_radius_m, self.relay.publish,
                                      self.relay.drain)  # fmt: skip
         self.ref = Referee(sc.world.n_targets, sc.world.capture_gain)
-        self.children: list[subprocess.Popen[bytes]] = []  # the host first, then robots, then the GCS
-        self.robots: list[subprocess.Popen[bytes]] = []
-        self.startup_s: float | None = None
+        self.children: list[Child] = []  # the host first, then robots, then the GCS
+        self.robots: list[Child] = []
+        self.forks: RobotForks | None = None  # the robots' fork server (opt.fork_robots)
+        self.startup_s: float | None = None  # wall s from the start to the first robot deciding
+        self.all_deciding_s: float | None = None  # ... to every robot of the swarm deciding
         self.first_capture_s: float | None = None  # wall s from the start to the first confirmed capture
         self.registered: Path | None = None  # the session's copy in the registry, while the launch runs
 
@@ -480,8 +491,8 @@ class _Swarm:
         host = _spawn(
             ["simulated_vehicles.cli", "--count", str(n), "--base-port", str(self.base), "--world",
              str(run.scenario_file), "--seed", str(opt.seed), "--speedup", str(opt.speedup), "--truth",
-             str(run.truth_file), "--gcs-port", str(self.gcs_port), "--homes", opt.homes, "--sensor", opt.sensor,
-             "--first-sysid", str(self.first_sysid),
+             str(run.truth_file), "--stats", str(run.world / "vehicles_stats.json"), "--gcs-port", str(self.gcs_port),
+             "--homes", opt.homes, "--sensor", opt.sensor, "--first-sysid", str(self.first_sysid),
              "--fleet-size", str(self.sc.world.robots), "--first-index", str(self.first_id),
              *gcs_args, *self.key_args],
             run.world / "vehicles.out",
@@ -493,38 +504,9 @@ class _Swarm:
         # targets, and a robot that knew it could re-derive them. Kept with the world, for the record.
         robot_seed = secrets.randbits(63)
         (run.world / "seeds.json").write_text(json.dumps({"world": opt.seed, "robots": robot_seed}) + "\n")
-        self.robots = [
-            _spawn(
-                [
-                    "swarmctl.cli",
-                    "robot",
-                    "--id",
-                    str(self.first_id + i),
-                    "--vehicle",
-                    f"udpout:127.0.0.1:{self.base + i}",
-                    "--zenoh",
-                    self.endpoint,
-                    "--config",
-                    str(run.robot_file),
-                    "--swarm",
-                    self.swarm,
-                    "--log-dir",
-                    str(run.robots),
-                    "--seed",
-                    str(robot_seed),
-                    "--sysid",
-                    str(self.first_sysid + i),
-                    *self.key_args,
-                    *(
-                        []
-                        if self.security is None
-                        else ["--zenoh-credentials", str(self._credentials(access.robot_user(self.first_id + i)))]
-                    ),
-                ],
-                run.robots / f"robot_{self.first_id + i}.out",
-            )  # fmt: skip
-            for i in range(n)
-        ]
+        if opt.fork_robots:
+            self.forks = RobotForks(str(run.robots), _child_env(), nice=ROBOT_NICE)
+        self.robots = [self._start_robot(i, robot_seed) for i in range(n)]
         self.children.extend(self.robots)
         if opt.dashboard:
             self.children.append(
@@ -533,6 +515,22 @@ class _Swarm:
                     None,
                 )  # fmt: skip
             )
+
+    def _start_robot(self, i: int, robot_seed: int) -> Child:
+        """Robot `first_id + i`: forked from the preloaded server (robot_forks), or its own interpreter."""
+        run = self.run
+        rid = self.first_id + i
+        login = [] if self.security is None else ["--zenoh-credentials", str(self._credentials(access.robot_user(rid)))]
+        argv = ["--id", str(rid), "--vehicle", f"udpout:127.0.0.1:{self.base + i}", "--zenoh", self.endpoint,
+                "--config", str(run.robot_file), "--swarm", self.swarm, "--log-dir", str(run.robots),
+                "--seed", str(robot_seed), "--sysid", str(self.first_sysid + i), *self.key_args, *login]  # fmt: skip
+        out = run.robots / f"robot_{rid}.out"
+        if self.forks is not None:
+            try:
+                return self.forks.start(argv, out)
+            except ForkServerError as exc:
+                raise LaunchError(str(exc)) from None
+        return _spawn(["swarmctl.cli", "robot", *argv], out)
 
     def supervise(self) -> None:
         """Referee until every target is captured, T steps have passed, or nobody is left to search."""
@@ -551,6 +549,8 @@ class _Swarm:
                 ref.check(truth)
                 if ref.start_seq is not None and self.startup_s is None:
                     self.startup_s = time.monotonic() - self.t0
+                if self.all_deciding_s is None and len(ref.latest_step) >= n:
+                    self.all_deciding_s = time.monotonic() - self.t0
                 if ref.captured and self.first_capture_s is None:
                     self.first_capture_s = time.monotonic() - self.t0
                 if time.monotonic() - last_bar > 0.5:
@@ -585,6 +585,8 @@ class _Swarm:
         if self.registered is not None:
             self.registered.unlink(missing_ok=True)
         _stop_all(self.children)
+        if self.forks is not None:
+            self.forks.close()
         self.truth.poll()
         self.ref.check(self.truth)
         self.monitor.close()
@@ -610,7 +612,15 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
     out = summarise(sc, swarm.ref, swarm.truth)
     out.update(seed=opt.seed, wall_s=round(wall, 2), interrupted=interrupted,
                startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2),
+               all_deciding_s=None if swarm.all_deciding_s is None else round(swarm.all_deciding_s, 2),
                first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
+    stops = [e for f in run.robots.glob("robot_*.jsonl") for e in read_log(f) if e.event == LogEvent.STOP]
+    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops))
+    try:  # the vehicle host's own counters: did it keep its ticks on time?
+        host = json.loads((run.world / "vehicles_stats.json").read_text())
+        out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"])
+    except (OSError, ValueError, KeyError):
+        out.update(vehicle_ticks=None, vehicle_late_ticks=None)
     if isinstance(swarm.truth, MergedTruth):  # a part: what the referee saw between hosts
         d = swarm.truth.min_cross_distance_m
         out.update(cross_host_min_distance_m=round(d, 2) if math.isfinite(d) else None,
@@ -629,25 +639,31 @@ def _wait_for(cond: Callable[[], bool], timeout_s: float, proc: subprocess.Popen
     raise LaunchError(f"the {what} was not ready within {timeout_s:.0f} s")
 
 
-def _stop_all(children: list[subprocess.Popen[bytes]]) -> None:
+def _signal(c: Child, sig: signal.Signals) -> None:
+    """To the child's process group (its session: a robot's own children too), else to the child alone
+    (a forked robot not yet in its own session)."""
+    try:
+        os.killpg(c.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        try:
+            os.kill(c.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+def _stop_all(children: list[Child]) -> None:
     """SIGINT robots first (they command a landing), then the vehicles; SIGKILL what lingers."""
     robots, host = children[1:], children[:1]
     for group in (robots, host):
         for c in group:
             if c.poll() is None:
-                try:
-                    os.killpg(c.pid, signal.SIGINT)
-                except (ProcessLookupError, PermissionError):
-                    pass
+                _signal(c, signal.SIGINT)
         end = time.monotonic() + STOP_GRACE_S / 2
         for c in group:
             try:
                 c.wait(timeout=max(0.0, end - time.monotonic()))
             except subprocess.TimeoutExpired:
-                try:
-                    os.killpg(c.pid, signal.SIGKILL)
-                except (ProcessLookupError, PermissionError):
-                    pass
+                _signal(c, signal.SIGKILL)
                 c.wait()
 
 

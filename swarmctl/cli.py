@@ -298,5 +298,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
+def robot_in_fork(argv: list[str], out: str) -> None:
+    """`swarmctl robot ARGV` in a child of a launch's fork server (simulated_vehicles.robot_forks), its
+    output to `out`."""
+    import os
+
+    fd = os.open(out, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 - fd 1 outlives this frame
+    sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+    sys.exit(main(["robot", *argv]))
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -51,7 +51,7 @@ class RuntimeSettings:
     lost_neighbour_hold_max_steps: int = spec(
         60, integer(1), "steps a robot holds for a silent neighbour before it gives that neighbour up (gone for good)"
     )
-    loop_wait_s: float = spec(0.005, real(0, strict=True), "wall s one loop iteration may wait for MAVLink traffic")
+    loop_wait_s: float = spec(0.05, real(0, strict=True), "wall s one loop iteration may wait for MAVLink traffic")
     sensor: SensorSource = spec(SensorSource.MAVLINK, choice(SensorSource), "mavlink | zenoh | sim (see docs)")
     sensor_component: int = spec(0, integer(0, 255), "MAVLink component of the sensor; 0: any of the vehicle's")
     sensor_latency_s: float = spec(

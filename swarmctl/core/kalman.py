@@ -4,10 +4,13 @@ State [I, dI/dt] with a white-noise-acceleration model (filterpy's `Q_discrete_w
 robot sees the intensity ramp (dI/dd = -2P/d^3), so a constant-level model would lag. The ramp's
 curvature grows with the level itself (d2I/dt2 = 6 P v^2 / d^4 on a straight approach), so the
 process variance is `process_var_abs + process_var_rel * I^2`: smooth far out where the noise
-matters, quick close in where the signal dwarfs it. The matrices come
-from filterpy; the predict/update equations are filterpy's `KalmanFilter` (Joseph-form update) written
-out for a 2-state, 1-measurement filter so that thousands run as one numpy expression.
-tests/unit/test_kalman.py checks every step against `filterpy.kalman.KalmanFilter` itself.
+matters, quick close in where the signal dwarfs it. The matrices and the predict/update equations
+are filterpy's (`Q_discrete_white_noise(dim=2)`, `KalmanFilter` with its Joseph-form update) written
+out for a 2-state, 1-measurement filter, so that thousands run as one numpy expression and a robot
+process does not import filterpy at run time: filterpy imports scipy (~490 modules, ~40 MiB per
+process), which a robot on a companion computer should not pay for a 2x2 matrix.
+tests/unit/test_kalman.py checks Q against `Q_discrete_white_noise` and every step against
+`filterpy.kalman.KalmanFilter` itself.
 
 Covariance is stored symmetric as [p00, p01, p11] in the last axis.
 """
@@ -18,14 +21,18 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 from numpy.typing import NDArray
 
 
 @lru_cache(maxsize=16)
 def process_noise(dt_s: float, var: float) -> tuple[float, float, float]:
-    q = Q_discrete_white_noise(dim=2, dt=dt_s, var=var)
-    return float(q[0, 0]), float(q[0, 1]), float(q[1, 1])
+    """[q00, q01, q11] of the discrete white-noise acceleration model (Bar-Shalom et al. 2001, p. 274),
+    exactly as filterpy's `Q_discrete_white_noise(dim=2, dt, var)` builds it: var * G G' with
+    G = [dt^2 / 2, dt]."""
+    q00 = 0.25 * dt_s**4 * var
+    q01 = 0.5 * dt_s**3 * var
+    q11 = dt_s**2 * var
+    return q00, q01, q11
 
 
 @dataclass(frozen=True)

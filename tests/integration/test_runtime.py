@@ -4,6 +4,7 @@ Zenoh on loopback through the embedded router, at speed-up 20."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -93,9 +94,10 @@ def _pids(run_dir: Path) -> dict[int, int]:
     return {rid: next(e["pid"] for e in ev if e.event == "start") for rid, ev in robot_logs(run_dir).items() if ev}
 
 
-def test_a_robot_process_is_never_handed_the_worlds_ground_truth(tmp_path):
+@pytest.mark.parametrize("fork", [True, False], ids=["forked", "own-interpreter"])
+def test_a_robot_process_is_never_handed_the_worlds_ground_truth(tmp_path, fork):
     sc = SMALL_LAUNCH.replace(targets=((333.125, 222.375),), max_steps=300)
-    with launch_in_thread(sc, _opts(tmp_path, 4)):
+    with launch_in_thread(sc, dataclasses.replace(_opts(tmp_path, 4), fork_robots=fork)):
         assert wait_for(lambda: len(_pids(tmp_path)) == 6, 60)
         secrets = ("333.125", "222.375", str(tmp_path / "world"))
         for rid, pid in _pids(tmp_path).items():
@@ -104,7 +106,10 @@ def test_a_robot_process_is_never_handed_the_worlds_ground_truth(tmp_path):
             opened = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
             for text in (cmdline, environ, *opened):
                 assert not any(s in text for s in secrets), (rid, text)
-            assert "--config" in cmdline and str(tmp_path / "robots" / "robot.toml") in cmdline
+            if fork:  # a child of the launch's fork server, which was told only where the robots live
+                assert "simulated_vehicles.robot_forks" in cmdline and str(tmp_path / "robots") in cmdline
+            else:
+                assert "--config" in cmdline and str(tmp_path / "robots" / "robot.toml") in cmdline
         robot_file = (tmp_path / "robots" / "robot.toml").read_text()
         assert "[world]" not in robot_file and "333.125" not in robot_file and "targets" not in robot_file
 

@@ -85,3 +85,14 @@ def test_a_silent_sensor_keeps_the_prediction_as_filterpy_predict_does():
     x2, p2, on2 = kalman_step(np.zeros((1, 2)), np.zeros((1, 3)), np.zeros(1, bool), np.array([0.3]), PRM,
                               hold=np.array([True]))  # fmt: skip
     assert not on2[0]
+
+
+def test_process_noise_is_filterpys_q_discrete_white_noise_bit_for_bit():
+    """The robot does not import filterpy (it would pull in scipy): Q is written out, and must stay
+    exactly filterpy's."""
+    from swarmctl.core.kalman import process_noise
+
+    for dt in (0.05, 0.1, 0.25, 1.0, 2.0):
+        for var in (1.0, 1e-8, 2e-3):
+            q = Q_discrete_white_noise(dim=2, dt=dt, var=var)
+            assert process_noise(dt, var) == (q[0, 0], q[0, 1], q[1, 1])

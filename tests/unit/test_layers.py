@@ -5,7 +5,7 @@ adapters import pymavlink or zenoh, and nobody imports another package's private
         ^
     swarmctl.config                      (+ protocol, geo)
         ^
-    swarmctl.core                        (+ numpy, filterpy; no I/O, clocks, threads, global RNG)
+    swarmctl.core                        (+ numpy; no I/O, clocks, threads, global RNG)
         ^
     swarmctl.runtime                     (+ core; pymavlink only in mavlink_link, zenoh only in zenoh_link)
         ^
@@ -41,7 +41,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "swarmctl.secrets_dir": ({"swarmctl.protocol", "swarmctl.private_files", "swarmctl.credentials", "swarmctl.tls",
                               "swarmctl.runtime.mavlink_signing"}, set()),
     "swarmctl.config": ({"swarmctl.protocol", "swarmctl.geo"}, set()),
-    "swarmctl.core": ({"swarmctl.protocol", "swarmctl.config"}, {"numpy", "filterpy"}),
+    "swarmctl.core": ({"swarmctl.protocol", "swarmctl.config"}, {"numpy"}),
     "swarmctl.runtime": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core", "swarmctl.geo",
                           "swarmctl.private_files", "swarmctl.credentials"},
                          {"numpy", "pymavlink", "zenoh"}),
