@@ -93,6 +93,11 @@ class Experiment:
         p.add_argument("--reps", type=positive_int, default=120)
         p.add_argument("--seed", type=seed, default=1)
         p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: 2)")
+        p.add_argument(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="run the batches on a Dask cluster, e.g. tcp://host:8786 (needs swarmctl[cluster]; --jobs is then unused)",
+        )
         p.add_argument("--out", type=Path, default=Path("results"))
         p.add_argument("--scenario", type=Path, help="TOML file changing the model's defaults")
         p.add_argument("--no-progress", action="store_true")
@@ -111,25 +116,33 @@ class Experiment:
         except OSError as exc:
             raise ConfigError(f"cannot create output folder {args.out}: {exc.strerror}") from None
         jobs = args.jobs or ex.default_jobs()
+        from .batch.workers import SchedulerError
+
+        try:
+            return self._run(args, ex, base, jobs)
+        except SchedulerError as exc:
+            raise CommandFailed(str(exc)) from None
+
+    def _run(self, args: argparse.Namespace, ex: Any, base: Scenario, jobs: int) -> int:
         if args.which in ("ablation", "bound"):
             from .batch import studies
 
             if args.which == "ablation":
                 effs, wall = studies.run_ablation(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
-                                                  base=base, progress=not args.no_progress)  # fmt: skip
+                                                  base=base, progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
                 print(studies.format_effects(effs))
                 print(f"\n{len(effs)} variants in {wall:.1f} s; wrote {args.out / 'ablation.csv'}, "
                       f"{args.out / 'ablation_points.csv'} and {args.out / 'ablation.png'}")  # fmt: skip
             else:
                 brows, wall = studies.run_bound(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
-                                                base=base, progress=not args.no_progress)  # fmt: skip
+                                                base=base, progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
                 print(studies.format_bound(brows))
                 print(f"\n{len(brows)} points in {wall:.1f} s; wrote {args.out / 'bound.csv'} and "
                       f"{args.out / 'bound.png'}")  # fmt: skip
             return 0
         rows, comps, wall = ex.run_experiment(
             args.which, reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
-            base=base, progress=not args.no_progress,
+            base=base, progress=not args.no_progress, scheduler=args.scheduler,
         )  # fmt: skip
         print(ex.format_table(rows))
         print()

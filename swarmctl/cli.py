@@ -313,4 +313,8 @@ def robot_in_fork(argv: list[str], out: str) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m swarmctl.cli` runs this file as __main__, a second copy of the module: the plugged-in
+    # commands raise swarmctl.cli's CommandFailed, which only the real module's main() catches.
+    import swarmctl.cli
+
+    sys.exit(swarmctl.cli.main())

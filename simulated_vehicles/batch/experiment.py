@@ -18,8 +18,7 @@ import csv
 import math
 import os
 import time
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -31,6 +30,7 @@ from swarmctl.config import Roaming, Scenario, Search, scenario
 
 from ..world import initial_conditions
 from .engine import EpisodeResult, StopRule, run_episodes
+from .workers import completed
 
 TARGET_POSITIONS: tuple[tuple[float, float], ...] = tuple((float(c), float(c)) for c in (500, 600, 700, 800, 900))
 
@@ -262,31 +262,29 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
 
 
 def run_groups(
-    groups: Sequence[Group], *, reps: int, seed: int, jobs: int, base: Scenario, progress: bool, desc: str
+    groups: Sequence[Group],
+    *,
+    reps: int,
+    seed: int,
+    jobs: int,
+    base: Scenario,
+    progress: bool,
+    desc: str,
+    scheduler: str | None = None,
 ) -> dict[tuple[Group, int], list[EpisodeResult]]:
-    """Every group at every target position, `reps` episodes each, over `jobs` worker processes,
-    with a progress bar: {(group, position index): episodes}."""
+    """Every group at every target position, `reps` episodes each, over `jobs` worker processes (or the
+    Dask cluster at `scheduler`), with a progress bar: {(group, position index): episodes}."""
     from tqdm import tqdm
 
     raw: dict[tuple[Group, int], list[EpisodeResult]] = {}
     total = len(groups) * len(TARGET_POSITIONS) * reps
     bar = tqdm(total=total, unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
-    # Longest groups first so the two workers finish together.
+    # Longest groups first so the workers finish together.
     order = sorted(groups, key=lambda g: (g.roaming != Roaming.SPIRAL or g.experiment == Experiment.EXP2, -g.robots))
-    if jobs <= 1:
-        done: Iterable[tuple[Group, list[list[EpisodeResult]]]] = (run_group(base, g, reps, seed) for g in order)
-        for g, per_pos in done:
-            for p, eps in enumerate(per_pos):
-                raw[(g, p)] = eps
-            bar.update(len(TARGET_POSITIONS) * reps)
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futs = [pool.submit(run_group, base, g, reps, seed) for g in order]
-            for fut in as_completed(futs):
-                g, per_pos = fut.result()
-                for p, eps in enumerate(per_pos):
-                    raw[(g, p)] = eps
-                bar.update(len(TARGET_POSITIONS) * reps)
+    for _, (g, per_pos) in completed(run_group, [(base, g, reps, seed) for g in order], jobs=jobs, scheduler=scheduler):
+        for p, eps in enumerate(per_pos):
+            raw[(g, p)] = eps
+        bar.update(len(TARGET_POSITIONS) * reps)
     bar.close()
     return raw
 
@@ -300,11 +298,13 @@ def run_experiment(
     out_dir: Path,
     base: Scenario | None = None,
     progress: bool = True,
+    scheduler: str | None = None,
 ) -> tuple[list[dict[str, Any]], list[Comparison], float]:
     base = base or scenario(targets_count=1)
     groups = paper_groups(which)
     t0 = time.perf_counter()
-    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc=f"experiment {which}")
+    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc=f"experiment {which}",
+                     scheduler=scheduler)  # fmt: skip
     wall = time.perf_counter() - t0
     rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     comps = compare(raw)

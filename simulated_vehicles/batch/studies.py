@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from .experiment import (
     summarise,
     write_csv,
 )
+from .workers import completed
 
 # ------------------------------------------------------------------------------------------ ablation
 M1_VARIANTS: tuple[tuple[str, Roaming, tuple[tuple[str, Any], ...]], ...] = (
@@ -140,11 +140,19 @@ def format_effects(effs: Sequence[Effect]) -> str:
 
 
 def run_ablation(
-    *, reps: int, seed: int, jobs: int, out_dir: Path, base: Scenario, progress: bool = True
+    *,
+    reps: int,
+    seed: int,
+    jobs: int,
+    out_dir: Path,
+    base: Scenario,
+    progress: bool = True,
+    scheduler: str | None = None,
 ) -> tuple[list[Effect], float]:
     groups = ablation_groups()
     t0 = time.perf_counter()
-    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="ablation")
+    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="ablation",
+                     scheduler=scheduler)  # fmt: skip
     wall = time.perf_counter() - t0
     rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     effs = effects(raw)
@@ -195,13 +203,21 @@ def _stack_of(g: Group) -> str:
 
 
 def run_bound(
-    *, reps: int, seed: int, jobs: int, out_dir: Path, base: Scenario, progress: bool = True
+    *,
+    reps: int,
+    seed: int,
+    jobs: int,
+    out_dir: Path,
+    base: Scenario,
+    progress: bool = True,
+    scheduler: str | None = None,
 ) -> tuple[list[dict[str, Any]], float]:
     from tqdm import tqdm
 
     groups = bound_groups()
     t0 = time.perf_counter()
-    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="bound: paper points")
+    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="bound: paper points",
+                     scheduler=scheduler)  # fmt: skip
     rows: list[dict[str, Any]] = []
     for g in groups:
         for p, tgt in enumerate(TARGET_POSITIONS):
@@ -216,12 +232,10 @@ def run_bound(
     jobs_env = [(side, st) for side in ENVIRONMENTS for st in Stack]
     bar = tqdm(total=len(jobs_env), unit="env", desc="bound: environments", disable=not progress, dynamic_ncols=True)
     results: dict[tuple[str, float], list[EpisodeResult]] = {}
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futs = [pool.submit(_environment, base, side, st, reps, seed) for side, st in jobs_env]
-        for fut in as_completed(futs):
-            name, side, eps = fut.result()
-            results[(name, side)] = eps
-            bar.update(1)
+    calls = [(base, side, st, reps, seed) for side, st in jobs_env]
+    for _, (name, side, eps) in completed(_environment, calls, jobs=jobs, scheduler=scheduler):
+        results[(name, side)] = eps
+        bar.update(1)
     bar.close()
     for side, st in jobs_env:
         eps = results[(str(st), side)]

@@ -76,3 +76,31 @@ def test_the_experiment_command_prints_the_table_and_exits_zero(tmp_path):
     assert "algorithm 2 → M2" in r.stdout and "40 points, 80 episodes" in r.stdout
     assert "Warning" not in r.stderr  # nothing completes in 300 steps: the comparison says so, quietly
     assert len(list((tmp_path / "out").glob("fig*_exp2_*.png"))) == 4
+
+
+def test_an_experiment_on_a_dask_cluster_writes_the_same_csv_as_a_local_run(tmp_path):
+    """`--scheduler`: the batches go to a dask.distributed cluster (here a LocalCluster of two worker
+    processes) and the results are those of the same seed run locally, byte for byte."""
+    from dask.distributed import LocalCluster
+
+    base = scenario(targets_count=1, max_steps=300)
+    run_experiment("exp1", reps=2, seed=11, jobs=2, out_dir=tmp_path / "local", base=base, progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        run_experiment(
+            "exp1", reps=2, seed=11, jobs=1, out_dir=tmp_path / "dask", base=base, progress=False,
+            scheduler=cluster.scheduler_address,
+        )  # fmt: skip
+        (worker_pids,) = {tuple(sorted(w.pid for w in cluster.workers.values()))}  # two processes, not threads
+        assert len(set(worker_pids)) == 2
+    for name in ("results.csv", "comparison.csv"):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_1(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "swarmctl.cli", "experiment", "exp1", "--reps", "1", "--out", str(tmp_path),
+         "--no-progress", "--scheduler", "tcp://127.0.0.1:9"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(lines) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in lines[0]

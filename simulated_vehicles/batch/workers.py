@@ -1,0 +1,56 @@
+"""Where an experiment's batches run: in this process, in local worker processes, or on a Dask cluster.
+
+Every batch is a pure function of its arguments (a group's episodes are fixed by the seed, and the
+counter-based random numbers do not depend on which process draws them), so a batch gives the same
+result wherever it runs and the CSV of a seed is the same. `completed` hands results back as they
+finish, for the progress bar; callers key them by what they asked for, never by arrival order.
+
+A cluster is `dask.distributed` (the `cluster` extra): `dask scheduler` on one machine, `dask worker
+tcp://HOST:8786` on each of the others, every one with this package installed at the same version.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+CONNECT_TIMEOUT_S = 10.0
+
+
+class SchedulerError(RuntimeError):
+    """The Dask scheduler cannot be used (not installed, unreachable): one line for the user."""
+
+
+def completed(
+    fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], *, jobs: int, scheduler: str | None = None
+) -> Iterator[tuple[int, Any]]:
+    """fn(*calls[i]) for every i, yielded as (i, result) in the order they finish: on the Dask cluster
+    at `scheduler` if one is given, else over `jobs` local processes (1: in this process)."""
+    if scheduler is not None:
+        yield from _on_dask(fn, calls, scheduler)
+    elif jobs <= 1:
+        for i, args in enumerate(calls):
+            yield i, fn(*args)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futs = {pool.submit(fn, *args): i for i, args in enumerate(calls)}
+            for fut in as_completed(futs):
+                yield futs[fut], fut.result()
+
+
+def _on_dask(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], scheduler: str) -> Iterator[tuple[int, Any]]:
+    try:
+        from dask import distributed
+    except ImportError:
+        raise SchedulerError("--scheduler needs dask.distributed: pip install 'swarmctl[cluster]'") from None
+    try:
+        client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    with client:
+        # pure=False: two identical calls are two batches (Dask would otherwise run one and share it)
+        futs = [client.submit(fn, *args, pure=False) for args in calls]
+        index = {f.key: i for i, f in enumerate(futs)}
+        for fut in distributed.as_completed(futs):
+            yield index[fut.key], fut.result()
