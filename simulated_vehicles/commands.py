@@ -96,7 +96,7 @@ class Experiment:
         p.add_argument(
             "--scheduler",
             metavar="ADDRESS",
-            help="run the batches on a Dask cluster, e.g. tcp://host:8786 (needs swarmctl[cluster]; --jobs is then unused)",
+            help="run the batches on a Dask cluster, e.g. tcp://host:8786 (swarmctl[cluster]; --jobs then unused)",
         )
         p.add_argument("--out", type=Path, default=Path("results"))
         p.add_argument("--scenario", type=Path, help="TOML file changing the model's defaults")
@@ -128,14 +128,14 @@ class Experiment:
             from .batch import studies
 
             if args.which == "ablation":
-                effs, wall = studies.run_ablation(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
-                                                  base=base, progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
+                effs, wall = studies.run_ablation(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out, base=base,
+                                                  progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
                 print(studies.format_effects(effs))
                 print(f"\n{len(effs)} variants in {wall:.1f} s; wrote {args.out / 'ablation.csv'}, "
                       f"{args.out / 'ablation_points.csv'} and {args.out / 'ablation.png'}")  # fmt: skip
             else:
-                brows, wall = studies.run_bound(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
-                                                base=base, progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
+                brows, wall = studies.run_bound(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out, base=base,
+                                                progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
                 print(studies.format_bound(brows))
                 print(f"\n{len(brows)} points in {wall:.1f} s; wrote {args.out / 'bound.csv'} and "
                       f"{args.out / 'bound.png'}")  # fmt: skip
