@@ -128,8 +128,9 @@ class Experiment:
             from .batch import studies
 
             if args.which == "ablation":
-                effs, wall = studies.run_ablation(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out, base=base,
-                                                  progress=not args.no_progress, scheduler=args.scheduler)  # fmt: skip
+                effs, wall = studies.run_ablation(reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
+                                                  base=base, progress=not args.no_progress,
+                                                  scheduler=args.scheduler)  # fmt: skip
                 print(studies.format_effects(effs))
                 print(f"\n{len(effs)} variants in {wall:.1f} s; wrote {args.out / 'ablation.csv'}, "
                       f"{args.out / 'ablation_points.csv'} and {args.out / 'ablation.png'}")  # fmt: skip
