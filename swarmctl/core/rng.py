@@ -26,11 +26,20 @@ STREAM_SPIRAL = 5  # a robot's own spiral phase (spiral_heading = random)
 
 
 def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """SplitMix64's finaliser, in place on a fresh copy (one allocation, not seven: it is the core's
+    most called function)."""
     with np.errstate(over="ignore"):
-        z = z + _GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _M1
-        z = (z ^ (z >> np.uint64(27))) * _M2
-        return z ^ (z >> np.uint64(31))
+        z = np.array(z, dtype=np.uint64) + _GOLDEN  # an array even for one draw: in-place needs one
+        z = np.asarray(z)
+        t = np.asarray(z >> np.uint64(30))
+        z ^= t
+        z *= _M1
+        np.right_shift(z, np.uint64(27), out=t)
+        z ^= t
+        z *= _M2
+        np.right_shift(z, np.uint64(31), out=t)
+        z ^= t
+        return z
 
 
 def _u64(x: ArrayLike) -> NDArray[np.uint64]:
