@@ -107,7 +107,7 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
     ctl.bind(("127.0.0.1", 0))
     ctl.setblocking(False)
     p, base = start_host(count, speedup, sink.getsockname()[1])
-    time.sleep(1.0)
+    time.sleep(max(1.0, 1.5 / speedup))  # the vehicles' GPS has its 3D fix after 1 s: arming waits for it
     drive(base, count, 2.0, speedup, ctl)  # take-off and warm-up
     c0, t0 = cpu_seconds(p.pid), time.monotonic()
     import threading
@@ -155,7 +155,11 @@ def latency_test(samples: int = 30) -> list[float]:
 
     def recv_until(pred, timeout=5.0):
         end = time.monotonic() + timeout
+        beat = 0.0
         while time.monotonic() < end:
+            if time.monotonic() - beat > 0.5:  # a controller's heartbeat, or the GCS failsafe lands it
+                send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+                beat = time.monotonic()
             try:
                 data, _ = s.recvfrom(65535)
             except TimeoutError:
@@ -167,12 +171,21 @@ def latency_test(samples: int = 30) -> list[float]:
 
     send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
     send(mav.MAVLink_command_long_message(1, 1, 511, 0, 32, 20_000, 0, 0, 0, 0, 0))  # LOCAL_POSITION_NED every tick
+    recv_until(lambda m: m.get_type() == "GPS_RAW_INT" and m.fix_type >= 3)  # PreArm wants a 3D fix
     for cmd in ((176, 1, 4), (400, 1, 0), (22, 0, 0, 0, 0, 0, 0, 10)):
         p_ = list(cmd[1:]) + [0] * (7 - len(cmd) + 1)
         send(mav.MAVLink_command_long_message(1, 1, cmd[0], 0, *p_[:7]))
         recv_until(lambda m, c=cmd[0]: m.get_type() == "COMMAND_ACK" and m.command == c)
     recv_until(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 2, 10.0)
-    out = []
+    out: list[float] = []
+    try:
+        _latency_samples(samples, send, recv_until, out)
+    finally:
+        stop(p)
+    return out
+
+
+def _latency_samples(samples: int, send: Any, recv_until: Any, out: list[float]) -> None:
     for i in range(samples):
         send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         d = 1.0 if i % 2 == 0 else -1.0  # alternate direction; wait for the vehicle to settle first
@@ -191,8 +204,6 @@ def latency_test(samples: int = 30) -> list[float]:
         )
         _, t_seen = recv_until(lambda m, d=d: m.get_type() == "LOCAL_POSITION_NED" and m.vx * d > 1e-3)
         out.append(t_seen - t_send)
-    stop(p)
-    return out
 
 
 def main() -> int:
