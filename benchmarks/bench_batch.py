@@ -42,7 +42,7 @@ def main() -> int:
         tot_wall += wall
     print(
         f"{'all 16 configurations (one core)':44} {tot_eps:>8.0f} {tot_wall:>7.2f} {tot_eps / tot_wall:>7.1f} "
-        f"{tot_rs / tot_wall:>14,.0f}"
+        f"{tot_rs / tot_wall:>14,.0f}   [target >= 1,000,000 robot-steps/s per core, issue 12]"
     )
     if args.full:
         with tempfile.TemporaryDirectory() as d:
@@ -67,7 +67,7 @@ def main() -> int:
             )
             print(
                 f"swarmctl experiment paper --reps 120 --jobs 2: {time.perf_counter() - t0:.1f} s wall "
-                f"(9,600 episodes; target <= 60 s)"
+                f"(9,600 episodes; target <= 40 s, issue 12)"
             )
     return 0
 

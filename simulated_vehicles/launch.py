@@ -366,6 +366,7 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int, Pat
     runtime = dataclasses.replace(sc.runtime, sensor=sensor)
     run.robot_file.write_text(robot_file_text(sc.robot_config(), runtime), encoding="utf-8")
     run.truth_file.unlink(missing_ok=True)
+    (run.world / "vehicles_stats.json").unlink(missing_ok=True)  # a reused run folder: not this run's
     key = _signing_key(opt, run)
     if opt.zenoh_port is not None:
         _check_tcp_free(opt.zenoh_port)
@@ -506,8 +507,10 @@ class _Swarm:
         (run.world / "seeds.json").write_text(json.dumps({"world": opt.seed, "robots": robot_seed}) + "\n")
         if opt.fork_robots:
             self.forks = RobotForks(str(run.robots), _child_env(), nice=ROBOT_NICE)
-        self.robots = [self._start_robot(i, robot_seed) for i in range(n)]
-        self.children.extend(self.robots)
+        for i in range(n):  # each one in `children` as soon as it runs: a failure later still stops it
+            robot = self._start_robot(i, robot_seed)
+            self.robots.append(robot)
+            self.children.append(robot)
         if opt.dashboard:
             self.children.append(
                 _spawn(
@@ -614,8 +617,12 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
                startup_s=None if swarm.startup_s is None else round(swarm.startup_s, 2),
                all_deciding_s=None if swarm.all_deciding_s is None else round(swarm.all_deciding_s, 2),
                first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
-    stops = [e for f in run.robots.glob("robot_*.jsonl") for e in read_log(f) if e.event == LogEvent.STOP]
-    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops))
+    # each robot's last stop record: a reused --log-dir keeps earlier runs' records before it
+    stops = [
+        next((e for e in reversed(read_log(f)) if e.event == LogEvent.STOP), None)
+        for f in run.robots.glob("robot_*.jsonl")
+    ]
+    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops if e is not None))
     try:  # the vehicle host's own counters: did it keep its ticks on time?
         host = json.loads((run.world / "vehicles_stats.json").read_text())
         out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"])
@@ -640,8 +647,8 @@ def _wait_for(cond: Callable[[], bool], timeout_s: float, proc: subprocess.Popen
 
 
 def _signal(c: Child, sig: signal.Signals) -> None:
-    """To the child's process group (its session: a robot's own children too), else to the child alone
-    (a forked robot not yet in its own session)."""
+    """To the child's process group where it leads one (the vehicle host, a robot started with its own
+    interpreter), else to the child alone (a robot forked by the server, which leads their group)."""
     try:
         os.killpg(c.pid, sig)
     except (ProcessLookupError, PermissionError):

@@ -7,11 +7,13 @@ server per launch, a fresh interpreter (`python -m simulated_vehicles.robot_fork
 modules once and then forks one child per robot on request: the children share the server's pages
 copy-on-write and pay only for what they write.
 
-Every robot is still its own OS process, in its own session (a launch's SIGINT reaches it through its
-process group, as before), with its own Zenoh session and MAVLink socket: those are opened after the
-fork, in `swarmctl.runtime.robot.run_robot`, because a Zenoh runtime's threads do not survive a fork.
-The server never opens a socket and is never told the world; a child is the same
-`swarmctl.cli.main(["robot", ...])` that `swarmctl robot` run by hand runs.
+Every robot is still its own OS process, with its own Zenoh session and MAVLink socket: those are
+opened after the fork, in `swarmctl.runtime.robot.run_robot`, because a Zenoh runtime's threads do
+not survive a fork. The robots share the server's session and process group (one scheduling group:
+docs/architecture.md), so the launch signals each robot by its pid, and the whole group at once
+when the server is gone. The server never opens a socket and is never told the world, only each
+robot's command line; a child is the same `swarmctl.cli.main(["robot", ...])` that `swarmctl robot`
+run by hand runs.
 
 The protocol is JSON lines over the server's stdin and stdout:
     launch -> server   {"argv": [...], "out": PATH}           fork one robot, its output to PATH
@@ -25,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 import threading
@@ -94,6 +97,7 @@ class RobotForks:
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._in: IO[bytes] = self._proc.stdin
         self._lock = threading.Lock()  # one request at a time: answers come back in order
+        self._eof = False  # the server's answers have ended (it exited or said something unreadable)
         self._started: list[int] = []
         self._got = threading.Condition(self._lock)
         self._robots: dict[int, ForkedRobot] = {}
@@ -102,23 +106,38 @@ class RobotForks:
         self._reader.start()
 
     def _read(self, out: IO[bytes]) -> None:
-        for line in out:
-            msg = json.loads(line)
-            with self._lock:
-                if "started" in msg:
-                    self._started.append(int(msg["started"]))
-                    self._got.notify_all()
-                elif "exited" in msg:
-                    pid, code = int(msg["exited"]), int(msg["code"])
-                    robot = self._robots.get(pid)
-                    if robot is None:
-                        self._early[pid] = code
-                    else:
-                        robot._exited(code)
-        with self._lock:  # the server is gone: nobody will report the rest
-            for robot in self._robots.values():
-                if robot.returncode is None:
-                    robot._exited(-9)
+        try:
+            for line in out:
+                msg = json.loads(line)
+                with self._lock:
+                    if "started" in msg:
+                        self._started.append(int(msg["started"]))
+                        self._got.notify_all()
+                    elif "exited" in msg:
+                        pid, code = int(msg["exited"]), int(msg["code"])
+                        robot = self._robots.get(pid)
+                        if robot is None:
+                            self._early[pid] = code
+                        else:
+                            robot._exited(code)
+        except (ValueError, KeyError, TypeError):
+            pass  # not the protocol: treat it as the server's end
+        finally:
+            self._lost()
+
+    def _lost(self) -> None:
+        """The server is gone (or unreadable): nobody would report the robots still running, so they
+        are killed (their vehicles fail safe on the lost link) and reported as killed."""
+        with self._lock:
+            self._eof = True
+            running = [r for r in self._robots.values() if r.returncode is None]
+            if running:
+                try:
+                    os.killpg(self._proc.pid, signal.SIGKILL)  # the server's group: every robot it forked
+                except (ProcessLookupError, PermissionError):
+                    pass
+            for robot in running:
+                robot._exited(-signal.SIGKILL)
             self._got.notify_all()
 
     def start(self, argv: list[str], out: Path) -> ForkedRobot:
@@ -129,7 +148,7 @@ class RobotForks:
                 self._in.flush()
             except BrokenPipeError:
                 raise ForkServerError(f"the robots' fork server has exited ({self._proc.poll()})") from None
-            if not self._got.wait_for(lambda: len(self._started) > n or not self._reader.is_alive(), START_TIMEOUT_S):
+            if not self._got.wait_for(lambda: len(self._started) > n or self._eof, START_TIMEOUT_S):
                 raise ForkServerError(f"the robots' fork server did not fork within {START_TIMEOUT_S:.0f} s")
             if len(self._started) <= n:
                 raise ForkServerError(f"the robots' fork server has exited ({self._proc.poll()})")
@@ -148,9 +167,13 @@ class RobotForks:
             pass
         try:
             self._proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
+        except subprocess.TimeoutExpired:  # robots that outlived their stop: the whole group goes
+            try:
+                os.killpg(self._proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
             self._proc.wait()
+        self._reader.join(timeout=5.0)
 
 
 def _status(code: int) -> int:

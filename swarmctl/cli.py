@@ -303,6 +303,9 @@ def robot_in_fork(argv: list[str], out: str) -> None:
     output to `out`."""
     import os
 
+    null = os.open(os.devnull, os.O_RDONLY)  # the server's stdin is its request pipe, closed in the child
+    os.dup2(null, 0)
+    os.close(null)
     fd = os.open(out, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)

@@ -153,8 +153,8 @@ def _read_bits(x: Any) -> bytes:
         return b""
     if not isinstance(x, str) or len(x) > MAX_SWEPT_BYTES * 4 // 3 + 4:
         raise BadMessage("swept must be a base64 string")
-    try:  # strict: what b64decode(validate=True) checks, without its regular expression (5x faster)
-        return binascii.a2b_base64(x, strict_mode=True)
+    try:
+        return base64.b64decode(x, validate=True)
     except (ValueError, binascii.Error):
         raise BadMessage("swept is not base64") from None
 

@@ -51,6 +51,7 @@ class RobotSecrets:
     zenoh_tls: TlsFiles | None = None  # CA (and own certificate) for tls/ endpoints
 
 
+VEHICLE_TICK_S = 0.05  # vehicle s: a 20 Hz autopilot loop (ArduCopter's position stream is slower)
 ROUTER_RETRY_S = 0.5  # wall s between attempts to open the Zenoh session while no router answers
 
 
@@ -87,7 +88,9 @@ def run_robot(
                                     tls=secrets.zenoh_tls)  # fmt: skip
                 except RouterUnreachable:
                     next_open_s = time.monotonic() + ROUTER_RETRY_S
-            vehicle.wait(runtime.loop_wait_s)
+            # never longer than one vehicle tick of the vehicle's time: a vehicle simulated faster than
+            # real time has deadlines (sensor latency, setpoint period) in its own, quicker time
+            vehicle.wait(min(runtime.loop_wait_s, VEHICLE_TICK_S / max(machine.clock.rate, 1.0)))
             events: list[Event] = vehicle.poll()
             if net is not None:
                 events += net.events()
