@@ -109,7 +109,7 @@ def main() -> int:
             f"[{mode}] 100 robots, speed-up 1: every robot deciding {o['all_deciding_s']} s after the start "
             f"[<= 20 s]; PSS per robot median {statistics.median(pss):.1f} MiB, max {max(pss):.1f} MiB "
             f"({len(pss)} sampled) [<= 30 MiB]; missed samples {r['missed']}, vehicle late ticks "
-            f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]",
+            f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; contacts {o['collisions']} [0]",
             flush=True,
         )
         d = default_launch(fork)
