@@ -28,6 +28,7 @@ class Chaos:
     stall_every_s: float = 0.0  # 0: never
     stall_s: float = 0.5
     drop_acks: float = 0.0  # of the vehicle's COMMAND_ACKs
+    drop_first_acks: int = 0  # the first N COMMAND_ACKs of each command id, whatever the timing: a sure retry
     duplicate_acks: float = 0.0
     seed: int = 1
 
@@ -49,6 +50,11 @@ def _is_ack(data: bytes) -> bool:
     return len(data) > 10 and data[0] == mav.PROTOCOL_MARKER_V2 and (data[7] | data[8] << 8 | data[9] << 16) == 77
 
 
+def _acked_command(data: bytes) -> int:
+    """The command a COMMAND_ACK answers: its payload's first field (MAVLink 2 trims trailing zeros)."""
+    return data[10] | (data[11] << 8 if data[1] >= 2 else 0)
+
+
 class ChaosProxy:
     """Listens on 127.0.0.1:<port>; forwards to `target` and back to whoever spoke to it last."""
 
@@ -56,6 +62,7 @@ class ChaosProxy:
         self.target, self.chaos = target, chaos
         self.rng = random.Random(chaos.seed)
         self.counts = ChaosCounts()
+        self._acks_seen: dict[int, int] = {}  # command id -> its ACKs dropped by drop_first_acks
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the robot's side
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
@@ -94,6 +101,11 @@ class ChaosProxy:
             return
         self.counts.by_direction[direction] += 1
         if direction == "down" and _is_ack(data):
+            cmd = _acked_command(data)
+            if self._acks_seen.get(cmd, 0) < c.drop_first_acks:
+                self._acks_seen[cmd] = self._acks_seen.get(cmd, 0) + 1
+                self.counts.acks_dropped += 1
+                return
             if r.random() < c.drop_acks:
                 self.counts.acks_dropped += 1
                 return

@@ -189,7 +189,9 @@ def test_strangers_sending_to_vehicle_and_robot_ports_are_counted_and_dropped(sw
 
 
 def test_dropped_and_duplicated_command_acks_are_retried_and_ignored(swarm_factory):
-    sw = swarm_factory(chaos={0: Chaos(drop_acks=0.3, seed=3), 1: Chaos(duplicate_acks=1.0, seed=4)}, speedup=2.0)
+    # robot 0 loses the first ACK of every command (a retry whatever the timing), then 30 % of the rest
+    lossy = Chaos(drop_acks=0.3, drop_first_acks=1, seed=3)
+    sw = swarm_factory(chaos={0: lossy, 1: Chaos(duplicate_acks=1.0, seed=4)}, speedup=2.0)
     wait_deciding(sw)
     out = _finish(sw, "ACKs dropped / duplicated", acks_dropped=sw.proxies[0].counts.acks_dropped,
                   acks_duplicated=sw.proxies[1].counts.acks_duplicated)  # fmt: skip
