@@ -177,6 +177,17 @@ class _Pacing:
     idle_heartbeat_s: float = -1e9
 
 
+ALOFT_ALT_M = 1.0  # above home: a vehicle this high is off the ground whatever its landed state says
+
+
+def _seems_up(t: Telemetry) -> bool:
+    """Off the ground as far as the telemetry tells: reported so, or (the 1 Hz landed state not heard
+    yet, as after a restart) armed well above home by its 4 Hz positions."""
+    if t.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+        return True
+    return t.landed_state == LandedState.UNDEFINED and t.alt_m > ALOFT_ALT_M
+
+
 @dataclass
 class RobotMachine:
     cfg: RobotConfig
@@ -428,7 +439,7 @@ class RobotMachine:
     def _after_guided(self, now_s: float) -> None:
         """In GUIDED: already flying (a brake or landing interrupted), armed on the ground, or to be armed."""
         t = self.telemetry
-        if t.armed and t.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+        if t.armed and _seems_up(t):
             self._climb = _Climb.CLIMB  # ArduCopter holds in GUIDED: wait to be reported in the air
             self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
         elif not t.armed and not math.isfinite(t.x_m):
@@ -469,10 +480,11 @@ class RobotMachine:
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
         elif request == Request.TAKEOFF:
-            if result != CommandResult.ACCEPTED and not retried:
+            if result != CommandResult.ACCEPTED and not retried and not (t.armed and _seems_up(t)):
                 self._climb_failed(f"vehicle {sysid} refused take-off (result {result})", now_s)
-            else:  # accepted; or a retry refused because the first, whose ACK was lost, is climbing already:
-                # the climb decides (airborne, or the take-off timeout gives up)
+            else:  # accepted; or refused because the vehicle is up already (a retry whose first attempt's
+                # ACK was lost, or a robot restarted over a flying vehicle before its landed state was
+                # reported): the climb decides (airborne, or the take-off timeout gives up)
                 self._climb = _Climb.CLIMB
                 self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
 

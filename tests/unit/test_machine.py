@@ -669,6 +669,22 @@ def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused(
     assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
 
 
+def test_a_robot_restarted_over_a_flying_vehicle_before_its_landed_state_takes_it_back():
+    """Restarted mid-flight (the fault suite's same-id restart): the 1 Hz landed state not heard yet,
+    the vehicle armed and 10 m up by its positions. No take-off is sent, and one refused would not
+    fail the robot: the climb decides."""
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(GUIDED, armed=True), r.pos())  # no VehicleLanded yet
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    out = r.step(r.hb(GUIDED, armed=True))
+    assert Request.TAKEOFF not in [c.request for c in r.commands(out)] and r.m.phase == Phase.TAKING_OFF
+    r.ack(Request.TAKEOFF, CommandResult.FAILED)  # even so: a refusal while up is not a failure
+    assert r.m.phase == Phase.TAKING_OFF
+    out = r.step(VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
+    assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
+
+
 def test_a_first_take_off_refused_is_still_a_clear_failure():
     r = _armed_awaiting_take_off()
     r.ack(Request.TAKEOFF, CommandResult.FAILED)
