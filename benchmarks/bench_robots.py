@@ -59,11 +59,6 @@ def import_cost() -> str:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
 
 
-def missed(robots: Path) -> int:
-    stops = [e for f in robots.glob("robot_*.jsonl") for e in read_log(f) if e.event == "stop"]
-    return sum(e["missed_samples"] for e in stops)
-
-
 def hundred(fork: bool) -> dict:
     cfg = scenario(robots=100, area_width_m=2000.0, area_height_m=2000.0, targets_count=3, max_steps=45)
     with tempfile.TemporaryDirectory() as d:
@@ -83,7 +78,7 @@ def hundred(fork: bool) -> dict:
         out = launch(cfg, LaunchOptions(seed=1, speedup=1.0, run_dir=Path(d), progress=False, fork_robots=fork))
         done.set()
         th.join()
-        return {"out": out, "pss": sorted(seen.values()), "missed": missed(robots)}
+        return {"out": out, "pss": sorted(seen.values()), "missed": out["robots_missed_samples"]}
 
 
 def default_launch(fork: bool) -> dict:
@@ -93,7 +88,8 @@ def default_launch(fork: bool) -> dict:
         t0 = time.perf_counter()
         r = subprocess.run(argv, capture_output=True, text=True, check=True)
         wall = time.perf_counter() - t0
-        return {"wall": wall, "out": json.loads(r.stdout), "missed": missed(Path(d) / "robots")}
+        out = json.loads(r.stdout)
+        return {"wall": wall, "out": out, "missed": out["robots_missed_samples"]}
 
 
 def main() -> int:

@@ -26,12 +26,12 @@ STREAM_SPIRAL = 5  # a robot's own spiral phase (spiral_heading = random)
 
 
 def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """SplitMix64's finaliser, in place on a fresh copy (one allocation, not seven: it is the core's
+    """SplitMix64's finaliser, in place on a fresh copy (two allocations, not nine: it is the core's
     most called function)."""
     with np.errstate(over="ignore"):
-        z = np.array(z, dtype=np.uint64) + _GOLDEN  # an array even for one draw: in-place needs one
-        z = np.asarray(z)
-        t = np.asarray(z >> np.uint64(30))
+        z = np.array(z, dtype=np.uint64)  # a copy (the caller's array is never written), 0-d for one draw
+        z += _GOLDEN
+        t = np.right_shift(z, np.uint64(30), out=np.empty_like(z))
         z ^= t
         z *= _M1
         np.right_shift(z, np.uint64(27), out=t)
