@@ -13,13 +13,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
+from typing import Any
 
 import swarmctl.credentials as credentials
 import swarmctl.sessions as sessions
@@ -27,10 +27,10 @@ from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.geo import DEFAULT_HOME, Home
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol.access import GCS_USER, BadCredentials
-from swarmctl.protocol.ardupilot import HOLD_MODE
-from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, ModeFlag, result_name
+from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, result_name
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
 
+from .fleet_command import ACTIONS, NO_ACK
 from .model import SwarmPicture
 
 
@@ -57,7 +57,57 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="Zenoh credentials file holding the user gcs (default: the session's)",
     )
+    w = p.add_argument_group("the live map in a browser (needs the web extra: pip install 'swarmctl[web]')")
+    w.add_argument("--web", action="store_true", help="serve a live map of the swarm beside the dashboard")
+    w.add_argument("--port", type=tcp_port_or_free, default=WEB_DEFAULT_PORT, help="its TCP port (default 8080)")
+    w.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS", help="its address (default 127.0.0.1)")
+    w.add_argument(
+        "--web-remote",
+        action="store_true",
+        help="allow --bind beyond loopback (anyone who reaches it with the token can land the swarm)",
+    )
+    w.add_argument("--area-m", type=float, nargs=2, metavar=("W", "H"), help="the search area (default: the session's)")
+    w.add_argument(
+        "--detect-range-m", type=float, metavar="RMAX", help="robots' detection range (default: the session's)"
+    )
+    w.add_argument("--comm-range-m", type=float, metavar="RCOM", help="robots' radio range (default: the session's)")
     return p
+
+
+WEB_DEFAULT_PORT = 8080
+
+
+def tcp_port_or_free(text: str) -> int:
+    """A TCP port, or 0 for a free one."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port {port} is not in 0..65535 (0: any free port)")
+    return port
+
+
+def _web_problem(args: argparse.Namespace, argv: Sequence[str]) -> str | None:
+    """Why these web options cannot go together, or None."""
+    given = {a.split("=")[0] for a in argv if a.startswith("--")}
+    web_only = {"--port", "--bind", "--web-remote", "--area-m", "--detect-range-m", "--comm-range-m"} & given
+    if not args.web:
+        return f"{sorted(web_only)[0]} goes with --web" if web_only else None
+    if args.action != "watch" or args.once:
+        return "--web serves the live map: it does not go with --once, land-all or hold-all"
+    from .web import is_loopback
+
+    if not is_loopback(args.bind) and not args.web_remote:
+        return (f"--bind {args.bind} is beyond loopback: add --web-remote to serve the map there (anyone who "
+                "reaches it with the printed token can land the swarm)")  # fmt: skip
+    for name in ("detect_range_m", "comm_range_m"):
+        v = getattr(args, name)
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            return f"--{name.replace('_', '-')} must be a positive number of metres, not {v}"
+    if args.area_m is not None and not all(v > 0 and math.isfinite(v) for v in args.area_m):
+        return f"--area-m must be two positive numbers of metres, not {args.area_m}"
+    return None
 
 
 def _session(args: argparse.Namespace) -> session_schema.Session | None:
@@ -70,7 +120,59 @@ def _session(args: argparse.Namespace) -> session_schema.Session | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    problem = _web_problem(args, argv)
+    if problem is not None:
+        print(f"swarm-gcs: error: {problem}", file=sys.stderr)
+        return 2
+    server = None
+    if args.web:  # first, so that the map's address (with its token) is the first line the operator reads
+        server = _start_web(args)
+        if server is None:
+            return 2
+    try:
+        return _run(args, server)
+    finally:
+        if server is not None:
+            server.close()
+
+
+def _start_web(args: argparse.Namespace) -> Any:
+    try:
+        from .web import MapServer, WebError, is_loopback
+    except ImportError as exc:
+        print(f"swarm-gcs: error: --web needs the web extra ({exc.name} is missing): pip install 'swarmctl[web]'",
+              file=sys.stderr)  # fmt: skip
+        return None
+    server = MapServer(args.bind, args.port)
+    try:
+        server.start()
+    except WebError as exc:
+        print(f"swarm-gcs: error: {exc}", file=sys.stderr)
+        return None
+    where = (
+        ""
+        if is_loopback(args.bind)
+        else (f" (listening on {args.bind}, beyond loopback: anyone who reaches it with this token can land the swarm)")
+    )
+    print(f"swarm-gcs: live map at {server.url}{where}", file=sys.stderr, flush=True)
+    return server
+
+
+def _frame(args: argparse.Namespace, sess: session_schema.Session | None) -> Any:
+    """The map's geometry: flags first, then the session's."""
+    from .map_state import MapFrame
+
+    area = args.area_m or (sess.area_m if sess is not None else None)
+    return MapFrame(
+        area_m=None if area is None else (float(area[0]), float(area[1])),
+        detect_range_m=args.detect_range_m or (sess.detect_range_m if sess is not None else 0.0),
+        comm_range_m=args.comm_range_m or (sess.comm_range_m if sess is not None else 0.0),
+    )
+
+
+def _run(args: argparse.Namespace, server: Any) -> int:
     from .mavlink_watch import MavlinkWatch
 
     try:
@@ -135,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             snap = picture.snapshot()
             print(json.dumps(snap) if args.json else _text(snap))
             return 0
-        return _live(w, picture)
+        return _live(w, picture, None if server is None else _live_map(server, args, sess, w))
     finally:
         if args.plot is not None:
             from .plot import draw_map
@@ -152,6 +254,7 @@ class _Watchers:
     def __init__(self, mw, zw, late: bool):
         self.mw, self.zw, self.late = mw, zw, late
         self._checked = -1e9
+        self.on_attach: Callable[[session_schema.Session], None] | None = None  # told of a late attach
 
     def poll(self) -> None:
         self.mw.poll()
@@ -188,6 +291,8 @@ class _Watchers:
         if f"udp:127.0.0.1:{GCS_UDP_PORT}" not in sess.streams:  # not streaming to us: ask its host
             self.mw.attach = sess.mavlink_address
         self.mw.picture.alert(f"attached to the launch in {sess.run_dir} (pid {sess.pid})")
+        if self.on_attach is not None:
+            self.on_attach(sess)
 
 
 REGISTRY_POLL_S = 2.0
@@ -212,7 +317,15 @@ def _text(snap: dict) -> str:
     return "\n".join(lines)
 
 
-def _live(w: _Watchers, picture) -> int:
+def _live_map(server: Any, args: argparse.Namespace, sess: session_schema.Session | None, w: _Watchers) -> Any:
+    from .live_map import LiveMap
+
+    live = LiveMap(server, _frame(args, sess), w.mw.picture, w.mw)
+    w.on_attach = lambda s: setattr(live, "frame", _frame(args, s))  # a launch found later: its geometry
+    return live
+
+
+def _live(w: _Watchers, picture, live_map: Any = None) -> int:
     from rich.live import Live
 
     from .dashboard import render
@@ -228,6 +341,8 @@ def _live(w: _Watchers, picture) -> int:
         last = 0.0
         while not stop["now"]:
             w.poll()
+            if live_map is not None:
+                live_map.poll()
             now = time.monotonic()
             if now - last >= 0.25:
                 picture.tick_rates()
@@ -243,15 +358,12 @@ def _command_all(mw, args) -> int:
     if not mw.addr:
         print("swarm-gcs: error: no vehicle heard within the listening time", file=sys.stderr)
         return 1
-    if args.action == "land-all":
-        results = mw.command_all(mav.MAV_CMD_NAV_LAND, [])
-    else:
-        results = mw.command_all(mav.MAV_CMD_DO_SET_MODE, [float(ModeFlag.CUSTOM_MODE_ENABLED), float(HOLD_MODE)])
+    results = mw.command_all(ACTIONS[args.action])
     ok = True
     for sysid in sorted(results):
         r = results[sysid]
         ok &= r == CommandResult.ACCEPTED
-        print(f"vehicle {sysid}: {'no COMMAND_ACK' if r is None else result_name(r)}")
+        print(f"vehicle {sysid}: {NO_ACK if r is None else result_name(r)}")
     return 0 if ok else 1
 
 

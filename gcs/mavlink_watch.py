@@ -23,9 +23,11 @@ from swarmctl.protocol.mavlink import (
 )
 from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_outgoing
 
+from .fleet_command import Action, FleetCommand
 from .model import SwarmPicture
 
 ATTACH_HEARTBEAT_S = 1.0
+UINT16_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when the vehicle does not know its heading
 
 
 def parse(data: bytes) -> list[Any]:
@@ -50,7 +52,7 @@ class MavlinkWatch:
         self.enc = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT)
         self._announced = -1e9
         self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
-        self.acks: list[tuple[int, int, int]] = []  # (sysid, command, result)
+        self.command: FleetCommand | None = None  # the operator command in flight (its ACKs go to it)
         self.bad = 0
         self.key: bytes | None = None
         self.guards: dict[int, FrameGuard] = {}  # one per vehicle (system id): its own streams to remember
@@ -124,6 +126,8 @@ class MavlinkWatch:
             v.x_m, v.y_m = self.home.to_local(m.lat * 1e-7, m.lon * 1e-7)
             v.alt_m = m.relative_alt / 1000.0
             v.speed_mps = math.hypot(m.vx, m.vy) / 100.0
+            if m.hdg != UINT16_UNKNOWN:
+                v.heading_deg = m.hdg / 100.0
             if not v.track or math.dist(v.track[-1], (v.x_m, v.y_m)) > 1.0:
                 v.track.append((v.x_m, v.y_m))
         elif kind == "STATUSTEXT":
@@ -131,7 +135,8 @@ class MavlinkWatch:
             if any(w in text for w in ("Fence", "Failsafe", "failsafe")):
                 self.picture.alert(f"vehicle {sysid}: {text}")
         elif kind == "COMMAND_ACK":
-            self.acks.append((sysid, int(m.command), int(m.result)))
+            if self.command is not None:
+                self.command.on_ack(sysid, int(m.command), int(m.result))
 
     def check_links(self) -> None:
         now = self.picture.clock()
@@ -141,27 +146,24 @@ class MavlinkWatch:
                 self.picture.alert(f"vehicle {v.sysid}: link LOST")
             v.lost_alerted = lost
 
-    def command_all(
-        self, cmd: int, params: list[float], tries: int = 3, timeout_s: float = 1.0
-    ) -> dict[int, int | None]:
-        """Send a COMMAND_LONG to every vehicle heard; retry until each COMMAND_ACK. sysid -> result."""
-        results: dict[int, int | None] = {s: None for s in self.addr}
-        p = params + [0.0] * (7 - len(params))
-        for attempt in range(tries):
-            pending = [s for s, r in results.items() if r is None]
-            if not pending:
-                break
-            self.acks.clear()
-            for s in pending:
-                self.sock.sendto(mav.MAVLink_command_long_message(s, 1, cmd, attempt, *p).pack(self.enc), self.addr[s])
-            end = time.monotonic() + timeout_s
-            while time.monotonic() < end and any(results[s] is None for s in pending):
-                self.poll()
-                for s, c, r in self.acks:
-                    if c == cmd and s in results and results[s] is None:
-                        results[s] = r
-                time.sleep(0.01)
-        return results
+    def start_command(self, action: Action, tries: int = 3, timeout_s: float = 1.0) -> FleetCommand:
+        """`action` to every vehicle heard so far; step it with `step_command` (poll feeds it the ACKs)."""
+        self.command = FleetCommand(action, dict(self.addr), self.sock, self.enc, time.monotonic, tries, timeout_s)
+        self.command.step()
+        return self.command
+
+    def step_command(self) -> None:
+        if self.command is not None:
+            self.command.step()
+
+    def command_all(self, action: Action, tries: int = 3, timeout_s: float = 1.0) -> dict[int, int | None]:
+        """`action` to every vehicle heard, retried until each COMMAND_ACK: system id -> result (None: none)."""
+        cmd = self.start_command(action, tries, timeout_s)
+        while not cmd.done:
+            self.poll()
+            cmd.step()
+            time.sleep(0.01)
+        return dict(cmd.results)
 
     def close(self) -> None:
         self.sock.close()

@@ -28,6 +28,7 @@ class VehicleView:
     y_m: float = math.nan
     alt_m: float = math.nan
     speed_mps: float = math.nan
+    heading_deg: float = math.nan  # GLOBAL_POSITION_INT.hdg: compass, 0 = north, clockwise
     last_heartbeat: float = 0.0
     critical: bool = False
     lost_alerted: bool = False  # the LOST alert was raised for the current silence
@@ -54,6 +55,7 @@ class RobotView:
     search_points: list[tuple[float, float, int]] = field(default_factory=list)  # (x, y, target) while searching
     estimates: list[tuple[float, float, int]] = field(default_factory=list)
     captures: list[tuple[float, float, int]] = field(default_factory=list)
+    swept: bytes = b""  # its swept-ground grid as it last sent it (sector sweep only)
 
 
 class SwarmPicture:
@@ -102,6 +104,7 @@ class SwarmPicture:
             r.estimates.append((estimate[0], estimate[1], target))
         r.estimate = estimate
         r.captured = list(rec.captured)
+        r.swept = rec.swept
 
     def robot_alive(self, robot_id: int, alive: bool) -> None:
         r = self.robots.get(robot_id)

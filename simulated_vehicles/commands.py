@@ -164,6 +164,8 @@ class Launch:
         p.add_argument("--seed", type=seed, default=1)
         p.add_argument("--speedup", type=float, default=10.0, help="simulation time / wall time (default 10)")
         p.add_argument("--gcs", action="store_true", help="open the swarm-gcs dashboard beside the run")
+        p.add_argument("--web", action="store_true", help="with --gcs: its live map in a browser (swarm-gcs --web)")
+        p.add_argument("--web-port", type=tcp_port, help="with --web: the map's port (default 8080)")
         p.add_argument("--json", action="store_true")
         p.add_argument("--log-dir", type=Path, help="the run folder (default runs/launch-<time>)")
         p.add_argument("--no-progress", action="store_true")
@@ -247,8 +249,14 @@ class Launch:
                 raise ConfigError(str(exc)) from None
         elif args.secrets or args.router_name or args.router_listen or args.router_connect:
             raise ConfigError("--secrets, --router-name, --router-listen and --router-connect go with --part")
+        if args.web and not args.gcs:
+            raise ConfigError("--web goes with --gcs (the map is the ground station's)")
+        if args.web_port and not args.web:
+            raise ConfigError("--web-port goes with --web")
+        web_map = None if not args.web else (("--port", str(args.web_port)) if args.web_port else ())
         opt = launch.LaunchOptions(
             seed=args.seed, speedup=args.speedup, run_dir=run_dir, dashboard=args.gcs, progress=not args.no_progress,
+            web_map=web_map,
             zenoh_port=args.zenoh_port, base_port=args.base_port,
             streams=() if args.no_stream else tuple(args.stream or launch.DEFAULT_STREAMS),
             homes=args.homes, sensor=args.sensor,

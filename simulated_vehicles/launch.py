@@ -85,6 +85,7 @@ class LaunchOptions:
     run_dir: Path = Path("runs/launch")
     streams: tuple[tuple[str, int], ...] = DEFAULT_STREAMS  # where every vehicle's messages are sent
     dashboard: bool = False  # open swarm-gcs beside the run, attached through the session file
+    web_map: tuple[str, ...] | None = None  # with the dashboard: swarm-gcs --web and these options (--port ...)
     progress: bool = True
     zenoh_port: int | None = None  # None: 7447 if free, else a free one
     base_port: int | None = None  # UDP port of vehicle 0; None: free ones
@@ -459,6 +460,7 @@ class _Swarm:
             robots=self.n_local, run_dir=str(self.run.root), first_sysid=first_sysid,
             signing_key="" if self.key is None else str(self.key),
             zenoh_credentials="" if self.security is None else str(self._credentials(access.GCS_USER).resolve()),
+            detect_range_m=w.detect_range_m, comm_range_m=self.sc.model.comm_range_m,
         )  # fmt: skip
 
     def _credentials(self, user: str) -> Path:
@@ -514,7 +516,14 @@ class _Swarm:
         if opt.dashboard:
             self.children.append(
                 _spawn(
-                    ["gcs.cli", "--session", str(run.session_file), "--plot", str(run.root / "gcs_map.png")],
+                    [
+                        "gcs.cli",
+                        "--session",
+                        str(run.session_file),
+                        "--plot",
+                        str(run.root / "gcs_map.png"),
+                        *(() if opt.web_map is None else ("--web", *opt.web_map)),
+                    ],
                     None,
                 )  # fmt: skip
             )

@@ -11,10 +11,11 @@ Everything here is a pure function of the robot's own state, its position and wh
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
+
+from swarmctl.protocol.swept_grid import grid_bytes as grid_bytes  # re-exported: the core's callers use it
+from swarmctl.protocol.swept_grid import grid_shape
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -25,16 +26,7 @@ _ANGLE_SAMPLES = 720
 
 
 # ------------------------------------------------------------------------------------ the grid
-def grid_shape(area: tuple[float, float], detect_range_m: float) -> tuple[int, int, float]:
-    """(columns, rows, cell size): cells of Rmax / 2, so a pass within 0.7 Rmax of a cell's centre
-    senses all of it but its corners."""
-    cell = detect_range_m / 2.0
-    return max(1, math.ceil(area[0] / cell)), max(1, math.ceil(area[1] / cell)), cell
-
-
-def grid_bytes(area: tuple[float, float], detect_range_m: float) -> int:
-    nx, ny, _ = grid_shape(area, detect_range_m)
-    return (nx * ny + 7) // 8
+# Its shape is protocol (swarmctl.protocol.swept_grid): it travels in state messages.
 
 
 def cell_of(p: F64, area: tuple[float, float], detect_range_m: float) -> I64:

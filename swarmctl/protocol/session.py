@@ -10,7 +10,8 @@ launches on one machine have different ports, so each ground station attaches to
      "streams": ["udp:127.0.0.1:14550"], "origin": [47.397742, 8.545594, 488.0],
      "area_m": [1000.0, 1000.0], "robots": 12, "run_dir": "runs/launch-...", "first_sysid": 1,
      "signing_key": "/abs/runs/launch-.../signing.key",
-     "zenoh_credentials": "/abs/runs/launch-.../zenoh/gcs.toml"}
+     "zenoh_credentials": "/abs/runs/launch-.../zenoh/gcs.toml", "detect_range_m": 100.0,
+     "comm_range_m": 300.0}
 
 `mavlink` is the vehicle host's ground-station port: a tool that sends it any MAVLink frame (a
 heartbeat) is streamed every vehicle's messages from then on.
@@ -19,6 +20,7 @@ heartbeat) is streamed every vehicle's messages from then on.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -46,6 +48,8 @@ class Session:
     first_sysid: int = 1  # robot i flies the vehicle with system id first_sysid + i
     signing_key: str = ""  # the MAVLink 2 signing key file (a passphrase, mode 0600); "": unsigned
     zenoh_credentials: str = ""  # the ground station's Zenoh credentials file (user gcs); "": no authentication
+    detect_range_m: float = 0.0  # the robots' detection range Rmax (a map's discs and swept grid); 0: unknown
+    comm_range_m: float = 0.0  # the robots' radio range Rcom; 0: unknown
     v: int = SESSION_VERSION
 
     def to_json(self) -> str:
@@ -64,7 +68,13 @@ _FIELDS: dict[str, tuple[type, ...]] = {
     "vehicles": (list,), "streams": (list,), "origin": (list,), "area_m": (list,), "robots": (int,),
     "run_dir": (str,), "first_sysid": (int,), "v": (int,),
 }  # fmt: skip
-_OPTIONAL: dict[str, tuple[type, ...]] = {"signing_key": (str,), "zenoh_credentials": (str,)}  # absent: default
+_OPTIONAL: dict[str, tuple[type, ...]] = {
+    "signing_key": (str,), "zenoh_credentials": (str,), "detect_range_m": (int, float), "comm_range_m": (int, float),
+}  # absent: default  # fmt: skip
+
+
+def _positive(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0
 
 
 def parse(text: str, where: str) -> Session:
@@ -91,9 +101,15 @@ def parse(text: str, where: str) -> Session:
     for name in ("vehicles", "streams"):
         if not all(isinstance(v, str) for v in obj[name]):
             raise BadSession(f"{where}: session field {name!r} must be a list of strings")
+    a = obj["area_m"]
+    if len(a) != 2 or not all(_positive(v) for v in a):
+        raise BadSession(f"{where}: session field 'area_m' must be [width, height], positive metres")
     for name, types in _OPTIONAL.items():
-        if name in obj and not isinstance(obj[name], types):
+        if name in obj and (isinstance(obj[name], bool) or not isinstance(obj[name], types)):
             raise BadSession(f"{where}: session field {name!r} has the wrong type")
+    for name in ("detect_range_m", "comm_range_m"):
+        if name in obj and not (obj[name] == 0 or _positive(obj[name])):
+            raise BadSession(f"{where}: session field {name!r} must be metres (0: unknown)")
     s = Session(**{k: obj[k] for k in _FIELDS}, **{k: obj[k] for k in _OPTIONAL if k in obj})
     try:
         host, port = s.mavlink_address

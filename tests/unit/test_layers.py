@@ -51,7 +51,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm", "dask"}),
     "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions", "swarmctl.credentials",
              "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing"},
-            {"pymavlink", "zenoh", "rich", "matplotlib"}),
+            {"pymavlink", "zenoh", "rich", "matplotlib", "aiohttp"}),
 }  # fmt: skip
 # Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
 PURE = ("swarmctl.protocol", "swarmctl.core", "swarmctl.config", "swarmctl.runtime.machine",
