@@ -143,11 +143,12 @@ class LiveMap:
                     signed=self.watch.key is not None, expires_s=CONFIRM_WITHIN_S)  # fmt: skip
 
     def _confirm(self, client: int, nonce: Any, now: float) -> None:
-        p = self.pending.pop(str(nonce), None)
-        if p is None or p.client != client or p.expires < now:
-            self._reply(client, type="refused", action=None if p is None else p.action,
+        p = self.pending.get(str(nonce))
+        if p is None or p.client != client or p.expires < now:  # another page's request stays its own
+            self._reply(client, type="refused", action=None,
                         reason="no such request from this page, or it expired: ask again")  # fmt: skip
             return
+        del self.pending[str(nonce)]
         if self.command is not None and not self.command.done:
             self._reply(client, type="refused", action=p.action,
                         reason=f"{self.command.action.name} is still waiting for its ACKs")  # fmt: skip

@@ -141,6 +141,8 @@ class MavlinkWatch:
     def check_links(self) -> None:
         now = self.picture.clock()
         for v in self.picture.vehicles.values():
+            if not v.last_heartbeat:  # streaming, but no heartbeat yet (they come at 1 Hz): not a lost link
+                continue
             lost = v.link(now) == "LOST"
             if lost and not v.lost_alerted:
                 self.picture.alert(f"vehicle {v.sysid}: link LOST")

@@ -56,6 +56,14 @@ class RobotView:
     estimates: list[tuple[float, float, int]] = field(default_factory=list)
     captures: list[tuple[float, float, int]] = field(default_factory=list)
     swept: bytes = b""  # its swept-ground grid as it last sent it (sector sweep only)
+    last_heard: float = 0.0  # the picture's clock at its last state message
+
+    def heard_age_s(self, now: float) -> float:
+        return now - self.last_heard if self.last_heard else math.inf
+
+    def link(self, now: float) -> str:
+        """OK while its state messages keep coming and its liveliness token stands; LOST otherwise."""
+        return "OK" if self.alive and self.heard_age_s(now) <= GCS_LINK_LOST_AFTER_S else "LOST"
 
 
 class SwarmPicture:
@@ -87,6 +95,7 @@ class SwarmPicture:
         r = self.robots.setdefault(rec.robot_id, RobotView(rec.robot_id))
         if rec.step < r.step:
             return
+        r.last_heard = self.clock()
         if rec.sensed and rec.step >= 0:  # swarm steps count from 2026-01-01: the mission's from its first
             self.first_step = rec.step if self.first_step is None else min(self.first_step, rec.step)
         self.n_targets = max(self.n_targets, rec.n_targets)
@@ -182,6 +191,11 @@ class SwarmPicture:
                     "alliance": None if r is None or r.mode != SEARCHING else r.target,
                     "estimate_m": None if r is None or r.estimate is None else [round(c, 1) for c in r.estimate],
                     "alive": r.alive if r else None,
+                    # the robot (its controller on Zenoh), as `link` is its vehicle (MAVLink heartbeats)
+                    "robot_link": r.link(now) if r else "UNSEEN",
+                    "robot_heard_age_s": None
+                    if r is None or not math.isfinite(r.heard_age_s(now))
+                    else round(r.heard_age_s(now), 2),
                 }
             )
         caps = self.captured()

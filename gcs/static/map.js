@@ -211,11 +211,13 @@
       if (!r.position_m) continue;
       now.add(r.robot_id);
       const n = robotNode(r.robot_id), [x, y] = r.position_m, R = ROBOT_PX * u;
-      const lost = r.link !== "OK" || r.alive === false;
+      // LOST: its vehicle's heartbeats stopped (MAVLink), or its controller fell silent or left (Zenoh)
+      const vehicleLost = r.link === "LOST", robotLost = r.robot_link === "LOST", lost = vehicleLost || robotLost;
+      const silentFor = vehicleLost ? r.heartbeat_age_s : r.robot_heard_age_s;
       n.g.setAttribute("class", "robot" + (lost ? " lost" : "") + (r.robot_id === selected ? " selected" : ""));
       n.g.dataset.searchMode = r.search_mode || "";
       n.g.dataset.flightMode = r.flight_mode || "";
-      n.g.dataset.link = r.link;
+      n.g.dataset.link = lost ? "LOST" : r.link;
       Object.entries({ cx: sx(x), cy: sy(y), r: R, fill: MODE_COLOR[r.search_mode] || "#fff",
         stroke: FLIGHT_COLOR[r.flight_mode] || "#00acc1", "stroke-width": 2 * u }).forEach(([k, v]) => n.body.setAttribute(k, v));
       const h = r.heading_deg === null ? null : (r.heading_deg * Math.PI) / 180; // compass: 0 north, clockwise
@@ -226,22 +228,23 @@
           .forEach(([k, v]) => n.nose.setAttribute(k, v));
       }
       Object.entries({ x: sx(x) + R * 1.3, y: sy(y) - R * 0.6, "font-size": 11 * u }).forEach(([k, v]) => n.text.setAttribute(k, v));
-      n.text.textContent = lost ? `${r.robot_id} ${r.alive === false && r.link === "OK" ? "left" : "LOST"} ${r.heartbeat_age_s === null ? "" : fmt(r.heartbeat_age_s) + " s"}` : String(r.robot_id);
+      const who = vehicleLost ? "vehicle" : r.alive === false ? "robot left," : "robot";
+      n.text.textContent = lost ? `${r.robot_id} LOST (${who} silent ${silentFor === null ? "?" : fmt(silentFor) + " s"})` : String(r.robot_id);
     }
     for (const [id, n] of robotNodes) if (!now.has(id)) { n.g.remove(); robotNodes.delete(id); }
   }
 
   function drawPanels() {
     const s = state, robots = s.robots;
-    const lost = robots.filter((r) => r.link !== "OK").length;
+    const lost = robots.filter((r) => r.link === "LOST" || r.robot_link === "LOST").length;
     $("summary").textContent = `step ${s.mission_step} · captured ${s.captured}/${s.targets_total} · robots ${robots.length}` +
       (lost ? ` (${lost} LOST)` : "") + ` · MAVLink ${fmt(s.mavlink_msgs_per_s)}/s · Zenoh ${fmt(s.zenoh_msgs_per_s)}/s · ` +
       `browsers ${s.browsers} · ${s.signed ? "signed" : "unsigned"} commands`;
     const r = robots.find((q) => q.robot_id === selected);
     $("details").innerHTML = "<h2>Robot</h2>" + (!r ? '<p class="muted">click a robot</p>' : "<table>" + [
       ["robot", r.robot_id], ["system id", r.sysid], ["flight mode", r.flight_mode], ["armed", r.armed],
-      ["search mode", r.search_mode], ["link", `${r.link} (heartbeat ${fmt(r.heartbeat_age_s, 1)} s ago)`],
-      ["in the swarm", r.alive === false ? "left" : r.alive === null ? "not heard on Zenoh" : "yes"],
+      ["search mode", r.search_mode], ["vehicle link", `${r.link} (heartbeat ${fmt(r.heartbeat_age_s, 1)} s ago)`],
+      ["robot link", `${r.robot_link} (state ${fmt(r.robot_heard_age_s, 1)} s ago${r.alive === false ? ", left the swarm" : ""})`],
       ["position", r.position_m ? `(${fmt(r.position_m[0])}, ${fmt(r.position_m[1])}) m` : "–"], ["altitude", fmt(r.alt_m, 1) + " m"],
       ["speed", fmt(r.speed_mps, 1) + " m/s"], ["heading", fmt(r.heading_deg) + "°"], ["target", r.target ?? "–"],
       ["alliance", r.alliance ?? "–"], ["estimate", r.estimate_m ? `(${fmt(r.estimate_m[0])}, ${fmt(r.estimate_m[1])}) m` : "–"],
@@ -294,7 +297,7 @@
     const msg = JSON.parse(evt.data);
     if (msg.type === "full" || msg.type === "state") {
       const first = !state;
-      state = msg;
+      state = debug.state = msg;
       if (msg.type === "full") { tracks = msg.tracks || {}; tailMax = msg.track_tail_points || tailMax; debug.full++; }
       else extendTracks();
       debug.updates++;
