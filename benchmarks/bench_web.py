@@ -7,7 +7,8 @@
 For each swarm size: `swarmctl launch` (its default scenario with that many robots, at --speedup),
 then `swarm-gcs --web --session` beside it, then over --window seconds:
 1. one websocket client: map states per second [>= 4], their size, the longest gap between two, and the
-   ground station's CPU (its process, % of one core, from /proc/<pid>/stat);
+   ground station's CPU (its process, % of one core, from /proc/<pid>/stat), beside the same ground
+   station without --web (dashboard only) attached to the same launch over the same window;
 2. a headless Chromium showing the page: the states the page drew per second [>= 4], the ground
    station's CPU again, and Chromium's (all its processes) — what the page costs the operator's machine.
 """
@@ -91,13 +92,13 @@ def _flying(msg: dict[str, Any], n: int) -> bool:
     )
 
 
-async def measure(url: str, gcs_pid: int, n: int, window_s: float) -> dict[str, Any]:
+async def measure(url: str, gcs_pid: int, n: int, window_s: float, plain_pid: int) -> dict[str, Any]:
     out: dict[str, Any] = {}
     async with map_feed(url) as feed:
         if await feed.until(lambda m: _flying(m, n), 180) is None:
             raise RuntimeError(f"not every one of the {n} robots was flying within 180 s")
         count, size, gaps = 0, 0, []
-        c0, t0 = cpu_s(gcs_pid), time.monotonic()
+        c0, p0, t0 = cpu_s(gcs_pid), cpu_s(plain_pid), time.monotonic()
         last = t0
         while (now := time.monotonic()) - t0 < window_s:
             m = await feed.next(10)
@@ -110,6 +111,7 @@ async def measure(url: str, gcs_pid: int, n: int, window_s: float) -> dict[str, 
         out["msg_kb"] = size / max(1, count) / 1000
         out["max_gap_s"] = max(gaps[1:], default=math.nan)
         out["gcs_cpu_feed"] = 100 * (cpu_s(gcs_pid) - c0) / wall
+        out["gcs_cpu_plain"] = 100 * (cpu_s(plain_pid) - p0) / wall
     if chromium() is None:
         return out
     async with headless_page(url) as page:
@@ -149,7 +151,7 @@ def run(n: int, speedup: float, window_s: float, shot: Path | None = None) -> An
              str(speedup), "--no-progress", "--no-stream", "--log-dir", d, "--seed", "2"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
-        gcs = None
+        gcs = plain = None
         try:
             session = Path(d) / "session.json"
             end = time.monotonic() + 60
@@ -164,12 +166,16 @@ def run(n: int, speedup: float, window_s: float, shot: Path | None = None) -> An
             threading.Thread(target=gcs.stderr.read, daemon=True).start()  # keep its pipe from filling
             if shot is not None:
                 return asyncio.run(screenshot(url, n, shot, window_s))
-            return asyncio.run(measure(url, gcs.pid, n, window_s))
+            plain = subprocess.Popen(  # the same ground station without the map, measured side by side
+                [sys.executable, "-m", "gcs.cli", "--session", str(session)],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            return asyncio.run(measure(url, gcs.pid, n, window_s, plain.pid))
         finally:
-            for p in (gcs, launch):
+            for p in (plain, gcs, launch):
                 if p is not None and p.poll() is None:
                     p.send_signal(signal.SIGTERM)
-            for p in (gcs, launch):
+            for p in (plain, gcs, launch):
                 if p is not None:
                     try:
                         p.wait(timeout=60)
@@ -195,7 +201,8 @@ def main() -> int:
         print(
             f"{n} robots (speed-up {args.speedup:g}): feed {r['feed_rate']:.2f} states/s [>= 4], "
             f"{r['msg_kb']:.1f} kB each, longest gap {r['max_gap_s']:.2f} s; swarm-gcs CPU "
-            f"{r['gcs_cpu_feed']:.1f} % of a core with one feed",
+            f"{r['gcs_cpu_feed']:.1f} % of a core with one feed (without --web, side by side: "
+            f"{r['gcs_cpu_plain']:.1f} %)",
             flush=True,
         )
         if "page_rate" in r:

@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     w = p.add_argument_group("the live map in a browser (needs the web extra: pip install 'swarmctl[web]')")
     w.add_argument("--web", action="store_true", help="serve a live map of the swarm beside the dashboard")
     w.add_argument("--port", type=tcp_port_or_free, default=WEB_DEFAULT_PORT, help="its TCP port (default 8080)")
-    w.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS", help="its address (default 127.0.0.1)")
+    w.add_argument("--bind", default=WEB_DEFAULT_BIND, metavar="ADDRESS", help="its address (default 127.0.0.1)")
     w.add_argument(
         "--web-remote",
         action="store_true",
@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 WEB_DEFAULT_PORT = 8080
+WEB_DEFAULT_BIND = "127.0.0.1"
 
 
 def tcp_port_or_free(text: str) -> int:
@@ -88,12 +89,15 @@ def tcp_port_or_free(text: str) -> int:
     return port
 
 
-def _web_problem(args: argparse.Namespace, argv: Sequence[str]) -> str | None:
+def _web_problem(args: argparse.Namespace) -> str | None:
     """Why these web options cannot go together, or None."""
-    given = {a.split("=")[0] for a in argv if a.startswith("--")}
-    web_only = {"--port", "--bind", "--web-remote", "--area-m", "--detect-range-m", "--comm-range-m"} & given
     if not args.web:
-        return f"{sorted(web_only)[0]} goes with --web" if web_only else None
+        web_only = {"--port": args.port != WEB_DEFAULT_PORT, "--bind": args.bind != WEB_DEFAULT_BIND,
+                    "--web-remote": args.web_remote, "--area-m": args.area_m is not None,
+                    "--detect-range-m": args.detect_range_m is not None,
+                    "--comm-range-m": args.comm_range_m is not None}  # fmt: skip
+        given = [name for name, set_ in web_only.items() if set_]
+        return f"{given[0]} goes with --web" if given else None
     if args.action != "watch" or args.once:
         return "--web serves the live map: it does not go with --once, land-all or hold-all"
     from .web import is_loopback
@@ -120,9 +124,8 @@ def _session(args: argparse.Namespace) -> session_schema.Session | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    problem = _web_problem(args, argv)
+    problem = _web_problem(args)
     if problem is not None:
         print(f"swarm-gcs: error: {problem}", file=sys.stderr)
         return 2

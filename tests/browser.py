@@ -8,7 +8,9 @@ import asyncio
 import base64
 import contextlib
 import json
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import threading
@@ -115,11 +117,12 @@ async def headless_page(url: str, width: int = 1400, height: int = 900) -> Async
     exe = chromium()
     if exe is None:
         raise FileNotFoundError("no Chromium on this machine")
-    with tempfile.TemporaryDirectory(prefix="swarm-chromium-") as profile:
+    with tempfile.TemporaryDirectory(prefix="swarm-chromium-", ignore_cleanup_errors=True) as profile:
+        # its own process group (start_new_session): its renderers and helpers are killed with it
         proc = subprocess.Popen(
             [exe, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-extensions",
              f"--user-data-dir={profile}", "--remote-debugging-port=0", f"--window-size={width},{height}", url],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )  # fmt: skip
         try:
             devtools = await asyncio.wait_for(asyncio.to_thread(_devtools_address, proc), 60)
@@ -137,7 +140,8 @@ async def headless_page(url: str, width: int = 1400, height: int = 900) -> Async
                 async with http.ws_connect(page_ws, max_msg_size=64 * 2**20) as ws:
                     yield Page(ws)
         finally:
-            proc.kill()
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
 
 
