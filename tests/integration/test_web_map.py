@@ -7,6 +7,7 @@ import asyncio
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -148,8 +149,6 @@ def _flying_host(count: int, gport: int) -> Any:
 
 
 def _free_udp_port() -> int:
-    import socket
-
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
@@ -232,6 +231,14 @@ def test_the_map_refuses_a_wrong_token_a_foreign_origin_and_a_bind_beyond_loopba
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "--web-remote" in r.stderr
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "--port", "9000"], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and r.stderr.strip() == "swarm-gcs: error: --port goes with --web"
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        argv = ["--web", "--port", str(port), "--mavlink", f"udp:127.0.0.1:{_free_udp_port()}"]
+        r = subprocess.run([sys.executable, "-m", "gcs.cli", *argv], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"swarm-gcs: error: cannot serve the map on 127.0.0.1:{port}: Address already in use"
 
 
 @pytest.mark.skipif(chromium() is None, reason="no Chromium here (.ci/run installs Debian's chromium when it can)")
