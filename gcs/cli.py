@@ -178,6 +178,7 @@ def _frame(args: argparse.Namespace, sess: session_schema.Session | None) -> Any
 def _run(args: argparse.Namespace, server: Any) -> int:
     from .mavlink_watch import MavlinkWatch
 
+    from_registry = args.session is None and args.mavlink is None and args.zenoh is None and args.action == "watch"
     try:
         sess = _session(args)
     except session_schema.BadSession as exc:
@@ -231,7 +232,9 @@ def _run(args: argparse.Namespace, server: Any) -> int:
             return 2
     # Started before any launch (no arguments, nothing registered): listen on 14550 meanwhile, and attach
     # to the first launch that registers (its Zenoh, its origin) while we run.
-    w = _Watchers(mw, zw, late=sess is None and args.mavlink is None and args.zenoh is None and args.action == "watch")
+    # Started without naming a launch: the registry's. With none running yet, listen on 14550 meanwhile and
+    # attach to the first that registers; and whenever the one watched ends, move to the next.
+    w = _Watchers(mw, zw, late=from_registry and sess is None, follow=from_registry, current=sess)
     try:
         if args.action in ("land-all", "hold-all"):
             return _command_all(mw, args)
@@ -252,48 +255,66 @@ def _run(args: argparse.Namespace, server: Any) -> int:
 
 
 class _Watchers:
-    """The MAVLink and Zenoh watches; with `late`, attaches to a launch that registers after we started."""
+    """The MAVLink and Zenoh watches. With `follow`, the launch comes from this machine's registry: one
+    that registers after we started is attached to, and when the attached one ends and another starts
+    (a restarting launch), the ground station moves to it."""
 
-    def __init__(self, mw, zw, late: bool):
+    def __init__(self, mw, zw, late: bool, follow: bool = False, current: session_schema.Session | None = None):
         self.mw, self.zw, self.late = mw, zw, late
+        self.follow = follow or late
+        self.current = current  # the launch attached to, if it came from a session
         self._checked = -1e9
-        self.on_attach: Callable[[session_schema.Session], None] | None = None  # told of a late attach
+        self.on_attach: Callable[[session_schema.Session], None] | None = None  # told of each (re)attach
 
     def poll(self) -> None:
         self.mw.poll()
         if self.zw is not None:
             self.zw.poll()
-        if self.late and time.monotonic() - self._checked >= REGISTRY_POLL_S:
+        if self.follow and time.monotonic() - self._checked >= REGISTRY_POLL_S:
             self._checked = time.monotonic()
-            self._attach_late()
+            self._follow_registry()
 
-    def _attach_late(self) -> None:
+    def _follow_registry(self) -> None:
+        if self.current is not None and sessions.running(self.current):
+            return  # stay with the launch we watch while it runs
         sess = sessions.newest_running()
-        if sess is None:
+        if sess is None or (self.current is not None and sess.pid == self.current.pid):
             return
+        self._attach(sess)
+
+    def _attach(self, sess: session_schema.Session) -> None:
         from .zenoh_watch import ZenohWatch
 
         try:
             login = credentials.login(Path(sess.zenoh_credentials), GCS_USER) if sess.zenoh_credentials else None
-            self.zw = ZenohWatch(self.mw.picture, sess.zenoh, sess.swarm, login=login)
+            zw = ZenohWatch(self.mw.picture, sess.zenoh, sess.swarm, login=login)
         except BadCredentials as exc:  # not ours to read: MAVLink only
             self.mw.picture.alert(f"launch {sess.pid}: {exc}")
-            self.late = False
-            return
+            zw = None
         except Exception as exc:  # its router is not up (yet): try again at the next poll
             self.mw.picture.alert(f"launch {sess.pid}: cannot open Zenoh at {sess.zenoh}: {exc}")
             return
-        if sess.signing_key and self.mw.key is None:
+        restart = self.current is not None
+        if self.zw is not None:
+            self.zw.close()
+        self.zw, self.current, self.late = zw, sess, False
+        picture = self.mw.picture
+        if restart:  # another launch: what the last one's robots said is history
+            picture.forget_swarm()
+        key = None
+        if sess.signing_key:
             try:
-                self.mw.set_key(load_key_file(Path(sess.signing_key)))
+                key = load_key_file(Path(sess.signing_key))
             except SigningKeyError as exc:  # not ours to read: watch, but commands will be refused
-                self.mw.picture.alert(f"launch {sess.pid}: {exc}")
-        self.late = False
+                picture.alert(f"launch {sess.pid}: {exc}")
+        if key is not None or restart:
+            self.mw.set_key(key)
         self.mw.home = Home(*sess.origin)
-        self.mw.picture.first_sysid = sess.first_sysid
-        if f"udp:127.0.0.1:{GCS_UDP_PORT}" not in sess.streams:  # not streaming to us: ask its host
+        picture.first_sysid = sess.first_sysid
+        streamed = f"udp:127.0.0.1:{GCS_UDP_PORT}" in sess.streams and self.mw.sock.getsockname()[1] == GCS_UDP_PORT
+        if not streamed:  # not streaming to us: ask its host
             self.mw.attach = sess.mavlink_address
-        self.mw.picture.alert(f"attached to the launch in {sess.run_dir} (pid {sess.pid})")
+        picture.alert(f"{'moved' if restart else 'attached'} to the launch in {sess.run_dir} (pid {sess.pid})")
         if self.on_attach is not None:
             self.on_attach(sess)
 
@@ -324,7 +345,7 @@ def _live_map(server: Any, args: argparse.Namespace, sess: session_schema.Sessio
     from .live_map import LiveMap
 
     live = LiveMap(server, _frame(args, sess), w.mw.picture, w.mw)
-    w.on_attach = lambda s: setattr(live, "frame", _frame(args, s))  # a launch found later: its geometry
+    w.on_attach = lambda s: live.resync(_frame(args, s))  # a launch found later, or the next one: its geometry
     return live
 
 

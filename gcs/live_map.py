@@ -31,6 +31,7 @@ from .web import Event, MapServer
 
 PUBLISH_EVERY_S = 0.2  # 5 map states a second (the issue asks for at least 4)
 CONFIRM_WITHIN_S = 30.0
+MAX_PENDING = 4  # unconfirmed requests one page may hold
 
 
 @dataclass
@@ -52,6 +53,8 @@ class LiveMap:
         self._last_publish = -1e9
         self.published = 0
         self.bad_messages = 0
+        self._bad_noted: set[int] = set()
+        self._clients: set[int] = set()  # browsers connected now
 
     # ---- the loop's one call
     def poll(self) -> None:
@@ -87,6 +90,13 @@ class LiveMap:
             "bad_web_messages": self.bad_messages + self.server.bad_messages,
         }
 
+    def resync(self, frame: MapFrame) -> None:
+        """Another launch (or the first one found): its geometry, and the whole picture to every browser."""
+        self.frame = frame
+        text = self._message(full=True)
+        for cid in self._clients:
+            self.server.send_to(cid, text)
+
     # ---- what browsers said
     def _events(self, now: float) -> None:
         while True:
@@ -97,12 +107,29 @@ class LiveMap:
             self._event(ev, now)
 
     def _event(self, ev: Event, now: float) -> None:
+        try:
+            self._handle(ev, now)
+        except Exception as exc:  # whatever a browser sent, the ground station keeps running
+            self.bad_messages += 1
+            self._note_bad(ev.client, f"could not handle it: {type(exc).__name__}")
+
+    def _note_bad(self, client: int, why: str) -> None:
+        """The first bad message of each browser goes to the alert log; the rest are only counted, so that
+        a misbehaving page cannot push the vehicles' alerts out of the log."""
+        if client not in self._bad_noted:
+            self._bad_noted.add(client)
+            self.picture.alert(f"map: dropped a bad message from browser {client} ({why}); more are only counted")
+
+    def _handle(self, ev: Event, now: float) -> None:
         if ev.kind == "open":  # the whole picture first: a browser that reconnects misses nothing
+            self._clients.add(ev.client)
             self.server.send_to(ev.client, self._message(full=True))
         elif ev.kind == "close":
             self.pending = {k: p for k, p in self.pending.items() if p.client != ev.client}
-        elif ev.kind == "bad":  # counted by the server; said once in the log
-            self.picture.alert(f"map: dropped a bad message from browser {ev.client} ({ev.body})")
+            self._bad_noted.discard(ev.client)
+            self._clients.discard(ev.client)
+        elif ev.kind == "bad":  # counted by the server
+            self._note_bad(ev.client, str(ev.body))
         elif ev.kind == "message":
             self._message_from(ev.client, ev.body, now)
 
@@ -116,17 +143,18 @@ class LiveMap:
         elif kind == "confirm":
             self._confirm(client, msg.get("id"), now)
         elif kind == "cancel":
-            p = self.pending.get(str(msg.get("id")))
-            if p is not None and p.client == client:
-                del self.pending[str(msg.get("id"))]
+            nonce = msg.get("id")
+            if isinstance(nonce, str) and (p := self.pending.get(nonce)) is not None and p.client == client:
+                del self.pending[nonce]
         else:
             self.bad_messages += 1
-            self.picture.alert(f"map: dropped a message of unknown type from browser {client}")
+            self._note_bad(client, "unknown type")
 
     def _request(self, client: int, action: Any, now: float) -> None:
-        if action not in ACTIONS:
+        if not isinstance(action, str) or action not in ACTIONS:
             self.bad_messages += 1
-            self._reply(client, type="refused", action=str(action)[:40], reason="no such action")
+            self._note_bad(client, "no such action")
+            self._reply(client, type="refused", action=None, reason="no such action")
             return
         if self.command is not None and not self.command.done:
             self._reply(client, type="refused", action=action,
@@ -136,24 +164,28 @@ class LiveMap:
         if not vehicles:
             self._reply(client, type="refused", action=action, reason="no vehicle heard yet")
             return
-        self.pending = {k: p for k, p in self.pending.items() if p.expires > now}
+        # expired requests go, and a page keeps only its newest few
+        mine = [k for k, p in self.pending.items() if p.client == client]
+        self.pending = {k: p for k, p in self.pending.items()
+                        if p.expires > now and k not in mine[: max(0, len(mine) - MAX_PENDING + 1)]}  # fmt: skip
         nonce = secrets.token_urlsafe(12)
         self.pending[nonce] = _Pending(action, client, now + CONFIRM_WITHIN_S, vehicles)
         self._reply(client, type="confirm_needed", id=nonce, action=action, vehicles=vehicles,
                     signed=self.watch.key is not None, expires_s=CONFIRM_WITHIN_S)  # fmt: skip
 
     def _confirm(self, client: int, nonce: Any, now: float) -> None:
-        p = self.pending.get(str(nonce))
+        p = self.pending.get(nonce) if isinstance(nonce, str) else None
         if p is None or p.client != client or p.expires < now:  # another page's request stays its own
             self._reply(client, type="refused", action=None,
                         reason="no such request from this page, or it expired: ask again")  # fmt: skip
             return
-        del self.pending[str(nonce)]
+        del self.pending[nonce]
         if self.command is not None and not self.command.done:
             self._reply(client, type="refused", action=p.action,
                         reason=f"{self.command.action.name} is still waiting for its ACKs")  # fmt: skip
             return
-        self.command = self.watch.start_command(ACTIONS[p.action])
+        # exactly the vehicles the operator was shown (one first heard since then is not commanded)
+        self.command = self.watch.start_command(ACTIONS[p.action], only=p.vehicles)
         self.command_by, self._reported = client, False
         signed = "signed" if self.watch.key is not None else "unsigned"
         self.picture.alert(f"operator {p.action} from the map (browser {client}) to {len(self.command.results)} "

@@ -148,15 +148,15 @@ class MavlinkWatch:
                 self.picture.alert(f"vehicle {v.sysid}: link LOST")
             v.lost_alerted = lost
 
-    def start_command(self, action: Action, tries: int = 3, timeout_s: float = 1.0) -> FleetCommand:
-        """`action` to every vehicle heard so far; step it with `step_command` (poll feeds it the ACKs)."""
-        self.command = FleetCommand(action, dict(self.addr), self.sock, self.enc, time.monotonic, tries, timeout_s)
+    def start_command(
+        self, action: Action, tries: int = 3, timeout_s: float = 1.0, only: list[int] | None = None
+    ) -> FleetCommand:
+        """`action` to every vehicle heard so far (or those of `only` among them); step it with
+        `FleetCommand.step` while `poll` feeds it the ACKs."""
+        targets = {s: a for s, a in self.addr.items() if only is None or s in only}
+        self.command = FleetCommand(action, targets, self.sock, self.enc, time.monotonic, tries, timeout_s)
         self.command.step()
         return self.command
-
-    def step_command(self) -> None:
-        if self.command is not None:
-            self.command.step()
 
     def command_all(self, action: Action, tries: int = 3, timeout_s: float = 1.0) -> dict[int, int | None]:
         """`action` to every vehicle heard, retried until each COMMAND_ACK: system id -> result (None: none)."""

@@ -83,6 +83,13 @@ class SwarmPicture:
         self._rate_marks: deque = deque(maxlen=400)  # (t, mavlink_count, zenoh_count)
 
     # ---- feeding
+    def forget_swarm(self) -> None:
+        """Another launch is watched from now on: its vehicles and robots start afresh (alerts and
+        message counts stay)."""
+        self.vehicles.clear()
+        self.robots.clear()
+        self.n_targets, self.first_step = 0, None
+
     def vehicle(self, sysid: int) -> VehicleView:
         return self.vehicles.setdefault(sysid, VehicleView(sysid))
 

@@ -35,6 +35,7 @@ log = logging.getLogger("swarm-gcs.web")
 
 MAX_MESSAGE_BYTES = 16 * 1024  # an operator's message is a few dozen bytes
 STATIC_FILES = {"index.html": "text/html", "map.js": "text/javascript", "map.css": "text/css"}
+MAX_DIRECT = 64  # replies waiting for one browser; a reader that far behind is dropped
 WS_HEARTBEAT_S = 10.0  # ping browsers so a vanished one is noticed and dropped
 
 
@@ -103,22 +104,36 @@ class MapServer:
         ready: queue.Queue[BaseException | None] = queue.Queue()
         self._thread = threading.Thread(target=self._serve, args=(sock, ready), name="swarm-gcs-web", daemon=True)
         self._thread.start()
-        err = ready.get(timeout=30)
+        try:
+            err = ready.get(timeout=30)
+        except queue.Empty:
+            err = TimeoutError("its server did not start within 30 s")
         if err is not None:
             raise WebError(f"cannot serve the map on {self.host}:{self.port}: {err}")
 
     def clients(self) -> int:
         return len(self._clients)
 
+    @property
+    def serving(self) -> bool:
+        return self._loop is not None and self._thread is not None and self._thread.is_alive()
+
     def publish(self, text: str) -> None:
         """The newest map state, to every browser (one that is behind skips to it)."""
-        if self._loop is not None:
-            self._loop.call_soon_threadsafe(self._fan_out, text)
+        self._call(self._fan_out, text)
 
     def send_to(self, cid: int, text: str) -> None:
-        """A message to one browser, after what it was sent before (never dropped while it is connected)."""
-        if self._loop is not None:
-            self._loop.call_soon_threadsafe(self._queue_direct, cid, text)
+        """A message to one browser, after what it was sent before (a browser that lets MAX_DIRECT pile
+        up unread is disconnected; it gets the whole picture again when it reconnects)."""
+        self._call(self._queue_direct, cid, text)
+
+    def _call(self, fn: Any, *args: Any) -> None:
+        if self.serving:
+            assert self._loop is not None
+            try:
+                self._loop.call_soon_threadsafe(fn, *args)
+            except RuntimeError:  # its loop closed under us: the map is gone, the ground station goes on
+                pass
 
     def close(self) -> None:
         if self._loop is not None and self._stopped is not None:
@@ -134,9 +149,14 @@ class MapServer:
 
     def _queue_direct(self, cid: int, text: str) -> None:
         c = self._clients.get(cid)
-        if c is not None:
-            c.direct.append(text)
-            c.wake.set()
+        if c is None:
+            return
+        if len(c.direct) >= MAX_DIRECT:
+            log.warning("browser %d: %d messages unread, disconnected", cid, len(c.direct))
+            asyncio.ensure_future(c.ws.close())
+            return
+        c.direct.append(text)
+        c.wake.set()
 
     def _serve(self, sock: socket.socket, ready: queue.Queue[BaseException | None]) -> None:
         loop = asyncio.new_event_loop()
@@ -153,6 +173,7 @@ class MapServer:
         app.router.add_get("/", self._page)
         app.router.add_get("/static/{name}", self._asset)
         app.router.add_get("/ws", self._socket)
+        app.router.add_get("/check", self._check)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
         await self._runner.setup()
         await web.SockSite(self._runner, sock).start()
@@ -180,12 +201,18 @@ class MapServer:
 
     def _allowed(self, request: web.Request) -> str | None:
         """Why this websocket is refused, or None."""
-        if not hmac.compare_digest(request.query.get("token", ""), self.token):
+        if not hmac.compare_digest(request.query.get("token", "").encode(), self.token.encode()):
             return "missing or wrong token"
         origin = request.headers.get("Origin")
         if origin is not None and urlsplit(origin).netloc != request.host:
             return f"cross-site origin {origin}"
         return None
+
+    async def _check(self, request: web.Request) -> web.StreamResponse:
+        """Whether a token is this server's: the page asks after a websocket closes, because browsers
+        do not tell a page why its websocket handshake failed."""
+        why = self._allowed(request)
+        return web.Response(status=403 if why else 204)
 
     async def _socket(self, request: web.Request) -> web.StreamResponse:
         why = self._allowed(request)
@@ -215,7 +242,7 @@ class MapServer:
     def _received(self, cid: int, data: str) -> None:
         try:
             obj = json.loads(data)
-        except ValueError:
+        except (ValueError, RecursionError):  # RecursionError: nested deeper than the parser goes
             self._bad(cid, "not JSON")
             return
         if not isinstance(obj, dict) or not isinstance(obj.get("type"), str):

@@ -70,6 +70,7 @@ ROBOT_NICE = 10
 STOP_GRACE_S = 4.0  # children get this long after SIGINT before SIGKILL (Ctrl-C: all gone in < 5 s)
 # Start-up (imports, take-off) of 100 robot processes takes ~65 s on two cores; beyond this, give up.
 START_TIMEOUT_S = 240.0
+WEB_DEFAULT_PORT = 8080  # swarm-gcs --web's default (gcs.cli): not imported, the packages stay apart
 ZENOH_DEFAULT_PORT = 7447  # Zenoh's own default: where users (and swarm-gcs) look first
 DEFAULT_STREAMS = (("127.0.0.1", GCS_UDP_PORT),)  # as ArduPilot SITL streams
 
@@ -253,12 +254,12 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def _check_tcp_free(port: int) -> None:
+def _check_tcp_free(port: int, what: str = "the Zenoh router") -> None:
     s = socket.socket()
     try:
         s.bind(("127.0.0.1", port))
     except OSError as exc:
-        raise ConfigError(f"TCP port {port} for the Zenoh router is not available: {exc.strerror}") from None
+        raise ConfigError(f"TCP port {port} for {what} is not available: {exc.strerror}") from None
     finally:
         s.close()
 
@@ -371,6 +372,10 @@ def _prepare(sc: Scenario, opt: LaunchOptions) -> tuple[RunLayout, str, int, Pat
     key = _signing_key(opt, run)
     if opt.zenoh_port is not None:
         _check_tcp_free(opt.zenoh_port)
+    if opt.dashboard and opt.web_map is not None:  # before anything flies: a map that cannot start is an error
+        port = int(opt.web_map[1]) if opt.web_map[:1] == ("--port",) else WEB_DEFAULT_PORT
+        if port:
+            _check_tcp_free(port, "the ground station's live map (--web-port)")
     if opt.base_port is not None:
         _check_udp_free(opt.base_port, sc.world.robots + 1)  # the vehicles, then the ground-station port
     if opt.zenoh_port is not None:

@@ -80,7 +80,12 @@
   });
   window.addEventListener("mouseup", () => { svg.classList.remove("dragging"); setTimeout(() => (drag = null), 0); });
   svg.addEventListener("click", () => { if (!drag || !drag.moved) { selected = null; draw(); } });
-  window.addEventListener("resize", () => state && fit());
+  window.addEventListener("resize", () => { // keep the operator's centre and zoom; follow the new shape
+    if (!view) return;
+    const h = view.w * Math.max(1, svg.clientHeight) / Math.max(1, svg.clientWidth);
+    view = { ...view, y: view.y + (view.h - h) / 2, h };
+    applyView();
+  });
   $("fit").addEventListener("click", fit);
   for (const id of ["show-tracks", "show-swept", "show-detect", "show-radio"]) $(id).addEventListener("change", () => draw());
 
@@ -251,8 +256,8 @@
       ["failsafe", r.critical ? "CRITICAL" : "no"],
     ].map(([k, v]) => `<tr><td>${k}</td><td>${esc(v)}</td></tr>`).join("") + "</table>");
     $("targets").innerHTML = "<h2>Targets</h2><table>" + s.targets.map((t) =>
-      `<tr><td style="color:${targetColor(t.frequency)}">f${t.frequency}</td><td>${t.found ? "FOUND" : "searching"}</td>` +
-      `<td>${t.alliance.join(", ") || "–"}</td><td>${t.estimate_m ? `(${fmt(t.estimate_m[0])}, ${fmt(t.estimate_m[1])})` : "–"}</td></tr>`).join("") + "</table>";
+      `<tr><td style="color:${targetColor(t.frequency)}">f${esc(t.frequency)}</td><td>${t.found ? "FOUND" : "searching"}</td>` +
+      `<td>${esc(t.alliance.join(", ") || "–")}</td><td>${t.estimate_m ? `(${fmt(t.estimate_m[0])}, ${fmt(t.estimate_m[1])})` : "–"}</td></tr>`).join("") + "</table>";
     const c = s.command;
     let html = "<h2>Operator</h2>";
     if (lastRefusal) html += `<p class="ack-other">${esc(lastRefusal)}</p>`;
@@ -298,7 +303,10 @@
     if (msg.type === "full" || msg.type === "state") {
       const first = !state;
       state = debug.state = msg;
-      if (msg.type === "full") { tracks = msg.tracks || {}; tailMax = msg.track_tail_points || tailMax; debug.full++; }
+      if (msg.type === "full") { // the whole picture: a new connection, or another launch
+        tracks = msg.tracks || {}; tailMax = msg.track_tail_points || tailMax; debug.full++;
+        if (pending) { pending = null; $("confirm").hidden = true; } // its request died with the old link
+      }
       else extendTracks();
       debug.updates++;
       if (first || !view) fit(); else draw();
@@ -312,7 +320,14 @@
     ws = new WebSocket(`${scheme}://${location.host}/ws?token=${encodeURIComponent(token)}`);
     ws.onopen = () => { debug.connects++; feed(true, "live"); };
     ws.onmessage = onMessage;
-    ws.onclose = () => { feed(false, "reconnecting…"); setTimeout(connect, 1000); };
+    ws.onclose = async () => {
+      // a browser does not tell the page why a handshake failed: ask whether our token is still good
+      let refused = false;
+      try { refused = (await fetch(`/check?token=${encodeURIComponent(token)}`)).status === 403; } catch (e) { /* down */ }
+      if (refused) feed(false, "this page's token is not this ground station's: open the address swarm-gcs printed");
+      else feed(false, "reconnecting…");
+      setTimeout(connect, refused ? 5000 : 1000);
+    };
   }
   connect();
 })();

@@ -6,12 +6,12 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import select
 import signal
 import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +32,14 @@ MODES = {"roaming", "search"}
 class Gcs:
     """`swarm-gcs --web ...` as a process; its first line is the map's address."""
 
-    def __init__(self, *args: str):
+    def __init__(self, *args: str, env: dict[str, str] | None = None):
         self.proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "--web", "--port", "0", *args],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
         assert self.proc.stderr is not None
+        ready, _, _ = select.select([self.proc.stderr], [], [], 60)
+        if not ready:
+            self.proc.kill()
+            raise AssertionError("swarm-gcs --web printed nothing within 60 s")
         self.first_line = self.proc.stderr.readline().strip()
         self.lines: list[str] = [self.first_line]
         threading.Thread(target=self._drain, daemon=True).start()
@@ -121,6 +125,19 @@ def test_the_feed_shows_every_robot_with_its_modes_a_killed_robot_turns_lost_and
                         later = await b.until(lambda m: (_rows(m)[2]["robot_heard_age_s"] or 0) > 3.0, 10)
                         assert later is not None  # the seconds since it was last heard keep counting
 
+                    # hold-all from the page on a signed swarm: signed like the CLI's, obeyed by every vehicle
+                    await a.send({"type": "request", "action": "hold-all"})
+                    ask = await a.until(lambda m: m["type"] == "confirm_needed", 5)
+                    assert ask is not None and ask["signed"] is True and ask["vehicles"] == [1, 2, 3, 4, 5, 6]
+                    await a.send({"type": "confirm", "id": ask["id"]})
+                    done = await a.until(lambda m: m["type"] == "state" and (m["command"] or {}).get("done"), 15)
+                    assert done is not None and done["command"]["ok"] is True, done and done["command"]
+                    braked = await a.until(lambda m: all(r["flight_mode"] == "BRAKE" for r in m["robots"]), 15)
+                    assert braked is not None
+                    # and the robots leave them so: an operator's mode change stands (2 s of states)
+                    overridden = await a.until(lambda m: any(r["flight_mode"] != "BRAKE" for r in m["robots"]), 2)
+                    assert overridden is None
+
             asyncio.run(watch())
         finally:
             assert gcs.close() == 0, gcs.lines
@@ -135,17 +152,23 @@ def _flying_host(count: int, gport: int) -> Any:
         assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=s) == CommandResult.ACCEPTED
         assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10, target=s) == CommandResult.ACCEPTED
 
-    def pump_until(cond: Any, timeout_s: float) -> bool:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if cond():
-                return True
+    stop = threading.Event()
+
+    def pump() -> None:  # the pilots' ground station stays on the link (or the GCS failsafe lands them)
+        while not stop.is_set():
             for c in clients:
                 c.pump(0.01)
-        return cond()
 
-    assert pump_until(lambda: all(rh.vehicle(k).landed_state == LandedState.IN_AIR for k in range(count)), 20)
-    return rh, pump_until
+    th = threading.Thread(target=pump, daemon=True)
+    th.start()
+
+    def stop_pumping() -> None:
+        stop.set()
+        th.join(timeout=5)
+
+    in_air = lambda: all(rh.vehicle(k).landed_state == LandedState.IN_AIR for k in range(count))  # noqa: E731
+    assert wait_for(in_air, 20)
+    return rh, stop_pumping
 
 
 def _free_udp_port() -> int:
@@ -158,7 +181,7 @@ def _free_udp_port() -> int:
 
 def test_land_all_from_the_page_needs_its_confirmation_and_shows_each_ack():
     gport = _free_udp_port()
-    rh, pump_until = _flying_host(3, gport)
+    rh, stop_pumping = _flying_host(3, gport)
     gcs = Gcs("--mavlink", f"udp:127.0.0.1:{gport}")
     try:
 
@@ -170,7 +193,7 @@ def test_land_all_from_the_page_needs_its_confirmation_and_shows_each_ack():
                 assert ask is not None and ask["action"] == "land-all" and ask["vehicles"] == [1, 2, 3]
                 assert ask["signed"] is False
                 # nothing has been sent yet: a request alone lands nobody
-                await asyncio.to_thread(pump_until, lambda: False, 1.5)
+                await asyncio.sleep(1.5)  # a negative: nothing may happen in this time
                 assert all(rh.vehicle(k).landed_state == LandedState.IN_AIR for k in range(3))
                 # another browser cannot confirm it, and a made-up id confirms nothing
                 await other.send({"type": "confirm", "id": ask["id"]})
@@ -191,15 +214,14 @@ def test_land_all_from_the_page_needs_its_confirmation_and_shows_each_ack():
                 assert done["command"]["vehicles"] == {"1": "ACCEPTED", "2": "ACCEPTED", "3": "ACCEPTED"}
                 assert done["command"]["ok"] is True and done["command"]["action"] == "land-all"
                 assert any("operator land-all: vehicle 1 ACCEPTED" in a for a in done["alerts"])
-                seen = {s: r for m in page.received if m["type"] == "state" and m["command"]
-                        for s, r in m["command"]["vehicles"].items()}  # fmt: skip
-                assert seen  # shown as the ACKs came back (a pending state may be too quick to catch)
+                # (each ACK shown as it arrives, before the last: tests/unit/test_live_map.py, on a fake clock)
 
         asyncio.run(operate())
         landed = lambda: all(rh.vehicle(k).landed_state == LandedState.ON_GROUND for k in range(3))  # noqa: E731
-        assert pump_until(landed, 20)
+        assert wait_for(landed, 20)
     finally:
         assert gcs.close() == 0, gcs.lines
+        stop_pumping()
         stop_host(rh)
 
 
@@ -269,7 +291,7 @@ def test_a_real_browser_draws_one_marker_per_robot_with_its_modes_and_asks_befor
                     await page.evaluate("document.getElementById('land-all').click()")
                     assert await page.wait_for("!document.getElementById('confirm').hidden", 10)
                     text = await page.evaluate("document.getElementById('confirm-text').textContent")
-                    assert "6 vehicle(s)" in text and "signed" in text
+                    assert "6 vehicle(s)" in text and "signed with the swarm's key" in text
                     await page.evaluate("document.getElementById('confirm-no').click()")
                     assert await page.evaluate("document.getElementById('confirm').hidden")
                     await page.screenshot(tmp_path / "map.png")
@@ -281,4 +303,48 @@ def test_a_real_browser_draws_one_marker_per_robot_with_its_modes_and_asks_befor
             asyncio.run(look())
             assert (tmp_path / "map.png").stat().st_size > 20_000
         finally:
+            assert gcs.close() == 0, gcs.lines
+
+
+def _launch(run_dir: Path, robots: int, env: dict[str, str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "swarmctl.cli", "launch", "--robots", str(robots), "--targets", "1", "--speedup", "5",
+         "--no-progress", "--no-stream", "--log-dir", str(run_dir)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True, env=env,
+    )  # fmt: skip
+
+
+def test_a_ground_station_on_the_registry_follows_a_restarting_launch_and_its_pages_get_the_new_picture(tmp_path):
+    registry = tmp_path / "registry"
+    registry.mkdir(mode=0o700)
+    env = dict(os.environ, XDG_RUNTIME_DIR=str(registry), PYTHONUNBUFFERED="1")
+    first = _launch(tmp_path / "one", 3, env)
+    gcs = second = None
+    try:
+        assert wait_for(lambda: (tmp_path / "one" / "session.json").exists(), 60)
+        gcs = Gcs(env=env)  # no arguments: the newest launch of this machine's registry
+
+        async def follow() -> None:
+            assert second is None
+            async with map_feed(gcs.url) as page:
+                assert await page.until(lambda m: m["type"] != "full" and _all_flying(m, 3), 90) is not None
+                first.send_signal(signal.SIGTERM)  # the launch ends (its vehicles land) ...
+                assert await asyncio.to_thread(first.wait, 30) is not None
+                nonlocal_second.append(_launch(tmp_path / "two", 2, env))  # ... and a new one starts
+                moved = await page.until(lambda m: m["type"] == "full" and any("moved to the launch" in a
+                                                                              for a in m["alerts"]), 90)  # fmt: skip
+                assert moved is not None
+                assert await page.until(lambda m: _all_flying(m, 2), 90) is not None, page.received[-1]
+
+        nonlocal_second: list[subprocess.Popen[str]] = []
+        try:
+            asyncio.run(follow())
+        finally:
+            second = nonlocal_second[0] if nonlocal_second else None
+    finally:
+        for p in (first, second):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(timeout=30)
+        if gcs is not None:
             assert gcs.close() == 0, gcs.lines
