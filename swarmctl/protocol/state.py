@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
 
+import orjson
+
 SCHEMA_VERSION = 1
 MAX_ROBOT_ID = 10_000
 MAX_COORD_M = 1e7
@@ -122,27 +124,59 @@ def encode(r: StateRecord) -> bytes:
 def _read_num(x: Any, what: str) -> float | None:
     if x is None:
         return None
-    t = type(x)  # exact types: json.loads makes no subclasses, and bool (an int) is no number here
+    t = type(x)  # exact types: the parser makes no subclasses, and bool (an int) is no number here
     if (t is not float and t is not int) or not -MAX_COORD_M <= x <= MAX_COORD_M:  # NaN fails the range too
         raise BadMessage(f"{what} is not a finite number")
     return float(x)
 
 
+def _read_nums(xs: list[Any], what: str) -> tuple[float | None, ...]:
+    """_read_num over a list, in one loop (a robot decodes every neighbour's lists every step)."""
+    out: list[float | None] = []
+    for x in xs:
+        if x is None:
+            out.append(None)
+            continue
+        t = type(x)
+        if (t is not float and t is not int) or not -MAX_COORD_M <= x <= MAX_COORD_M:
+            raise BadMessage(f"{what} is not a finite number")
+        out.append(float(x))
+    return tuple(out)
+
+
 def _read_xy(x: Any, what: str) -> XY | None:
     if x is None:
         return None
-    if not isinstance(x, list) or len(x) != 2:
+    if type(x) is not list or len(x) != 2:
         raise BadMessage(f"{what} is not [x, y]")
-    a, b = _read_num(x[0], what), _read_num(x[1], what)
-    if a is None or b is None:
-        raise BadMessage(f"{what} is not [x, y]")
-    return a, b
+    a, b = x
+    ta, tb = type(a), type(b)
+    if (
+        (ta is not float and ta is not int)
+        or (tb is not float and tb is not int)
+        or not -MAX_COORD_M <= a <= MAX_COORD_M
+        or not -MAX_COORD_M <= b <= MAX_COORD_M
+    ):
+        _read_num(a, what), _read_num(b, what)  # the error of the first bad coordinate, if any is
+        raise BadMessage(f"{what} is not [x, y]")  # ... else one of them is null
+    return float(a), float(b)
+
+
+def _read_xys(xs: list[Any], what: str) -> tuple[XY | None, ...]:
+    return tuple([None if x is None else _read_xy(x, what) for x in xs])
 
 
 def _read_int(x: Any, what: str, lo: int, hi: int) -> int:
-    if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
+    if type(x) is not int or not lo <= x <= hi:  # exact: bool is an int subclass and no integer here
         raise BadMessage(f"{what} must be an integer in {lo}..{hi}")
     return x
+
+
+def _read_ints(xs: list[Any], what: str, lo: int, hi: int) -> tuple[int, ...]:
+    for x in xs:
+        if type(x) is not int or not lo <= x <= hi:
+            raise BadMessage(f"{what} must be an integer in {lo}..{hi}")
+    return tuple(xs)
 
 
 MAX_SWEPT_BYTES = 1 << 16
@@ -166,8 +200,8 @@ def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
     """bytes -> StateRecord. With `n_targets` every list must have that many entries; without it,
     they must all have the same length. Raises BadMessage."""
     try:
-        obj = json.loads(data)
-    except (ValueError, UnicodeDecodeError) as exc:
+        obj = orjson.loads(data)  # ~4x json.loads; strict RFC 8259 (no NaN literals, 64-bit integers)
+    except (ValueError, UnicodeDecodeError) as exc:  # orjson.JSONDecodeError is a ValueError
         raise BadMessage(f"not JSON: {exc}") from None
     if not isinstance(obj, dict):
         raise BadMessage("not a JSON object")
@@ -178,7 +212,8 @@ def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
         n_targets = len(first) if isinstance(first, list) else -1
     m = n_targets
     for key in _LISTS:
-        if not isinstance(obj.get(key), list) or len(obj[key]) != m:
+        v = obj.get(key)
+        if type(v) is not list or len(v) != m:
             raise BadMessage(f"{key} must list {m} targets")
     rid = _read_int(obj.get("id"), "id", 0, MAX_ROBOT_ID)
     step = _read_int(obj.get("step"), "step", -MAX_STEP, MAX_STEP)
@@ -188,8 +223,10 @@ def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
     vel = _read_xy(obj.get("vel"), "vel") or (0.0, 0.0)
     mode = SearchMode(_read_int(obj.get("mode"), "mode", 0, len(SearchMode) - 1))
     target = _read_int(obj.get("target"), "target", NO_TARGET, m - 1)
-    if not all(isinstance(c, bool) for c in obj["captured"]):
-        raise BadMessage("captured must be booleans")
+    captured = obj["captured"]
+    for c in captured:
+        if c is not True and c is not False:
+            raise BadMessage("captured must be booleans")
     return StateRecord(
         robot_id=rid,
         step=step,
@@ -197,12 +234,12 @@ def decode(data: bytes, n_targets: int | None = None) -> StateRecord:
         vel_mps=vel,
         mode=mode,
         target=None if target == NO_TARGET else target,
-        intensity=tuple(_read_num(x, "I") for x in obj["I"]),
-        best_pos_m=tuple(_read_xy(x, "best_pos") for x in obj["best_pos"]),
-        best_intensity=tuple(_read_num(x, "best_I") for x in obj["best_I"]),
-        estimate_m=tuple(_read_xy(x, "est") for x in obj["est"]),
-        estimate_step=tuple(_read_int(x, "est_step", -MAX_STEP, MAX_STEP) for x in obj["est_step"]),
-        captured=tuple(obj["captured"]),
+        intensity=_read_nums(obj["I"], "I"),
+        best_pos_m=_read_xys(obj["best_pos"], "best_pos"),
+        best_intensity=_read_nums(obj["best_I"], "best_I"),
+        estimate_m=_read_xys(obj["est"], "est"),
+        estimate_step=_read_ints(obj["est_step"], "est_step", -MAX_STEP, MAX_STEP),
+        captured=tuple(captured),
         pos_next_m=_read_xy(obj.get("next"), "next"),
         swept=_read_bits(obj.get("swept")),
         sensed=obj.get("hello") is not True,

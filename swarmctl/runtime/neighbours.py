@@ -47,14 +47,6 @@ def record_of(msg: StateMessage, step: int, row: int = 0) -> StateRecord:
     )
 
 
-def _nan(x: float | None) -> float:
-    return math.nan if x is None else x
-
-
-def _nan_xy(p: XY | None) -> XY:
-    return (math.nan, math.nan) if p is None else p
-
-
 def predicted_position(r: StateRecord, step: int, step_s: float) -> XY:
     """Where the sender of `r` is at `step`: its position if the record is of that step, the next
     position it announced if the record is one step old (the usual case), and beyond that its
@@ -67,13 +59,6 @@ def predicted_position(r: StateRecord, step: int, step_s: float) -> XY:
     return nxt[0] + r.vel_mps[0] * extra, nxt[1] + r.vel_mps[1] * extra
 
 
-def _grid(r: StateRecord, grid_bytes: int) -> np.ndarray:
-    """A record's swept grid as `grid_bytes` bytes (none, or a grid of another size, counts as empty)."""
-    if len(r.swept) != grid_bytes:
-        return np.zeros(grid_bytes, np.uint8)
-    return np.frombuffer(r.swept, np.uint8)
-
-
 def stack(
     records: Sequence[StateRecord], n_targets: int, step: int | None = None, step_s: float = 1.0, grid_bytes: int = 0
 ) -> Inbox:
@@ -82,22 +67,44 @@ def stack(
     `grid_bytes` (the sector sweep's; 0 otherwise)."""
     if not records:
         return empty_inbox(1, n_targets)
-    nxt = [predicted_position(r, r.step + 1 if step is None else step, step_s) for r in records]
-    msg = StateMessage(
-        robot_id=np.array([[r.robot_id for r in records]], np.int64),
-        pos_m=np.array([[r.pos_m for r in records]], np.float64),
-        vel_mps=np.array([[r.vel_mps for r in records]], np.float64),
-        pos_next_m=np.array([nxt], np.float64),
-        mode=np.array([[int(r.mode) for r in records]], np.int64),
-        target=np.array([[NO_TARGET if r.target is None else r.target for r in records]], np.int64),
-        intensity=np.array([[[_nan(x) for x in r.intensity] for r in records]], np.float64),
-        best_pos_m=np.array([[[_nan_xy(p) for p in r.best_pos_m] for r in records]], np.float64),
-        best_intensity=np.array([[[_nan(x) for x in r.best_intensity] for r in records]], np.float64),
-        estimate_m=np.array([[[_nan_xy(p) for p in r.estimate_m] for r in records]], np.float64),
-        estimate_step=np.array([[list(r.estimate_step) for r in records]], np.int64),
-        captured=np.array([[list(r.captured) for r in records]], bool),
-        swept=np.array([[_grid(r, grid_bytes) for r in records]], np.uint8).reshape(1, len(records), grid_bytes),
+    # One pass over the records into plain lists, then one array each: a robot stacks every neighbour
+    # it heard every step (99 of them in a tight swarm), so the per-record work is kept to appends.
+    ids, pos, vel, nxt, mode, target, inten, best_p, best_i, est, est_step, cap, swept, sensed = (
+        [], [], [], [], [], [], [], [], [], [], [], [], [], []
+    )  # fmt: skip
+    nan_xy = (math.nan, math.nan)
+    empty = bytes(grid_bytes)
+    for r in records:
+        ids.append(r.robot_id)
+        pos.append(r.pos_m)
+        vel.append(r.vel_mps)
+        nxt.append(predicted_position(r, r.step + 1 if step is None else step, step_s))
+        mode.append(int(r.mode))
+        target.append(NO_TARGET if r.target is None else r.target)
+        inten.append([math.nan if x is None else x for x in r.intensity])
+        best_p.append([nan_xy if q is None else q for q in r.best_pos_m])
+        best_i.append([math.nan if x is None else x for x in r.best_intensity])
+        est.append([nan_xy if q is None else q for q in r.estimate_m])
+        est_step.append(r.estimate_step)
+        cap.append(r.captured)
+        swept.append(r.swept if len(r.swept) == grid_bytes else empty)  # another size counts as empty
         # Readings count as this step's only from a message one step old, as the batch engine delivers them.
-        sensed=np.array([[r.sensed and (step is None or step - r.step <= 1) for r in records]], bool),
+        sensed.append(r.sensed and (step is None or step - r.step <= 1))
+    k = len(records)
+    msg = StateMessage(
+        robot_id=np.array([ids], np.int64),
+        pos_m=np.array([pos], np.float64),
+        vel_mps=np.array([vel], np.float64),
+        pos_next_m=np.array([nxt], np.float64),
+        mode=np.array([mode], np.int64),
+        target=np.array([target], np.int64),
+        intensity=np.array([inten], np.float64),
+        best_pos_m=np.array([best_p], np.float64),
+        best_intensity=np.array([best_i], np.float64),
+        estimate_m=np.array([est], np.float64),
+        estimate_step=np.array([est_step], np.int64),
+        captured=np.array([cap], bool),
+        swept=np.frombuffer(b"".join(swept), np.uint8).reshape(1, k, grid_bytes).copy(),
+        sensed=np.array([sensed], bool),
     )
     return Inbox(valid=np.ones((1, len(records)), bool), msg=msg)

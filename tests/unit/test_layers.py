@@ -31,7 +31,7 @@ IO_MODULES = {"socket", "time", "threading", "asyncio", "subprocess", "random", 
 
 # package prefix -> (first-party packages it may import, third-party packages it may import)
 ALLOWED: dict[str, tuple[set[str], set[str]]] = {
-    "swarmctl.protocol": (set(), set()),
+    "swarmctl.protocol": (set(), {"orjson"}),  # a parser, no I/O: state messages are decoded by the hundred
     "swarmctl.geo": (set(), set()),
     "swarmctl.netutil": (set(), set()),
     "swarmctl.sessions": ({"swarmctl.protocol"}, set()),
