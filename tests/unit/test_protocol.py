@@ -111,6 +111,13 @@ def test_nan_and_infinity_travel_as_null():
     assert r.intensity == (None, None)
 
 
+def test_nan_and_infinity_literals_are_not_json():
+    good = encode(_record())
+    for literal in (b"NaN", b"Infinity", b"-Infinity"):
+        with pytest.raises(BadMessage, match="not JSON"):
+            decode(good.replace(b'"pos":[', b'"pos":[' + literal + b",", 1), 2)  # valid JSON would fail on pos
+
+
 @pytest.mark.parametrize(
     "mutate, needle",
     [
@@ -126,6 +133,14 @@ def test_nan_and_infinity_travel_as_null():
         (lambda o: o.update(next=[1.0]), "next is not [x, y]"),
         (lambda o: o.update(swept="%%%"), "swept is not base64"),
         (lambda o: o.update(swept=[1, 2]), "swept must be a base64 string"),
+        (lambda o: o.update(I=[True, None]), "I is not a finite number"),  # a bool is no number
+        (lambda o: o.update(best_I=[1e8, None]), "best_I is not a finite number"),
+        (lambda o: o.update(best_pos=[[1.0, None], None]), "best_pos is not [x, y]"),
+        (lambda o: o.update(best_pos=[["x", None], None]), "best_pos is not a finite number"),
+        (lambda o: o.update(est_step=[True, 0]), "est_step must be an integer"),
+        (lambda o: o.update(est_step=[1.0, 0]), "est_step must be an integer"),
+        (lambda o: o.update(captured=[0, False]), "captured must be booleans"),
+        (lambda o: o.update(step=True), "step must be an integer"),
     ],
 )
 def test_malformed_messages_raise_bad_message_naming_the_field(mutate, needle):
