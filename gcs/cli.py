@@ -179,6 +179,7 @@ def _run(args: argparse.Namespace, server: Any) -> int:
     from .mavlink_watch import MavlinkWatch
 
     from_registry = args.session is None and args.mavlink is None and args.zenoh is None and args.action == "watch"
+    given = argparse.Namespace(**vars(args))  # before a session fills anything in
     try:
         sess = _session(args)
     except session_schema.BadSession as exc:
@@ -234,7 +235,7 @@ def _run(args: argparse.Namespace, server: Any) -> int:
     # to the first launch that registers (its Zenoh, its origin) while we run.
     # Started without naming a launch: the registry's. With none running yet, listen on 14550 meanwhile and
     # attach to the first that registers; and whenever the one watched ends, move to the next.
-    w = _Watchers(mw, zw, late=from_registry and sess is None, follow=from_registry, current=sess)
+    w = _Watchers(mw, zw, late=from_registry and sess is None, follow=from_registry, current=sess, given=given)
     try:
         if args.action in ("land-all", "hold-all"):
             return _command_all(mw, args)
@@ -259,8 +260,12 @@ class _Watchers:
     that registers after we started is attached to, and when the attached one ends and another starts
     (a restarting launch), the ground station moves to it."""
 
-    def __init__(self, mw, zw, late: bool, follow: bool = False, current: session_schema.Session | None = None):
+    def __init__(self, mw, zw, late: bool, follow: bool = False, current: session_schema.Session | None = None,
+                 given: argparse.Namespace | None = None):  # fmt: skip
+        """`given`: the command line, whose --swarm, --signing-key and --zenoh-credentials win over
+        any launch's session."""
         self.mw, self.zw, self.late = mw, zw, late
+        self.given = given
         self.follow = follow or late
         self.current = current  # the launch attached to, if it came from a session
         self._checked = -1e9
@@ -285,9 +290,12 @@ class _Watchers:
     def _attach(self, sess: session_schema.Session) -> None:
         from .zenoh_watch import ZenohWatch
 
+        g = self.given
+        cred = g.zenoh_credentials if g is not None and g.zenoh_credentials else sess.zenoh_credentials
+        swarm = g.swarm if g is not None and g.swarm else sess.swarm
         try:
-            login = credentials.login(Path(sess.zenoh_credentials), GCS_USER) if sess.zenoh_credentials else None
-            zw = ZenohWatch(self.mw.picture, sess.zenoh, sess.swarm, login=login)
+            login = credentials.login(Path(cred), GCS_USER) if cred else None
+            zw = ZenohWatch(self.mw.picture, sess.zenoh, swarm, login=login)
         except BadCredentials as exc:  # not ours to read: MAVLink only
             self.mw.picture.alert(f"launch {sess.pid}: {exc}")
             zw = None
@@ -296,24 +304,28 @@ class _Watchers:
             return
         restart = self.current is not None
         if self.zw is not None:
-            self.zw.close()
+            try:
+                self.zw.close()
+            except Exception as exc:  # the old router is gone: nothing left to close there
+                self.mw.picture.alert(f"closing the last launch's Zenoh session: {exc}")
         self.zw, self.current, self.late = zw, sess, False
         picture = self.mw.picture
-        if restart:  # another launch: what the last one's robots said is history
+        if restart:  # another launch: what the last one's robots and vehicles said is history
             picture.forget_swarm()
-        key = None
-        if sess.signing_key:
-            try:
-                key = load_key_file(Path(sess.signing_key))
-            except SigningKeyError as exc:  # not ours to read: watch, but commands will be refused
-                picture.alert(f"launch {sess.pid}: {exc}")
-        if key is not None or restart:
-            self.mw.set_key(key)
+            self.mw.forget()
+        if not (g is not None and g.signing_key):  # a key given on the command line stays
+            key = None
+            if sess.signing_key:
+                try:
+                    key = load_key_file(Path(sess.signing_key))
+                except SigningKeyError as exc:  # not ours to read: watch, but commands will be refused
+                    picture.alert(f"launch {sess.pid}: {exc}")
+            if key is not None or restart:
+                self.mw.set_key(key)
         self.mw.home = Home(*sess.origin)
         picture.first_sysid = sess.first_sysid
         streamed = f"udp:127.0.0.1:{GCS_UDP_PORT}" in sess.streams and self.mw.sock.getsockname()[1] == GCS_UDP_PORT
-        if not streamed:  # not streaming to us: ask its host
-            self.mw.attach = sess.mavlink_address
+        self.mw.reattach(None if streamed else sess.mavlink_address)  # not streaming to us: ask its host
         picture.alert(f"{'moved' if restart else 'attached'} to the launch in {sess.run_dir} (pid {sess.pid})")
         if self.on_attach is not None:
             self.on_attach(sess)

@@ -93,9 +93,12 @@ class LiveMap:
     def resync(self, frame: MapFrame) -> None:
         """Another launch (or the first one found): its geometry, and the whole picture to every browser."""
         self.frame = frame
+        # what was asked of the last launch's vehicles is void: its system ids are the new launch's too
+        self.pending.clear()
+        self.command, self._reported = None, True
         text = self._message(full=True)
         for cid in self._clients:
-            self.server.send_to(cid, text)
+            self.server.send_to(cid, text, replaces_state=True)
 
     # ---- what browsers said
     def _events(self, now: float) -> None:
@@ -123,7 +126,7 @@ class LiveMap:
     def _handle(self, ev: Event, now: float) -> None:
         if ev.kind == "open":  # the whole picture first: a browser that reconnects misses nothing
             self._clients.add(ev.client)
-            self.server.send_to(ev.client, self._message(full=True))
+            self.server.send_to(ev.client, self._message(full=True), replaces_state=True)
         elif ev.kind == "close":
             self.pending = {k: p for k, p in self.pending.items() if p.client != ev.client}
             self._bad_noted.discard(ev.client)

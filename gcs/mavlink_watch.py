@@ -66,6 +66,16 @@ class MavlinkWatch:
         else:
             sign_outgoing(self.enc, key)
 
+    def forget(self) -> None:
+        """Another launch from now on: no vehicle heard yet, no command in flight, no stream remembered."""
+        self.addr.clear()
+        self.command = None
+        self.guards = {}
+
+    def reattach(self, attach: tuple[str, int] | None) -> None:
+        """Announce ourselves at `attach` from now on (None: listen only), starting at once."""
+        self.attach, self._announced = attach, -1e9
+
     def _believed(self, m: Any) -> bool:
         """With the key: only a correctly signed, fresh frame of its vehicle is believed."""
         if self.key is None:

@@ -122,10 +122,11 @@ class MapServer:
         """The newest map state, to every browser (one that is behind skips to it)."""
         self._call(self._fan_out, text)
 
-    def send_to(self, cid: int, text: str) -> None:
+    def send_to(self, cid: int, text: str, replaces_state: bool = False) -> None:
         """A message to one browser, after what it was sent before (a browser that lets MAX_DIRECT pile
-        up unread is disconnected; it gets the whole picture again when it reconnects)."""
-        self._call(self._queue_direct, cid, text)
+        up unread is disconnected; it gets the whole picture again when it reconnects). With
+        `replaces_state` (a whole picture), a map state published before it is not sent after it."""
+        self._call(self._queue_direct, cid, text, replaces_state)
 
     def _call(self, fn: Any, *args: Any) -> None:
         if self.serving:
@@ -147,10 +148,12 @@ class MapServer:
             c.latest = text
             c.wake.set()
 
-    def _queue_direct(self, cid: int, text: str) -> None:
+    def _queue_direct(self, cid: int, text: str, replaces_state: bool = False) -> None:
         c = self._clients.get(cid)
         if c is None:
             return
+        if replaces_state:
+            c.latest = None
         if len(c.direct) >= MAX_DIRECT:
             log.warning("browser %d: %d messages unread, disconnected", cid, len(c.direct))
             asyncio.ensure_future(c.ws.close())

@@ -256,6 +256,8 @@ def _child_env() -> dict[str, str]:
 
 def _check_tcp_free(port: int, what: str = "the Zenoh router") -> None:
     s = socket.socket()
+    # as the servers bind: a port left in TIME_WAIT by the last run is free; one with a listener is not
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         s.bind(("127.0.0.1", port))
     except OSError as exc:

@@ -80,7 +80,7 @@
   });
   window.addEventListener("mouseup", () => { svg.classList.remove("dragging"); setTimeout(() => (drag = null), 0); });
   svg.addEventListener("click", () => { if (!drag || !drag.moved) { selected = null; draw(); } });
-  window.addEventListener("resize", () => { // keep the operator's centre and zoom; follow the new shape
+  window.addEventListener("resize", () => { // keep the operator's centre and the metres across; new shape
     if (!view) return;
     const h = view.w * Math.max(1, svg.clientHeight) / Math.max(1, svg.clientWidth);
     view = { ...view, y: view.y + (view.h - h) / 2, h };
@@ -321,9 +321,13 @@
     ws.onopen = () => { debug.connects++; feed(true, "live"); };
     ws.onmessage = onMessage;
     ws.onclose = async () => {
+      feed(false, "reconnecting…");
       // a browser does not tell the page why a handshake failed: ask whether our token is still good
       let refused = false;
-      try { refused = (await fetch(`/check?token=${encodeURIComponent(token)}`)).status === 403; } catch (e) { /* down */ }
+      try {
+        const r = await fetch(`/check?token=${encodeURIComponent(token)}`, { cache: "no-store", signal: AbortSignal.timeout(2000) });
+        refused = r.status === 403;
+      } catch (e) { /* down, or no answer in time: keep trying */ }
       if (refused) feed(false, "this page's token is not this ground station's: open the address swarm-gcs printed");
       else feed(false, "reconnecting…");
       setTimeout(connect, refused ? 5000 : 1000);

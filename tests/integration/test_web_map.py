@@ -335,6 +335,10 @@ def test_a_ground_station_on_the_registry_follows_a_restarting_launch_and_its_pa
                                                                               for a in m["alerts"]), 90)  # fmt: skip
                 assert moved is not None
                 assert await page.until(lambda m: _all_flying(m, 2), 90) is not None, page.received[-1]
+                await page.send({"type": "request", "action": "hold-all"})  # asks about the new launch's only
+                ask = await page.until(lambda m: m["type"] == "confirm_needed", 10)
+                assert ask is not None and ask["vehicles"] == [1, 2]
+                await page.send({"type": "cancel", "id": ask["id"]})
 
         nonlocal_second: list[subprocess.Popen[str]] = []
         try:

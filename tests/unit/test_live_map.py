@@ -82,7 +82,7 @@ class Server:
         self.published: list[dict[str, Any]] = []
         self.bad_messages = 0
 
-    def send_to(self, cid: int, text: str) -> None:
+    def send_to(self, cid: int, text: str, replaces_state: bool = False) -> None:
         self.to.setdefault(cid, []).append(json.loads(text))
 
     def publish(self, text: str) -> None:
@@ -224,3 +224,14 @@ def test_a_page_holds_only_its_newest_few_requests():
     assert len(live.pending) <= 4
     newest = server.last(1, "confirm_needed")["id"]
     assert newest in live.pending
+
+
+def test_another_launch_voids_what_was_asked_of_the_last_ones_vehicles():
+    live, server, watch, _ = _map((1, 2, 3))
+    _say(live, server, Event("open", 1), Event("message", 1, {"type": "request", "action": "land-all"}))
+    ask = server.last(1, "confirm_needed")
+    live.resync(MapFrame((800.0, 800.0), 100.0, 300.0))  # the watched launch ended; another started
+    full = server.to[1][-1]
+    assert full["type"] == "full" and full["area_m"] == [800.0, 800.0]
+    _say(live, server, Event("message", 1, {"type": "confirm", "id": ask["id"]}))  # the same system ids now
+    assert server.last(1, "refused") and watch.sock.sent == []  # fly other vehicles: nothing is sent

@@ -111,6 +111,14 @@ def test_nan_and_infinity_travel_as_null():
     assert r.intensity == (None, None)
 
 
+def test_overflowing_numbers_and_deep_nesting_are_bad_messages_not_crashes():
+    good = encode(_record())
+    with pytest.raises(BadMessage, match="not JSON"):
+        decode(good.replace(b'"pos":[', b'"pos":[1e400,', 1), 2)
+    with pytest.raises(BadMessage):  # the standard library raised RecursionError here, which no caller caught
+        decode(b'{"v":1,"x":' + b"[" * 5000 + b"]" * 5000 + b"}", 2)
+
+
 def test_nan_and_infinity_literals_are_not_json():
     good = encode(_record())
     for literal in (b"NaN", b"Infinity", b"-Infinity"):
