@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import random
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -36,6 +37,14 @@ def robot_logs(run_dir: Path) -> dict[int, list[LogRecord]]:
 
 def truth_lines(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in (run_dir / "world" / "truth.jsonl").read_text().splitlines() if line]
+
+
+def free_udp_port() -> int:
+    """A UDP port on loopback nobody holds right now (for a ground station to listen on)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+    return port
 
 
 def wait_for(cond: Callable[[], bool], timeout_s: float, every_s: float = 0.05) -> bool:

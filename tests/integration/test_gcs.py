@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -16,15 +15,16 @@ from simulated_vehicles.launch import LaunchOptions
 from swarmctl.netutil import free_tcp_port
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
-from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, launch_in_thread, robot_logs, start_host, stop_host, wait_for
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.fixtures import (
+    LAUNCH_SPEEDUP,
+    SMALL_LAUNCH,
+    free_udp_port,
+    launch_in_thread,
+    robot_logs,
+    start_host,
+    stop_host,
+    wait_for,
+)
 
 
 def _gcs(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
@@ -32,7 +32,7 @@ def _gcs(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
 
 
 def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes(tmp_path):
-    gport, zport = _free_udp_port(), free_tcp_port()
+    gport, zport = free_udp_port(), free_tcp_port()
     cfg = SMALL_LAUNCH.replace(targets=((480.0, 480.0),), max_steps=400)  # far: still searching when we look
     opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False,
                         streams=(("127.0.0.1", gport),), zenoh_port=zport)  # fmt: skip
@@ -73,7 +73,7 @@ def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes
 
 
 def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_stay_ok():
-    gport = _free_udp_port()
+    gport = free_udp_port()
     picture = SwarmPicture()
     watch = MavlinkWatch(picture, ("127.0.0.1", gport))
     a = start_host(count=1, speedup=1.0, gcs_port=gport, first_sysid=1)
@@ -105,7 +105,7 @@ def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_
 
 
 def test_land_all_lands_every_vehicle_it_hears_and_reports_each_ack():
-    gport = _free_udp_port()
+    gport = free_udp_port()
     rh = start_host(count=3, speedup=10.0, gcs_port=gport)
     clients = [rh.client(k) for k in range(3)]
     try:
@@ -133,7 +133,7 @@ def test_land_all_lands_every_vehicle_it_hears_and_reports_each_ack():
 
 
 def test_hold_all_brakes_every_vehicle_and_no_vehicle_is_an_error(tmp_path):
-    gport = _free_udp_port()
+    gport = free_udp_port()
     rh = start_host(count=2, speedup=10.0, gcs_port=gport)
     try:
         r = _gcs("hold-all", "--mavlink", f"udp:127.0.0.1:{gport}", "--listen", "1.0")
@@ -141,5 +141,5 @@ def test_hold_all_brakes_every_vehicle_and_no_vehicle_is_an_error(tmp_path):
         assert rh.vehicle(0).mode == CopterMode.BRAKE and rh.vehicle(1).mode == CopterMode.BRAKE
     finally:
         stop_host(rh)
-    r = _gcs("land-all", "--mavlink", f"udp:127.0.0.1:{_free_udp_port()}", "--listen", "0.5")
+    r = _gcs("land-all", "--mavlink", f"udp:127.0.0.1:{free_udp_port()}", "--listen", "0.5")
     assert r.returncode == 1 and r.stderr.strip() == "swarm-gcs: error: no vehicle heard within the listening time"

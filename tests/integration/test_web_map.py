@@ -23,7 +23,15 @@ from simulated_vehicles.launch import LaunchOptions
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
 from tests.browser import chromium, headless_page, map_feed, ws_url
-from tests.fixtures import LAUNCH_SPEEDUP, SMALL_LAUNCH, launch_in_thread, start_host, stop_host, wait_for
+from tests.fixtures import (
+    LAUNCH_SPEEDUP,
+    SMALL_LAUNCH,
+    free_udp_port,
+    launch_in_thread,
+    start_host,
+    stop_host,
+    wait_for,
+)
 
 FAR = SMALL_LAUNCH.replace(targets=((480.0, 480.0),), max_steps=400)  # still searching while we look
 MODES = {"roaming", "search"}
@@ -171,16 +179,8 @@ def _flying_host(count: int, gport: int) -> Any:
     return rh, stop_pumping
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_land_all_from_the_page_needs_its_confirmation_and_shows_each_ack():
-    gport = _free_udp_port()
+    gport = free_udp_port()
     rh, stop_pumping = _flying_host(3, gport)
     gcs = Gcs("--mavlink", f"udp:127.0.0.1:{gport}")
     try:
@@ -226,7 +226,7 @@ def test_land_all_from_the_page_needs_its_confirmation_and_shows_each_ack():
 
 
 def test_the_map_refuses_a_wrong_token_a_foreign_origin_and_a_bind_beyond_loopback_without_its_flag():
-    gcs = Gcs("--mavlink", f"udp:127.0.0.1:{_free_udp_port()}")
+    gcs = Gcs("--mavlink", f"udp:127.0.0.1:{free_udp_port()}")
     try:
 
         async def knock() -> None:
@@ -257,7 +257,7 @@ def test_the_map_refuses_a_wrong_token_a_foreign_origin_and_a_bind_beyond_loopba
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        argv = ["--web", "--port", str(port), "--mavlink", f"udp:127.0.0.1:{_free_udp_port()}"]
+        argv = ["--web", "--port", str(port), "--mavlink", f"udp:127.0.0.1:{free_udp_port()}"]
         r = subprocess.run([sys.executable, "-m", "gcs.cli", *argv], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2
     assert r.stderr.strip() == f"swarm-gcs: error: cannot serve the map on 127.0.0.1:{port}: Address already in use"
