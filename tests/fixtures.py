@@ -28,6 +28,11 @@ SMALL_LAUNCH = scenario(
     robots=6, area_width_m=500.0, area_height_m=500.0, detect_range_m=120.0, targets=((260.0, 240.0),)
 )
 LAUNCH_SPEEDUP = 20.0
+# A launch that a ground station process starts beside: its start-up (imports, Zenoh) takes a core for
+# a moment from the robots, which run niced (launch.ROBOT_NICE), and at 20x the vehicles' GCS failsafe
+# (5 s of vehicle time) is 0.25 s of wall time; a clean-clone CI run saw a vehicle land so. At 10x (the
+# default launch's speed-up) the failsafe allows 0.5 s.
+LAUNCH_SPEEDUP_WITH_GCS = 10.0
 
 
 def robot_logs(run_dir: Path) -> dict[int, list[LogRecord]]:

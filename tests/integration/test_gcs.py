@@ -16,7 +16,7 @@ from swarmctl.netutil import free_tcp_port
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
 from tests.fixtures import (
-    LAUNCH_SPEEDUP,
+    LAUNCH_SPEEDUP_WITH_GCS,
     SMALL_LAUNCH,
     free_udp_port,
     launch_in_thread,
@@ -34,7 +34,7 @@ def _gcs(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
 def test_the_snapshot_of_a_running_launch_lists_every_robot_with_the_right_modes(tmp_path):
     gport, zport = free_udp_port(), free_tcp_port()
     cfg = SMALL_LAUNCH.replace(targets=((480.0, 480.0),), max_steps=400)  # far: still searching when we look
-    opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False,
+    opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP_WITH_GCS, run_dir=tmp_path, progress=False,
                         streams=(("127.0.0.1", gport),), zenoh_port=zport)  # fmt: skip
     with launch_in_thread(cfg, opt, join_s=120):
 

@@ -24,7 +24,7 @@ from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
 from tests.browser import chromium, headless_page, map_feed, ws_url
 from tests.fixtures import (
-    LAUNCH_SPEEDUP,
+    LAUNCH_SPEEDUP_WITH_GCS,
     SMALL_LAUNCH,
     free_udp_port,
     launch_in_thread,
@@ -92,7 +92,7 @@ def _all_flying(msg: dict[str, Any], n: int) -> bool:
 def test_the_feed_shows_every_robot_with_its_modes_a_killed_robot_turns_lost_and_a_new_browser_gets_it_all(
     tmp_path,
 ):
-    opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False, streams=(),
+    opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP_WITH_GCS, run_dir=tmp_path, progress=False, streams=(),
                         fork_robots=False)  # fmt: skip
     with launch_in_thread(FAR, opt, join_s=120):
         assert wait_for(lambda: (tmp_path / "session.json").exists(), 60)
@@ -265,7 +265,7 @@ def test_the_map_refuses_a_wrong_token_a_foreign_origin_and_a_bind_beyond_loopba
 
 @pytest.mark.skipif(chromium() is None, reason="no Chromium here (.ci/run installs Debian's chromium when it can)")
 def test_a_real_browser_draws_one_marker_per_robot_with_its_modes_and_asks_before_landing(tmp_path):
-    opt = LaunchOptions(seed=5, speedup=LAUNCH_SPEEDUP, run_dir=tmp_path, progress=False, streams=())
+    opt = LaunchOptions(seed=5, speedup=LAUNCH_SPEEDUP_WITH_GCS, run_dir=tmp_path, progress=False, streams=())
     with launch_in_thread(FAR, opt, join_s=120):
         assert wait_for(lambda: (tmp_path / "session.json").exists(), 60)
         gcs = Gcs("--session", str(tmp_path / "session.json"))
