@@ -29,7 +29,7 @@ from .mavlink_watch import MavlinkWatch
 from .model import SwarmPicture
 from .web import Event, MapServer
 
-PUBLISH_EVERY_S = 0.2  # 5 map states a second (the issue asks for at least 4)
+PUBLISH_EVERY_S = 0.2  # 5 map states a second: smooth enough to watch a 5 m/s robot move
 CONFIRM_WITHIN_S = 30.0
 MAX_PENDING = 4  # unconfirmed requests one page may hold
 
