@@ -68,9 +68,7 @@ class LiveMap:
                 said = ", ".join(f"vehicle {s} {r}" for s, r in results.items())
                 self.picture.alert(f"operator {self.command.action.name}: {said}")
         if now - self._last_publish >= PUBLISH_EVERY_S:
-            self._last_publish = now
-            self.picture.tick_rates()
-            self.watch.check_links()
+            self._last_publish = now  # (rates and links are the loop's: it updates them for the dashboard too)
             self.server.publish(self._message(full=False))
             self.published += 1
 

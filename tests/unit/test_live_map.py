@@ -110,9 +110,6 @@ class Watch:
         self.command.step()
         return self.command
 
-    def check_links(self) -> None:
-        pass
-
 
 def _map(vehicles: tuple[int, ...] = (1, 2)) -> tuple[LiveMap, Server, Watch, Clock]:
     clock = Clock()
