@@ -12,9 +12,10 @@ from __future__ import annotations
 import base64
 import math
 from dataclasses import dataclass
+from itertools import islice
 from typing import Any
 
-from swarmctl.protocol.swept_grid import grid_shape
+from swarmctl.protocol.swept_grid import grid_bytes, grid_shape
 
 from .model import SwarmPicture
 
@@ -46,10 +47,9 @@ def _finite(x: float, nd: int) -> float | None:
 
 def swept_union(p: SwarmPicture, frame: MapFrame) -> str | None:
     """Every robot's swept grid OR-ed, base64 (row-major bits, least significant first, as on the wire)."""
-    grid = frame.grid()
-    if grid is None:
+    if frame.area_m is None or frame.detect_range_m <= 0:  # no grid can be known (MapFrame.grid)
         return None
-    size = (grid[0] * grid[1] + 7) // 8
+    size = grid_bytes(frame.area_m, frame.detect_range_m)
     acc = 0
     for r in p.robots.values():
         if len(r.swept) == size:  # a grid of another size is another mission's: not ours to draw
@@ -60,13 +60,16 @@ def swept_union(p: SwarmPicture, frame: MapFrame) -> str | None:
 def map_message(p: SwarmPicture, frame: MapFrame, *, full: bool, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """The map's message: "full" (with track tails) for a new browser, "state" for the rest."""
     snap = p.snapshot()
-    robots = []
+    robots, tracks = [], {}
     for row in snap["robots"]:
         v = p.vehicles.get(row["sysid"])
         row = dict(row)
         row["heading_deg"] = None if v is None else _finite(v.heading_deg, 1)
         row["critical"] = bool(v.critical) if v is not None else False
         robots.append(row)
+        if full and v is not None and v.track:  # the newest points only: the deque holds up to 20,000
+            tail = list(islice(reversed(v.track), TRACK_TAIL_POINTS))[::-1]
+            tracks[str(row["robot_id"])] = [[round(x, 1), round(y, 1)] for x, y in tail]
     captures = [
         {"robot_id": r.robot_id, "target": t, "position_m": [round(x, 1), round(y, 1)]}
         for r in p.robots.values()
@@ -93,12 +96,6 @@ def map_message(p: SwarmPicture, frame: MapFrame, *, full: bool, extra: dict[str
         "bad_zenoh_messages": snap["bad_zenoh_messages"],
     }
     if full:
-        tracks = {}
-        for row in snap["robots"]:
-            v = p.vehicles.get(row["sysid"])
-            if v is not None and v.track:
-                tail = list(v.track)[-TRACK_TAIL_POINTS:]
-                tracks[str(row["robot_id"])] = [[round(x, 1), round(y, 1)] for x, y in tail]
         msg["tracks"] = tracks
         msg["track_tail_points"] = TRACK_TAIL_POINTS
     if extra:

@@ -4,6 +4,7 @@ and clock."""
 
 from __future__ import annotations
 
+import base64
 import json
 import queue
 from typing import Any
@@ -13,10 +14,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.fleet_command import ACTIONS, NO_ACK, FleetCommand
 from gcs.live_map import CONFIRM_WITHIN_S, PUBLISH_EVERY_S, LiveMap
-from gcs.map_state import MapFrame
+from gcs.map_state import TRACK_TAIL_POINTS, MapFrame, map_message
 from gcs.model import SwarmPicture
 from gcs.web import Event
 from swarmctl.protocol.mavlink import CommandResult
+from swarmctl.protocol.state import SearchMode, StateRecord
 
 pytestmark = pytest.mark.unit
 
@@ -232,3 +234,33 @@ def test_another_launch_voids_what_was_asked_of_the_last_ones_vehicles():
     assert full["type"] == "full" and full["area_m"] == [800.0, 800.0]
     _say(live, server, Event("message", 1, {"type": "confirm", "id": ask["id"]}))  # the same system ids now
     assert server.last(1, "refused") and watch.sock.sent == []  # fly other vehicles: nothing is sent
+
+
+def _state(rid: int, swept: bytes, n: int = 1) -> StateRecord:
+    return StateRecord(robot_id=rid, step=10, pos_m=(1.0, 2.0), vel_mps=(0.0, 0.0), mode=SearchMode.ROAMING,
+                       target=None, intensity=(None,) * n, best_pos_m=(None,) * n, best_intensity=(None,) * n,
+                       estimate_m=(None,) * n, estimate_step=(0,) * n, captured=(False,) * n, swept=swept)  # fmt: skip
+
+
+def test_the_map_draws_every_robots_swept_grid_ored_and_ignores_a_grid_of_another_size():
+    frame = MapFrame((200.0, 100.0), 100.0, 300.0)  # cells of 50 m: 4 x 2 = 8 bits, one byte
+    assert frame.grid() == (4, 2, 50.0)
+    p = SwarmPicture(Clock())
+    p.robot_state(_state(0, bytes([0b0000_0011])))
+    p.robot_state(_state(1, bytes([0b1000_0001])))
+    p.robot_state(_state(2, bytes([0xFF, 0xFF])))  # another mission's grid: not drawn
+    msg = map_message(p, frame, full=False)
+    assert base64.b64decode(msg["swept"]) == bytes([0b1000_0011])
+    assert msg["grid"] == {"nx": 4, "ny": 2, "cell_m": 50.0} and "tracks" not in msg
+    assert map_message(p, MapFrame(), full=False)["swept"] is None  # no area known: no grid to draw
+
+
+def test_a_full_message_carries_each_track_tail_newest_points_last():
+    p = SwarmPicture(Clock())
+    p.robot_state(_state(0, b""))
+    v = p.vehicle(1)  # robot 0 flies system id 1
+    v.track.extend((float(i), 0.0) for i in range(TRACK_TAIL_POINTS + 50))
+    full = map_message(p, MapFrame(), full=True)
+    tail = full["tracks"]["0"]
+    assert len(tail) == TRACK_TAIL_POINTS and tail[0] == [50.0, 0.0] and tail[-1] == [TRACK_TAIL_POINTS + 49.0, 0.0]
+    assert full["type"] == "full" and full["track_tail_points"] == TRACK_TAIL_POINTS
