@@ -4,6 +4,7 @@ operator actions with their confirmation, its access control, and a real browser
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import select
@@ -12,6 +13,7 @@ import socket
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +65,20 @@ class Gcs:
         return self.proc.wait(timeout=20)
 
 
+@contextlib.contextmanager
+def map_beside_launch(opt: LaunchOptions) -> Iterator[Gcs]:
+    """A launch of FAR in a thread, and `swarm-gcs --web --session` on it; both stopped after the block
+    (the ground station must exit cleanly)."""
+    with launch_in_thread(FAR, opt, join_s=120):
+        session = opt.run_dir / "session.json"
+        assert wait_for(session.exists, 60)
+        gcs = Gcs("--session", str(session))
+        try:
+            yield gcs
+        finally:
+            assert gcs.close() == 0, gcs.lines
+
+
 def _robot_pid(run_dir: Path, rid: int) -> int:
     """The pid of robot `rid` of the launch in `run_dir` (started with --robot-start exec)."""
     mark, want = str(run_dir).encode(), f"\0--id\0{rid}\0".encode()
@@ -94,61 +110,56 @@ def test_the_feed_shows_every_robot_with_its_modes_a_killed_robot_turns_lost_and
 ):
     opt = LaunchOptions(seed=3, speedup=LAUNCH_SPEEDUP_WITH_GCS, run_dir=tmp_path, progress=False, streams=(),
                         fork_robots=False)  # fmt: skip
-    with launch_in_thread(FAR, opt, join_s=120):
-        assert wait_for(lambda: (tmp_path / "session.json").exists(), 60)
-        gcs = Gcs("--session", str(tmp_path / "session.json"))
-        try:
+    with map_beside_launch(opt) as gcs:
 
-            async def watch() -> None:
-                async with map_feed(gcs.url) as a:
-                    first = await a.next(30)
-                    assert first["type"] == "full" and first["area_m"] == [500.0, 500.0]
-                    assert first["detect_range_m"] == 120.0 and first["comm_range_m"] > 0
-                    live = await a.until(lambda m: _all_flying(m, 6), 90)
-                    assert live is not None, a.received[-1]
-                    assert live["type"] == "state" and live["signed"] is True and live["targets_total"] == 1
-                    assert all(r["heading_deg"] is not None for r in live["robots"])
-                    start = {rid: r["position_m"] for rid, r in _rows(live).items()}
-                    moved = await a.until(  # everyone on its way: a track to show
-                        lambda m: all(math.dist(r["position_m"], start[rid]) > 5 for rid, r in _rows(m).items()), 30
-                    )
-                    assert moved is not None
+        async def watch() -> None:
+            async with map_feed(gcs.url) as a:
+                first = await a.next(30)
+                assert first["type"] == "full" and first["area_m"] == [500.0, 500.0]
+                assert first["detect_range_m"] == 120.0 and first["comm_range_m"] > 0
+                live = await a.until(lambda m: _all_flying(m, 6), 90)
+                assert live is not None, a.received[-1]
+                assert live["type"] == "state" and live["signed"] is True and live["targets_total"] == 1
+                assert all(r["heading_deg"] is not None for r in live["robots"])
+                start = {rid: r["position_m"] for rid, r in _rows(live).items()}
+                moved = await a.until(  # everyone on its way: a track to show
+                    lambda m: all(math.dist(r["position_m"], start[rid]) > 5 for rid, r in _rows(m).items()), 30
+                )
+                assert moved is not None
 
-                    os.kill(_robot_pid(tmp_path, 2), signal.SIGKILL)
-                    lost = await a.until(lambda m: _rows(m)[2]["robot_link"] == "LOST", 15)
-                    assert lost is not None
-                    others = [r for rid, r in _rows(lost).items() if rid != 2]
-                    assert all(r["robot_link"] == "OK" and r["link"] == "OK" for r in others)
-                    assert any("robot 2 left the swarm" in line for line in lost["alerts"])
+                os.kill(_robot_pid(tmp_path, 2), signal.SIGKILL)
+                lost = await a.until(lambda m: _rows(m)[2]["robot_link"] == "LOST", 15)
+                assert lost is not None
+                others = [r for rid, r in _rows(lost).items() if rid != 2]
+                assert all(r["robot_link"] == "OK" and r["link"] == "OK" for r in others)
+                assert any("robot 2 left the swarm" in line for line in lost["alerts"])
 
-                    # a second browser meanwhile: the whole picture first (tracks too), then the same feed
-                    async with map_feed(gcs.url) as b:
-                        whole = await b.next(10)
-                        assert whole["type"] == "full" and sorted(whole["tracks"]) == [str(i) for i in range(6)]
-                        assert all(len(t) >= 2 for t in whole["tracks"].values())
-                        assert _rows(whole)[2]["robot_link"] == "LOST"
-                        both = await b.until(lambda m: m["type"] == "state" and m["browsers"] == 2, 5)
-                        assert both is not None
-                        assert await a.until(lambda m: m["type"] == "state", 5) is not None
-                        later = await b.until(lambda m: (_rows(m)[2]["robot_heard_age_s"] or 0) > 3.0, 10)
-                        assert later is not None  # the seconds since it was last heard keep counting
+                # a second browser meanwhile: the whole picture first (tracks too), then the same feed
+                async with map_feed(gcs.url) as b:
+                    whole = await b.next(10)
+                    assert whole["type"] == "full" and sorted(whole["tracks"]) == [str(i) for i in range(6)]
+                    assert all(len(t) >= 2 for t in whole["tracks"].values())
+                    assert _rows(whole)[2]["robot_link"] == "LOST"
+                    both = await b.until(lambda m: m["type"] == "state" and m["browsers"] == 2, 5)
+                    assert both is not None
+                    assert await a.until(lambda m: m["type"] == "state", 5) is not None
+                    later = await b.until(lambda m: (_rows(m)[2]["robot_heard_age_s"] or 0) > 3.0, 10)
+                    assert later is not None  # the seconds since it was last heard keep counting
 
-                    # hold-all from the page on a signed swarm: signed like the CLI's, obeyed by every vehicle
-                    await a.send({"type": "request", "action": "hold-all"})
-                    ask = await a.until(lambda m: m["type"] == "confirm_needed", 5)
-                    assert ask is not None and ask["signed"] is True and ask["vehicles"] == [1, 2, 3, 4, 5, 6]
-                    await a.send({"type": "confirm", "id": ask["id"]})
-                    done = await a.until(lambda m: m["type"] == "state" and (m["command"] or {}).get("done"), 15)
-                    assert done is not None and done["command"]["ok"] is True, done and done["command"]
-                    braked = await a.until(lambda m: all(r["flight_mode"] == "BRAKE" for r in m["robots"]), 15)
-                    assert braked is not None
-                    # and the robots leave them so: an operator's mode change stands (2 s of states)
-                    overridden = await a.until(lambda m: any(r["flight_mode"] != "BRAKE" for r in m["robots"]), 2)
-                    assert overridden is None
+                # hold-all from the page on a signed swarm: signed like the CLI's, obeyed by every vehicle
+                await a.send({"type": "request", "action": "hold-all"})
+                ask = await a.until(lambda m: m["type"] == "confirm_needed", 5)
+                assert ask is not None and ask["signed"] is True and ask["vehicles"] == [1, 2, 3, 4, 5, 6]
+                await a.send({"type": "confirm", "id": ask["id"]})
+                done = await a.until(lambda m: m["type"] == "state" and (m["command"] or {}).get("done"), 15)
+                assert done is not None and done["command"]["ok"] is True, done and done["command"]
+                braked = await a.until(lambda m: all(r["flight_mode"] == "BRAKE" for r in m["robots"]), 15)
+                assert braked is not None
+                # and the robots leave them so: an operator's mode change stands (2 s of states)
+                overridden = await a.until(lambda m: any(r["flight_mode"] != "BRAKE" for r in m["robots"]), 2)
+                assert overridden is None
 
-            asyncio.run(watch())
-        finally:
-            assert gcs.close() == 0, gcs.lines
+        asyncio.run(watch())
 
 
 def _flying_host(count: int, gport: int) -> Any:
@@ -266,44 +277,39 @@ def test_the_map_refuses_a_wrong_token_a_foreign_origin_and_a_bind_beyond_loopba
 @pytest.mark.skipif(chromium() is None, reason="no Chromium here (.ci/run installs Debian's chromium when it can)")
 def test_a_real_browser_draws_one_marker_per_robot_with_its_modes_and_asks_before_landing(tmp_path):
     opt = LaunchOptions(seed=5, speedup=LAUNCH_SPEEDUP_WITH_GCS, run_dir=tmp_path, progress=False, streams=())
-    with launch_in_thread(FAR, opt, join_s=120):
-        assert wait_for(lambda: (tmp_path / "session.json").exists(), 60)
-        gcs = Gcs("--session", str(tmp_path / "session.json"))
-        try:
+    with map_beside_launch(opt) as gcs:
 
-            async def look() -> None:
-                async with headless_page(gcs.url) as page:
-                    markers = "document.querySelectorAll('#layer-robots g.robot')"
-                    ready = (f"[...{markers}].length === 6 && [...{markers}].every(g => g.dataset.link === 'OK' "
-                             f"&& ['roaming', 'search'].includes(g.dataset.searchMode) "
-                             f"&& g.dataset.flightMode === 'GUIDED')")  # fmt: skip
-                    assert await page.wait_for(ready, 90), await page.evaluate(f"{markers}.length")
-                    ids = await page.evaluate(f"[...{markers}].map(g => +g.dataset.robot).sort()")
-                    assert ids == [0, 1, 2, 3, 4, 5]
-                    assert await page.evaluate("document.getElementById('feed').textContent") == "live"
-                    assert await page.evaluate("document.querySelectorAll('#layer-fence rect').length") == 1
-                    # a robot's details on click
-                    await page.evaluate("document.querySelector('g.robot[data-robot=\"3\"]')"
-                                        ".dispatchEvent(new MouseEvent('click', {bubbles: true}))")  # fmt: skip
-                    details = await page.evaluate("document.getElementById('details').textContent")
-                    assert "systemid4" in details.replace(" ", "") and "GUIDED" in details
-                    # Land all asks first; cancelling sends nothing
-                    await page.evaluate("document.getElementById('land-all').click()")
-                    assert await page.wait_for("!document.getElementById('confirm').hidden", 10)
-                    text = await page.evaluate("document.getElementById('confirm-text').textContent")
-                    assert "6 vehicle(s)" in text and "signed with the swarm's key" in text
-                    await page.evaluate("document.getElementById('confirm-no').click()")
-                    assert await page.evaluate("document.getElementById('confirm').hidden")
-                    await page.screenshot(tmp_path / "map.png")
-                    assert await page.evaluate("window.swarmMap.updates") >= 5
-                    assert await page.evaluate(
-                        f"[...{markers}].every(g => g.dataset.flightMode === 'GUIDED')"
-                    )  # still flying: nobody landed
+        async def look() -> None:
+            async with headless_page(gcs.url) as page:
+                markers = "document.querySelectorAll('#layer-robots g.robot')"
+                ready = (f"[...{markers}].length === 6 && [...{markers}].every(g => g.dataset.link === 'OK' "
+                         f"&& ['roaming', 'search'].includes(g.dataset.searchMode) "
+                         f"&& g.dataset.flightMode === 'GUIDED')")  # fmt: skip
+                assert await page.wait_for(ready, 90), await page.evaluate(f"{markers}.length")
+                ids = await page.evaluate(f"[...{markers}].map(g => +g.dataset.robot).sort()")
+                assert ids == [0, 1, 2, 3, 4, 5]
+                assert await page.evaluate("document.getElementById('feed').textContent") == "live"
+                assert await page.evaluate("document.querySelectorAll('#layer-fence rect').length") == 1
+                # a robot's details on click
+                await page.evaluate("document.querySelector('g.robot[data-robot=\"3\"]')"
+                                    ".dispatchEvent(new MouseEvent('click', {bubbles: true}))")  # fmt: skip
+                details = await page.evaluate("document.getElementById('details').textContent")
+                assert "systemid4" in details.replace(" ", "") and "GUIDED" in details
+                # Land all asks first; cancelling sends nothing
+                await page.evaluate("document.getElementById('land-all').click()")
+                assert await page.wait_for("!document.getElementById('confirm').hidden", 10)
+                text = await page.evaluate("document.getElementById('confirm-text').textContent")
+                assert "6 vehicle(s)" in text and "signed with the swarm's key" in text
+                await page.evaluate("document.getElementById('confirm-no').click()")
+                assert await page.evaluate("document.getElementById('confirm').hidden")
+                await page.screenshot(tmp_path / "map.png")
+                assert await page.evaluate("window.swarmMap.updates") >= 5
+                assert await page.evaluate(
+                    f"[...{markers}].every(g => g.dataset.flightMode === 'GUIDED')"
+                )  # still flying: nobody landed
 
-            asyncio.run(look())
-            assert (tmp_path / "map.png").stat().st_size > 20_000
-        finally:
-            assert gcs.close() == 0, gcs.lines
+        asyncio.run(look())
+        assert (tmp_path / "map.png").stat().st_size > 20_000
 
 
 def _launch(run_dir: Path, robots: int, env: dict[str, str]) -> subprocess.Popen[str]:
