@@ -59,8 +59,10 @@ def import_cost() -> str:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
 
 
-def hundred(fork: bool) -> dict:
+def hundred(fork: bool, life: float | None) -> dict:
     cfg = scenario(robots=100, area_width_m=2000.0, area_height_m=2000.0, targets_count=3, max_steps=45)
+    if life is not None:
+        cfg = cfg.replace(setpoint_life_steps=life)
     with tempfile.TemporaryDirectory() as d:
         robots = Path(d) / "robots"
         seen: dict[int, float] = {}
@@ -81,10 +83,13 @@ def hundred(fork: bool) -> dict:
         return {"out": out, "pss": sorted(seen.values()), "missed": out["robots_missed_samples"]}
 
 
-def default_launch(fork: bool) -> dict:
+def default_launch(fork: bool, life: float | None) -> dict:
     with tempfile.TemporaryDirectory() as d:
         argv = [sys.executable, "-m", "swarmctl.cli", "launch", "--no-progress", "--json", "--log-dir", d,
                 "--robot-start", "fork" if fork else "exec"]  # fmt: skip
+        if life is not None:
+            (Path(d) / "life.toml").write_text(f"[runtime]\nsetpoint_life_steps = {life}\n")
+            argv += ["--scenario", str(Path(d) / "life.toml")]
         t0 = time.perf_counter()
         r = subprocess.run(argv, capture_output=True, text=True, check=True)
         wall = time.perf_counter() - t0
@@ -92,29 +97,40 @@ def default_launch(fork: bool) -> dict:
         return {"wall": wall, "out": out, "missed": out["robots_missed_samples"]}
 
 
+def behind(o: dict) -> str:
+    """What robots that fell behind did instead of flying on (docs/model.md, "Separation")."""
+    return (
+        f"steps held (decided too late) {o['robots_late_holds']}, vehicles stopped by GUID_TIMEOUT "
+        f"{o['vehicle_guided_timeouts']}"
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--start", choices=("fork", "exec", "both"), default="both")
+    ap.add_argument("--setpoint-life", type=float, metavar="STEPS",
+                    help="[runtime] setpoint_life_steps for every launch (0: the vehicles' own GUID_TIMEOUT, as "
+                         "before it existed); default: the scenario default")  # fmt: skip
     args = ap.parse_args()
     print(f"import swarmctl.cli, swarmctl.runtime.robot: {import_cost()}   [scipy, matplotlib: none]", flush=True)
     for mode in ("fork", "exec") if args.start == "both" else (args.start,):
         fork = mode == "fork"
-        r = hundred(fork)
+        r = hundred(fork, args.setpoint_life)
         o, pss = r["out"], r["pss"]
         print(
             f"[{mode}] 100 robots, speed-up 1: every robot deciding {o['all_deciding_s']} s after the start "
             f"[<= 20 s]; PSS per robot median {statistics.median(pss):.1f} MiB, max {max(pss):.1f} MiB "
             f"({len(pss)} sampled) [<= 30 MiB]; missed samples {r['missed']}, vehicle late ticks "
-            f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; contacts {o['collisions']} [0]",
+            f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; {behind(o)}; contacts {o['collisions']} [0]",
             flush=True,
         )
-        d = default_launch(fork)
+        d = default_launch(fork, args.setpoint_life)
         o = d["out"]
         print(
             f"[{mode}] default launch: {d['wall']:.1f} s wall from the command to its summary [<= 30 s] "
             f"({'completed' if o['completed'] else 'NOT completed'} in {o['steps']} steps, start-up "
             f"{o['all_deciding_s']} s); vehicle late ticks {o['vehicle_late_ticks']} of {o['vehicle_ticks']}, "
-            f"missed samples {d['missed']} [0]; contacts {o['collisions']} [0]",
+            f"missed samples {d['missed']} [0]; {behind(o)}; contacts {o['collisions']} [0]",
             flush=True,
         )
     return 0

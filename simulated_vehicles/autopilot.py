@@ -142,6 +142,7 @@ class Counters:
     setpoints_refused: int = 0  # NaN/inf, absurd, wrong frame, or not flying in GUIDED
     fence_stops: int = 0
     failsafes: int = 0
+    guided_timeouts: int = 0  # braked because no velocity setpoint came for GUID_TIMEOUT s
 
 
 @dataclass
@@ -599,6 +600,7 @@ class Autopilot:
         ):
             self.vel_target = None  # ArduPilot's guided timeout: brake and hold
             self.braked_by_timeout = True
+            self.counters.guided_timeouts += 1
         hb = self.last_controller_heartbeat_s
         if (
             self.armed

@@ -102,10 +102,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         host.run()
     finally:
         counts = host.signing_counts()  # before close() lets the vehicles go
+        timeouts = host.guided_timeouts()
         host.close()
     s = host.stats
     if args.stats is not None:
-        args.stats.write_text(json.dumps(dataclasses.asdict(s) | {"sim_s": round(host.sim_s, 3)}) + "\n")
+        args.stats.write_text(
+            json.dumps(dataclasses.asdict(s) | {"sim_s": round(host.sim_s, 3), "guided_timeouts": timeouts}) + "\n"
+        )
     print(
         f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late, "
         f"{s.sent} datagrams sent, {s.received} received",

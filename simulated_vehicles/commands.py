@@ -275,13 +275,28 @@ class Launch:
         else:
             print(summary_line(out, f"{out['robots']} robot processes, seed {out['seed']}; {out['wall_s']:.1f} s wall; "
                                     f"logs in {run_dir}"))  # fmt: skip
-        if out["robots_missed_samples"]:  # the separation guarantee assumes a decision every step
-            print(f"warning: the robots fell behind the vehicles ({out['robots_missed_samples']} sensor samples "
-                  f"missed): this machine cannot run {out['robots']} robots at speed-up {opt.speedup:g}; "
-                  f"lower --speedup", file=sys.stderr)  # fmt: skip
+        behind = behind_note(out)
+        if behind:  # the separation guarantee assumes a decision every step: they stopped instead
+            print(f"warning: the robots fell behind the vehicles ({behind}): this machine cannot run "
+                  f"{out['robots']} robots at speed-up {opt.speedup:g}; lower --speedup", file=sys.stderr)  # fmt: skip
         if out["interrupted"]:
             return EXIT_INTERRUPTED
         return 0 if out["completed"] else EXIT_INCOMPLETE
+
+
+def behind_note(out: dict[str, Any]) -> str:
+    """What a launch's robots did when they fell behind: samples missed, steps held because decided too
+    late, vehicles stopped by their GUID_TIMEOUT ('' when they kept up)."""
+    parts = [
+        f"{n} {what}"
+        for n, what in (
+            (out.get("robots_missed_samples"), "sensor samples missed"),
+            (out.get("robots_late_holds"), "steps decided too late and held"),
+            (out.get("vehicle_guided_timeouts"), "vehicles stopped by GUID_TIMEOUT"),
+        )
+        if n
+    ]
+    return ", ".join(parts)
 
 
 def summary_line(out: dict[str, Any], tail: str) -> str:

@@ -255,6 +255,10 @@ class VehicleHost:
                 ).to_line()
             )
 
+    def guided_timeouts(self) -> int:
+        """Brakes on GUID_TIMEOUT over every vehicle: robots that fell behind (or died) mid-flight."""
+        return sum(v.ap.counters.guided_timeouts for v in self.vehicles)
+
     def close(self) -> None:
         for v in self.vehicles:
             v.sock.close()

@@ -638,12 +638,14 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
         next((e for e in reversed(read_log(f)) if e.event == LogEvent.STOP), None)
         for f in run.robots.glob("robot_*.jsonl")
     ]
-    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops if e is not None))
+    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops if e is not None),
+               robots_late_holds=sum(int(e.fields.get("late_holds", 0)) for e in stops if e is not None))  # fmt: skip
     try:  # the vehicle host's own counters: did it keep its ticks on time?
         host = json.loads((run.world / "vehicles_stats.json").read_text())
-        out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"])
+        out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"],
+                   vehicle_guided_timeouts=host["guided_timeouts"])  # fmt: skip
     except (OSError, ValueError, KeyError):
-        out.update(vehicle_ticks=None, vehicle_late_ticks=None)
+        out.update(vehicle_ticks=None, vehicle_late_ticks=None, vehicle_guided_timeouts=None)
     if isinstance(swarm.truth, MergedTruth):  # a part: what the referee saw between hosts
         d = swarm.truth.min_cross_distance_m
         out.update(cross_host_min_distance_m=round(d, 2) if math.isfinite(d) else None,

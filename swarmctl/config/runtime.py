@@ -9,7 +9,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from swarmctl.protocol.ardupilot import FS_GCS_TIMEOUT_DEFAULT_S, GUID_TIMEOUT_DEFAULT_S
+from swarmctl.protocol.ardupilot import (
+    FS_GCS_TIMEOUT_DEFAULT_S,
+    GUID_TIMEOUT_DEFAULT_S,
+    GUID_TIMEOUT_MAX_S,
+    GUID_TIMEOUT_MIN_S,
+)
 
 from .fields import ConfigError, choice, integer, real, spec, validate
 
@@ -22,11 +27,22 @@ class SensorSource(StrEnum):
     SIM = "sim"  # our simulator's autopilot: decide the moment its SIGSEQ closes a sample
 
 
+# A decision's setpoint is sent (and re-sent) only in the first half step after its step began; the
+# vehicle's GUID_TIMEOUT is what is left of the setpoint's life after that.
+SETPOINT_SEND_WINDOW_STEPS = 0.5
+
+
 @dataclass(frozen=True)
 class RuntimeSettings:
     altitude_m: float = spec(10.0, real(0, strict=True), "take-off and search altitude")
     setpoint_period_s: float = spec(
-        0.5, real(0, strict=True), "vehicle s between velocity setpoint re-sends: well inside GUID_TIMEOUT (3 s)"
+        0.25, real(0, strict=True), "vehicle s between re-sends of a step's velocity setpoint (a lost datagram)"
+    )
+    setpoint_life_steps: float = spec(
+        2.0,
+        real(0),
+        "steps a decision's setpoint may be flown: the robot sends it only in its step's first half "
+        "and sets GUID_TIMEOUT to the rest, so a robot that falls behind stops its vehicle; 0: no limit",
     )
     heartbeat_period_s: float = spec(1.0, real(0, strict=True), "vehicle s between heartbeats while searching")
     idle_heartbeat_period_s: float = spec(
@@ -58,6 +74,31 @@ class RuntimeSettings:
         0.2, real(0), "vehicle s after a step's start before deciding on it: the sensor's sample has arrived"
     )
     sensor_silent_after_steps: int = spec(3, integer(1), "steps without a reading before the sensor is called silent")
+
+    def guided_timeout_s(self, step_s: float) -> float | None:
+        """The GUID_TIMEOUT a robot sets on its vehicle (None: it leaves the vehicle's own)."""
+        if self.setpoint_life_steps == 0:
+            return None
+        return (self.setpoint_life_steps - SETPOINT_SEND_WINDOW_STEPS) * step_s
+
+    def check_steps(self, step_s: float) -> None:
+        """What only the mission's step length decides (RobotConfig and Scenario call this)."""
+        g = self.guided_timeout_s(step_s)
+        if g is None:
+            return
+        if self.setpoint_life_steps < 1.0:
+            raise ConfigError("setpoint_life_steps must be at least 1 (or 0: no limit): a setpoint lasts its step")
+        # (at 1, GUID_TIMEOUT is half a step: a vehicle brakes whenever a decision comes later than the last)
+        if not GUID_TIMEOUT_MIN_S <= g <= GUID_TIMEOUT_MAX_S:
+            raise ConfigError(
+                f"(setpoint_life_steps - 0.5) x step_s = {g:g} s is the vehicle's GUID_TIMEOUT, which ArduCopter "
+                f"keeps within {GUID_TIMEOUT_MIN_S:g}..{GUID_TIMEOUT_MAX_S:g} s"
+            )
+        if self.setpoint_period_s >= SETPOINT_SEND_WINDOW_STEPS * step_s:
+            raise ConfigError(
+                f"setpoint_period_s must be below the half step ({SETPOINT_SEND_WINDOW_STEPS * step_s:g} s) in "
+                f"which a step's setpoint is re-sent"
+            )
 
     def __post_init__(self) -> None:
         validate(self)

@@ -38,6 +38,9 @@ class Scenario:
     model: SearchModel = field(default_factory=SearchModel)
     runtime: RuntimeSettings = field(default_factory=RuntimeSettings)
 
+    def __post_init__(self) -> None:
+        self.runtime.check_steps(self.world.step_s)
+
     def robot_config(self) -> RobotConfig:
         """What a robot of this scenario may know."""
         return RobotConfig(self.model, MissionFacts.of(self.world))
@@ -137,6 +140,7 @@ def load_robot_file(path: str | Path) -> tuple[RobotConfig, RuntimeSettings]:
             raise ConfigError(f"robot file {path}: unknown section [{name}]; it has [mission], [model], [runtime]")
     try:
         parts = {sec: from_mapping(cls, sec, data.get(sec, {})) for sec, cls in ROBOT_SECTIONS.items()}
+        parts["runtime"].check_steps(parts["mission"].step_s)
     except ConfigError as exc:
         raise ConfigError(f"robot file {path}: {exc}") from None
     return RobotConfig(parts["model"], parts["mission"]), parts["runtime"]

@@ -52,7 +52,9 @@ class GcsFailsafe(IntEnum):
 FORCE_DISARM_MAGIC = 21196
 
 # Parameter defaults the robots' timing relies on (ArduCopter parameter names).
+GUID_TIMEOUT_PARAM = "GUID_TIMEOUT"  # the robot sets it at take-off (RuntimeSettings.setpoint_life_steps)
 GUID_TIMEOUT_DEFAULT_S = 3.0  # GUID_TIMEOUT: velocity setpoints older than this -> brake and hold
+GUID_TIMEOUT_MIN_S, GUID_TIMEOUT_MAX_S = 0.1, 5.0  # the range ArduCopter accepts for GUID_TIMEOUT
 FS_GCS_TIMEOUT_DEFAULT_S = 5.0  # FS_GCS_TIMEOUT: controller heartbeat silence -> FS_GCS_ENABLE action
 WPNAV_SPEED_DEFAULT_CMPS = 500.0  # WPNAV_SPEED: horizontal speed limit, cm/s (the paper's Vmax = 5 m/s)
 

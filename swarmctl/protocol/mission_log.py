@@ -21,6 +21,8 @@ SCHEMA_VERSION = 1
 class LogEvent(StrEnum):
     START = "start"  # v, robot, vehicle (connection string), seed, pid
     AIRBORNE = "airborne"  # alt_m, x_m, y_m: take-off done, the search begins
+    PARAM_SET = "param_set"  # name, value: the vehicle echoed a parameter the robot set (GUID_TIMEOUT)
+    PARAM_UNCONFIRMED = "param_unconfirmed"  # name, value: airborne without the vehicle confirming it
     STEP_CLOCK = "step_clock"  # basis (utc | boot), speedup, first_step: the step clock is fixed, decisions begin
     MODE = "mode"  # from, to (SearchMode labels), target
     JOIN = "join"  # target: joined that target's alliance
@@ -43,11 +45,12 @@ class LogEvent(StrEnum):
     RECOVER_FAILED = "recover_failed"  # error: a recovery attempt failed (retried)
     LANDING = "landing"  # reason: the robot was told to stop (or gave up) and commands a landing
     BAD_MESSAGE = "bad_message"  # key, error: a peer's message was dropped (first 20 logged)
+    LATE_HOLD = "late_hold"  # late_s: the first step decided too late to fly; held (all counted in stop)
     SENSOR_SILENT = "sensor_silent"  # steps: no reading for this many steps; the robot coasts on its filters
     SENSOR_BACK = "sensor_back"  # silent_steps: readings again after that many silent steps
     BAD_READING = "bad_reading"  # source, error: a sensor reading was dropped (first 20 logged)
     ERROR = "error"  # error: the robot gives up (no router, no vehicle, the vehicle refuses to fly)
-    STOP = "stop"  # steps, missed_samples, bad_messages, decide_ms_max, zenoh{...}, mavlink{...}
+    STOP = "stop"  # steps, missed_samples, late_holds, bad_messages, decide_ms_max, zenoh{...}, mavlink{...}
 
 
 @dataclass(frozen=True)

@@ -65,6 +65,14 @@ class CommandAck:
 
 
 @dataclass(frozen=True)
+class ParamValue:
+    """PARAM_VALUE: one of the vehicle's parameters, as it now holds it (the echo of a PARAM_SET)."""
+
+    name: str
+    value: float
+
+
+@dataclass(frozen=True)
 class SensorSample:
     """A complete sample from our simulator (its SIGSEQ closed it): the step it belongs to is `seq`."""
 
@@ -118,8 +126,8 @@ class StopRequested:
 
 
 Event = (
-    VehicleHeartbeat | VehiclePosition | SystemTime | VehicleLanded | CommandAck | SensorSample | SensorReading
-    | SensorBad | PeerState | PeerBad | PeerJoined | PeerLeft | RouterStatus | StopRequested
+    VehicleHeartbeat | VehiclePosition | SystemTime | VehicleLanded | CommandAck | ParamValue | SensorSample
+    | SensorReading | SensorBad | PeerState | PeerBad | PeerJoined | PeerLeft | RouterStatus | StopRequested
 )  # fmt: skip
 
 # ------------------------------------------------------------------ actions
@@ -141,6 +149,14 @@ class SendCommand:
     request: Request
     attempt: int  # COMMAND_LONG confirmation: 0 first, counting up on each retry
     arg: float = 0.0
+
+
+@dataclass(frozen=True)
+class SetParam:
+    """PARAM_SET of one vehicle parameter (REAL32); the vehicle answers with its PARAM_VALUE."""
+
+    name: str
+    value: float
 
 
 @dataclass(frozen=True)
@@ -169,4 +185,4 @@ class Exit:
     reason: str = ""
 
 
-Action = SendHeartbeat | SendSetpoint | SendCommand | Publish | Follow | Log | Exit
+Action = SendHeartbeat | SendSetpoint | SendCommand | SetParam | Publish | Follow | Log | Exit

@@ -37,7 +37,7 @@ import numpy as np
 from swarmctl.config import RobotConfig, RuntimeSettings, SensorSource
 from swarmctl.core.controller import Decision, decide, swept_grid_bytes
 from swarmctl.core.state import NO_TARGET, RobotState, StateMessage, hello_message, initial_state
-from swarmctl.protocol.ardupilot import CopterMode
+from swarmctl.protocol.ardupilot import GUID_TIMEOUT_PARAM, CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState, vehicle_system_id
 from swarmctl.protocol.mission_log import LogEvent
 from swarmctl.protocol.sensor import step_of
@@ -51,6 +51,7 @@ from .events import (
     Exit,
     Follow,
     Log,
+    ParamValue,
     PeerBad,
     PeerJoined,
     PeerLeft,
@@ -64,6 +65,7 @@ from .events import (
     SensorBad,
     SensorReading,
     SensorSample,
+    SetParam,
     StopRequested,
     SystemTime,
     VehicleHeartbeat,
@@ -148,6 +150,9 @@ class RobotStats:
     missed_samples: int = 0  # steps no decision was made for (the robot fell behind, or its vehicle went quiet)
     stale_steps: int = 0  # steps decided without a fresh sensor reading (the Kalman prediction stood in)
     lost_neighbour_holds: int = 0  # steps held still because a close neighbour fell silent
+    late_holds: int = 0  # steps decided too late to fly (the robot fell behind its vehicle): held still
+    decide_lag_s_max: float = 0.0  # vehicle s from a step's start (its sample) to its decision, at most
+    decide_lag_s_sum: float = 0.0  # and in all (over `steps`)
     sensor_silences: int = 0  # times the sensor fell silent for sensor_silent_after_steps steps
     bad_readings: int = 0
     bad_messages: int = 0
@@ -231,6 +236,12 @@ class RobotMachine:
         self._first_step: int | None = None  # the step the search began in: the clock decides none before it
         self._airborne_s = 0.0
         self._hello: StateMessage | None = None  # announced once the step clock is fixed
+        # A setpoint lasts its decision's step and a little more (setpoint_life_steps): the vehicle's
+        # GUID_TIMEOUT, set at take-off, stops it when no new one comes; re-sends stay within the life.
+        self._guided_timeout_s = self.runtime.guided_timeout_s(self.cfg.mission.step_s)
+        self._guided_timeout_set = self._guided_timeout_s is None  # confirmed by the vehicle's PARAM_VALUE
+        self._setpoint_expiry: float | None = None  # mission s the current setpoint must not be flown past
+        self._guided_timeout_warned = False
         self._skewed: set[int] = set()  # peers whose step numbers are on another clock (logged once each)
 
     # ---------------------------------------------------------------- the one entry point
@@ -299,6 +310,8 @@ class RobotMachine:
                 self._log(LogEvent.BAD_READING, source=ev.source, error=ev.error)
         elif isinstance(ev, VehicleLanded):
             t.landed_state = ev.landed_state
+        elif isinstance(ev, ParamValue):
+            self._on_param(ev)
         elif isinstance(ev, CommandAck):
             p = self._pending
             if p is not None and p.request == ev.request:
@@ -405,6 +418,22 @@ class RobotMachine:
     def _start_climb(self, now_s: float) -> None:
         self._climb = _Climb.RATE
         self._send(Request.SET_POSITION_RATE, now_s, arg=self.runtime.position_interval_s)
+        self._ask_guided_timeout()
+
+    def _ask_guided_timeout(self) -> None:
+        """PARAM_SET GUID_TIMEOUT (no ACK to wait for: its PARAM_VALUE echo confirms it), with every
+        take-off command until confirmed; the take-off does not wait for it (an autopilot without the
+        parameter still flies, warned of at take-off)."""
+        if not self._guided_timeout_set and self._guided_timeout_s is not None:
+            self._emit(SetParam(GUID_TIMEOUT_PARAM, self._guided_timeout_s))
+
+    def _on_param(self, ev: ParamValue) -> None:
+        want = self._guided_timeout_s
+        if ev.name != GUID_TIMEOUT_PARAM or want is None or self._guided_timeout_set:
+            return
+        if abs(ev.value - want) <= 1e-3:  # REAL32 on the wire
+            self._guided_timeout_set = True
+            self._log(LogEvent.PARAM_SET, name=ev.name, value=round(ev.value, 3))
 
     def _climbing(self, now_s: float) -> None:
         if self._retry_at_s is not None:
@@ -513,11 +542,15 @@ class RobotMachine:
             hello = hello_message(self.core, np.array([[t.x_m, t.y_m]]))
             self._hello = hello
             self._try_freeze_clock(now_s)
+        if not self._guided_timeout_set and not self._guided_timeout_warned:
+            self._guided_timeout_warned = True
+            self._log(LogEvent.PARAM_UNCONFIRMED, name=GUID_TIMEOUT_PARAM, value=self._guided_timeout_s)
         self.phase = Phase.SEARCHING
         self._enter_searching()
 
     def _enter_searching(self) -> None:
         self._pace = _Pacing()
+        self._setpoint_expiry = None
         self._window, self._window_fresh = {}, False  # readings from before (a hold, a recovery) are old
 
     def _try_freeze_clock(self, now_s: float) -> bool:
@@ -559,9 +592,14 @@ class RobotMachine:
             return
         self._step_if_due(now_s, samples)
         vt, rt = t.vehicle_time_s, self.runtime
-        if vt - self._pace.setpoint_vt >= rt.setpoint_period_s:
+        # Re-sends on the vehicle's clock as it is now: telemetry comes only 4 times a vehicle second
+        # (and late), which would leave a step's last re-send too early, and the vehicle braking before
+        # the next decision.
+        svt = self.clock.vehicle_now(now_s)
+        svt = vt if svt is None else svt
+        if svt - self._pace.setpoint_vt >= rt.setpoint_period_s and self._within_life(now_s):
             self._emit(SendSetpoint(*self.command_mps))
-            self._pace.setpoint_vt = vt
+            self._pace.setpoint_vt = svt
         if vt - self._pace.heartbeat_vt >= rt.heartbeat_period_s or vt < self._pace.heartbeat_vt:
             self._emit(SendHeartbeat())
             self._pace.heartbeat_vt = vt
@@ -588,7 +626,7 @@ class RobotMachine:
         sim, last = self.runtime.sensor == SensorSource.SIM, self._last_seq
         if sim and samples and (last is None or samples[-1].seq > last):
             s = samples[-1]  # the newest: older ones are stale (counted as missed by the gap)
-            self._decide(s.seq, s.readings, True, s.vehicle_time_s)
+            self._decide(s.seq, s.readings, True, s.vehicle_time_s, now_s)
             return
         mission_now = self.clock.mission_now(now_s)
         if mission_now is None:
@@ -603,7 +641,16 @@ class RobotMachine:
         # Every robot applies its command the same sensor_latency_s late, so the swarm's relative
         # geometry (what separation keeps) is the batch engine's, shifted in time.
         vt = self.clock.vehicle_s_of(due * self.cfg.mission.step_s)
-        self._decide(due, self._window, self._window_fresh and not sim, vt)
+        self._decide(due, self._window, self._window_fresh and not sim, vt, now_s)
+
+    def _within_life(self, now_s: float) -> bool:
+        """Whether a setpoint sent now, which the vehicle flies for up to GUID_TIMEOUT, stays within the
+        life of the step it was decided for."""
+        g, expiry = self._guided_timeout_s, self._setpoint_expiry
+        if g is None or expiry is None:
+            return True
+        mission_now = self.clock.mission_now(now_s)
+        return mission_now is None or mission_now + g <= expiry
 
     def _check_origin(self, now_s: float) -> None:
         """The first position must lie near the swarm's area: far away means a wrong swarm origin."""
@@ -638,7 +685,7 @@ class RobotMachine:
             self.stats.sensor_silences += 1
             self._log(LogEvent.SENSOR_SILENT, seq, steps=self._silent_steps)
 
-    def _decide(self, seq: int, sample: dict[int, float], fresh: bool, vt: float) -> None:
+    def _decide(self, seq: int, sample: dict[int, float], fresh: bool, vt: float, now_s: float) -> None:
         assert self.core is not None
         t, m = self.telemetry, self.cfg.n_targets
         if self._last_seq is not None and seq > self._last_seq + 1:
@@ -664,13 +711,33 @@ class RobotMachine:
         self.core = dec.state
         self.command_mps = (float(dec.command_mps[0, 0]), float(dec.command_mps[0, 1]))
         record = record_of(dec.message, seq)
-        if self._lost_hold(seq, x_m, y_m):
-            # hold still, and say so: our neighbours must not expect us where the core meant to go
+        # The setpoint is flown from now to at most the step's start plus setpoint_life_steps (sim: the
+        # sample closes the step at its start; other sensors: sensor_latency_s into it).
+        start = seq * self.cfg.mission.step_s + (0.0 if self.runtime.sensor == SensorSource.SIM
+                                                 else self.runtime.sensor_latency_s)  # fmt: skip
+        self._setpoint_expiry = start + self.runtime.setpoint_life_steps * self.cfg.mission.step_s
+        late = not self._within_life(now_s)
+        mission_now = self.clock.mission_now(now_s)
+        if mission_now is not None:  # how far into its step each decision comes (the robot's latency)
+            lag = mission_now - start
+            self.stats.decide_lag_s_max = max(self.stats.decide_lag_s_max, lag)
+            self.stats.decide_lag_s_sum += lag
+        if late or self._lost_hold(seq, x_m, y_m):
+            # hold still, and say so: our neighbours must not expect us where the core meant to go.
+            # Late: the decision came after the moment its setpoint could still be flown for its step
+            # (separation's rules hold for one step from where the step began: docs/model.md).
             self.command_mps = (0.0, 0.0)
             record = dataclasses.replace(record, vel_mps=(0.0, 0.0), pos_next_m=(x_m, y_m))
-            self.stats.lost_neighbour_holds += 1
+            self.core = dataclasses.replace(self.core, vel_mps=np.zeros((1, 2)))  # what the vehicle is told
+            if late:
+                self.stats.late_holds += 1
+                if self.stats.late_holds == 1 and mission_now is not None:
+                    self._log(LogEvent.LATE_HOLD, seq, late_s=round(mission_now - start, 3))
+            else:
+                self.stats.lost_neighbour_holds += 1
         self._emit(SendSetpoint(*self.command_mps))
-        self._pace.setpoint_vt = t.vehicle_time_s
+        svt = self.clock.vehicle_now(now_s)
+        self._pace.setpoint_vt = t.vehicle_time_s if svt is None else svt
         self._emit(Publish(x_m, y_m, record))
         self._emit(Follow(x_m, y_m))
         self._log_decision(seq, dec)
@@ -744,6 +811,8 @@ class RobotMachine:
     # ---------------------------------------------------------------- commands
     def _send(self, request: Request, now_s: float, arg: float = 0.0, tries: int | None = None,
               timeout_s: float | None = None) -> None:  # fmt: skip
+        if request != Request.SET_POSITION_RATE and request != Request.LAND:
+            self._ask_guided_timeout()  # again with each take-off command, until the vehicle echoes it
         rt = self.runtime
         self._pending = _Pending(request, arg, 0, now_s, tries or rt.command_tries, timeout_s or rt.command_timeout_s)
         self._emit(SendCommand(request, 0, arg))

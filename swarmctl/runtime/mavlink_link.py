@@ -41,6 +41,7 @@ from swarmctl.protocol.sensor import SAMPLE_SEQ_NAME, detected, frequency_of
 from .events import (
     CommandAck,
     Event,
+    ParamValue,
     Request,
     SensorBad,
     SensorReading,
@@ -208,6 +209,9 @@ class VehicleLink:
                 return None
             req = REQUEST_OF.get(int(m.command))
             return None if req is None else CommandAck(req, int(m.result))
+        if kind == "PARAM_VALUE" and m.get_srcComponent() == AUTOPILOT_COMPONENT:
+            value = float(m.param_value)
+            return ParamValue(_name(m.param_id), value) if math.isfinite(value) else None
         return None
 
     # ------------------------------------------------------------ outbound
@@ -220,6 +224,12 @@ class VehicleLink:
         self.conn.mav.set_position_target_local_ned_send(
             0, self.sysid, AUTOPILOT_COMPONENT, FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, north_mps, east_mps, 0.0,
             0, 0, 0, 0, 0,
+        )  # fmt: skip
+
+    def send_param(self, name: str, value: float) -> None:
+        """PARAM_SET (REAL32) to the autopilot; it echoes the value it holds in PARAM_VALUE."""
+        self.conn.mav.param_set_send(
+            self.sysid, AUTOPILOT_COMPONENT, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32
         )  # fmt: skip
 
     def send_command(self, request: Request, attempt: int, arg: float) -> None:

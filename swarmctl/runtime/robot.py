@@ -32,6 +32,7 @@ from .events import (
     SendCommand,
     SendHeartbeat,
     SendSetpoint,
+    SetParam,
     StopRequested,
 )
 from .machine import RobotIdentity, RobotMachine
@@ -117,7 +118,10 @@ def run_robot(
         if vehicle is not None and vehicle.signing is not None:
             mavlink["signing"] = {"accepted": vehicle.signing.accepted, **vehicle.signing.rejected}
         log.write(LogRecord(time.time(), LogEvent.STOP, None, {
-            "steps": s.steps, "missed_samples": s.missed_samples, "stale_steps": s.stale_steps,
+            "steps": s.steps, "missed_samples": s.missed_samples, "late_holds": s.late_holds,
+            "decide_lag_s_max": round(s.decide_lag_s_max, 3),
+            "decide_lag_s_mean": round(s.decide_lag_s_sum / s.steps, 3) if s.steps else None,
+            "stale_steps": s.stale_steps,
             "sensor_silences": s.sensor_silences, "bad_readings": s.bad_readings, "bad_messages": s.bad_messages,
             "decide_ms_max": round(s.decide_ms_max, 2), "speedup": round(machine.clock.rate, 2),
             "zenoh": asdict(net.counters) if net is not None else {}, "mavlink": mavlink, "exit": machine.exit_code,
@@ -137,6 +141,8 @@ def _carry_out(action: Action, vehicle: VehicleLink, net: ZenohLink | None, log:
         vehicle.send_heartbeat()
     elif isinstance(action, SendCommand):
         vehicle.send_command(action.request, action.attempt, action.arg)
+    elif isinstance(action, SetParam):
+        vehicle.send_param(action.name, action.value)
     elif isinstance(action, Publish) and net is not None:
         net.publish(action.x_m, action.y_m, action.record)
     elif isinstance(action, Follow) and net is not None:

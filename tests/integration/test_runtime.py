@@ -286,6 +286,31 @@ def test_a_robot_takes_off_again_after_its_vehicles_controller_loss_failsafe_lan
     assert "recover" in kinds and "resumed" in kinds
 
 
+def test_a_frozen_robots_vehicle_stops_on_the_guided_timeout_the_robot_set_long_before_the_failsafe(tmp_path):
+    """A robot that stops deciding (here frozen; in practice a machine too slow for its swarm) must not
+    leave its vehicle flying its last setpoint: it set GUID_TIMEOUT at take-off (setpoint_life_steps)."""
+    rt = SMALL_LAUNCH.runtime
+    life_s = rt.setpoint_life_steps * SMALL_LAUNCH.world.step_s
+    with _lone_robot(tmp_path) as (rh, p):
+        ap = rh.vehicle(0)
+        assert wait_for(lambda: ap.vel_target is not None and ap.last_velocity_setpoint_s > ap.armed_at_s + 5, 60)
+        assert ap.params["GUID_TIMEOUT"] == pytest.approx(rt.guided_timeout_s(SMALL_LAUNCH.world.step_s))
+        os.kill(p.pid, signal.SIGSTOP)
+        frozen_vt = ap.now_s
+        assert wait_for(lambda: ap.braked_by_timeout, 30)
+        stopped_vt = ap.now_s
+        assert ap.counters.guided_timeouts == 1 and not ap.failsafe_active  # braked, not yet the failsafe
+        # the last setpoint was flown for at most its life (plus a vehicle tick, and a tick of the test's poll)
+        assert stopped_vt - ap.last_velocity_setpoint_s <= ap.params["GUID_TIMEOUT"] + 0.3
+        assert stopped_vt - frozen_vt <= life_s + 0.3
+        os.kill(p.pid, signal.SIGCONT)
+        assert wait_for(lambda: ap.vel_target is not None and not ap.braked_by_timeout, 30)  # deciding again
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=20)
+    kinds = _events(tmp_path)
+    assert "param_set" in kinds and "param_unconfirmed" not in kinds
+
+
 def test_a_robot_yields_when_an_operator_takes_over_its_vehicle_and_never_overrides_the_hold(tmp_path):
     with _lone_robot(tmp_path) as (rh, p):
         ap = rh.vehicle(0)

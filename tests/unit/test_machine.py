@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from swarmctl.config import RuntimeSettings, SensorSource, scenario
@@ -18,6 +19,7 @@ from swarmctl.runtime.events import (
     Exit,
     Follow,
     Log,
+    ParamValue,
     PeerBad,
     PeerJoined,
     PeerLeft,
@@ -31,6 +33,7 @@ from swarmctl.runtime.events import (
     SensorBad,
     SensorReading,
     SensorSample,
+    SetParam,
     StopRequested,
     SystemTime,
     VehicleHeartbeat,
@@ -75,7 +78,11 @@ class Rig:
         return self.step(CommandAck(request, int(result)), dt=0.01)
 
     def fly(self) -> None:
-        """Router, a grounded vehicle, then the whole take-off sequence: SEARCHING."""
+        """Router, a grounded vehicle, then the whole take-off sequence: SEARCHING. The take-off's
+        telemetry is stamped a vehicle second before 0, where the tests' samples begin: the robot's
+        clock then runs with the fake wall clock from the first sample on (it learns the vehicle's time
+        from messages newer than the last)."""
+        self.vt = -1.0
         self.step(RouterStatus(True), self.hb(STABILIZE := CopterMode.STABILIZE, armed=False),
                   VehicleLanded(LandedState.ON_GROUND), self.pos())  # fmt: skip
         assert STABILIZE == 0 and self.m.phase == Phase.TAKING_OFF
@@ -87,6 +94,7 @@ class Rig:
         self.ack(Request.TAKEOFF)
         out = self.step(VehicleLanded(LandedState.IN_AIR), self.pos(), dt=0.5)
         assert LogEvent.AIRBORNE in self.logs(out) and self.m.phase == Phase.SEARCHING
+        self.vt = 0.0
 
     def sample(self, seq: int, readings: dict[int, float] | None = None, dt: float = 0.05) -> list:
         self.vt = float(seq)
@@ -201,17 +209,79 @@ def test_a_sensor_sample_is_decided_on_setpoint_published_and_cells_followed():
     assert r.m.stats.steps == 1
 
 
-def test_setpoints_are_resent_every_half_vehicle_second_and_heartbeats_every_vehicle_second():
+def test_a_setpoint_is_resent_only_within_its_life_and_heartbeats_go_on_every_vehicle_second():
     r = Rig()
     r.fly()
-    r.sample(0)
-    setpoints = heartbeats = 0
+    r.sample(10)  # (from here on the fake vehicle's clock runs with the fake wall clock)
+    sent_at, heartbeats = [], 0
     for k in range(1, 41):  # 40 x 0.05 = 2 vehicle seconds without a new sample
-        r.vt = 0.05 * k
+        r.vt = 10 + 0.05 * k
         out = r.step(r.hb(), r.pos(), dt=0.05)
-        setpoints += sum(isinstance(a, SendSetpoint) for a in out)
+        sent_at += [round(r.vt - 10, 2) for a in out if isinstance(a, SendSetpoint)]
         heartbeats += sum(isinstance(a, SendHeartbeat) for a in out)
-    assert setpoints == 2 / RT.setpoint_period_s == 4 and heartbeats == 2
+    # A life of 2 steps: sent in the step's first half, GUID_TIMEOUT 1.5 s. A re-send at t keeps the
+    # vehicle flying to t + 1.5, so the last one allowed is half a step in; the vehicle stops by itself
+    # 2 steps after the step began at the latest.
+    g = RT.guided_timeout_s(SC.world.step_s)
+    assert g == 1.5 and sent_at == [0.25, 0.5]
+    assert all(t + g <= RT.setpoint_life_steps * SC.world.step_s for t in sent_at)
+    assert heartbeats == 2
+
+
+def test_without_a_setpoint_life_setpoints_are_resent_as_long_as_the_robot_runs():
+    rt = RuntimeSettings(sensor=SensorSource.SIM, setpoint_life_steps=0, setpoint_period_s=0.5)
+    r = Rig(rt)
+    r.fly()
+    assert not [a for a in r.actions if isinstance(a, SetParam)]  # the vehicle's own GUID_TIMEOUT is left
+    r.sample(10)
+    sent = 0
+    for k in range(1, 41):
+        r.vt = 10 + 0.05 * k
+        sent += sum(isinstance(a, SendSetpoint) for a in r.step(r.hb(), r.pos(), dt=0.05))
+    assert sent == 2 / rt.setpoint_period_s == 4
+
+
+def test_the_take_off_sets_guid_timeout_until_the_vehicle_echoes_it():
+    r = Rig()
+    want = SetParam("GUID_TIMEOUT", RT.guided_timeout_s(SC.world.step_s))
+    out = r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND),
+                 r.pos())  # fmt: skip
+    assert want in out
+    assert want in r.ack(Request.SET_POSITION_RATE)  # with the next command: no echo yet
+    r.step(ParamValue("GUID_TIMEOUT", 3.0))  # another value (the default): not confirmed
+    assert want in r.ack(Request.SET_GUIDED) + r.step(r.hb(GUIDED, armed=False))
+    r.step(ParamValue("GUID_TIMEOUT", 1.50000001192))  # REAL32 on the wire
+    assert LogEvent.PARAM_SET in r.logs()
+    out = r.ack(Request.ARM) + r.step(r.hb(GUIDED, armed=True)) + r.ack(Request.TAKEOFF)
+    out += r.step(VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
+    assert not [a for a in out if isinstance(a, SetParam)] and LogEvent.AIRBORNE in r.logs(out)
+    assert LogEvent.PARAM_UNCONFIRMED not in r.logs()
+
+
+def test_a_vehicle_that_never_echoes_guid_timeout_still_flies_and_the_robot_says_so():
+    r = Rig()
+    r.fly()
+    assert LogEvent.PARAM_UNCONFIRMED in r.logs() and r.m.phase == Phase.SEARCHING
+    assert sum(isinstance(a, SetParam) for a in r.actions) == 4  # with each of the four take-off commands
+
+
+def test_a_step_decided_too_late_to_fly_is_held_and_said_so():
+    r = Rig()
+    r.fly()
+    r.sample(10)  # (from here on the fake vehicle's clock runs with the fake wall clock)
+    r.sample(11)
+    # The robot fell behind: vehicle time is at 12.6 s when the sample of step 12 (taken at 12.0) is decided,
+    # past the step's first half: sent now, its setpoint would be flown past the step's life (12.0 + 2 s).
+    r.vt = 12.6
+    out = r.step(r.hb(), r.pos(), SensorSample(12, {}, 12.0), dt=0.05)
+    assert [a for a in out if isinstance(a, SendSetpoint)] == [SendSetpoint(0.0, 0.0)]
+    rec = next(a.record for a in out if isinstance(a, Publish))
+    assert rec.step == 12 and rec.vel_mps == (0.0, 0.0) and rec.pos_next_m == (50.0, 60.0)
+    assert r.m.stats.late_holds == 1 and r.logs(out).count(LogEvent.LATE_HOLD) == 1
+    assert float(np.abs(r.m.core.vel_mps).max()) == 0.0  # the core knows the vehicle was told to stop
+    # Back on time: step 13's sample is decided as it comes, and flown.
+    out = r.sample(13)
+    assert r.m.stats.late_holds == 1 and any(isinstance(a, SendSetpoint) for a in out)
 
 
 def test_only_the_newest_of_several_waiting_samples_is_decided_on_and_the_gap_counts_as_missed():
@@ -531,6 +601,9 @@ def test_with_the_sim_source_a_missing_sigseq_is_coasted_on_one_step_late():
     for _ in range(60):  # no SensorSample at all: steps still come, a step late, all stale
         r.tick(0.01)
     assert r.m.stats.steps >= 4 and r.m.stats.stale_steps == r.m.stats.steps
+    # a step late is past its setpoint's send window: the robot holds on each, and says so
+    assert r.m.stats.late_holds == r.m.stats.steps
+    assert all(p.vel_mps == (0.0, 0.0) for p in r.published() if p.step >= 0)
 
 
 def test_without_utc_the_boot_clock_numbers_the_steps():
