@@ -276,9 +276,14 @@ class Launch:
             print(summary_line(out, f"{out['robots']} robot processes, seed {out['seed']}; {out['wall_s']:.1f} s wall; "
                                     f"logs in {run_dir}"))  # fmt: skip
         behind = behind_note(out)
-        if behind:  # the separation guarantee assumes a decision every step: they stopped instead
+        if out.get("robots_missed_samples") or out.get("robots_late_holds"):
+            # the separation guarantee assumes a decision every step: they stopped instead (docs/model.md)
             print(f"warning: the robots fell behind the vehicles ({behind}): this machine cannot run "
                   f"{out['robots']} robots at speed-up {opt.speedup:g}; lower --speedup", file=sys.stderr)  # fmt: skip
+        elif behind:
+            print(f"note: {behind}, waiting for setpoints that came late in their step (robots sharing "
+                  f"this machine's cores at speed-up {opt.speedup:g}); a lower --speedup avoids it",
+                  file=sys.stderr)  # fmt: skip
         if out["interrupted"]:
             return EXIT_INTERRUPTED
         return 0 if out["completed"] else EXIT_INCOMPLETE
@@ -292,7 +297,7 @@ def behind_note(out: dict[str, Any]) -> str:
         for n, what in (
             (out.get("robots_missed_samples"), "sensor samples missed"),
             (out.get("robots_late_holds"), "steps decided too late and held"),
-            (out.get("vehicle_guided_timeouts"), "vehicles stopped by GUID_TIMEOUT"),
+            (out.get("vehicle_guided_timeouts"), "brakes on GUID_TIMEOUT"),
         )
         if n
     ]

@@ -39,7 +39,7 @@ class RuntimeSettings:
         0.25, real(0, strict=True), "vehicle s between re-sends of a step's velocity setpoint (a lost datagram)"
     )
     setpoint_life_steps: float = spec(
-        2.0,
+        1.25,
         real(0),
         "steps a decision's setpoint may be flown: the robot sends it only in its step's first half "
         "and sets GUID_TIMEOUT to the rest, so a robot that falls behind stops its vehicle; 0: no limit",

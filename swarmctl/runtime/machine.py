@@ -242,6 +242,8 @@ class RobotMachine:
         self._guided_timeout_set = self._guided_timeout_s is None  # confirmed by the vehicle's PARAM_VALUE
         self._setpoint_expiry: float | None = None  # mission s the current setpoint must not be flown past
         self._guided_timeout_warned = False
+        self._presence: RobotState | None = None  # what a robot taking off announces (still, nothing known)
+        self._presence_step: int | None = None
         self._skewed: set[int] = set()  # peers whose step numbers are on another clock (logged once each)
 
     # ---------------------------------------------------------------- the one entry point
@@ -373,6 +375,8 @@ class RobotMachine:
         elif phase in (Phase.TAKING_OFF, Phase.RECOVERING):
             self._idle_heartbeat(now_s)
             self._climbing(now_s)
+            if self.phase == phase:
+                self._announce_presence(now_s)
         elif phase == Phase.SEARCHING:
             self._searching(now_s, samples)
         elif phase == Phase.OPERATOR_HOLD:
@@ -434,6 +438,26 @@ class RobotMachine:
         if abs(ev.value - want) <= 1e-3:  # REAL32 on the wire
             self._guided_timeout_set = True
             self._log(LogEvent.PARAM_SET, name=ev.name, value=round(ev.value, 3))
+
+    def _announce_presence(self, now_s: float) -> None:
+        """While taking off (or climbing again after a failsafe), say once a step where we are, still:
+        robots already searching must keep clear of a vehicle climbing through their altitude (a
+        launch's robots take off one after another; under load, a late one was flown into)."""
+        t = self.telemetry
+        mission_now = self.clock.mission_now(now_s)
+        if not self.clock.has_utc or mission_now is None or not math.isfinite(t.x_m):
+            return  # no swarm step number yet (ours must agree with the others'), or no position
+        step = step_of(mission_now, self.cfg.mission.step_s)
+        if self._presence_step is not None and step <= self._presence_step:
+            return
+        self._presence_step = step
+        if self._presence is None:
+            self._presence = initial_state(
+                np.array([self.who.robot_id]), np.array([self.who.seed]), np.zeros((1, 2)), np.zeros((1, 2)),
+                self.cfg.n_targets, self.cfg.model.history_len, swept_grid_bytes(self.cfg),
+            )  # fmt: skip
+        here = np.array([[t.x_m, t.y_m]])
+        self._emit(Publish(t.x_m, t.y_m, record_of(hello_message(self._presence, here), step)))
 
     def _climbing(self, now_s: float) -> None:
         if self._retry_at_s is not None:
@@ -705,7 +729,9 @@ class RobotMachine:
             if r.step < lost_before and rid not in self._ghosts:
                 self._ghosts[rid] = r  # fell silent: a ghost where it was last (it holds us only if close)
         t0 = self.timer() if self.timer is not None else 0.0
-        inbox = stack(recent, m, seq, self.cfg.mission.step_s, swept_grid_bytes(self.cfg))
+        mission = self.cfg.mission
+        inbox = stack(recent, m, seq, mission.step_s, swept_grid_bytes(self.cfg), self.runtime.setpoint_life_steps,
+                      mission.max_accel_mps2)  # fmt: skip
         pos = np.array([[x_m, y_m]])
         dec = decide(self.cfg, self.core, pos, readings, inbox, seq, fresh=np.array([fresh]))
         self.core = dec.state

@@ -47,24 +47,34 @@ def record_of(msg: StateMessage, step: int, row: int = 0) -> StateRecord:
     )
 
 
-def predicted_position(r: StateRecord, step: int, step_s: float) -> XY:
+def predicted_position(
+    r: StateRecord, step: int, step_s: float, life_steps: float = 0.0, accel_mps2: float = math.inf
+) -> XY:
     """Where the sender of `r` is at `step`: its position if the record is of that step, the next
     position it announced if the record is one step old (the usual case), and beyond that its
-    commanded velocity carries it on (a late or lost message)."""
+    commanded velocity carries it on (a late or lost message). With a setpoint life (`life_steps`
+    > 0, RuntimeSettings.setpoint_life_steps) no farther than its vehicle can fly a setpoint: to the
+    end of the life, then braking at `accel_mps2` to a stop (docs/model.md, "Separation")."""
     lag = step - r.step
     if lag <= 0:
         return r.pos_m
-    nxt = r.pos_next_m or (r.pos_m[0] + r.vel_mps[0] * step_s, r.pos_m[1] + r.vel_mps[1] * step_s)
-    extra = (lag - 1) * step_s
-    return nxt[0] + r.vel_mps[0] * extra, nxt[1] + r.vel_mps[1] * extra
+    (vx, vy), dt = r.vel_mps, step_s
+    nxt = r.pos_next_m or (r.pos_m[0] + vx * dt, r.pos_m[1] + vy * dt)
+    extra = (lag - 1) * dt
+    if life_steps > 0 and lag > life_steps:
+        # stopped by its GUID_TIMEOUT: flown to the life's end, then the braking distance |v|^2 / 2a
+        extra = (life_steps - 1) * dt + math.hypot(vx, vy) / (2.0 * accel_mps2)
+    return nxt[0] + vx * extra, nxt[1] + vy * extra
 
 
 def stack(
-    records: Sequence[StateRecord], n_targets: int, step: int | None = None, step_s: float = 1.0, grid_bytes: int = 0
-) -> Inbox:
+    records: Sequence[StateRecord], n_targets: int, step: int | None = None, step_s: float = 1.0, grid_bytes: int = 0,
+    life_steps: float = 0.0, accel_mps2: float = math.inf,
+) -> Inbox:  # fmt: skip
     """One robot's neighbour table (B = 1, K = len(records)) from the records it heard, for deciding
     at `step` (default: one step after each record, as in the batch engine), with swept grids of
-    `grid_bytes` (the sector sweep's; 0 otherwise)."""
+    `grid_bytes` (the sector sweep's; 0 otherwise); late records are carried on as `predicted_position`
+    says."""
     if not records:
         return empty_inbox(1, n_targets)
     # One pass over the records into plain lists, then one array each: a robot stacks every neighbour
@@ -78,7 +88,7 @@ def stack(
         ids.append(r.robot_id)
         pos.append(r.pos_m)
         vel.append(r.vel_mps)
-        nxt.append(predicted_position(r, r.step + 1 if step is None else step, step_s))
+        nxt.append(predicted_position(r, r.step + 1 if step is None else step, step_s, life_steps, accel_mps2))
         mode.append(int(r.mode))
         target.append(NO_TARGET if r.target is None else r.target)
         inten.append([math.nan if x is None else x for x in r.intensity])

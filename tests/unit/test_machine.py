@@ -219,11 +219,11 @@ def test_a_setpoint_is_resent_only_within_its_life_and_heartbeats_go_on_every_ve
         out = r.step(r.hb(), r.pos(), dt=0.05)
         sent_at += [round(r.vt - 10, 2) for a in out if isinstance(a, SendSetpoint)]
         heartbeats += sum(isinstance(a, SendHeartbeat) for a in out)
-    # A life of 2 steps: sent in the step's first half, GUID_TIMEOUT 1.5 s. A re-send at t keeps the
-    # vehicle flying to t + 1.5, so the last one allowed is half a step in; the vehicle stops by itself
-    # 2 steps after the step began at the latest.
+    # A life of 1.25 steps: sent in the step's first half, GUID_TIMEOUT 0.75 s. A re-send at t keeps the
+    # vehicle flying to t + 0.75, so the last one allowed is half a step in; the vehicle stops by itself
+    # 1.25 steps after the step began at the latest.
     g = RT.guided_timeout_s(SC.world.step_s)
-    assert g == 1.5 and sent_at == [0.25, 0.5]
+    assert RT.setpoint_life_steps == 1.25 and g == 0.75 and sent_at == [0.25, 0.5]
     assert all(t + g <= RT.setpoint_life_steps * SC.world.step_s for t in sent_at)
     assert heartbeats == 2
 
@@ -250,12 +250,28 @@ def test_the_take_off_sets_guid_timeout_until_the_vehicle_echoes_it():
     assert want in r.ack(Request.SET_POSITION_RATE)  # with the next command: no echo yet
     r.step(ParamValue("GUID_TIMEOUT", 3.0))  # another value (the default): not confirmed
     assert want in r.ack(Request.SET_GUIDED) + r.step(r.hb(GUIDED, armed=False))
-    r.step(ParamValue("GUID_TIMEOUT", 1.50000001192))  # REAL32 on the wire
+    r.step(ParamValue("GUID_TIMEOUT", want.value + 1e-8))  # REAL32 on the wire
     assert LogEvent.PARAM_SET in r.logs()
     out = r.ack(Request.ARM) + r.step(r.hb(GUIDED, armed=True)) + r.ack(Request.TAKEOFF)
     out += r.step(VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
     assert not [a for a in out if isinstance(a, SetParam)] and LogEvent.AIRBORNE in r.logs(out)
     assert LogEvent.PARAM_UNCONFIRMED not in r.logs()
+
+
+def test_a_robot_taking_off_announces_itself_still_once_a_step_so_that_searching_robots_keep_clear():
+    r = Rig()
+    r.vt = 100.0
+    out = r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND),
+                 r.pos())  # fmt: skip
+    assert r.m.phase == Phase.TAKING_OFF and not [a for a in out if isinstance(a, Publish)]  # no swarm step yet
+    published = []
+    for k in range(1, 31):  # 3 vehicle seconds of take-off, UTC known
+        r.vt = 100.0 + 0.1 * k
+        utc = SystemTime(STEP_EPOCH_UNIX_S + 5000.0 + 0.1 * k, r.vt)
+        published += [a.record for a in r.step(utc, r.pos(), dt=0.1) if isinstance(a, Publish)]
+    assert [p.step for p in published] == [5000, 5001, 5002, 5003]  # once a step, on the swarm's steps
+    assert all(p.vel_mps == (0.0, 0.0) and p.pos_next_m == p.pos_m == (50.0, 60.0) for p in published)
+    assert r.m.core is None  # the search has not begun: nothing of it is announced
 
 
 def test_a_vehicle_that_never_echoes_guid_timeout_still_flies_and_the_robot_says_so():
@@ -271,7 +287,7 @@ def test_a_step_decided_too_late_to_fly_is_held_and_said_so():
     r.sample(10)  # (from here on the fake vehicle's clock runs with the fake wall clock)
     r.sample(11)
     # The robot fell behind: vehicle time is at 12.6 s when the sample of step 12 (taken at 12.0) is decided,
-    # past the step's first half: sent now, its setpoint would be flown past the step's life (12.0 + 2 s).
+    # past the step's first half: sent now, its setpoint would be flown past the step's life (12.0 + 1.25 s).
     r.vt = 12.6
     out = r.step(r.hb(), r.pos(), SensorSample(12, {}, 12.0), dt=0.05)
     assert [a for a in out if isinstance(a, SendSetpoint)] == [SendSetpoint(0.0, 0.0)]

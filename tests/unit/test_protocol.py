@@ -102,6 +102,11 @@ def test_a_neighbour_is_predicted_where_its_record_says_it_will_be_by_the_record
     assert predicted_position(r, 13, 1.0) == (105.5, 100.0)  # late or lost: carried on at its velocity
     no_next = _record(step=10, pos_m=(100.0, 100.0), vel_mps=(2.0, 0.0))
     assert predicted_position(no_next, 11, 1.0) == (102.0, 100.0)
+    # With a setpoint life of 2 steps its vehicle stops by itself: flown to step 12, then braking
+    # (2 m/s at 10 m/s^2: 0.2 m), and no farther however old the record.
+    assert predicted_position(r, 12, 1.0, 2.0, 10.0) == (103.5, 100.0)
+    assert predicted_position(r, 13, 1.0, 2.0, 10.0) == predicted_position(r, 30, 1.0, 2.0, 10.0)
+    assert predicted_position(r, 13, 1.0, 2.0, 10.0) == pytest.approx((103.7, 100.0))
     box = stack([r], 2, 11, 1.0, grid_bytes=3)
     assert box.msg.pos_next_m.tolist() == [[[101.5, 100.0]]] and box.msg.swept.shape == (1, 1, 3)
 
