@@ -109,8 +109,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--start", choices=("fork", "exec", "both"), default="both")
     ap.add_argument("--setpoint-life", type=float, metavar="STEPS",
-                    help="[runtime] setpoint_life_steps for every launch (0: the vehicles' own GUID_TIMEOUT, as "
-                         "before it existed); default: the scenario default")  # fmt: skip
+                    help="[runtime] setpoint_life_steps for every launch (0: the vehicles' own GUID_TIMEOUT and "
+                         "no late holds; the take-off announcement and the 0.25 s re-send period stay); default: "
+                         "the scenario default")  # fmt: skip
     args = ap.parse_args()
     print(f"import swarmctl.cli, swarmctl.runtime.robot: {import_cost()}   [scipy, matplotlib: none]", flush=True)
     for mode in ("fork", "exec") if args.start == "both" else (args.start,):

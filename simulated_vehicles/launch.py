@@ -643,7 +643,7 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
     try:  # the vehicle host's own counters: did it keep its ticks on time?
         host = json.loads((run.world / "vehicles_stats.json").read_text())
         out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"],
-                   vehicle_guided_timeouts=host["guided_timeouts"])  # fmt: skip
+                   vehicle_guided_timeouts=host.get("guided_timeouts"))  # fmt: skip
     except (OSError, ValueError, KeyError):
         out.update(vehicle_ticks=None, vehicle_late_ticks=None, vehicle_guided_timeouts=None)
     if isinstance(swarm.truth, MergedTruth):  # a part: what the referee saw between hosts

@@ -82,7 +82,7 @@ class RuntimeSettings:
         return (self.setpoint_life_steps - SETPOINT_SEND_WINDOW_STEPS) * step_s
 
     def check_steps(self, step_s: float) -> None:
-        """What only the mission's step length decides (RobotConfig and Scenario call this)."""
+        """What only the mission's step length decides (Scenario and load_robot_file call this)."""
         g = self.guided_timeout_s(step_s)
         if g is None:
             return
@@ -91,13 +91,9 @@ class RuntimeSettings:
         # (at 1, GUID_TIMEOUT is half a step: a vehicle brakes whenever a decision comes later than the last)
         if not GUID_TIMEOUT_MIN_S <= g <= GUID_TIMEOUT_MAX_S:
             raise ConfigError(
-                f"(setpoint_life_steps - 0.5) x step_s = {g:g} s is the vehicle's GUID_TIMEOUT, which ArduCopter "
-                f"keeps within {GUID_TIMEOUT_MIN_S:g}..{GUID_TIMEOUT_MAX_S:g} s"
-            )
-        if self.setpoint_period_s >= SETPOINT_SEND_WINDOW_STEPS * step_s:
-            raise ConfigError(
-                f"setpoint_period_s must be below the half step ({SETPOINT_SEND_WINDOW_STEPS * step_s:g} s) in "
-                f"which a step's setpoint is re-sent"
+                f"(setpoint_life_steps - 0.5) x step_s = ({self.setpoint_life_steps:g} - 0.5) x {step_s:g} s = "
+                f"{g:g} s would be the vehicle's GUID_TIMEOUT, which ArduCopter keeps within "
+                f"{GUID_TIMEOUT_MIN_S:g}..{GUID_TIMEOUT_MAX_S:g} s: choose setpoint_life_steps to fit, or 0"
             )
 
     def __post_init__(self) -> None:

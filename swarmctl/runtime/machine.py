@@ -74,6 +74,10 @@ from .events import (
 )
 from .neighbours import predicted_position, record_of, stack
 
+# The send window's last re-send is due this far before the window closes: the loop wakes at least once
+# a vehicle tick (0.05 step), so it lands inside the window.
+LAST_SEND_SLACK_STEPS = 0.1
+PARAM_RETRY_S = 1.0  # wall s between PARAM_SETs of GUID_TIMEOUT while searching, until the vehicle echoes it
 # Landing on the way out is best effort: a process told to stop should be gone within seconds.
 LAND_TRIES = 2
 LAND_TIMEOUT_S = 0.5
@@ -178,6 +182,7 @@ class _Pacing:
     """When things were last sent: setpoints and search heartbeats on vehicle time, others on wall time."""
 
     setpoint_vt: float = -1e9
+    setpoint_m: float | None = None  # mission time of the last setpoint sent (for the window's last re-send)
     heartbeat_vt: float = -1e9
     idle_heartbeat_s: float = -1e9
 
@@ -242,6 +247,7 @@ class RobotMachine:
         self._guided_timeout_set = self._guided_timeout_s is None  # confirmed by the vehicle's PARAM_VALUE
         self._setpoint_expiry: float | None = None  # mission s the current setpoint must not be flown past
         self._guided_timeout_warned = False
+        self._guided_timeout_asked_s = -1e9
         self._presence: RobotState | None = None  # what a robot taking off announces (still, nothing known)
         self._presence_step: int | None = None
         self._skewed: set[int] = set()  # peers whose step numbers are on another clock (logged once each)
@@ -445,19 +451,25 @@ class RobotMachine:
         launch's robots take off one after another; under load, a late one was flown into)."""
         t = self.telemetry
         mission_now = self.clock.mission_now(now_s)
-        if not self.clock.has_utc or mission_now is None or not math.isfinite(t.x_m):
+        if not self.clock.has_utc or self.clock.use_utc is False or mission_now is None or not math.isfinite(t.x_m):
             return  # no swarm step number yet (ours must agree with the others'), or no position
+        if not t.armed:
+            return  # on the ground, disarmed: nothing to keep clear of yet (and no ghost if it never flies)
         step = step_of(mission_now, self.cfg.mission.step_s)
         if self._presence_step is not None and step <= self._presence_step:
             return
         self._presence_step = step
-        if self._presence is None:
-            self._presence = initial_state(
-                np.array([self.who.robot_id]), np.array([self.who.seed]), np.zeros((1, 2)), np.zeros((1, 2)),
-                self.cfg.n_targets, self.cfg.model.history_len, swept_grid_bytes(self.cfg),
-            )  # fmt: skip
+        if self.core is not None:  # climbing again after a failsafe: still its alliance's member
+            st = dataclasses.replace(self.core, vel_mps=np.zeros((1, 2)))
+        else:
+            if self._presence is None:
+                self._presence = initial_state(
+                    np.array([self.who.robot_id]), np.array([self.who.seed]), np.zeros((1, 2)), np.zeros((1, 2)),
+                    self.cfg.n_targets, self.cfg.model.history_len, swept_grid_bytes(self.cfg),
+                )  # fmt: skip
+            st = self._presence
         here = np.array([[t.x_m, t.y_m]])
-        self._emit(Publish(t.x_m, t.y_m, record_of(hello_message(self._presence, here), step)))
+        self._emit(Publish(t.x_m, t.y_m, record_of(hello_message(st, here), step)))
 
     def _climbing(self, now_s: float) -> None:
         if self._retry_at_s is not None:
@@ -575,6 +587,7 @@ class RobotMachine:
     def _enter_searching(self) -> None:
         self._pace = _Pacing()
         self._setpoint_expiry = None
+        self.command_mps = (0.0, 0.0)  # hover until the next decision: the last one's step is over
         self._window, self._window_fresh = {}, False  # readings from before (a hold, a recovery) are old
 
     def _try_freeze_clock(self, now_s: float) -> bool:
@@ -615,15 +628,21 @@ class RobotMachine:
                 self._idle_heartbeat(now_s)
             return
         self._step_if_due(now_s, samples)
+        if not self._guided_timeout_set and now_s - self._guided_timeout_asked_s >= PARAM_RETRY_S:
+            self._ask_guided_timeout()  # not confirmed at take-off: keep asking (once logged as unconfirmed)
+            self._guided_timeout_asked_s = now_s
         vt, rt = t.vehicle_time_s, self.runtime
         # Re-sends on the vehicle's clock as it is now: telemetry comes only 4 times a vehicle second
         # (and late), which would leave a step's last re-send too early, and the vehicle braking before
         # the next decision.
         svt = self.clock.vehicle_now(now_s)
         svt = vt if svt is None else svt
-        if svt - self._pace.setpoint_vt >= rt.setpoint_period_s and self._within_life(now_s):
+        periodic = svt - self._pace.setpoint_vt >= rt.setpoint_period_s
+        if (periodic or self._last_send_due(now_s)) and self._within_life(now_s):
             self._emit(SendSetpoint(*self.command_mps))
-            self._pace.setpoint_vt = svt
+            if periodic:  # (the window's last send keeps the period's pace as it was)
+                self._pace.setpoint_vt = svt
+            self._pace.setpoint_m = self.clock.mission_now(now_s)
         if vt - self._pace.heartbeat_vt >= rt.heartbeat_period_s or vt < self._pace.heartbeat_vt:
             self._emit(SendHeartbeat())
             self._pace.heartbeat_vt = vt
@@ -666,6 +685,17 @@ class RobotMachine:
         # geometry (what separation keeps) is the batch engine's, shifted in time.
         vt = self.clock.vehicle_s_of(due * self.cfg.mission.step_s)
         self._decide(due, self._window, self._window_fresh and not sim, vt, now_s)
+
+    def _last_send_due(self, now_s: float) -> bool:
+        """The send window's last re-send, as late in the window as the loop's wake-ups allow: the vehicle
+        then flies the setpoint to nearly the end of its life, and brakes only if the next decision comes
+        more than that late (re-sends on the period alone could leave the last one a period early)."""
+        g, expiry, last = self._guided_timeout_s, self._setpoint_expiry, self._pace.setpoint_m
+        mission_now = self.clock.mission_now(now_s)
+        if g is None or expiry is None or mission_now is None:
+            return False
+        final = expiry - g - LAST_SEND_SLACK_STEPS * self.cfg.mission.step_s
+        return mission_now >= final and (last is None or last < final)
 
     def _within_life(self, now_s: float) -> bool:
         """Whether a setpoint sent now, which the vehicle flies for up to GUID_TIMEOUT, stays within the
@@ -742,7 +772,10 @@ class RobotMachine:
         start = seq * self.cfg.mission.step_s + (0.0 if self.runtime.sensor == SensorSource.SIM
                                                  else self.runtime.sensor_latency_s)  # fmt: skip
         self._setpoint_expiry = start + self.runtime.setpoint_life_steps * self.cfg.mission.step_s
-        late = not self._within_life(now_s)
+        # late: judged when the setpoint leaves, after the decision's own compute time (seconds at 100
+        # clustered robots on two cores)
+        spent_s = self.timer() - t0 if self.timer is not None else 0.0
+        late = not self._within_life(now_s + spent_s)
         mission_now = self.clock.mission_now(now_s)
         if mission_now is not None:  # how far into its step each decision comes (the robot's latency)
             lag = mission_now - start
@@ -762,8 +795,9 @@ class RobotMachine:
             else:
                 self.stats.lost_neighbour_holds += 1
         self._emit(SendSetpoint(*self.command_mps))
-        svt = self.clock.vehicle_now(now_s)
+        svt = self.clock.vehicle_now(now_s + spent_s)
         self._pace.setpoint_vt = t.vehicle_time_s if svt is None else svt
+        self._pace.setpoint_m = self.clock.mission_now(now_s + spent_s)
         self._emit(Publish(x_m, y_m, record))
         self._emit(Follow(x_m, y_m))
         self._log_decision(seq, dec)

@@ -296,13 +296,14 @@ def test_a_frozen_robots_vehicle_stops_on_the_guided_timeout_the_robot_set_long_
         assert wait_for(lambda: ap.vel_target is not None and ap.last_velocity_setpoint_s > ap.armed_at_s + 5, 60)
         assert ap.params["GUID_TIMEOUT"] == pytest.approx(rt.guided_timeout_s(SMALL_LAUNCH.world.step_s))
         os.kill(p.pid, signal.SIGSTOP)
-        frozen_vt = ap.now_s
-        assert wait_for(lambda: ap.braked_by_timeout, 30)
+        frozen_vt, before = ap.now_s, ap.counters.guided_timeouts  # (a 10x launch may brake now and then)
+        assert wait_for(lambda: ap.counters.guided_timeouts > before and ap.vel_target is None, 30)
         stopped_vt = ap.now_s
-        assert ap.counters.guided_timeouts == 1 and not ap.failsafe_active  # braked, not yet the failsafe
-        # the last setpoint was flown for at most its life (plus a vehicle tick, and a tick of the test's poll)
-        assert stopped_vt - ap.last_velocity_setpoint_s <= ap.params["GUID_TIMEOUT"] + 0.3
-        assert stopped_vt - frozen_vt <= life_s + 0.3
+        assert not ap.failsafe_active  # braked by the guided timeout, well before the GCS failsafe
+        # nothing came after the freeze, and the last setpoint was flown for at most GUID_TIMEOUT (plus a
+        # vehicle tick and a tick of the test's poll)
+        assert ap.last_velocity_setpoint_s <= frozen_vt + 0.1
+        assert stopped_vt - frozen_vt <= ap.params["GUID_TIMEOUT"] + 0.3 < life_s
         os.kill(p.pid, signal.SIGCONT)
         assert wait_for(lambda: ap.vel_target is not None and not ap.braked_by_timeout, 30)  # deciding again
         p.send_signal(signal.SIGINT)

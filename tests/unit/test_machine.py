@@ -223,9 +223,29 @@ def test_a_setpoint_is_resent_only_within_its_life_and_heartbeats_go_on_every_ve
     # vehicle flying to t + 0.75, so the last one allowed is half a step in; the vehicle stops by itself
     # 1.25 steps after the step began at the latest.
     g = RT.guided_timeout_s(SC.world.step_s)
-    assert RT.setpoint_life_steps == 1.25 and g == 0.75 and sent_at == [0.25, 0.5]
+    # (0.4: the window's last send, due a tenth of a step before it closes)
+    assert RT.setpoint_life_steps == 1.25 and g == 0.75 and sent_at == [0.25, 0.4, 0.5]
     assert all(t + g <= RT.setpoint_life_steps * SC.world.step_s for t in sent_at)
     assert heartbeats == 2
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.12, 0.3])
+def test_the_last_send_of_a_step_comes_late_in_its_window_whatever_the_decisions_own_lag(lag):
+    """Re-sends on the period alone leave a decision made 0.3 into its step with no re-send at all (the
+    next would fall past the window), so the vehicle would brake 1.05 steps in, on any later decision."""
+    r = Rig()
+    r.fly()
+    r.sample(9)
+    r.vt = 10.0 + lag  # the robot decides step 10 `lag` into it
+    r.step(r.hb(), r.pos(), SensorSample(10, {}, 10.0), dt=0.05)
+    sent_at = []
+    for k in range(1, 30):
+        r.vt = 10.0 + lag + 0.05 * k
+        out = r.step(r.hb(), r.pos(), dt=0.05)
+        sent_at += [round(r.vt - 10, 2) for a in out if isinstance(a, SendSetpoint)]
+    g = RT.guided_timeout_s(SC.world.step_s)
+    assert sent_at and 0.4 <= max(sent_at) <= 0.5  # the vehicle flies it to 1.15..1.25 steps: past the next decision
+    assert max(sent_at) + g <= RT.setpoint_life_steps * SC.world.step_s + 1e-9
 
 
 def test_without_a_setpoint_life_setpoints_are_resent_as_long_as_the_robot_runs():
@@ -268,8 +288,10 @@ def test_a_robot_taking_off_announces_itself_still_once_a_step_so_that_searching
     for k in range(1, 31):  # 3 vehicle seconds of take-off, UTC known
         r.vt = 100.0 + 0.1 * k
         utc = SystemTime(STEP_EPOCH_UNIX_S + 5000.0 + 0.1 * k, r.vt)
-        published += [a.record for a in r.step(utc, r.pos(), dt=0.1) if isinstance(a, Publish)]
-    assert [p.step for p in published] == [5000, 5001, 5002, 5003]  # once a step, on the swarm's steps
+        armed = k > 10  # on the ground and disarmed it announces nothing: no ghost of a robot that never flies
+        hb = r.hb(CopterMode.GUIDED if armed else CopterMode.STABILIZE, armed=armed)
+        published += [a.record for a in r.step(hb, utc, r.pos(), dt=0.1) if isinstance(a, Publish)]
+    assert [p.step for p in published] == [5001, 5002, 5003]  # once a step, on the swarm's steps
     assert all(p.vel_mps == (0.0, 0.0) and p.pos_next_m == p.pos_m == (50.0, 60.0) for p in published)
     assert r.m.core is None  # the search has not begun: nothing of it is announced
 
