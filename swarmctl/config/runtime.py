@@ -27,9 +27,10 @@ class SensorSource(StrEnum):
     SIM = "sim"  # our simulator's autopilot: decide the moment its SIGSEQ closes a sample
 
 
-# A decision's setpoint is sent (and re-sent) only in the first half step after its step began; the
-# vehicle's GUID_TIMEOUT is what is left of the setpoint's life after that.
-SETPOINT_SEND_WINDOW_STEPS = 0.5
+# A decision's setpoint is sent (and re-sent) only in the first three quarters of its step; the
+# vehicle's GUID_TIMEOUT is what is left of the setpoint's life after that. (At half a step, 12 robots
+# at speed-up 10 on two cores held one decision in six: they finish late while waiting for a core.)
+SETPOINT_SEND_WINDOW_STEPS = 0.75
 
 
 @dataclass(frozen=True)
@@ -41,8 +42,8 @@ class RuntimeSettings:
     setpoint_life_steps: float = spec(
         1.25,
         real(0),
-        "steps a decision's setpoint may be flown: the robot sends it only in its step's first half "
-        "and sets GUID_TIMEOUT to the rest, so a robot that falls behind stops its vehicle; 0: no limit",
+        "steps a decision's setpoint may be flown: the robot sends it only in its step's first three "
+        "quarters and sets GUID_TIMEOUT to the rest, so a robot that falls behind stops its vehicle; 0: no limit",
     )
     heartbeat_period_s: float = spec(1.0, real(0, strict=True), "vehicle s between heartbeats while searching")
     idle_heartbeat_period_s: float = spec(
@@ -88,10 +89,9 @@ class RuntimeSettings:
             return
         if self.setpoint_life_steps < 1.0:
             raise ConfigError("setpoint_life_steps must be at least 1 (or 0: no limit): a setpoint lasts its step")
-        # (at 1, GUID_TIMEOUT is half a step: a vehicle brakes whenever a decision comes later than the last)
         if not GUID_TIMEOUT_MIN_S <= g <= GUID_TIMEOUT_MAX_S:
             raise ConfigError(
-                f"(setpoint_life_steps - 0.5) x step_s = ({self.setpoint_life_steps:g} - 0.5) x {step_s:g} s = "
+                f"(setpoint_life_steps - 0.75) x step_s = ({self.setpoint_life_steps:g} - 0.75) x {step_s:g} s = "
                 f"{g:g} s would be the vehicle's GUID_TIMEOUT, which ArduCopter keeps within "
                 f"{GUID_TIMEOUT_MIN_S:g}..{GUID_TIMEOUT_MAX_S:g} s: choose setpoint_life_steps to fit, or 0"
             )

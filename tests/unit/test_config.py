@@ -64,7 +64,7 @@ def test_a_scenario_prints_and_reloads_to_the_same_scenario(tmp_path):
         ("[world]\nnoise_sigma = nan\n", "noise_sigma must be a finite number"),
         ("[runtime]\nsetpoint_period_s = 4.0\n", "below the vehicle's guided timeout"),
         ("[runtime]\nsetpoint_life_steps = 0.5\n", "setpoint_life_steps must be at least 1 (or 0: no limit)"),
-        ("[runtime]\nsetpoint_life_steps = 9\n", "(9 - 0.5) x 1 s = 8.5 s would be the vehicle's GUID_TIMEOUT"),
+        ("[runtime]\nsetpoint_life_steps = 9\n", "(9 - 0.75) x 1 s = 8.25 s would be the vehicle's GUID_TIMEOUT"),
         ("[mission]\nfrequencies = 3\n", "a robot file, not a scenario"),
         ("robots = 3\n[model]\nroaming = 'spiral'\n", "move it into [world]"),
         ("nonsense = 1\n", "unknown scenario key 'nonsense'"),

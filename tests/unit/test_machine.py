@@ -219,19 +219,19 @@ def test_a_setpoint_is_resent_only_within_its_life_and_heartbeats_go_on_every_ve
         out = r.step(r.hb(), r.pos(), dt=0.05)
         sent_at += [round(r.vt - 10, 2) for a in out if isinstance(a, SendSetpoint)]
         heartbeats += sum(isinstance(a, SendHeartbeat) for a in out)
-    # A life of 1.25 steps: sent in the step's first half, GUID_TIMEOUT 0.75 s. A re-send at t keeps the
-    # vehicle flying to t + 0.75, so the last one allowed is half a step in; the vehicle stops by itself
-    # 1.25 steps after the step began at the latest.
+    # A life of 1.25 steps: sent in the step's first three quarters, GUID_TIMEOUT 0.5 s. A re-send at t
+    # keeps the vehicle flying to t + 0.5, so the last one allowed is 0.75 s in; the vehicle stops by
+    # itself 1.25 steps after the step began at the latest.
     g = RT.guided_timeout_s(SC.world.step_s)
-    # (0.4: the window's last send, due a tenth of a step before it closes)
-    assert RT.setpoint_life_steps == 1.25 and g == 0.75 and sent_at == [0.25, 0.4, 0.5]
+    # (0.65: the window's last send, due a tenth of a step before it closes)
+    assert RT.setpoint_life_steps == 1.25 and g == 0.5 and sent_at == [0.25, 0.5, 0.65, 0.75]
     assert all(t + g <= RT.setpoint_life_steps * SC.world.step_s for t in sent_at)
     assert heartbeats == 2
 
 
-@pytest.mark.parametrize("lag", [0.0, 0.12, 0.3])
+@pytest.mark.parametrize("lag", [0.0, 0.12, 0.3, 0.55])
 def test_the_last_send_of_a_step_comes_late_in_its_window_whatever_the_decisions_own_lag(lag):
-    """Re-sends on the period alone leave a decision made 0.3 into its step with no re-send at all (the
+    """Re-sends on the period alone leave a decision made 0.55 into its step with no re-send at all (the
     next would fall past the window), so the vehicle would brake 1.05 steps in, on any later decision."""
     r = Rig()
     r.fly()
@@ -244,7 +244,7 @@ def test_the_last_send_of_a_step_comes_late_in_its_window_whatever_the_decisions
         out = r.step(r.hb(), r.pos(), dt=0.05)
         sent_at += [round(r.vt - 10, 2) for a in out if isinstance(a, SendSetpoint)]
     g = RT.guided_timeout_s(SC.world.step_s)
-    assert sent_at and 0.4 <= max(sent_at) <= 0.5  # the vehicle flies it to 1.15..1.25 steps: past the next decision
+    assert sent_at and 0.65 <= max(sent_at) <= 0.75  # flown to 1.15..1.25 steps: past the next decision
     assert max(sent_at) + g <= RT.setpoint_life_steps * SC.world.step_s + 1e-9
 
 
@@ -308,9 +308,9 @@ def test_a_step_decided_too_late_to_fly_is_held_and_said_so():
     r.fly()
     r.sample(10)  # (from here on the fake vehicle's clock runs with the fake wall clock)
     r.sample(11)
-    # The robot fell behind: vehicle time is at 12.6 s when the sample of step 12 (taken at 12.0) is decided,
-    # past the step's first half: sent now, its setpoint would be flown past the step's life (12.0 + 1.25 s).
-    r.vt = 12.6
+    # The robot fell behind: vehicle time is at 12.8 s when the sample of step 12 (taken at 12.0) is decided,
+    # past the step's send window (0.75): sent now, it would be flown past the step's life (12.0 + 1.25 s).
+    r.vt = 12.8
     out = r.step(r.hb(), r.pos(), SensorSample(12, {}, 12.0), dt=0.05)
     assert [a for a in out if isinstance(a, SendSetpoint)] == [SendSetpoint(0.0, 0.0)]
     rec = next(a.record for a in out if isinstance(a, Publish))
