@@ -303,6 +303,18 @@ def test_a_vehicle_that_never_echoes_guid_timeout_still_flies_and_the_robot_says
     assert sum(isinstance(a, SetParam) for a in r.actions) == 4  # with each of the four take-off commands
 
 
+def test_a_decision_whose_own_computing_takes_it_past_the_send_window_is_held():
+    r = Rig()
+    ticks = iter([0.0, 0.8, 1.0, 1.0])  # the decision's timer: it starts at 0 and ends 0.8 s later
+    r.m.timer = lambda: next(ticks, 1.0)
+    r.fly()
+    r.sample(10)  # (from here on the fake vehicle's clock runs with the fake wall clock; speed-up 1)
+    assert r.m.stats.late_holds == 1  # taken on time, but its setpoint would leave 0.8 into the step
+    ticks = iter([0.0, 0.01])
+    out = r.sample(11)  # a decision that takes 10 ms is flown
+    assert r.m.stats.late_holds == 1 and any(isinstance(a, SendSetpoint) for a in out)
+
+
 def test_a_step_decided_too_late_to_fly_is_held_and_said_so():
     r = Rig()
     r.fly()
