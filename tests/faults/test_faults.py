@@ -133,7 +133,10 @@ def test_a_robot_restarted_with_the_same_id_takes_its_vehicle_back_and_its_log_g
 
 
 def test_a_flooding_member_does_not_slow_the_others_control_loop(swarm_factory, tmp_path):
-    sw = swarm_factory()
+    # At speed-up 5, not the suite's 10: a step is then 200 ms of wall time, so a stall of the 2-core CI
+    # machine itself (a clean-clone run saw one decision take 75 ms, and one sample missed, at 10x) is
+    # not taken for the flood's effect; the flood is still ten times a robot's rate.
+    sw = swarm_factory(speedup=5.0)
     wait_deciding(sw)
     # an authenticated member (robot 3's own login) gone wrong: ten times its rate, on its own key
     login = credentials.login(sw.tmp / f"{access.robot_user(3)}.toml", access.robot_user(3))
