@@ -25,6 +25,7 @@ import threading
 import time
 from pathlib import Path
 
+from simulated_vehicles.commands import behind_note
 from simulated_vehicles.launch import LaunchOptions, launch
 from swarmctl.config import scenario
 from swarmctl.runtime.mission_log import read_log
@@ -97,12 +98,7 @@ def default_launch(fork: bool, life: float | None) -> dict:
         return {"wall": wall, "out": out, "missed": out["robots_missed_samples"]}
 
 
-def behind(o: dict) -> str:
-    """What robots that fell behind did instead of flying on (docs/model.md, "Separation")."""
-    return (
-        f"steps held (decided too late) {o['robots_late_holds']}, vehicles stopped by GUID_TIMEOUT "
-        f"{o['vehicle_guided_timeouts']}"
-    )
+NONE_BEHIND = "no holds, no brakes"  # what behind_note leaves out when robots kept up
 
 
 def main() -> int:
@@ -122,7 +118,8 @@ def main() -> int:
             f"[{mode}] 100 robots, speed-up 1: every robot deciding {o['all_deciding_s']} s after the start "
             f"[<= 20 s]; PSS per robot median {statistics.median(pss):.1f} MiB, max {max(pss):.1f} MiB "
             f"({len(pss)} sampled) [<= 30 MiB]; missed samples {r['missed']}, vehicle late ticks "
-            f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; {behind(o)}; contacts {o['collisions']} [0]",
+            f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; {behind_note(o) or NONE_BEHIND}; "
+            f"contacts {o['collisions']} [0]",
             flush=True,
         )
         d = default_launch(fork, args.setpoint_life)
@@ -131,7 +128,7 @@ def main() -> int:
             f"[{mode}] default launch: {d['wall']:.1f} s wall from the command to its summary [<= 30 s] "
             f"({'completed' if o['completed'] else 'NOT completed'} in {o['steps']} steps, start-up "
             f"{o['all_deciding_s']} s); vehicle late ticks {o['vehicle_late_ticks']} of {o['vehicle_ticks']}, "
-            f"missed samples {d['missed']} [0]; {behind(o)}; contacts {o['collisions']} [0]",
+            f"missed samples {d['missed']} [0]; {behind_note(o) or NONE_BEHIND}; contacts {o['collisions']} [0]",
             flush=True,
         )
     return 0

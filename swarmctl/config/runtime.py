@@ -90,8 +90,9 @@ class RuntimeSettings:
         if self.setpoint_life_steps < 1.0:
             raise ConfigError("setpoint_life_steps must be at least 1 (or 0: no limit): a setpoint lasts its step")
         if not GUID_TIMEOUT_MIN_S <= g <= GUID_TIMEOUT_MAX_S:
+            w = SETPOINT_SEND_WINDOW_STEPS
             raise ConfigError(
-                f"(setpoint_life_steps - 0.75) x step_s = ({self.setpoint_life_steps:g} - 0.75) x {step_s:g} s = "
+                f"(setpoint_life_steps - {w:g}) x step_s = ({self.setpoint_life_steps:g} - {w:g}) x {step_s:g} s = "
                 f"{g:g} s would be the vehicle's GUID_TIMEOUT, which ArduCopter keeps within "
                 f"{GUID_TIMEOUT_MIN_S:g}..{GUID_TIMEOUT_MAX_S:g} s: choose setpoint_life_steps to fit, or 0"
             )

@@ -428,7 +428,6 @@ class RobotMachine:
     def _start_climb(self, now_s: float) -> None:
         self._climb = _Climb.RATE
         self._send(Request.SET_POSITION_RATE, now_s, arg=self.runtime.position_interval_s)
-        self._ask_guided_timeout()
 
     def _ask_guided_timeout(self) -> None:
         """PARAM_SET GUID_TIMEOUT (no ACK to wait for: its PARAM_VALUE echo confirms it), with every
@@ -635,8 +634,7 @@ class RobotMachine:
         # Re-sends on the vehicle's clock as it is now: telemetry comes only 4 times a vehicle second
         # (and late), which would leave a step's last re-send too early, and the vehicle braking before
         # the next decision.
-        svt = self.clock.vehicle_now(now_s)
-        svt = vt if svt is None else svt
+        svt = self._vehicle_now(now_s)
         periodic = svt - self._pace.setpoint_vt >= rt.setpoint_period_s
         if (periodic or self._last_send_due(now_s)) and self._within_life(now_s):
             self._emit(SendSetpoint(*self.command_mps))
@@ -685,6 +683,11 @@ class RobotMachine:
         # geometry (what separation keeps) is the batch engine's, shifted in time.
         vt = self.clock.vehicle_s_of(due * self.cfg.mission.step_s)
         self._decide(due, self._window, self._window_fresh and not sim, vt, now_s)
+
+    def _vehicle_now(self, now_s: float) -> float:
+        """The vehicle's time now on the robot's clock; the newest telemetry's before the clock has any."""
+        vt = self.clock.vehicle_now(now_s)
+        return self.telemetry.vehicle_time_s if vt is None else vt
 
     def _last_send_due(self, now_s: float) -> bool:
         """The send window's last re-send, as late in the window as the loop's wake-ups allow: the vehicle
@@ -741,7 +744,7 @@ class RobotMachine:
 
     def _decide(self, seq: int, sample: dict[int, float], fresh: bool, vt: float, now_s: float) -> None:
         assert self.core is not None
-        t, m = self.telemetry, self.cfg.n_targets
+        m = self.cfg.n_targets
         if self._last_seq is not None and seq > self._last_seq + 1:
             self.stats.missed_samples += seq - self._last_seq - 1
         self._last_seq = seq
@@ -795,8 +798,7 @@ class RobotMachine:
             else:
                 self.stats.lost_neighbour_holds += 1
         self._emit(SendSetpoint(*self.command_mps))
-        svt = self.clock.vehicle_now(now_s + spent_s)
-        self._pace.setpoint_vt = t.vehicle_time_s if svt is None else svt
+        self._pace.setpoint_vt = self._vehicle_now(now_s + spent_s)
         self._pace.setpoint_m = self.clock.mission_now(now_s + spent_s)
         self._emit(Publish(x_m, y_m, record))
         self._emit(Follow(x_m, y_m))
@@ -871,8 +873,8 @@ class RobotMachine:
     # ---------------------------------------------------------------- commands
     def _send(self, request: Request, now_s: float, arg: float = 0.0, tries: int | None = None,
               timeout_s: float | None = None) -> None:  # fmt: skip
-        if request != Request.SET_POSITION_RATE and request != Request.LAND:
-            self._ask_guided_timeout()  # again with each take-off command, until the vehicle echoes it
+        if request != Request.LAND:
+            self._ask_guided_timeout()  # with each take-off command, until the vehicle echoes it
         rt = self.runtime
         self._pending = _Pending(request, arg, 0, now_s, tries or rt.command_tries, timeout_s or rt.command_timeout_s)
         self._emit(SendCommand(request, 0, arg))
