@@ -169,7 +169,8 @@ def run_episodes(
             break
         pos = world.pos_m.reshape(-1, 2)
         inbox = build_inbox(msg, ea, n, m)
-        dec = decide(robot_cfg, state, pos, readings.reshape(ea * n, m), inbox, step)
+        # compiled: the stages with a numba kernel run it (bit for bit the numpy code the robots run)
+        dec = decide(robot_cfg, state, pos, readings.reshape(ea * n, m), inbox, step, compiled=True)
         # Score claimed captures against the truth.
         claims = dec.events.captured_now.reshape(ea, n, m) & ~finished[:, None, None]
         if claims.any():

@@ -42,8 +42,12 @@ class Decision:
 
 
 def decide(
-    cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int, fresh: B8 | None = None
-) -> Decision:
+    cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int, fresh: B8 | None = None,
+    *, compiled: bool = False,
+) -> Decision:  # fmt: skip
+    """`compiled`: run the stages that have a numba kernel with it (the batch engine does; a robot
+    process, deciding for itself alone, runs numpy: docs/architecture.md "Compiled stages"). The result
+    is the same bit for bit either way."""
     obs = Observation(pos_m, readings, step, fresh)
     hood = hear(cfg, obs, inbox)
     per = perceive(cfg, st, obs, hood)
@@ -51,7 +55,9 @@ def decide(
     modes = div.modes
     steering = steer(cfg, st, modes, per, hood, obs)
     wanted = avoid(cfg, steering.command_mps, modes.mode, hood, obs)
-    sep = separate(cfg, wanted, st.vel_mps, hood, obs, prev_pos_m=st.prev_pos_m, prev_range_m=st.prev_range_m)
+    sep = separate(
+        cfg, wanted, st.vel_mps, hood, obs, prev_pos_m=st.prev_pos_m, prev_range_m=st.prev_range_m, compiled=compiled
+    )
     cmd = sep.command_mps
     new = RobotState(
         robot_id=st.robot_id,

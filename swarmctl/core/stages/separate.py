@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarmctl.config import RobotConfig
 
@@ -96,12 +97,100 @@ def _fence(cfg: RobotConfig, pos_m: F64, cmd: F64) -> F64:
     return out
 
 
+@dataclass
+class _Near:
+    """The rows near something (a neighbour or a target) and what the filter needs of them."""
+
+    rows: NDArray[np.intp]  # (R,) row indices into the batch
+    d_min: float  # the pairs' minimum distance
+    pair_reach: float  # beyond this predicted gap no pair rule can bind this step
+    d_keep: float  # the targets' keep-out distance
+    r_now: F64  # (R, M) this step's ranges to the sources, NaN where none is detected
+    r_lo: F64  # (R, M) the range the noise cannot make shorter
+    near_t: B8  # (R, M) the ranges short enough to matter
+
+
+def _filter_rows(
+    cfg: RobotConfig, cmd: F64, near: _Near, pos: F64, v0_mps: F64, hood: Neighbourhood, prev_pos_m: F64,
+    prev_range_m: F64,
+) -> None:  # fmt: skip
+    """Replace, in place, each near row's setpoint by the nearest one that breaks no rule."""
+    mission = cfg.mission
+    dt, accel, vmax, gamma = mission.step_s, mission.max_accel_mps2, mission.vmax_mps, cfg.model.separation_gamma
+    rows = near.rows
+    msg = hood.inbox.msg
+    to_nb = msg.pos_next_m[rows] - pos[rows, None, :]
+    dist = np.hypot(to_nb[..., 0], to_nb[..., 1])
+    nn = hood.inbox.valid[rows] & (dist < near.pair_reach)
+    # Only the near neighbours of these rows, packed into as few columns as needed.
+    k = max(int(nn.sum(axis=1).max()), 1)
+    order = np.argsort(np.where(nn, dist, np.inf), axis=1, kind="stable")[:, :k]  # nearest first
+    sel_valid = np.take_along_axis(nn, order, axis=1)
+    sel_vec = np.take_along_axis(to_nb, order[..., None], axis=1)
+    sel_d = np.take_along_axis(dist, order, axis=1)
+    u_nb = sel_vec / np.maximum(sel_d, 1e-9)[..., None]
+    gap_nb = sel_d - near.d_min
+    p_r, v0 = pos[rows], v0_mps[rows]
+    targets = _TargetGeometry.of(
+        cfg, p_r, prev_pos_m[rows], prev_range_m[rows], near.r_now, near.r_lo, near.near_t, near.d_keep
+    )
+
+    def violation(cand: F64, r: slice | np.ndarray = slice(None)) -> F64:
+        viol = pair_violation(v0[r], cand, u_nb[r], gap_nb[r], sel_valid[r], gamma=gamma, accel_mps2=accel, dt_s=dt)
+        if targets is not None:
+            viol += targets.violation(v0[r], cand, r, accel, dt)
+        return viol
+
+    # Most of the time the desired setpoint breaks no rule; where it does, try it shorter or sliding
+    # past the nearest neighbour, and only then a ring of headings.
+    bad = np.nonzero(violation(cmd[rows][:, None, :])[:, 0] > 1e-9)[0]
+    if bad.size:
+        desired = cmd[rows[bad]]
+        # Neighbours are packed nearest first. (A row near a target only has no near neighbour: its
+        # first column is then its first slot's, whatever that holds; kept so results stay as they were.)
+        worst = u_nb[bad, 0] if u_nb.shape[1] else np.zeros((bad.size, 2))
+        cand = _fence(cfg, p_r[bad][:, None, :], along_setpoints(desired, worst))
+        viol = violation(cand, bad)
+        best = pick(desired, cand, viol)
+        stuck = np.nonzero(viol.min(axis=1) > 1e-9)[0]
+        if stuck.size:
+            ring = _fence(cfg, p_r[bad[stuck]][:, None, :], ring_setpoints(stuck.size, vmax))
+            ring = np.concatenate([cand[stuck], ring], axis=1)
+            best[stuck] = pick(desired[stuck], ring, violation(ring, bad[stuck]))
+        cmd[rows[bad]] = best
+
+
+def _filter_rows_compiled(
+    cfg: RobotConfig, cmd: F64, near: _Near, pos: F64, v0_mps: F64, hood: Neighbourhood, prev_pos_m: F64,
+    prev_range_m: F64,
+) -> None:  # fmt: skip
+    """`_filter_rows` by the numba kernel: the same result, bit for bit."""
+    from ..separation_jit import filter_rows  # numba is imported only where the batch engine asks for it
+
+    mission = cfg.mission
+    rows = near.rows
+    # what numpy computes with vectorised functions of its own is handed over, not recomputed
+    sig_d = near.r_now**3 * mission.noise_sigma / (2.0 * mission.signal_power)
+    ring = np.ascontiguousarray(ring_setpoints(1, mission.vmax_mps)[0])
+    margin = mission.robot_radius_m
+    hi = np.array(mission.area_m) - margin
+    filter_rows(
+        cmd, rows.astype(np.int64), np.ascontiguousarray(pos[rows]), np.ascontiguousarray(v0_mps[rows]),
+        np.ascontiguousarray(hood.inbox.msg.pos_next_m[rows]), np.ascontiguousarray(hood.inbox.valid[rows]),
+        np.ascontiguousarray(prev_pos_m[rows]), np.ascontiguousarray(prev_range_m[rows]),
+        np.ascontiguousarray(near.r_now), np.ascontiguousarray(near.r_lo), np.ascontiguousarray(near.near_t),
+        np.ascontiguousarray(sig_d), ring, near.d_min, near.pair_reach, cfg.model.separation_gamma,
+        mission.max_accel_mps2, mission.step_s, near.d_keep, margin, margin, float(hi[0]), float(hi[1]),
+    )  # fmt: skip
+
+
 def separate(
     cfg: RobotConfig, desired_mps: F64, v0_mps: F64, hood: Neighbourhood, obs: Observation, *, prev_pos_m: F64,
-    prev_range_m: F64,
+    prev_range_m: F64, compiled: bool = False,
 ) -> Separation:  # fmt: skip
     """`desired_mps` (B, 2) from the earlier stages, `v0_mps` the robot's velocity now (its last
-    setpoint), `prev_*` last step's position and ranges."""
+    setpoint), `prev_*` last step's position and ranges. `compiled`: filter the rows near something
+    with the numba kernel (swarmctl.core.separation_jit), bit for bit the numpy code's result."""
     m, mission = cfg.model, cfg.mission
     dt, accel, vmax = mission.step_s, mission.max_accel_mps2, mission.vmax_mps
     pos = obs.pos_m
@@ -130,45 +219,11 @@ def separate(
     rows = np.union1d(maybe, t_rows)
     if rows.size:
         cmd = cmd.copy()
-        msg = hood.inbox.msg
-        to_nb = msg.pos_next_m[rows] - pos[rows, None, :]
-        dist = np.hypot(to_nb[..., 0], to_nb[..., 1])
-        nn = hood.inbox.valid[rows] & (dist < pair_reach)
-        # Only the near neighbours of these rows, packed into as few columns as needed.
-        k = max(int(nn.sum(axis=1).max()), 1)
-        order = np.argsort(np.where(nn, dist, np.inf), axis=1, kind="stable")[:, :k]  # nearest first
-        sel_valid = np.take_along_axis(nn, order, axis=1)
-        sel_vec = np.take_along_axis(to_nb, order[..., None], axis=1)
-        sel_d = np.take_along_axis(dist, order, axis=1)
-        u_nb = sel_vec / np.maximum(sel_d, 1e-9)[..., None]
-        gap_nb = sel_d - d_min
-        p_r, v0 = pos[rows], v0_mps[rows]
-        targets = _TargetGeometry.of(
-            cfg, p_r, prev_pos_m[rows], prev_range_m[rows], rng_m[rows], rng_lo[rows], near_t[rows], d_keep
-        )
-
-        def violation(cand: F64, r: slice | np.ndarray = slice(None)) -> F64:
-            viol = pair_violation(v0[r], cand, u_nb[r], gap_nb[r], sel_valid[r], gamma=gamma, accel_mps2=accel, dt_s=dt)
-            if targets is not None:
-                viol += targets.violation(v0[r], cand, r, accel, dt)
-            return viol
-
-        # Most of the time the desired setpoint breaks no rule; where it does, try it shorter or sliding
-        # past the nearest neighbour, and only then a ring of headings.
-        bad = np.nonzero(violation(cmd[rows][:, None, :])[:, 0] > 1e-9)[0]
-        if bad.size:
-            desired = cmd[rows[bad]]
-            # neighbours are packed nearest-first; a robot that hears nobody slides past nothing
-            worst = u_nb[bad, 0] if u_nb.shape[1] else np.zeros((bad.size, 2))
-            cand = _fence(cfg, p_r[bad][:, None, :], along_setpoints(desired, worst))
-            viol = violation(cand, bad)
-            best = pick(desired, cand, viol)
-            stuck = np.nonzero(viol.min(axis=1) > 1e-9)[0]
-            if stuck.size:
-                ring = _fence(cfg, p_r[bad[stuck]][:, None, :], ring_setpoints(stuck.size, vmax))
-                ring = np.concatenate([cand[stuck], ring], axis=1)
-                best[stuck] = pick(desired[stuck], ring, violation(ring, bad[stuck]))
-            cmd[rows[bad]] = best
+        near = _Near(rows, d_min, pair_reach, d_keep, rng_m[rows], rng_lo[rows], near_t[rows])
+        if compiled:
+            _filter_rows_compiled(cfg, cmd, near, pos, v0_mps, hood, prev_pos_m, prev_range_m)
+        else:
+            _filter_rows(cfg, cmd, near, pos, v0_mps, hood, prev_pos_m, prev_range_m)
     # Where the setpoint takes the robot, held inside the fence as the vehicle is.
     margin = mission.robot_radius_m
     pos_next = np.clip(pos + displacement(v0_mps, cmd, accel, dt), margin, np.array(mission.area_m) - margin)

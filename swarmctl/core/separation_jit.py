@@ -1,0 +1,358 @@
+"""The separation filter's row loop (stage 6, stages/separate.py) compiled with numba, for the batch engine.
+
+It is the same arithmetic as the numpy code in stages/separate.py (`filter_rows`), operation for
+operation and in the same order, so that both give the same setpoints bit for bit (tests/unit/
+test_separation_jit.py holds them to it, and tests/scenario/test_one_brain.py compares robots that run
+the numpy code with the batch engine that runs this). What that takes, and why it matters: a robot's
+setpoint picks the nearest clean candidate, so one differing last bit can flip a near-tie and send an
+episode elsewhere. Hence:
+* sums are numpy's pairwise summation (`_np_sum`), not a running total;
+* `np.maximum`, `np.minimum`, `np.clip` and `np.argmin` keep numpy's NaN rules (`_max`, `_min`, ...);
+* values numpy takes from functions with vectorised implementations of their own (r**3, the ring's
+  sines and cosines) come in computed by numpy.
+Only the batch engine uses it: for one robot (B = 1) numpy's overhead is spread over few rows and the
+filter is under a tenth of a decision, so a robot process does not pay numba's import and compile
+(docs/architecture.md "Compiled stages").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+B8 = NDArray[np.bool_]
+I64 = NDArray[np.int64]
+
+_F64_MAX = 1.7976931348623157e308  # np.nan_to_num's stand-in for +inf
+_CLEAN = 1e-9  # a violation this small is none (separation.pick)
+
+
+@numba.njit(cache=True)
+def _max(a: float, b: float) -> float:
+    """np.maximum: NaN if either is NaN."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@numba.njit(cache=True)
+def _min(a: float, b: float) -> float:
+    """np.minimum: NaN if either is NaN."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
+
+
+@numba.njit(cache=True)
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for floats: NaN stays NaN."""
+    if x != x:
+        return x
+    y = x if x > lo else lo
+    return y if y < hi else hi
+
+
+@numba.njit(cache=True)
+def _nan_to_num(x: float) -> float:
+    if x != x:
+        return 0.0
+    if x == math.inf:
+        return _F64_MAX
+    if x == -math.inf:
+        return -_F64_MAX
+    return x
+
+
+@numba.njit(cache=True)
+def _sum_block(a: F64, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo:lo+n] for n <= 128: a running total below 8, else eight."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return float(res)
+
+
+@numba.njit(cache=True)
+def _np_sum(a: F64, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo:lo+n] (what `.sum(axis=-1)` does along a contiguous axis). Above
+    128 numpy recurses, sum(first n2) + sum(rest) with n2 = n/2 rounded down to a multiple of 8; the
+    same tree is walked here with a stack (numba's cache mishandles recursive functions)."""
+    if n <= 128:
+        return _sum_block(a, lo, n)
+    los = np.empty(64, np.int64)
+    ns = np.empty(64, np.int64)
+    left = np.empty(64)
+    stage = np.zeros(64, np.int64)  # 0 new, 1 left child pending, 2 right child pending
+    top = 0
+    los[0], ns[0] = lo, n
+    while True:
+        if ns[top] > 128:
+            stage[top] = 1
+            n2 = ns[top] // 2
+            n2 -= n2 % 8
+            los[top + 1], ns[top + 1], stage[top + 1] = los[top], n2, 0
+            top += 1
+            continue
+        result = _sum_block(a, los[top], ns[top])
+        top -= 1
+        while top >= 0:
+            if stage[top] == 1:  # the left half is done: now the right one
+                left[top], stage[top] = result, 2
+                n2 = ns[top] // 2
+                n2 -= n2 % 8
+                los[top + 1], ns[top + 1], stage[top + 1] = los[top] + n2, ns[top] - n2, 0
+                top += 1
+                break
+            result = left[top] + result
+            top -= 1
+        if top < 0:
+            return result
+
+
+@numba.njit(cache=True)
+def _near(dx: float, dy: float, reach: float) -> bool:
+    """hypot(dx, dy) < reach, with hypot (a slow libm call) only where the squares cannot tell: they
+    are within a few units in the last place of it, so a margin of 1e-9 is far more than enough."""
+    s = dx * dx + dy * dy
+    if s > reach * reach * (1.0 + 1e-9):
+        return False
+    if s < reach * reach * (1.0 - 1e-9):
+        return True
+    return math.hypot(dx, dy) < reach
+
+
+@numba.njit(cache=True)
+def _peak(w0: float, wc: float, t: float, dt: float) -> float:
+    """separation._peak for one (candidate, bearing)."""
+    end = (w0 + wc) * (t / 2.0) + wc * (dt - t)
+    mid = 0.0
+    if w0 > 0 and wc < 0:
+        mid = (w0 * w0) * t / (2.0 * (w0 - wc))
+    return _max(_max(end, mid), 0.0)
+
+
+@numba.njit(cache=True)
+def _violations(
+    v0x: float, v0y: float, cand: F64, first: int, last: int, out: F64,
+    u: F64, gap: F64, ok: B8, k: int,
+    u_pt: F64, gap_pt: F64, pt_ok: B8, gap_blind: F64, blind: B8, targets: bool,
+    gamma: float, accel: float, dt: float, scratch: F64,
+) -> None:  # fmt: skip
+    """out[c] for candidates c in [first, last): how far each breaks the rules against the row's packed
+    neighbours and targets (separation's pair_violation + obstacle_violation + blind_violation, summed
+    as numpy sums them). One call per set of candidates: numba counts references per call."""
+    g1 = gamma * (1.0 - gamma)
+    n_pt, n_m = gap_pt.shape[0], gap_blind.shape[0]
+    for c in range(first, last):
+        cx, cy = cand[c, 0], cand[c, 1]
+        t = _min(dt, math.hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
+        brake = (cx * cx + cy * cy) / (2.0 * accel)  # braking_m
+        for q in range(k):
+            if ok[q]:
+                ux, uy = u[q, 0], u[q, 1]
+                peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
+                h = gap[q]
+                scratch[q] = _max(peak - gamma * h / 2.0, 0.0) + _max(brake - g1 * h / 2.0, 0.0)
+            else:
+                scratch[q] = 0.0
+        total = _np_sum(scratch, 0, k)
+        if targets:
+            for p in range(n_pt):
+                if pt_ok[p]:
+                    ux, uy = u_pt[p, 0], u_pt[p, 1]
+                    peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
+                    scratch[p] = _max(peak + brake - gap_pt[p], 0.0)
+                else:
+                    scratch[p] = 0.0
+            obstacles = _np_sum(scratch, 0, n_pt)
+            reach = _max(math.hypot(v0x, v0y), math.hypot(cx, cy)) * dt + brake
+            for j in range(n_m):
+                scratch[j] = _max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
+            obstacles += _np_sum(scratch, 0, n_m)
+            total = total + obstacles
+        out[c] = total
+
+
+@numba.njit(cache=True)
+def _pick(dx: float, dy: float, cand: F64, viol: F64, n: int) -> int:
+    """separation.pick's argmin (numpy's: the first minimum, and a NaN before anything)."""
+    best, best_key = 0, 0.0
+    for j in range(n):
+        cost = math.hypot(cand[j, 0] - dx, cand[j, 1] - dy)
+        key = cost if viol[j] <= _CLEAN else 1e6 + viol[j] * 1e3 + cost * 1e-3
+        if key != key:
+            return j
+        if j == 0 or key < best_key:
+            best, best_key = j, key
+    return best
+
+
+@numba.njit(cache=True)
+def filter_rows(
+    cmd: F64, rows: I64, pos: F64, v0: F64, nb_next: F64, nb_valid: B8,
+    prev_p: F64, r_prev: F64, r_now: F64, r_lo: F64, near: B8, sig_d: F64, ring: F64,
+    d_min: float, pair_reach: float, gamma: float, accel: float, dt: float, d_keep: float,
+    lo_x: float, lo_y: float, hi_x: float, hi_y: float,
+) -> None:  # fmt: skip
+    """Replace, in place, cmd[rows[r]] by the nearest setpoint that keeps row r clear, as the numpy
+    `filter_rows` of stages/separate.py does. Arrays after `rows` are those rows' only (R, ...)."""
+    n_rows, n_slots = nb_valid.shape[0], nb_valid.shape[1]
+    n_m = r_now.shape[1]
+    scales = (1.0, 0.7, 0.45, 0.25, 0.1, 0.0)
+    # The neighbours are packed, nearest first, into as many columns as the busiest row needs: the
+    # columns summed (padding included) decide numpy's summation order, so the width is the batch's.
+    width = 1
+    for r in range(n_rows):
+        c = 0
+        for j in range(n_slots):
+            if nb_valid[r, j] and _near(nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1], pair_reach):
+                c += 1
+        width = max(width, c)
+    k = min(width, n_slots)
+    targets = False
+    for r in range(n_rows):
+        for j in range(n_m):
+            targets = targets or near[r, j]
+    dist = np.empty(n_slots)
+    is_near = np.empty(n_slots, np.bool_)
+    sel = np.empty(n_slots, np.int64)
+    u = np.empty((max(k, 1), 2))
+    gap = np.empty(max(k, 1))
+    ok = np.zeros(max(k, 1), np.bool_)
+    u_pt = np.zeros((2 * n_m, 2))
+    gap_pt = np.zeros(2 * n_m)
+    pt_ok = np.zeros(2 * n_m, np.bool_)
+    gap_blind = np.zeros(n_m)
+    blind = np.zeros(n_m, np.bool_)
+    scratch = np.empty(max(k, 2 * n_m, 1))
+    n_ring = ring.shape[0]
+    cand = np.empty((7 + n_ring, 2))
+    viol = np.empty(7 + n_ring)
+    desired = np.empty((1, 2))
+    for r in range(n_rows):
+        px, py = pos[r, 0], pos[r, 1]
+        # nearest first (a stable sort: ties keep slot order), then the slots not near, in slot order
+        n_near = 0
+        for j in range(n_slots):
+            is_near[j] = nb_valid[r, j] and _near(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py, pair_reach)
+            if is_near[j]:
+                dist[j] = math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+                a = n_near
+                while a > 0 and dist[sel[a - 1]] > dist[j]:
+                    sel[a] = sel[a - 1]
+                    a -= 1
+                sel[a] = j
+                n_near += 1
+        fill = n_near
+        for j in range(n_slots):
+            if fill >= k:
+                break
+            if not is_near[j]:
+                sel[fill] = j
+                fill += 1
+        for q in range(k):
+            j = sel[q]
+            d = math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+            dd = _max(d, 1e-9)
+            u[q, 0] = (nb_next[r, j, 0] - px) / dd
+            u[q, 1] = (nb_next[r, j, 1] - py) / dd
+            gap[q] = d - d_min
+            ok[q] = q < n_near
+        if targets:
+            _target_geometry(r, px, py, prev_p, r_prev, r_now, r_lo, near, sig_d, d_keep,
+                             u_pt, gap_pt, pt_ok, gap_blind, blind)  # fmt: skip
+        v0x, v0y = v0[r, 0], v0[r, 1]
+        g = rows[r]
+        dx, dy = cmd[g, 0], cmd[g, 1]
+        desired[0, 0], desired[0, 1] = dx, dy
+        _violations(v0x, v0y, desired, 0, 1, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind, blind, targets,
+                    gamma, accel, dt, scratch)  # fmt: skip
+        if not viol[0] > _CLEAN:
+            continue
+        # shorter along the desired setpoint, down to a stop; sliding past the nearest neighbour
+        wx, wy = (u[0, 0], u[0, 1]) if k > 0 else (0.0, 0.0)
+        for s in range(6):
+            cand[s, 0], cand[s, 1] = dx * scales[s], dy * scales[s]
+        towards = _max(dx * wx + dy * wy, 0.0)
+        cand[6, 0], cand[6, 1] = dx - towards * wx, dy - towards * wy
+        n_c = 7
+        for s in range(n_c):  # the fence, as separate._fence
+            cand[s, 0] = (_clip(px + cand[s, 0] * dt, lo_x, hi_x) - px) / dt
+            cand[s, 1] = (_clip(py + cand[s, 1] * dt, lo_y, hi_y) - py) / dt
+        _violations(v0x, v0y, cand, 0, n_c, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind, blind, targets,
+                    gamma, accel, dt, scratch)  # fmt: skip
+        lowest = math.inf
+        for s in range(n_c):
+            lowest = _min(lowest, viol[s])
+        if lowest > _CLEAN:  # stuck: then a ring of headings as well
+            for s in range(n_ring):
+                cand[n_c + s, 0] = (_clip(px + ring[s, 0] * dt, lo_x, hi_x) - px) / dt
+                cand[n_c + s, 1] = (_clip(py + ring[s, 1] * dt, lo_y, hi_y) - py) / dt
+            _violations(v0x, v0y, cand, n_c, n_c + n_ring, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind,
+                        blind, targets, gamma, accel, dt, scratch)  # fmt: skip
+            n_c += n_ring
+        best = _pick(dx, dy, cand, viol, n_c)
+        cmd[g, 0], cmd[g, 1] = cand[best, 0], cand[best, 1]
+
+
+@numba.njit(cache=True)
+def _target_geometry(
+    r: int, px: float, py: float, prev_p: F64, r_prev: F64, r_now: F64, r_lo: F64, near: B8, sig_d: F64,
+    d_keep: float, u_pt: F64, gap_pt: F64, pt_ok: B8, gap_blind: F64, blind: B8,
+) -> None:  # fmt: skip
+    """separate._TargetGeometry.of for row r, into the arrays after `d_keep` (orientation.
+    circle_intersections from last step's position and range to this step's)."""
+    n_m = r_now.shape[1]
+    qx, qy = prev_p[r, 0], prev_p[r, 1]
+    ex0, ey0 = px - qx, py - qy
+    base = math.hypot(ex0, ey0)
+    for j in range(n_m):
+        d1, d2 = r_prev[r, j], r_now[r, j]
+        ok = base > 1e-9 and math.isfinite(d1) and math.isfinite(d2)
+        safe = base if ok else 1.0
+        a = (d1 * d1 - d2 * d2 + safe * safe) / (2.0 * safe) if ok else 0.0
+        h = math.sqrt(_max(d1 * d1 - a * a if ok else 0.0, 0.0))
+        ex, ey = ex0 / safe, ey0 / safe
+        mx, my = qx + a * ex, qy + a * ey
+        placed = near[r, j] and ok and math.isfinite(d1) and base > 0.5
+        slack = 0.5 + 3.0 * sig_d[r, j] * d2 / _max(base, 0.5)
+        for side in range(2):
+            sx = mx + h * -ey if side == 0 else mx - h * -ey
+            sy = my + h * ex if side == 0 else my - h * ex
+            tx, ty = sx - px, sy - py
+            d_pt = math.hypot(tx, ty)
+            gp = d_pt - d_keep - slack
+            p = side * n_m + j
+            dd = _max(d_pt, 1e-9)
+            u_pt[p, 0], u_pt[p, 1] = tx / dd, ty / dd
+            pt_ok[p] = placed and math.isfinite(gp)
+            gap_pt[p] = _nan_to_num(gp)
+        gap_blind[j] = _nan_to_num(r_lo[r, j] - d_keep)
+        blind[j] = near[r, j] and not placed
