@@ -4,7 +4,9 @@
 
 1. CPU of one host flying 100 vehicles at speed-up 1, each fed by a controller (heartbeat 1 Hz,
    velocity setpoints 4 Hz) and copying its stream to a GCS socket  [<= 25 % of one core].
-2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none].
+2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none], beside the machine's own
+   floor: the host's schedule (a wake-up every 2.5 ms, late when more than a period late) run with no
+   work at all. On a VM whose virtual CPUs stall for a few ms now and then, that floor is not 0.
 3. Setpoint-to-motion latency: wall time from sending a velocity setpoint to a hovering vehicle to
    the first LOCAL_POSITION_NED (streamed every tick) that shows it moving  [<= one 50 ms tick].
 """
@@ -206,7 +208,30 @@ def _latency_samples(samples: int, send: Any, recv_until: Any, out: list[float])
         out.append(t_seen - t_send)
 
 
+def idle_schedule(period_s: float, seconds: float) -> tuple[int, int, float]:
+    """The vehicle host's loop (host.VehicleHost.run) with nothing to do: (late, ticks, worst lag s)."""
+    next_wall = time.monotonic()
+    end = next_wall + seconds
+    late = ticks = 0
+    worst = 0.0
+    while next_wall < end:
+        now = time.monotonic()
+        if now < next_wall:
+            select.select([], [], [], next_wall - now)
+            continue
+        lag = now - next_wall
+        worst = max(worst, lag)
+        ticks += 1
+        late += lag > period_s
+        next_wall += period_s
+    return late, ticks, worst
+
+
 def main() -> int:
+    if "--floor-only" in sys.argv:
+        late0, ticks0, worst0 = idle_schedule(0.05 / 20.0, float(sys.argv[-1]))
+        print(f"{late0} {ticks0} {worst0}")
+        return 0
     cpu, summary = load_test(100, 1.0, 20.0)
     print(f"100 vehicles, speed-up 1, 20 s: host CPU {100 * cpu:.1f} % of one core   [target <= 25 %]; {summary}")
     cpu12, summary12 = load_test(12, 20.0, 15.0)
@@ -214,6 +239,13 @@ def main() -> int:
     print(
         f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
         f"{late.group(2)} late of {late.group(1)} ticks   [target: none late]"
+    )
+    # the floor, in a process of its own as the host is, on an otherwise idle machine
+    out = subprocess.run([sys.executable, __file__, "--floor-only", "15"], capture_output=True, text=True, check=True)
+    late0, ticks0, worst0 = out.stdout.split()
+    print(
+        f"the same schedule with no work, 15 s: {late0} late of {ticks0} wake-ups, worst {1000 * float(worst0):.1f} ms "
+        "late   [this machine's floor for the line above]"
     )
     lat = latency_test()
     print(
