@@ -1,13 +1,13 @@
 """The separation filter's row loop (stage 6, stages/separate.py) compiled with numba, for the batch engine.
 
-It is the same arithmetic as the numpy code in stages/separate.py (`filter_rows`), operation for
-operation and in the same order, so that both give the same setpoints bit for bit (tests/unit/
-test_separation_jit.py holds them to it, and tests/scenario/test_one_brain.py compares robots that run
-the numpy code with the batch engine that runs this). What that takes, and why it matters: a robot's
-setpoint picks the nearest clean candidate, so one differing last bit can flip a near-tie and send an
-episode elsewhere. Hence:
+It is the same arithmetic as the numpy code in stages/separate.py (`_filter_rows`), operation for
+operation and in the same order, so that both give the same setpoints bit for bit
+(tests/unit/test_separation_jit.py holds them to it, on built inputs and whole episodes). What that
+takes, and why it matters: a robot's setpoint picks the nearest clean candidate, so one differing
+last bit can flip a near-tie and send an episode elsewhere. Hence:
 * sums are numpy's pairwise summation (`_np_sum`), not a running total;
-* `np.maximum`, `np.minimum`, `np.clip` and `np.argmin` keep numpy's NaN rules (`_max`, `_min`, ...);
+* `np.maximum`, `np.minimum`, `np.clip` and `np.argmin` keep numpy's rules for NaN and for a tie
+  between +0 and -0 (`_max`, `_min`, `_clip`, `_pick`);
 * values numpy takes from functions with vectorised implementations of their own (r**3, the ring's
   sines and cosines) come in computed by numpy.
 Only the batch engine uses it: for one robot (B = 1) numpy's overhead is spread over few rows and the
@@ -33,31 +33,31 @@ _CLEAN = 1e-9  # a violation this small is none (separation.pick)
 
 @numba.njit(cache=True)
 def _max(a: float, b: float) -> float:
-    """np.maximum: NaN if either is NaN."""
+    """np.maximum: NaN if either is NaN; on a tie (+0 and -0) the second."""
     if a != a:
         return a
     if b != b:
         return b
-    return a if a >= b else b
+    return a if a > b else b
 
 
 @numba.njit(cache=True)
 def _min(a: float, b: float) -> float:
-    """np.minimum: NaN if either is NaN."""
+    """np.minimum: NaN if either is NaN; on a tie (+0 and -0) the second."""
     if a != a:
         return a
     if b != b:
         return b
-    return a if a <= b else b
+    return a if a < b else b
 
 
 @numba.njit(cache=True)
 def _clip(x: float, lo: float, hi: float) -> float:
-    """np.clip for floats: NaN stays NaN."""
+    """np.clip for floats: NaN stays NaN; on a tie with a bound, x itself."""
     if x != x:
         return x
-    y = x if x > lo else lo
-    return y if y < hi else hi
+    y = lo if x < lo else x
+    return hi if y > hi else y
 
 
 @numba.njit(cache=True)
@@ -138,8 +138,9 @@ def _np_sum(a: F64, lo: int, n: int) -> float:
 
 @numba.njit(cache=True)
 def _near(dx: float, dy: float, reach: float) -> bool:
-    """hypot(dx, dy) < reach, with hypot (a slow libm call) only where the squares cannot tell: they
-    are within a few units in the last place of it, so a margin of 1e-9 is far more than enough."""
+    """hypot(dx, dy) < reach for reach > 0 (reach**2 a normal float), with hypot (a slow libm call)
+    only where the squares cannot tell: they are within a few units in the last place of it, so a
+    margin of 1e-9 is far more than enough. An overflow (s = inf) is far; a NaN falls to hypot."""
     s = dx * dx + dy * dy
     if s > reach * reach * (1.0 + 1e-9):
         return False
@@ -222,7 +223,8 @@ def filter_rows(
     lo_x: float, lo_y: float, hi_x: float, hi_y: float,
 ) -> None:  # fmt: skip
     """Replace, in place, cmd[rows[r]] by the nearest setpoint that keeps row r clear, as the numpy
-    `filter_rows` of stages/separate.py does. Arrays after `rows` are those rows' only (R, ...)."""
+    `_filter_rows` of stages/separate.py does. Arrays after `rows` are those rows' only (R, ...), and
+    their shapes must agree (the caller checks: nothing here is bounds-checked). pair_reach > 0."""
     n_rows, n_slots = nb_valid.shape[0], nb_valid.shape[1]
     n_m = r_now.shape[1]
     scales = (1.0, 0.7, 0.45, 0.25, 0.1, 0.0)

@@ -3,17 +3,20 @@
 A near-tie between candidates makes any last-bit difference a different setpoint, and an episode then
 goes elsewhere: so the comparison is exact, on inputs built to reach every branch (crowds wider than
 numpy's 8-way summation and its 128-element recursion, silent slots, targets placed by two ranges or
-known by one, robots boxed in until only the ring of headings is left, the fence), and on whole batch
-episodes.
+known by one, none near, robots boxed in until only the ring of headings is left, the fence, NaN and
+infinite inputs), and on whole batch episodes.
 """
 
 import dataclasses
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import simulated_vehicles.batch.engine as engine
+import swarmctl.core.separation_jit as separation_jit
 import swarmctl.core.stages.separate as separate_stage
 from simulated_vehicles.batch.engine import run_episodes
 from swarmctl.config import scenario
@@ -23,25 +26,46 @@ from swarmctl.core.state import Inbox, Observation
 
 pytestmark = pytest.mark.unit
 
-CFG = scenario(robots=2, targets_count=3, area_width_m=400.0, area_height_m=400.0).robot_config()
+
+def _cfg(targets: int):
+    return scenario(robots=2, targets_count=targets, area_width_m=400.0, area_height_m=400.0).robot_config()
+
+
+CFG = _cfg(3)
+
+
+@pytest.fixture
+def kernel_calls(monkeypatch) -> list[int]:
+    """How many times the kernel ran (so that a comparison is never numpy against numpy)."""
+    calls: list[int] = []
+    kernel = separation_jit.filter_rows
+
+    def counted(*args):
+        calls.append(args[1].size)
+        return kernel(*args)
+
+    monkeypatch.setattr(separation_jit, "filter_rows", counted)
+    return calls
 
 
 @pytest.mark.parametrize("n", [*range(0, 140), 250, 511, 1000, 4099])
 def test_the_sum_is_numpys_pairwise_sum(n):
     rng = np.random.default_rng(n)
-    x = np.abs(rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n))  # wide range: order shows
+    x = rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)  # wide range and both signs: order shows
     assert _np_sum(x, 0, n) == x.sum()
 
 
-def _case(rng: np.random.Generator, b: int, k: int, crowd_m: float):
-    """A batch of b robots, each with k neighbour slots, packed into a square of crowd_m metres."""
-    mission = CFG.mission
-    m = CFG.n_targets
+def _case(rng: np.random.Generator, cfg, b: int, k: int, crowd_m: float, *, dense: bool = False, odd: bool = False):
+    """A batch of b robots, each with k neighbour slots, packed into a square of crowd_m metres. dense:
+    every slot valid and none empty; odd: a few NaN and infinite positions, velocities and setpoints."""
+    mission = cfg.mission
+    m = cfg.n_targets
     pos = rng.uniform(0.0, crowd_m, (b, 2))
     pos[: b // 10, 0] = mission.robot_radius_m  # some on the fence
     nb = pos[:, None, :] + rng.normal(0.0, crowd_m / 6, (b, k, 2))
-    valid = rng.random((b, k)) < 0.8
-    nb[rng.random((b, k)) < 0.05] = np.nan  # slots that hold nothing
+    valid = rng.random((b, k)) < (1.0 if dense else 0.8)
+    if not dense:
+        nb[rng.random((b, k)) < 0.05] = np.nan  # slots that hold nothing
     dist = np.where(valid, np.hypot(*(pos[:, None, :] - nb).transpose(2, 0, 1)), np.inf)
     dist = np.where(np.isnan(dist), np.inf, dist)
     speed = rng.uniform(0.0, mission.vmax_mps, (b, 1))
@@ -53,12 +77,33 @@ def _case(rng: np.random.Generator, b: int, k: int, crowd_m: float):
     readings = mission.signal_power / rng_m**2
     prev_range = np.where(rng.random((b, m)) < 0.7, rng_m + rng.normal(0.0, 2.0, (b, m)), np.nan)
     prev_pos = pos - np.where(rng.random((b, 1)) < 0.8, v0 * mission.step_s, 0.0)  # some did not move
+    if odd:
+        for a in (pos, v0, desired, prev_pos):
+            a[rng.integers(0, b, 3), rng.integers(0, 2, 3)] = rng.choice([np.nan, np.inf, -np.inf], 3)
     hood = Neighbourhood(Inbox(valid=valid, msg=SimpleNamespace(pos_next_m=nb)), pos[:, None, :] - nb, dist)  # type: ignore[arg-type]
     return desired, v0, hood, Observation(pos, readings, 7), prev_pos, prev_range
 
 
-@pytest.mark.parametrize(("k", "crowd_m"), [(0, 50.0), (1, 10.0), (5, 12.0), (12, 8.0), (40, 6.0), (150, 5.0)])
-def test_compiled_setpoints_are_numpys_bit_for_bit(k, crowd_m, monkeypatch):
+CASES = {
+    "alone": dict(k=0, crowd_m=50.0),
+    "one slot": dict(k=1, crowd_m=10.0),
+    "few": dict(k=5, crowd_m=12.0),
+    "a dozen": dict(k=12, crowd_m=8.0),
+    "forty": dict(k=40, crowd_m=6.0),
+    "crowd": dict(k=150, crowd_m=5.0),
+    "beyond 128 near": dict(k=300, crowd_m=4.0, dense=True),
+    "12 targets": dict(k=12, crowd_m=8.0, targets=12),
+    "no target near": dict(k=12, crowd_m=8.0, far=True),
+    "NaN and inf": dict(k=12, crowd_m=8.0, odd=True),
+}
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_compiled_setpoints_are_numpys_bit_for_bit(name, monkeypatch, kernel_calls):
+    case = dict(CASES[name])
+    k, crowd_m = case.pop("k"), case.pop("crowd_m")
+    cfg = _cfg(case.pop("targets", 3))
+    far = case.pop("far", False)
     widths: list[int] = []
     pick = separate_stage.pick
 
@@ -69,29 +114,57 @@ def test_compiled_setpoints_are_numpys_bit_for_bit(k, crowd_m, monkeypatch):
     monkeypatch.setattr(separate_stage, "pick", counting_pick)
     rng = np.random.default_rng(k)
     for _ in range(4):
-        desired, v0, hood, obs, prev_pos, prev_range = _case(rng, 300, k, crowd_m)
-        args = (CFG, desired, v0, hood, obs)
+        desired, v0, hood, obs, prev_pos, prev_range = _case(rng, cfg, 300, k, crowd_m, **case)
+        if far:
+            obs = Observation(obs.pos_m, np.full_like(obs.readings, np.nan), obs.step)
+        args = (cfg, desired, v0, hood, obs)
         kw = {"prev_pos_m": prev_pos, "prev_range_m": prev_range}
-        want = separate_stage.separate(*args, **kw, compiled=False)
-        got = separate_stage.separate(*args, **kw, compiled=True)
+        with np.errstate(invalid="ignore", over="ignore"):  # the NaN and infinite inputs
+            want = separate_stage.separate(*args, **kw, compiled=False)
+            got = separate_stage.separate(*args, **kw, compiled=True)
         for name in ("command_mps", "pos_next_m", "range_m"):
             a, b = getattr(want, name), getattr(got, name)
             assert np.array_equal(a, b, equal_nan=True), name
             assert np.array_equal(np.signbit(a), np.signbit(b)), name  # even the zeros' signs
+    assert len(kernel_calls) == 4
     if k >= 5:
         assert 39 in widths, "no robot was boxed in: the ring of headings went untested"
-    assert 7 in widths, "no desired setpoint broke a rule"
+    if k or not far:
+        assert 7 in widths, "no desired setpoint broke a rule"
 
 
-def test_batch_episodes_are_the_same_with_and_without_the_kernel(monkeypatch):
+def test_batch_episodes_are_the_same_with_and_without_the_kernel(monkeypatch, kernel_calls):
     """Whole episodes, crowded (18 robots on 300 m), trajectories included: identical floats."""
     sc = scenario(robots=18, targets_count=2, area_width_m=300.0, area_height_m=300.0, max_steps=150)
     seeds = [1, 2, 3]
     compiled = run_episodes(sc, seeds, record=True)
+    assert kernel_calls, "the batch engine did not run the kernel"
+    kernel_calls.clear()
     decide = engine.decide
     monkeypatch.setattr(engine, "decide", lambda *a, compiled=True, **kw: decide(*a, compiled=False, **kw))
     plain = run_episodes(sc, seeds, record=True)
+    assert not kernel_calls
     for a, b in zip(compiled, plain, strict=True):
         da, db = dataclasses.asdict(a), dataclasses.asdict(b)
         da.pop("wall_s"), db.pop("wall_s")
         assert da == db
+
+
+def test_a_robots_decision_never_loads_numba():
+    """The robot runtime's decide (compiled=False, as swarmctl.runtime.machine calls it) imports nothing
+    of numba, even near a neighbour and a target, where the filter runs."""
+    code = """
+import sys
+import numpy as np
+from swarmctl.config import scenario
+from swarmctl.core.controller import decide
+from swarmctl.core.state import initial_state
+from tests.helpers import inbox
+cfg = scenario(robots=2, targets=((103.0, 100.0),), noise_sigma=0.0).robot_config()
+st = initial_state(np.array([0]), np.array([1]), np.array([[100.0, 100.0]]), np.array([[5.0, 0.0]]), 1, 12)
+reading = np.array([[cfg.mission.signal_power / 9.0]])  # the target 3 m away
+dec = decide(cfg, st, np.array([[100.0, 100.0]]), reading, inbox([[102.0, 100.0]]), 3)
+print(np.isfinite(dec.command_mps).all(), sorted(m for m in sys.modules if m.split(".")[0] == "numba"))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert r.stdout.split() == ["True", "[]"], r.stdout + r.stderr

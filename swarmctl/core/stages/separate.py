@@ -169,6 +169,14 @@ def _filter_rows_compiled(
 
     mission = cfg.mission
     rows = near.rows
+    b, k = hood.inbox.valid.shape
+    m = near.r_now.shape[1]
+    # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
+    assert cmd.shape == (b, 2) and pos.shape == (b, 2) and v0_mps.shape == (b, 2), "separate: rows disagree"
+    assert prev_pos_m.shape == (b, 2) and prev_range_m.shape == (b, m) and near.near_t.shape == (rows.size, m)
+    assert hood.inbox.msg.pos_next_m.shape == (b, k, 2), "separate: neighbour slots disagree"
+    assert rows.size == 0 or (0 <= rows.min() and rows.max() < b)
+    assert near.pair_reach > 0.0
     # what numpy computes with vectorised functions of its own is handed over, not recomputed
     sig_d = near.r_now**3 * mission.noise_sigma / (2.0 * mission.signal_power)
     ring = np.ascontiguousarray(ring_setpoints(1, mission.vmax_mps)[0])
