@@ -146,7 +146,8 @@ class World:
         cfg = self.cfg
         d = self.target_distance_m()
         e, n, m = d.shape
-        eta = cfg.noise_sigma * rng.normal(self.seeds[:, None], np.arange(n)[None, :], step, (m,))
+        # the draws compiled (numba, as the physics): the same numbers as the robots' numpy would give
+        eta = cfg.noise_sigma * rng.normal(self.seeds[:, None], np.arange(n)[None, :], step, (m,), compiled=True)
         reading = expected_intensity(cfg.signal_power, d, cfg.target_radius_m) + eta
         return np.where(d <= cfg.detect_range_m, reading, np.nan)
 

@@ -51,9 +51,9 @@ def decide(
     obs = Observation(pos_m, readings, step, fresh)
     hood = hear(cfg, obs, inbox)
     per = perceive(cfg, st, obs, hood)
-    div = divide(cfg, st, per, hood, obs)
+    div = divide(cfg, st, per, hood, obs, compiled=compiled)
     modes = div.modes
-    steering = steer(cfg, st, modes, per, hood, obs)
+    steering = steer(cfg, st, modes, per, hood, obs, compiled=compiled)
     wanted = avoid(cfg, steering.command_mps, modes.mode, hood, obs)
     sep = separate(
         cfg, wanted, st.vel_mps, hood, obs, prev_pos_m=st.prev_pos_m, prev_range_m=st.prev_range_m, compiled=compiled

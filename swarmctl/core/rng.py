@@ -53,9 +53,13 @@ def _u64(x: ArrayLike) -> NDArray[np.uint64]:
 
 
 def uniform(
-    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...] = ()
-) -> NDArray[np.float64]:
-    """Uniform [0, 1) draws of shape broadcast(seed, robot, step) + lanes."""
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...] = (), *,
+    compiled: bool = False,
+) -> NDArray[np.float64]:  # fmt: skip
+    """Uniform [0, 1) draws of shape broadcast(seed, robot, step) + lanes. `compiled`: the same draws
+    from the numba kernel (swarmctl.core.rng_jit), for the batch engine."""
+    if compiled:
+        return _uniform_compiled(seed, robot, step, stream, lanes)
     h = _mix(_u64(seed))
     with np.errstate(over="ignore"):
         h = _mix(h ^ _u64(robot))
@@ -68,8 +72,22 @@ def uniform(
     return (np.asarray(h) >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
-def normal(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...] = ()) -> NDArray[np.float64]:
+def _uniform_compiled(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...]
+) -> NDArray[np.float64]:
+    from .rng_jit import uniform_rows  # numba is imported only where the batch engine asks for it
+
+    s, r, t = np.broadcast_arrays(_u64(seed), _u64(robot), _u64(step))
+    shape = s.shape
+    n = int(np.prod(lanes)) if lanes else 0
+    out = uniform_rows(s.ravel(), r.ravel(), t.ravel(), np.uint64(stream), n)
+    return out.reshape(shape + lanes)
+
+
+def normal(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...] = (), *, compiled: bool = False
+) -> NDArray[np.float64]:
     """Standard normal draws (Box-Muller over two independent streams)."""
-    u1 = uniform(seed, robot, step, STREAM_NOISE, lanes)
-    u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes)
+    u1 = uniform(seed, robot, step, STREAM_NOISE, lanes, compiled=compiled)
+    u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes, compiled=compiled)
     return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)

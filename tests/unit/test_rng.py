@@ -23,3 +23,27 @@ def test_streams_steps_and_robots_are_independent():
 def test_normal_draws_are_standard_normal_and_accept_negative_seeds():
     z = rng.normal(-12345, np.arange(50000), 9)
     assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
+
+
+def test_the_compiled_draws_are_numpys_bit_for_bit(monkeypatch):
+    """rng_jit (the batch engine's and the world's) against the numpy code (the robots'), over negative
+    and 64-bit seeds, negative robots and steps, every stream, no lanes and 2-D lanes, scalars and
+    broadcasting; and the kernel really ran."""
+    import swarmctl.core.rng_jit as rng_jit
+
+    calls = []
+    kernel = rng_jit.uniform_rows
+    monkeypatch.setattr(rng_jit, "uniform_rows", lambda *a: calls.append(1) or kernel(*a))
+    g = np.random.default_rng(0)
+    seed = g.integers(-(2**63), 2**63 - 1, 40, dtype=np.int64)
+    robot = g.integers(-5, 1000, 40)
+    for step in (0, 7, -3, 2**40):
+        for stream in (rng.STREAM_RESPONSE, rng.STREAM_PSO, rng.STREAM_NOISE, rng.STREAM_NOISE2, rng.STREAM_SPIRAL):
+            for lanes in ((), (3,), (2, 2)):
+                want = rng.uniform(seed, robot, step, stream, lanes)
+                got = rng.uniform(seed, robot, step, stream, lanes, compiled=True)
+                assert got.shape == want.shape and np.array_equal(got, want)
+    assert rng.uniform(5, 3, 9, 2, compiled=True) == rng.uniform(5, 3, 9, 2)
+    s, r = np.arange(4)[:, None], np.arange(3)[None, :]
+    assert np.array_equal(rng.normal(s, r, 11, (2,), compiled=True), rng.normal(s, r, 11, (2,)))
+    assert len(calls) == 4 * 5 * 3 + 1 + 2

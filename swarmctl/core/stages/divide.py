@@ -26,7 +26,10 @@ class Division:
     modes: ModeUpdate  # the new mode and target of every robot, and what happened
 
 
-def divide(cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation) -> Division:
+def divide(
+    cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, *, compiled: bool = False
+) -> Division:
+    """`compiled`: the response draws from the numba kernel (the same draws)."""
     inbox, readings, step = hood.inbox, obs.readings, obs.step
     gossip = (inbox.valid[..., None] & inbox.msg.captured).any(axis=1)
     captured_now = (readings >= cfg.mission.capture_intensity) & ~st.captured & ~gossip
@@ -35,7 +38,7 @@ def divide(cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhoo
     m = cfg.model
     s = stimulus(per.own_i, inbox, m.indirect_stimulus_gain)
     theta = m.response_threshold_factor * cfg.mission.detect_threshold
-    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (readings.shape[1],))
+    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (readings.shape[1],), compiled=compiled)
     responds = (s > 0) & (u < response_probability(s, theta))
     rules = ModeRules(m.alliance_max, m.exit_patience_steps, m.punishment_steps)
     inputs = ModeInputs(

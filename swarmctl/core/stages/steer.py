@@ -257,10 +257,10 @@ def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbo
     return Steering(cmd, center, phi, PlanState.of(st))
 
 
-def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int) -> F64:
+def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int, compiled: bool) -> F64:
     """Eq. 11 and 13 for the searchers; the AO estimates they adopt go into `per`'s estimate arrays."""
     m = cfg.model
-    r12 = rng.uniform(sub.seed, sub.robot_id, step, rng.STREAM_PSO, (2, 2))
+    r12 = rng.uniform(sub.seed, sub.robot_id, step, rng.STREAM_PSO, (2, 2), compiled=compiled)
     pull = social_pull(cfg, sub, step)
     est = pull.estimate_m
     social = np.where(np.isfinite(est[:, :1]), est, pull.swarm_best_m)
@@ -316,10 +316,12 @@ def _home(cfg: RobotConfig, sub: Searchers, per: Perception, pull: SocialPull) -
 
 
 def steer(
-    cfg: RobotConfig, st: RobotState, modes: ModeUpdate, per: Perception, hood: Neighbourhood, obs: Observation
-) -> Steering:
+    cfg: RobotConfig, st: RobotState, modes: ModeUpdate, per: Perception, hood: Neighbourhood, obs: Observation,
+    *, compiled: bool = False,
+) -> Steering:  # fmt: skip
     """`st` is the state before this step (its spiral, its last velocity); `modes` the new modes and
-    targets. Searching robots' AO estimates are written into `per`'s estimate arrays."""
+    targets. Searching robots' AO estimates are written into `per`'s estimate arrays. `compiled`: the
+    PSO's random draws from the numba kernel (the same draws)."""
     if cfg.model.roaming == Roaming.SECTOR:
         cmd, plan = sector_roam(cfg, st, modes.mode, obs.pos_m, hood, obs.step, obs.sensed)
         out = Steering(cmd, st.spiral_center_m, st.spiral_phi, plan)
@@ -327,5 +329,5 @@ def steer(
         out = _roam(cfg, st, modes.mode, obs.pos_m, hood)
     sub = Searchers.select(st, modes, per, obs.pos_m, hood)
     if sub is not None:  # only the searching robots pay for the PSO bookkeeping
-        out.command_mps[sub.rows] = _search(cfg, sub, per, obs.step)
+        out.command_mps[sub.rows] = _search(cfg, sub, per, obs.step, compiled)
     return out
