@@ -10,12 +10,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from swarmctl.config import RobotConfig
 
 from .. import rng
 from ..division import response_probability, stimulus
 from ..modes import ModeInputs, ModeRules, ModeUpdate, next_modes
-from ..state import B8, Observation, RobotState
+from ..state import B8, F64, Events, Observation, RobotState
 from .hear import Neighbourhood
 from .perceive import Perception
 
@@ -29,16 +31,18 @@ class Division:
 def divide(
     cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, *, compiled: bool = False
 ) -> Division:
-    """`compiled`: the response draws from the numba kernel (the same draws)."""
+    """`compiled`: the numba kernel (swarmctl.core.division_jit) decides, with the same result."""
     inbox, readings, step = hood.inbox, obs.readings, obs.step
+    m = cfg.model
+    theta = m.response_threshold_factor * cfg.mission.detect_threshold
+    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (readings.shape[1],), compiled=compiled)
+    if compiled:
+        return _divide_compiled(cfg, st, per, hood, obs, u, theta)
     gossip = (inbox.valid[..., None] & inbox.msg.captured).any(axis=1)
     captured_now = (readings >= cfg.mission.capture_intensity) & ~st.captured & ~gossip
     captured = st.captured | gossip | captured_now
 
-    m = cfg.model
     s = stimulus(per.own_i, inbox, m.indirect_stimulus_gain)
-    theta = m.response_threshold_factor * cfg.mission.detect_threshold
-    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (readings.shape[1],), compiled=compiled)
     responds = (s > 0) & (u < response_probability(s, theta))
     rules = ModeRules(m.alliance_max, m.exit_patience_steps, m.punishment_steps)
     inputs = ModeInputs(
@@ -55,3 +59,37 @@ def divide(
         stimulus=s,
     )
     return Division(captured, next_modes(rules, inputs, inbox))
+
+
+def _divide_compiled(
+    cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, u: F64, theta: float
+) -> Division:
+    """`divide` by the numba kernel, one robot at a time: the same result."""
+    from ..division_jit import divide_rows  # numba is imported only where the batch engine asks for it
+
+    inbox, readings = hood.inbox, obs.readings
+    b, m = readings.shape
+    k = inbox.valid.shape[1]
+    msg = inbox.msg
+    nb_captured, nb_i = np.ascontiguousarray(msg.captured), np.ascontiguousarray(msg.intensity)
+    nb_mode, nb_target, nb_id = (np.ascontiguousarray(a) for a in (msg.mode, msg.target, msg.robot_id))
+    # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
+    shapes = [a.shape for a in (nb_captured, nb_i, nb_mode, nb_target, nb_id)]
+    assert shapes == [(b, k, m), (b, k, m), (b, k), (b, k), (b, k)], "divide: neighbour slots disagree"
+    assert st.captured.shape == per.own_i.shape == u.shape == (b, m) and st.mode.shape == (b,)
+    assert per.last_improve_step.shape == st.punished_until.shape == (b, m)
+    rules = cfg.model
+    captured, captured_now = np.empty((b, m), bool), np.empty((b, m), bool)
+    mode, target = np.empty(b, np.int64), np.empty(b, np.int64)
+    joined, exited, displaced = np.empty(b, np.int64), np.empty(b, np.int64), np.empty(b, np.int64)
+    last_improve, punished = per.last_improve_step.copy(), st.punished_until.copy()
+    divide_rows(
+        obs.step, np.ascontiguousarray(readings), cfg.mission.capture_intensity, np.ascontiguousarray(st.captured),
+        np.ascontiguousarray(per.own_i), rules.indirect_stimulus_gain, theta, np.ascontiguousarray(u),
+        np.ascontiguousarray(st.mode), np.ascontiguousarray(st.target), np.ascontiguousarray(st.robot_id),
+        last_improve, punished, np.ascontiguousarray(inbox.valid), nb_captured, nb_i, nb_mode, nb_target, nb_id,
+        rules.alliance_max, rules.exit_patience_steps, rules.punishment_steps,
+        captured, captured_now, np.empty((b, m)), mode, target, joined, exited, displaced,
+    )  # fmt: skip
+    events = Events(mode_before=st.mode, joined=joined, exited=exited, displaced=displaced, captured_now=captured_now)
+    return Division(captured, ModeUpdate(mode, target, last_improve, punished, events))
