@@ -54,7 +54,7 @@ def decide(
     div = divide(cfg, st, per, hood, obs, compiled=compiled)
     modes = div.modes
     steering = steer(cfg, st, modes, per, hood, obs, compiled=compiled)
-    wanted = avoid(cfg, steering.command_mps, modes.mode, hood, obs)
+    wanted = avoid(cfg, steering.command_mps, modes.mode, hood, obs, compiled=compiled)
     sep = separate(
         cfg, wanted, st.vel_mps, hood, obs, prev_pos_m=st.prev_pos_m, prev_range_m=st.prev_range_m, compiled=compiled
     )

@@ -42,11 +42,12 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                               "swarmctl.runtime.mavlink_signing"}, set()),
     "swarmctl.config": ({"swarmctl.protocol", "swarmctl.geo"}, set()),
     "swarmctl.core": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core.separation_jit",
-                       "swarmctl.core.rng_jit", "swarmctl.core.division_jit"}, {"numpy"}),
+                       "swarmctl.core.rng_jit", "swarmctl.core.division_jit", "swarmctl.core.avoid_jit"}, {"numpy"}),
     # the compiled stages: imported only when the batch engine asks for them (a robot never loads numba)
     "swarmctl.core.separation_jit": ({"swarmctl.protocol", "swarmctl.config"}, {"numpy", "numba"}),
     "swarmctl.core.rng_jit": (set(), {"numpy", "numba"}),
     "swarmctl.core.division_jit": ({"swarmctl.protocol"}, {"numpy", "numba"}),
+    "swarmctl.core.avoid_jit": ({"swarmctl.protocol"}, {"numpy", "numba"}),
     "swarmctl.runtime": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core", "swarmctl.geo",
                           "swarmctl.private_files", "swarmctl.credentials"},
                          {"numpy", "pymavlink", "zenoh"}),

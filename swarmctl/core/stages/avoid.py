@@ -16,10 +16,15 @@ from ..state import F64, I64, Observation, SearchMode
 from .hear import Neighbourhood
 
 
-def avoid(cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbourhood, obs: Observation) -> F64:
-    """The velocity setpoint each robot sends for the next step."""
+def avoid(
+    cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbourhood, obs: Observation, *, compiled: bool = False
+) -> F64:
+    """The velocity setpoint each robot sends for the next step. `compiled`: by the numba kernel
+    (swarmctl.core.avoid_jit), with the same result."""
     m, mission = cfg.model, cfg.mission
     pos_m, step_s = obs.pos_m, mission.step_s
+    if compiled:
+        return _avoid_compiled(cfg, command_mps, mode, hood, obs)
     moving = (mode == SearchMode.ROAMING) | (mode == SearchMode.SEARCH)
     # Only pairs that can be that close are worth the second geometry.
     push = np.zeros((mode.shape[0], 2))
@@ -36,3 +41,25 @@ def avoid(cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbourhood, ob
     lo, hi = np.array([margin, margin]), np.array(mission.area_m) - margin
     cmd = (np.clip(pos_m + cmd * step_s, lo, hi) - pos_m) / step_s
     return np.where(((mode == SearchMode.CAPTURE) | (mode == SearchMode.DONE))[:, None], 0.0, cmd)
+
+
+def _avoid_compiled(cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbourhood, obs: Observation) -> F64:
+    from ..avoid_jit import avoid_rows  # numba is imported only where the batch engine asks for it
+
+    m, mission = cfg.model, cfg.mission
+    b, k = hood.dist_m.shape
+    msg = hood.inbox.msg
+    nb_pos, nb_vel = np.ascontiguousarray(msg.pos_m), np.ascontiguousarray(msg.vel_mps)
+    # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
+    assert nb_pos.shape == nb_vel.shape == (b, k, 2) and obs.pos_m.shape == command_mps.shape == (b, 2)
+    assert mode.shape == (b,)
+    margin = mission.robot_radius_m
+    hi = np.array(mission.area_m) - margin
+    out = np.empty((b, 2))
+    avoid_rows(
+        np.ascontiguousarray(command_mps), np.ascontiguousarray(mode), np.ascontiguousarray(obs.pos_m),
+        np.ascontiguousarray(hood.dist_m), nb_pos, nb_vel, m.avoid_range_m + 2.0 * mission.vmax_mps * mission.step_s,
+        m.avoid_gain, m.avoid_range_m, mission.vmax_mps, mission.step_s, margin, margin, float(hi[0]), float(hi[1]),
+        out,
+    )  # fmt: skip
+    return out

@@ -1,0 +1,91 @@
+"""The avoid stage (stages/avoid.py: collision avoidance, the Vmax clamp and the geofence) compiled
+with numba, one robot at a time, for the batch engine.
+
+The numpy code remains the definition, and this repeats its arithmetic in its order
+(tests/unit/test_avoid_jit.py compares them exactly). The repulsion is numpy's sum over the
+neighbours, a running total from zero, and it takes every slot: a slot out of range adds its
+vector times zero, as numpy's does. numpy's NaN and signed-zero rules are kept.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmctl.protocol.state import SearchMode
+
+F64 = NDArray[np.float64]
+B8 = NDArray[np.bool_]
+I64 = NDArray[np.int64]
+
+_ROAMING, _SEARCH, _CAPTURE, _DONE = (int(m) for m in SearchMode)
+
+
+@numba.njit(cache=True)
+def _max(a: float, b: float) -> float:
+    """np.maximum: NaN if either is NaN; on a tie (+0 and -0) the second."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a > b else b
+
+
+@numba.njit(cache=True)
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for floats: NaN stays NaN; on a tie with a bound, x itself."""
+    if x != x:
+        return x
+    y = lo if x < lo else x
+    return hi if y > hi else y
+
+
+@numba.njit(cache=True)
+def avoid_rows(
+    command: F64, mode: I64, pos: F64, dist: F64, nb_pos: F64, nb_vel: F64,
+    close_m: float, gain: float, range_m: float, vmax: float, dt: float,
+    lo_x: float, lo_y: float, hi_x: float, hi_y: float, out: F64,
+) -> None:  # fmt: skip
+    """out (B, 2): the setpoints stages/avoid.py `avoid` returns. dist (B, K) is hear's distance to
+    each neighbour (+inf where not heard)."""
+    b, k = dist.shape
+    for i in range(b):
+        px, py = pos[i, 0], pos[i, 1]
+        fx, fy = 0.0, 0.0  # the push: zero for a robot with nobody close
+        any_close = False
+        for j in range(k):
+            any_close = any_close or dist[i, j] < close_m
+        if any_close:
+            # apf.pair_geometry against where each neighbour will be, then apf.avoidance_force
+            any_near = False
+            for j in range(k):
+                if dist[i, j] < close_m:
+                    dx = px - (nb_pos[i, j, 0] + nb_vel[i, j, 0] * dt)
+                    dy = py - (nb_pos[i, j, 1] + nb_vel[i, j, 1] * dt)
+                    any_near = any_near or math.hypot(dx, dy) < range_m
+            if any_near:
+                for j in range(k):
+                    dx = px - (nb_pos[i, j, 0] + nb_vel[i, j, 0] * dt)
+                    dy = py - (nb_pos[i, j, 1] + nb_vel[i, j, 1] * dt)
+                    r = math.hypot(dx, dy) if dist[i, j] < close_m else math.inf
+                    mag = 0.0
+                    if r < range_m:
+                        rr = _max(r, 0.5)
+                        mag = gain / (rr * rr * _max(r, 1e-9))
+                    fx += dx * mag
+                    fy += dy * mag
+        md = mode[i]
+        moving = md == _ROAMING or md == _SEARCH
+        cx = command[i, 0] + fx if moving else 0.0
+        cy = command[i, 1] + fy if moving else 0.0
+        s = math.hypot(cx, cy)  # apf.clamp_speed
+        scale = vmax / _max(s, 1e-12) if s > vmax else 1.0
+        cx, cy = cx * scale, cy * scale
+        cx = (_clip(px + cx * dt, lo_x, hi_x) - px) / dt  # the geofence
+        cy = (_clip(py + cy * dt, lo_y, hi_y) - py) / dt
+        if md == _CAPTURE or md == _DONE:
+            cx, cy = 0.0, 0.0
+        out[i, 0], out[i, 1] = cx, cy

@@ -1,0 +1,52 @@
+"""The compiled avoid stage (swarmctl.core.avoid_jit) gives the numpy code's setpoints bit for bit:
+crowds inside the avoidance range, robots in every mode, neighbours heard and not, speeds above Vmax
+for the clamp, the fence, and NaN and infinite neighbour records."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import swarmctl.core.avoid_jit as avoid_jit
+from swarmctl.config import scenario
+from swarmctl.core.stages.avoid import avoid
+from swarmctl.core.stages.hear import Neighbourhood
+from swarmctl.core.state import Inbox, Observation, SearchMode
+
+pytestmark = pytest.mark.unit
+
+CFG = scenario(robots=2, area_width_m=300.0, area_height_m=300.0).robot_config()
+
+
+@pytest.mark.parametrize(("k", "crowd_m", "odd"), [(0, 10.0, False), (3, 6.0, False), (20, 15.0, False), (20, 8.0, True)])
+def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
+    calls = []
+    kernel = avoid_jit.avoid_rows
+    monkeypatch.setattr(avoid_jit, "avoid_rows", lambda *a: calls.append(1) or kernel(*a))
+    rng = np.random.default_rng(k)
+    b, vmax = 1500, CFG.mission.vmax_mps
+    pushed = 0
+    for _ in range(3):
+        pos = rng.uniform(0.0, crowd_m, (b, 2))
+        pos[: b // 10, 1] = CFG.mission.robot_radius_m  # on the fence
+        nb_pos = pos[:, None, :] + rng.normal(0.0, crowd_m / 4, (b, k, 2))
+        nb_vel = rng.normal(0.0, vmax / 2, (b, k, 2))
+        heard = rng.random((b, k)) < 0.8
+        if odd:
+            nb_pos[rng.random((b, k)) < 0.05] = np.nan
+            nb_vel[rng.random((b, k)) < 0.02] = np.inf
+        dist = np.where(heard, np.hypot(*(pos[:, None, :] - nb_pos).transpose(2, 0, 1)), np.inf)
+        dist = np.where(np.isnan(dist), np.inf, dist)
+        msg = SimpleNamespace(pos_m=nb_pos, vel_mps=nb_vel)
+        hood = Neighbourhood(Inbox(valid=heard, msg=msg), pos[:, None, :] - nb_pos, dist)  # type: ignore[arg-type]
+        command = rng.uniform(-2 * vmax, 2 * vmax, (b, 2))  # some beyond Vmax: the clamp
+        mode = rng.choice([int(x) for x in SearchMode], b)
+        obs = Observation(pos, np.full((b, 1), np.nan), 5)
+        with np.errstate(invalid="ignore", over="ignore"):
+            want = avoid(CFG, command, mode, hood, obs)
+            got = avoid(CFG, command, mode, hood, obs, compiled=True)
+        assert np.array_equal(got, want, equal_nan=True)
+        assert np.array_equal(np.signbit(got), np.signbit(want))
+        pushed += int((dist < CFG.model.avoid_range_m).any(axis=1).sum())
+    assert len(calls) == 3
+    assert k == 0 or pushed, "nobody was within the avoidance range"
