@@ -17,30 +17,13 @@ from numpy.typing import NDArray
 
 from swarmctl.protocol.state import SearchMode
 
+from .jit_numpy import np_clip, np_max
+
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 I64 = NDArray[np.int64]
 
 _ROAMING, _SEARCH, _CAPTURE, _DONE = (int(m) for m in SearchMode)
-
-
-@numba.njit(cache=True)
-def _max(a: float, b: float) -> float:
-    """np.maximum: NaN if either is NaN; on a tie (+0 and -0) the second."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a > b else b
-
-
-@numba.njit(cache=True)
-def _clip(x: float, lo: float, hi: float) -> float:
-    """np.clip for floats: NaN stays NaN; on a tie with a bound, x itself."""
-    if x != x:
-        return x
-    y = lo if x < lo else x
-    return hi if y > hi else y
 
 
 @numba.njit(cache=True)
@@ -73,8 +56,8 @@ def avoid_rows(
                     r = math.hypot(dx, dy) if dist[i, j] < close_m else math.inf
                     mag = 0.0
                     if r < range_m:
-                        rr = _max(r, 0.5)
-                        mag = gain / (rr * rr * _max(r, 1e-9))
+                        rr = np_max(r, 0.5)
+                        mag = gain / (rr * rr * np_max(r, 1e-9))
                     fx += dx * mag
                     fy += dy * mag
         md = mode[i]
@@ -82,10 +65,10 @@ def avoid_rows(
         cx = command[i, 0] + fx if moving else 0.0
         cy = command[i, 1] + fy if moving else 0.0
         s = math.hypot(cx, cy)  # apf.clamp_speed
-        scale = vmax / _max(s, 1e-12) if s > vmax else 1.0
+        scale = vmax / np_max(s, 1e-12) if s > vmax else 1.0
         cx, cy = cx * scale, cy * scale
-        cx = (_clip(px + cx * dt, lo_x, hi_x) - px) / dt  # the geofence
-        cy = (_clip(py + cy * dt, lo_y, hi_y) - py) / dt
+        cx = (np_clip(px + cx * dt, lo_x, hi_x) - px) / dt  # the geofence
+        cy = (np_clip(py + cy * dt, lo_y, hi_y) - py) / dt
         if md == _CAPTURE or md == _DONE:
             cx, cy = 0.0, 0.0
         out[i, 0], out[i, 1] = cx, cy

@@ -5,9 +5,9 @@ operation and in the same order, so that both give the same setpoints bit for bi
 (tests/unit/test_separation_jit.py holds them to it, on built inputs and whole episodes). What that
 takes, and why it matters: a robot's setpoint picks the nearest clean candidate, so one differing
 last bit can flip a near-tie and send an episode elsewhere. Hence:
-* sums are numpy's pairwise summation (`_np_sum`), not a running total;
+* sums are numpy's pairwise summation, not a running total (jit_numpy.np_sum);
 * `np.maximum`, `np.minimum`, `np.clip` and `np.argmin` keep numpy's rules for NaN and for a tie
-  between +0 and -0 (`_max`, `_min`, `_clip`, `_pick`);
+  between +0 and -0 (jit_numpy, and `_pick` here);
 * values numpy takes from functions with vectorised implementations of their own (r**3, the ring's
   sines and cosines) come in computed by numpy.
 Only the batch engine uses it: for one robot (B = 1) numpy's overhead is spread over few rows and the
@@ -23,117 +23,13 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .jit_numpy import np_clip, np_max, np_min, np_nan_to_num, np_sum
+
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 I64 = NDArray[np.int64]
 
-_F64_MAX = 1.7976931348623157e308  # np.nan_to_num's stand-in for +inf
 _CLEAN = 1e-9  # a violation this small is none (separation.pick)
-
-
-@numba.njit(cache=True)
-def _max(a: float, b: float) -> float:
-    """np.maximum: NaN if either is NaN; on a tie (+0 and -0) the second."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a > b else b
-
-
-@numba.njit(cache=True)
-def _min(a: float, b: float) -> float:
-    """np.minimum: NaN if either is NaN; on a tie (+0 and -0) the second."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a < b else b
-
-
-@numba.njit(cache=True)
-def _clip(x: float, lo: float, hi: float) -> float:
-    """np.clip for floats: NaN stays NaN; on a tie with a bound, x itself."""
-    if x != x:
-        return x
-    y = lo if x < lo else x
-    return hi if y > hi else y
-
-
-@numba.njit(cache=True)
-def _nan_to_num(x: float) -> float:
-    if x != x:
-        return 0.0
-    if x == math.inf:
-        return _F64_MAX
-    if x == -math.inf:
-        return -_F64_MAX
-    return x
-
-
-@numba.njit(cache=True)
-def _sum_block(a: F64, lo: int, n: int) -> float:
-    """numpy's pairwise sum of a[lo:lo+n] for n <= 128: a running total below 8, else eight."""
-    if n < 8:
-        res = 0.0
-        for i in range(lo, lo + n):
-            res += a[i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    while i < n - (n % 8):
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return float(res)
-
-
-@numba.njit(cache=True)
-def _np_sum(a: F64, lo: int, n: int) -> float:
-    """numpy's pairwise sum of a[lo:lo+n] (what `.sum(axis=-1)` does along a contiguous axis). Above
-    128 numpy recurses, sum(first n2) + sum(rest) with n2 = n/2 rounded down to a multiple of 8; the
-    same tree is walked here with a stack (numba's cache mishandles recursive functions)."""
-    if n <= 128:
-        return _sum_block(a, lo, n)
-    los = np.empty(64, np.int64)
-    ns = np.empty(64, np.int64)
-    left = np.empty(64)
-    stage = np.zeros(64, np.int64)  # 0 new, 1 left child pending, 2 right child pending
-    top = 0
-    los[0], ns[0] = lo, n
-    while True:
-        if ns[top] > 128:
-            stage[top] = 1
-            n2 = ns[top] // 2
-            n2 -= n2 % 8
-            los[top + 1], ns[top + 1], stage[top + 1] = los[top], n2, 0
-            top += 1
-            continue
-        result = _sum_block(a, los[top], ns[top])
-        top -= 1
-        while top >= 0:
-            if stage[top] == 1:  # the left half is done: now the right one
-                left[top], stage[top] = result, 2
-                n2 = ns[top] // 2
-                n2 -= n2 % 8
-                los[top + 1], ns[top + 1], stage[top + 1] = los[top] + n2, ns[top] - n2, 0
-                top += 1
-                break
-            result = left[top] + result
-            top -= 1
-        if top < 0:
-            return result
 
 
 @numba.njit(cache=True)
@@ -156,7 +52,7 @@ def _peak(w0: float, wc: float, t: float, dt: float) -> float:
     mid = 0.0
     if w0 > 0 and wc < 0:
         mid = (w0 * w0) * t / (2.0 * (w0 - wc))
-    return _max(_max(end, mid), 0.0)
+    return np_max(np_max(end, mid), 0.0)
 
 
 @numba.njit(cache=True)
@@ -173,30 +69,30 @@ def _violations(
     n_pt, n_m = gap_pt.shape[0], gap_blind.shape[0]
     for c in range(first, last):
         cx, cy = cand[c, 0], cand[c, 1]
-        t = _min(dt, math.hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
+        t = np_min(dt, math.hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
         brake = (cx * cx + cy * cy) / (2.0 * accel)  # braking_m
         for q in range(k):
             if ok[q]:
                 ux, uy = u[q, 0], u[q, 1]
                 peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
                 h = gap[q]
-                scratch[q] = _max(peak - gamma * h / 2.0, 0.0) + _max(brake - g1 * h / 2.0, 0.0)
+                scratch[q] = np_max(peak - gamma * h / 2.0, 0.0) + np_max(brake - g1 * h / 2.0, 0.0)
             else:
                 scratch[q] = 0.0
-        total = _np_sum(scratch, 0, k)
+        total = np_sum(scratch, 0, k)
         if targets:
             for p in range(n_pt):
                 if pt_ok[p]:
                     ux, uy = u_pt[p, 0], u_pt[p, 1]
                     peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
-                    scratch[p] = _max(peak + brake - gap_pt[p], 0.0)
+                    scratch[p] = np_max(peak + brake - gap_pt[p], 0.0)
                 else:
                     scratch[p] = 0.0
-            obstacles = _np_sum(scratch, 0, n_pt)
-            reach = _max(math.hypot(v0x, v0y), math.hypot(cx, cy)) * dt + brake
+            obstacles = np_sum(scratch, 0, n_pt)
+            reach = np_max(math.hypot(v0x, v0y), math.hypot(cx, cy)) * dt + brake
             for j in range(n_m):
-                scratch[j] = _max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
-            obstacles += _np_sum(scratch, 0, n_m)
+                scratch[j] = np_max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
+            obstacles += np_sum(scratch, 0, n_m)
             total = total + obstacles
         out[c] = total
 
@@ -282,7 +178,7 @@ def filter_rows(
         for q in range(k):
             j = sel[q]
             d = math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
-            dd = _max(d, 1e-9)
+            dd = np_max(d, 1e-9)
             u[q, 0] = (nb_next[r, j, 0] - px) / dd
             u[q, 1] = (nb_next[r, j, 1] - py) / dd
             gap[q] = d - d_min
@@ -302,21 +198,21 @@ def filter_rows(
         wx, wy = (u[0, 0], u[0, 1]) if k > 0 else (0.0, 0.0)
         for s in range(6):
             cand[s, 0], cand[s, 1] = dx * scales[s], dy * scales[s]
-        towards = _max(dx * wx + dy * wy, 0.0)
+        towards = np_max(dx * wx + dy * wy, 0.0)
         cand[6, 0], cand[6, 1] = dx - towards * wx, dy - towards * wy
         n_c = 7
         for s in range(n_c):  # the fence, as separate._fence
-            cand[s, 0] = (_clip(px + cand[s, 0] * dt, lo_x, hi_x) - px) / dt
-            cand[s, 1] = (_clip(py + cand[s, 1] * dt, lo_y, hi_y) - py) / dt
+            cand[s, 0] = (np_clip(px + cand[s, 0] * dt, lo_x, hi_x) - px) / dt
+            cand[s, 1] = (np_clip(py + cand[s, 1] * dt, lo_y, hi_y) - py) / dt
         _violations(v0x, v0y, cand, 0, n_c, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind, blind, targets,
                     gamma, accel, dt, scratch)  # fmt: skip
         lowest = math.inf
         for s in range(n_c):
-            lowest = _min(lowest, viol[s])
+            lowest = np_min(lowest, viol[s])
         if lowest > _CLEAN:  # stuck: then a ring of headings as well
             for s in range(n_ring):
-                cand[n_c + s, 0] = (_clip(px + ring[s, 0] * dt, lo_x, hi_x) - px) / dt
-                cand[n_c + s, 1] = (_clip(py + ring[s, 1] * dt, lo_y, hi_y) - py) / dt
+                cand[n_c + s, 0] = (np_clip(px + ring[s, 0] * dt, lo_x, hi_x) - px) / dt
+                cand[n_c + s, 1] = (np_clip(py + ring[s, 1] * dt, lo_y, hi_y) - py) / dt
             _violations(v0x, v0y, cand, n_c, n_c + n_ring, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind,
                         blind, targets, gamma, accel, dt, scratch)  # fmt: skip
             n_c += n_ring
@@ -340,11 +236,11 @@ def _target_geometry(
         ok = base > 1e-9 and math.isfinite(d1) and math.isfinite(d2)
         safe = base if ok else 1.0
         a = (d1 * d1 - d2 * d2 + safe * safe) / (2.0 * safe) if ok else 0.0
-        h = math.sqrt(_max(d1 * d1 - a * a if ok else 0.0, 0.0))
+        h = math.sqrt(np_max(d1 * d1 - a * a if ok else 0.0, 0.0))
         ex, ey = ex0 / safe, ey0 / safe
         mx, my = qx + a * ex, qy + a * ey
         placed = near[r, j] and ok and math.isfinite(d1) and base > 0.5
-        slack = 0.5 + 3.0 * sig_d[r, j] * d2 / _max(base, 0.5)
+        slack = 0.5 + 3.0 * sig_d[r, j] * d2 / np_max(base, 0.5)
         for side in range(2):
             sx = mx + h * -ey if side == 0 else mx - h * -ey
             sy = my + h * ex if side == 0 else my - h * ex
@@ -352,9 +248,9 @@ def _target_geometry(
             d_pt = math.hypot(tx, ty)
             gp = d_pt - d_keep - slack
             p = side * n_m + j
-            dd = _max(d_pt, 1e-9)
+            dd = np_max(d_pt, 1e-9)
             u_pt[p, 0], u_pt[p, 1] = tx / dd, ty / dd
             pt_ok[p] = placed and math.isfinite(gp)
-            gap_pt[p] = _nan_to_num(gp)
-        gap_blind[j] = _nan_to_num(r_lo[r, j] - d_keep)
+            gap_pt[p] = np_nan_to_num(gp)
+        gap_blind[j] = np_nan_to_num(r_lo[r, j] - d_keep)
         blind[j] = near[r, j] and not placed

@@ -18,7 +18,9 @@ pytestmark = pytest.mark.unit
 CFG = scenario(robots=2, area_width_m=300.0, area_height_m=300.0).robot_config()
 
 
-@pytest.mark.parametrize(("k", "crowd_m", "odd"), [(0, 10.0, False), (3, 6.0, False), (20, 15.0, False), (20, 8.0, True)])
+@pytest.mark.parametrize(
+    ("k", "crowd_m", "odd"), [(0, 10.0, False), (3, 6.0, False), (20, 15.0, False), (20, 8.0, True)]
+)
 def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
     calls = []
     kernel = avoid_jit.avoid_rows

@@ -20,7 +20,7 @@ import swarmctl.core.separation_jit as separation_jit
 import swarmctl.core.stages.separate as separate_stage
 from simulated_vehicles.batch.engine import run_episodes
 from swarmctl.config import scenario
-from swarmctl.core.separation_jit import _np_sum
+from swarmctl.core.jit_numpy import np_sum
 from swarmctl.core.stages.hear import Neighbourhood
 from swarmctl.core.state import Inbox, Observation
 
@@ -52,7 +52,7 @@ def kernel_calls(monkeypatch) -> list[int]:
 def test_the_sum_is_numpys_pairwise_sum(n):
     rng = np.random.default_rng(n)
     x = rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)  # wide range and both signs: order shows
-    assert _np_sum(x, 0, n) == x.sum()
+    assert np_sum(x, 0, n) == x.sum()
 
 
 def _case(rng: np.random.Generator, cfg, b: int, k: int, crowd_m: float, *, dense: bool = False, odd: bool = False):

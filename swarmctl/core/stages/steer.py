@@ -214,8 +214,11 @@ def spiral_start_angle(cfg: RobotConfig, seed: I64, robot_id: I64) -> F64 | floa
     return out
 
 
-def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood) -> Steering:
-    """Roaming robots' carrots on their spirals; every other robot keeps its spiral as it was."""
+def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood, compiled: bool) -> Steering:
+    """Roaming robots' carrots on their spirals; every other robot keeps its spiral as it was.
+    `compiled`: by the numba kernel (swarmctl.core.roam_jit), with the same result."""
+    if compiled:
+        return _roam_compiled(cfg, st, mode, pos_m, hood)
     m, mission = cfg.model, cfg.mission
     area = mission.area_m
     cmd = np.zeros((mode.shape[0], 2))
@@ -254,6 +257,30 @@ def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbo
         phi = np.where(roam, p2, phi)
         # Eq. 6 literally (apf_eq6 = velocity): v(t+1) = v_spiral + v_APF; otherwise push is zero here.
         cmd = np.where(roam[:, None], (carrot - pos_m) / mission.step_s + push, cmd)
+    return Steering(cmd, center, phi, PlanState.of(st))
+
+
+def _roam_compiled(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood) -> Steering:
+    from ..roam_jit import roam_rows  # numba is imported only where the batch engine asks for it
+
+    m, mission = cfg.model, cfg.mission
+    b, k = hood.dist_m.shape
+    # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
+    assert hood.delta_m.shape == (b, k, 2) and pos_m.shape == st.spiral_center_m.shape == (b, 2)
+    assert mode.shape == st.mode.shape == st.spiral_phi.shape == (b,)
+    start = np.ascontiguousarray(np.broadcast_to(spiral_start_angle(cfg, st.seed, st.robot_id), (b,)), np.float64)
+    w, h = mission.area_m
+    cmd, center, phi = np.empty((b, 2)), np.empty((b, 2)), np.empty(b)
+    roam_rows(
+        np.ascontiguousarray(mode), np.ascontiguousarray(st.mode), np.ascontiguousarray(pos_m),
+        np.ascontiguousarray(st.spiral_center_m), np.ascontiguousarray(st.spiral_phi), start,
+        np.ascontiguousarray(hood.delta_m), np.ascontiguousarray(hood.dist_m),
+        m.roaming == Roaming.APF_SPIRAL, m.apf_eq6 == Eq6Reading.CENTRE, bool((mode == SearchMode.ROAMING).any()),
+        m.apf_gravity * m.apf_mass**2,
+        m.apf_r1_m, m.apf_r2_m, m.apf_r3_m, m.apf_attraction_k, mission.vmax_mps, mission.step_s,
+        cfg.spiral_pitch_m, mission.vmax_mps * mission.step_s, float(w), float(h), float(np.hypot(w, h)),
+        cmd, center, phi,
+    )  # fmt: skip
     return Steering(cmd, center, phi, PlanState.of(st))
 
 
@@ -326,7 +353,7 @@ def steer(
         cmd, plan = sector_roam(cfg, st, modes.mode, obs.pos_m, hood, obs.step, obs.sensed)
         out = Steering(cmd, st.spiral_center_m, st.spiral_phi, plan)
     else:
-        out = _roam(cfg, st, modes.mode, obs.pos_m, hood)
+        out = _roam(cfg, st, modes.mode, obs.pos_m, hood, compiled)
     sub = Searchers.select(st, modes, per, obs.pos_m, hood)
     if sub is not None:  # only the searching robots pay for the PSO bookkeeping
         out.command_mps[sub.rows] = _search(cfg, sub, per, obs.step, compiled)

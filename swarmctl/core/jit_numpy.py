@@ -1,0 +1,126 @@
+"""numpy's rules, compiled: what a numba kernel needs to give a numpy stage's results bit for bit.
+
+* `np_sum`: numpy's pairwise summation along a contiguous axis (what `.sum(axis=-1)` does): a running
+  total below eight terms, eight partial sums up to 128, halves above. A running total would differ
+  in the last bits, and a kernel's candidates are chosen on near-ties.
+* `np_max`, `np_min`: `np.maximum` and `np.minimum`, NaN if either is NaN and the second argument on
+  a tie between +0 and -0.
+* `np_clip`: `np.clip` for floats, NaN kept and x itself on a tie with a bound.
+* `np_nan_to_num`: `np.nan_to_num` for one float.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+_F64_MAX = 1.7976931348623157e308  # np.nan_to_num's stand-in for +inf
+
+
+@numba.njit(cache=True)
+def np_max(a: float, b: float) -> float:
+    """np.maximum: NaN if either is NaN; on a tie (+0 and -0) the second."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a > b else b
+
+
+@numba.njit(cache=True)
+def np_min(a: float, b: float) -> float:
+    """np.minimum: NaN if either is NaN; on a tie (+0 and -0) the second."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a < b else b
+
+
+@numba.njit(cache=True)
+def np_clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for floats: NaN stays NaN; on a tie with a bound, x itself."""
+    if x != x:
+        return x
+    y = lo if x < lo else x
+    return hi if y > hi else y
+
+
+@numba.njit(cache=True)
+def np_nan_to_num(x: float) -> float:
+    if x != x:
+        return 0.0
+    if x == math.inf:
+        return _F64_MAX
+    if x == -math.inf:
+        return -_F64_MAX
+    return x
+
+
+@numba.njit(cache=True)
+def _sum_block(a: F64, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo:lo+n] for n <= 128: a running total below 8, else eight."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return float(res)
+
+
+@numba.njit(cache=True)
+def np_sum(a: F64, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo:lo+n] (what `.sum(axis=-1)` does along a contiguous axis). Above
+    128 numpy recurses, sum(first n2) + sum(rest) with n2 = n/2 rounded down to a multiple of 8; the
+    same tree is walked here with a stack (numba's cache mishandles recursive functions)."""
+    if n <= 128:
+        return _sum_block(a, lo, n)
+    los = np.empty(64, np.int64)
+    ns = np.empty(64, np.int64)
+    left = np.empty(64)
+    stage = np.zeros(64, np.int64)  # 0 new, 1 left child pending, 2 right child pending
+    top = 0
+    los[0], ns[0] = lo, n
+    while True:
+        if ns[top] > 128:
+            stage[top] = 1
+            n2 = ns[top] // 2
+            n2 -= n2 % 8
+            los[top + 1], ns[top + 1], stage[top + 1] = los[top], n2, 0
+            top += 1
+            continue
+        result = _sum_block(a, los[top], ns[top])
+        top -= 1
+        while top >= 0:
+            if stage[top] == 1:  # the left half is done: now the right one
+                left[top], stage[top] = result, 2
+                n2 = ns[top] // 2
+                n2 -= n2 % 8
+                los[top + 1], ns[top + 1], stage[top + 1] = los[top] + n2, ns[top] - n2, 0
+                top += 1
+                break
+            result = left[top] + result
+            top -= 1
+        if top < 0:
+            return result

@@ -1,0 +1,100 @@
+"""Spiral roaming (stages/steer.py `_roam`: the APF field of Eq. 3-5, Eq. 6, and the spiral of Eq. 2 in
+spiral.py) compiled with numba, one robot at a time, for the batch engine.
+
+The numpy code remains the definition; this repeats its arithmetic in its order
+(tests/unit/test_roam_jit.py compares them exactly). The field's sums over the neighbours are numpy's
+pairwise sums. A carrot's lag is `np.linalg.norm`'s sqrt(dx^2 + dy^2), not hypot. The spiral's cos
+and sin are the C library's, as numpy's are on the machines this was checked on; the test compares
+them bit for bit, so a platform where they differ fails the test rather than drifting silently.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmctl.protocol.state import SearchMode
+
+from .jit_numpy import np_clip, np_max, np_sum
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+_ROAMING = int(SearchMode.ROAMING)
+_SKIP_STEPS = 96  # spiral._SKIP_STEPS and _SKIP_DPHI
+_SKIP_DPHI = 2.0 * np.pi / 64.0
+
+
+@numba.njit(cache=True)
+def _inside(x: float, y: float, w: float, h: float) -> bool:
+    return x >= 0.0 and x <= w and y >= 0.0 and y <= h
+
+
+@numba.njit(cache=True)
+def roam_rows(
+    mode: I64, mode_before: I64, pos: F64, center0: F64, phi0: F64, start: F64, delta: F64, dist: F64,
+    apf: bool, centre: bool, any_roam: bool, gm2: float, r1: float, r2: float, r3: float, k_att: float,
+    vmax: float, dt: float, pitch: float, step_m: float, w: float, h: float, diag: float,
+    cmd: F64, center: F64, phi: F64,
+) -> None:  # fmt: skip
+    """Fill cmd (B, 2), center (B, 2), phi (B,) as `_roam` returns them. start (B,): each robot's
+    spiral start angle; delta, dist: hear's geometry (dist +inf where not heard)."""
+    b, k = dist.shape
+    a = pitch / (2.0 * np.pi)
+    fx_terms = np.empty(max(k, 1))
+    fy_terms = np.empty(max(k, 1))
+    for i in range(b):
+        roam = mode[i] == _ROAMING
+        restart0 = roam and mode_before[i] != _ROAMING
+        cx, cy = (pos[i, 0], pos[i, 1]) if restart0 else (center0[i, 0], center0[i, 1])
+        ph = 0.0 if restart0 else phi0[i]
+        if not roam:  # every other robot keeps its spiral as it was
+            if apf and centre and any_roam:  # (numpy clips every centre to the area when any robot roams)
+                cx, cy = np_clip(cx, 0.0, w), np_clip(cy, 0.0, h)
+            cmd[i, 0], cmd[i, 1] = 0.0, 0.0
+            center[i, 0], center[i, 1], phi[i] = cx, cy, ph
+            continue
+        px, py = pos[i, 0], pos[i, 1]
+        ux, uy = 0.0, 0.0  # the field's push
+        if apf:  # apf.roaming_force, then apf.clamp_speed
+            for j in range(k):
+                r = dist[i, j]
+                mag = 0.0
+                if math.isfinite(r):
+                    rr = np_max(r, 1.0)
+                    f = 1.0 if r < r3 else (0.0 if r < r2 else (-k_att if r < r1 else 0.0))
+                    mag = gm2 / (rr * rr * rr) * f
+                fx_terms[j] = delta[i, j, 0] * mag
+                fy_terms[j] = delta[i, j, 1] * mag
+            ux, uy = np_sum(fx_terms, 0, k), np_sum(fy_terms, 0, k)
+            s = math.hypot(ux, uy)
+            scale = vmax / np_max(s, 1e-12) if s > vmax else 1.0
+            ux, uy = ux * scale, uy * scale
+            if centre:  # Eq. 6, our reading: the push displaces the spiral's centre
+                cx, cy = np_clip(cx + ux * dt, 0.0, w), np_clip(cy + uy * dt, 0.0, h)
+                ux, uy = 0.0, 0.0
+        # spiral.advance: the carrot runs ahead by what the robot can still cover this step
+        ang = start[i] + ph
+        qx, qy = cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang)
+        lx, ly = qx - px, qy - py
+        lag = math.sqrt(lx * lx + ly * ly)
+        ph = ph + np_max(step_m - lag, 0.0) / (a * math.sqrt(ph * ph + 1.0))
+        ang = start[i] + ph
+        out = False
+        if not _inside(cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang), w, h):
+            out = True  # skip the arcs outside the area, at a fixed angular step
+            for _ in range(_SKIP_STEPS):
+                ph = ph + _SKIP_DPHI
+                ang = start[i] + ph
+                if _inside(cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang), w, h):
+                    out = False
+                    break
+        if out or a * ph > diag:  # exhausted: restart at the robot
+            cx, cy, ph = px, py, 0.0
+        ang = start[i] + ph
+        qx, qy = cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang)
+        cmd[i, 0], cmd[i, 1] = (qx - px) / dt + ux, (qy - py) / dt + uy
+        center[i, 0], center[i, 1], phi[i] = cx, cy, ph
