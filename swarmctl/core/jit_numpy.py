@@ -1,11 +1,13 @@
 """numpy's rules, compiled: what a numba kernel needs to give a numpy stage's results bit for bit.
 
 * `np_sum`: numpy's pairwise summation along a contiguous axis (what `.sum(axis=-1)` does): a running
-  total below eight terms, eight partial sums up to 128, halves above. A running total would differ
-  in the last bits, and a kernel's candidates are chosen on near-ties.
+  total below eight terms, eight partial sums up to 128, halves above, all added to the reduction's
+  start of +0 (so a sum of -0s is +0). A running total would differ in the last bits, and a kernel's
+  candidates are chosen on near-ties.
 * `np_max`, `np_min`: `np.maximum` and `np.minimum`, NaN if either is NaN and the second argument on
   a tie between +0 and -0.
-* `np_clip`: `np.clip` for floats, NaN kept and x itself on a tie with a bound.
+* `np_clip`: `np.clip` with array bounds (as every caller's are): minimum(maximum(x, lo), hi), so NaN
+  is kept and a tie between +0 and -0 gives the bound. (With two scalar bounds numpy gives x itself.)
 * `np_nan_to_num`: `np.nan_to_num` for one float.
 """
 
@@ -43,11 +45,8 @@ def np_min(a: float, b: float) -> float:
 
 @numba.njit(cache=True)
 def np_clip(x: float, lo: float, hi: float) -> float:
-    """np.clip for floats: NaN stays NaN; on a tie with a bound, x itself."""
-    if x != x:
-        return x
-    y = lo if x < lo else x
-    return hi if y > hi else y
+    """np.clip with array bounds: np.minimum(np.maximum(x, lo), hi)."""
+    return np_min(np_max(x, lo), hi)
 
 
 @numba.njit(cache=True)
@@ -95,7 +94,7 @@ def np_sum(a: F64, lo: int, n: int) -> float:
     128 numpy recurses, sum(first n2) + sum(rest) with n2 = n/2 rounded down to a multiple of 8; the
     same tree is walked here with a stack (numba's cache mishandles recursive functions)."""
     if n <= 128:
-        return _sum_block(a, lo, n)
+        return 0.0 + _sum_block(a, lo, n)  # numpy adds the pairwise sum to its reduction's start, +0
     los = np.empty(64, np.int64)
     ns = np.empty(64, np.int64)
     left = np.empty(64)
@@ -123,4 +122,4 @@ def np_sum(a: F64, lo: int, n: int) -> float:
             result = left[top] + result
             top -= 1
         if top < 0:
-            return result
+            return 0.0 + result

@@ -80,8 +80,11 @@ def _uniform_compiled(
     s, r, t = np.broadcast_arrays(_u64(seed), _u64(robot), _u64(step))
     shape = s.shape
     n = int(np.prod(lanes)) if lanes else 0
+    if lanes and n == 0:
+        return np.empty(shape + lanes)
     out = uniform_rows(s.ravel(), r.ravel(), t.ravel(), np.uint64(stream), n)
-    return out.reshape(shape + lanes)
+    drawn: NDArray[np.float64] = out.reshape(shape + lanes)[()]  # [()]: a scalar for a 0-d draw, as numpy's
+    return drawn
 
 
 def normal(

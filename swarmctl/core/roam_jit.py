@@ -19,13 +19,12 @@ from numpy.typing import NDArray
 from swarmctl.protocol.state import SearchMode
 
 from .jit_numpy import np_clip, np_max, np_sum
+from .spiral import SKIP_DPHI, SKIP_STEPS
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 _ROAMING = int(SearchMode.ROAMING)
-_SKIP_STEPS = 96  # spiral._SKIP_STEPS and _SKIP_DPHI
-_SKIP_DPHI = 2.0 * np.pi / 64.0
 
 
 @numba.njit(cache=True)
@@ -86,8 +85,8 @@ def roam_rows(
         out = False
         if not _inside(cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang), w, h):
             out = True  # skip the arcs outside the area, at a fixed angular step
-            for _ in range(_SKIP_STEPS):
-                ph = ph + _SKIP_DPHI
+            for _ in range(SKIP_STEPS):
+                ph = ph + SKIP_DPHI
                 ang = start[i] + ph
                 if _inside(cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang), w, h):
                     out = False

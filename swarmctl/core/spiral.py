@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 # Skipping the outside of a turn tests the spiral at this angular resolution.
-_SKIP_STEPS = 96
-_SKIP_DPHI = 2.0 * np.pi / 64.0
+SKIP_STEPS = 96
+SKIP_DPHI = 2.0 * np.pi / 64.0
 
 
 def spiral_point(center: F64, phi: F64, pitch_m: float, start_angle: F64 | float) -> F64:
@@ -57,8 +57,8 @@ def advance(
         c_sub, p_sub = center[idx], phi[idx]
         a_sub = start_angle[idx] if isinstance(start_angle, np.ndarray) else start_angle
         still = np.ones(idx.size, bool)
-        for _ in range(_SKIP_STEPS):
-            p_sub = np.where(still, p_sub + _SKIP_DPHI, p_sub)
+        for _ in range(SKIP_STEPS):
+            p_sub = np.where(still, p_sub + SKIP_DPHI, p_sub)
             still &= ~_inside(spiral_point(c_sub, p_sub, pitch_m, a_sub), area)
             if not still.any():
                 break

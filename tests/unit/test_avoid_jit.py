@@ -27,7 +27,7 @@ def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
     monkeypatch.setattr(avoid_jit, "avoid_rows", lambda *a: calls.append(1) or kernel(*a))
     rng = np.random.default_rng(k)
     b, vmax = 1500, CFG.mission.vmax_mps
-    pushed = 0
+    pushed = clamped = fenced = 0
     for _ in range(3):
         pos = rng.uniform(0.0, crowd_m, (b, 2))
         pos[: b // 10, 1] = CFG.mission.robot_radius_m  # on the fence
@@ -42,6 +42,7 @@ def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
         msg = SimpleNamespace(pos_m=nb_pos, vel_mps=nb_vel)
         hood = Neighbourhood(Inbox(valid=heard, msg=msg), pos[:, None, :] - nb_pos, dist)  # type: ignore[arg-type]
         command = rng.uniform(-2 * vmax, 2 * vmax, (b, 2))  # some beyond Vmax: the clamp
+        command[rng.random((b, 2)) < 0.05] = -0.0
         mode = rng.choice([int(x) for x in SearchMode], b)
         obs = Observation(pos, np.full((b, 1), np.nan), 5)
         with np.errstate(invalid="ignore", over="ignore"):
@@ -49,6 +50,11 @@ def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
             got = avoid(CFG, command, mode, hood, obs, compiled=True)
         assert np.array_equal(got, want, equal_nan=True)
         assert np.array_equal(np.signbit(got), np.signbit(want))
-        pushed += int((dist < CFG.model.avoid_range_m).any(axis=1).sum())
+        pred = nb_pos + nb_vel * CFG.mission.step_s  # where the kernel measures the push from
+        near = heard & (np.hypot(*(pos[:, None, :] - pred).transpose(2, 0, 1)) < CFG.model.avoid_range_m)
+        pushed += int(near.any(axis=1).sum())
+        clamped += int((np.abs(np.hypot(want[:, 0], want[:, 1]) - vmax) < 1e-9).sum())
+        fenced += int((np.abs(pos + want * CFG.mission.step_s - CFG.mission.robot_radius_m) < 1e-9).any(axis=1).sum())
     assert len(calls) == 3
     assert k == 0 or pushed, "nobody was within the avoidance range"
+    assert clamped and fenced, "neither the Vmax clamp nor the fence bound"

@@ -26,7 +26,7 @@ def _case(rng: np.random.Generator, cfg, b: int, k: int, step: int):
     mode = rng.choice([int(x) for x in SearchMode], b, p=[0.45, 0.4, 0.1, 0.05])
     target = np.where(mode == SearchMode.SEARCH, rng.integers(0, m, b), NO_TARGET)
     target = np.where(mode == SearchMode.CAPTURE, rng.integers(0, m, b), target)
-    levels = np.array([np.nan, -0.0, 0.0, 0.5, 1.0, 2.0]) * mission.detect_threshold  # few levels: ties
+    levels = np.array([np.nan, -np.inf, np.inf, -0.0, 0.0, 0.5, 1.0, 2.0]) * mission.detect_threshold  # ties
     own = rng.choice(levels, (b, m))
     nb_i = rng.choice(levels, (b, k, m))
     st = SimpleNamespace(

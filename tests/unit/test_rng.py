@@ -43,7 +43,13 @@ def test_the_compiled_draws_are_numpys_bit_for_bit(monkeypatch):
                 want = rng.uniform(seed, robot, step, stream, lanes)
                 got = rng.uniform(seed, robot, step, stream, lanes, compiled=True)
                 assert got.shape == want.shape and np.array_equal(got, want)
-    assert rng.uniform(5, 3, 9, 2, compiled=True) == rng.uniform(5, 3, 9, 2)
+    one = rng.uniform(5, 3, 9, 2, compiled=True)
+    assert type(one) is type(rng.uniform(5, 3, 9, 2)) and one == rng.uniform(5, 3, 9, 2)  # a scalar, as numpy's
+    big = 2**64 - 5  # a Python int beyond int64, and uint64 arrays
+    assert rng.uniform(big, 3, 9, 2, compiled=True) == rng.uniform(big, 3, 9, 2)
+    u = seed.view(np.uint64)
+    assert np.array_equal(rng.uniform(u, robot, 4, 1, (2,), compiled=True), rng.uniform(u, robot, 4, 1, (2,)))
+    assert rng.uniform(seed, robot, 4, 1, (0,), compiled=True).shape == rng.uniform(seed, robot, 4, 1, (0,)).shape
     s, r = np.arange(4)[:, None], np.arange(3)[None, :]
     assert np.array_equal(rng.normal(s, r, 11, (2,), compiled=True), rng.normal(s, r, 11, (2,)))
-    assert len(calls) == 4 * 5 * 3 + 1 + 2
+    assert len(calls) == 4 * 5 * 3 + 1 + 1 + 1 + 2

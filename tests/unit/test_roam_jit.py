@@ -17,10 +17,11 @@ from swarmctl.core.state import Inbox, SearchMode
 pytestmark = pytest.mark.unit
 
 
+@pytest.mark.parametrize("k", [0, 3, 8, 20])
 @pytest.mark.parametrize("roaming", ["apf-spiral", "spiral"])
 @pytest.mark.parametrize("eq6", ["centre", "velocity"])
 @pytest.mark.parametrize("heading", ["fixed", "random"])
-def test_compiled_roaming_is_numpys_bit_for_bit(roaming, eq6, heading, monkeypatch):
+def test_compiled_roaming_is_numpys_bit_for_bit(roaming, eq6, heading, k, monkeypatch):
     calls = []
     kernel = roam_jit.roam_rows
     monkeypatch.setattr(roam_jit, "roam_rows", lambda *a: calls.append(1) or kernel(*a))
@@ -28,20 +29,23 @@ def test_compiled_roaming_is_numpys_bit_for_bit(roaming, eq6, heading, monkeypat
                   area_height_m=300.0)  # fmt: skip
     cfg = sc.robot_config()
     rng = np.random.default_rng(7)
-    b, k = 1200, 8
+    b = 1200
     w, h = cfg.mission.area_m
-    restarted = skipped = 0
+    restarted = skipped = field = 0
     for _ in range(3):
         pos = rng.uniform(0.0, 1.0, (b, 2)) * (w, h)
         pos[: b // 5] = rng.choice([0.5, w - 0.5], (b // 5, 2))  # corners: the spiral leaves the area
         nb = pos[:, None, :] + rng.normal(0.0, 2.0 * cfg.model.apf_r1_m, (b, k, 2))
+        nb[rng.random((b, k)) < 0.03] = np.nan  # slots that hold nothing
         delta = pos[:, None, :] - nb
         dist = np.where(rng.random((b, k)) < 0.8, np.hypot(delta[..., 0], delta[..., 1]), np.inf)
+        dist = np.where(np.isnan(dist), np.inf, dist)
+        field += int((dist < cfg.model.apf_r1_m).any(axis=1).sum())
         st = SimpleNamespace(
             seed=np.full(b, 3, np.int64),
             robot_id=np.arange(b, dtype=np.int64),
             mode=rng.choice([int(x) for x in SearchMode], b, p=[0.7, 0.2, 0.05, 0.05]),
-            spiral_center_m=pos + rng.normal(0.0, 30.0, (b, 2)),
+            spiral_center_m=np.where(rng.random((b, 2)) < 0.02, -0.0, pos + rng.normal(0.0, 30.0, (b, 2))),
             spiral_phi=rng.choice([0.0, 1.0, 7.5, 60.0, 400.0], b),  # 400: beyond the diagonal
             plan=np.zeros((b, 0)), plan_n=np.zeros(b, np.int64), plan_sector_rad=np.zeros(b),
             plan_reach_m=np.zeros(b), plan_ring=np.zeros(b, np.int64), plan_idx=np.zeros(b, np.int64),
@@ -60,3 +64,4 @@ def test_compiled_roaming_is_numpys_bit_for_bit(roaming, eq6, heading, monkeypat
         skipped += int((roaming_now & (want.spiral_phi > st.spiral_phi + 0.5)).sum())
     assert len(calls) == 3
     assert restarted and skipped, "no spiral restarted or skipped outside arcs"
+    assert k == 0 or field, "no neighbour inside the APF rings"

@@ -53,6 +53,8 @@ def test_the_sum_is_numpys_pairwise_sum(n):
     rng = np.random.default_rng(n)
     x = rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)  # wide range and both signs: order shows
     assert np_sum(x, 0, n) == x.sum()
+    z = np.full(n, -0.0)  # a sum of -0s is numpy's start, +0
+    assert np.signbit(np_sum(z, 0, n)) == np.signbit(z.sum())
 
 
 def _case(rng: np.random.Generator, cfg, b: int, k: int, crowd_m: float, *, dense: bool = False, odd: bool = False):

@@ -76,7 +76,10 @@ def _divide_compiled(
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
     shapes = [a.shape for a in (nb_captured, nb_i, nb_mode, nb_target, nb_id)]
     assert shapes == [(b, k, m), (b, k, m), (b, k), (b, k), (b, k)], "divide: neighbour slots disagree"
-    assert st.captured.shape == per.own_i.shape == u.shape == (b, m) and st.mode.shape == (b,)
+    assert m >= 1 and inbox.valid.shape == (b, k)
+    assert st.captured.shape == per.own_i.shape == u.shape == (b, m)
+    assert st.mode.shape == st.target.shape == st.robot_id.shape == (b,)
+    assert st.target.max(initial=-1) < m, "divide: a target beyond the frequencies"
     assert per.last_improve_step.shape == st.punished_until.shape == (b, m)
     rules = cfg.model
     captured, captured_now = np.empty((b, m), bool), np.empty((b, m), bool)
