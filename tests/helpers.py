@@ -48,3 +48,17 @@ def inbox(
         sensed=np.ones((1, k), bool),
     )
     return Inbox(valid=np.ones((1, k), bool), msg=msg)
+
+
+def count_calls(monkeypatch, module, name: str) -> list[int]:
+    """Replace module.name by a spy that still calls it; the list gets one entry per call (so a test
+    comparing a compiled path with numpy can check the kernel ran, and is never numpy against numpy)."""
+    calls: list[int] = []
+    real = getattr(module, name)
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, spy)
+    return calls

@@ -12,6 +12,7 @@ from swarmctl.config import scenario
 from swarmctl.core.stages.avoid import avoid
 from swarmctl.core.stages.hear import Neighbourhood
 from swarmctl.core.state import Inbox, Observation, SearchMode
+from tests.helpers import count_calls
 
 pytestmark = pytest.mark.unit
 
@@ -22,9 +23,7 @@ CFG = scenario(robots=2, area_width_m=300.0, area_height_m=300.0).robot_config()
     ("k", "crowd_m", "odd"), [(0, 10.0, False), (3, 6.0, False), (20, 15.0, False), (20, 8.0, True)]
 )
 def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
-    calls = []
-    kernel = avoid_jit.avoid_rows
-    monkeypatch.setattr(avoid_jit, "avoid_rows", lambda *a: calls.append(1) or kernel(*a))
+    calls = count_calls(monkeypatch, avoid_jit, "avoid_rows")
     rng = np.random.default_rng(k)
     b, vmax = 1500, CFG.mission.vmax_mps
     pushed = clamped = fenced = 0

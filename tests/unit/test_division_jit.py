@@ -16,6 +16,7 @@ from swarmctl.config import scenario
 from swarmctl.core.stages.divide import divide
 from swarmctl.core.stages.hear import Neighbourhood
 from swarmctl.core.state import NO_TARGET, Inbox, Observation, SearchMode
+from tests.helpers import count_calls
 
 pytestmark = pytest.mark.unit
 
@@ -54,9 +55,7 @@ def _case(rng: np.random.Generator, cfg, b: int, k: int, step: int):
 
 @pytest.mark.parametrize(("targets", "k", "alliance_max"), [(1, 0, 6), (3, 5, 2), (3, 30, 6), (12, 12, 1)])
 def test_compiled_division_is_numpys(targets, k, alliance_max, monkeypatch):
-    calls = []
-    kernel = division_jit.divide_rows
-    monkeypatch.setattr(division_jit, "divide_rows", lambda *a: calls.append(1) or kernel(*a))
+    calls = count_calls(monkeypatch, division_jit, "divide_rows")
     cfg = scenario(robots=2, targets_count=targets, alliance_max=alliance_max).robot_config()
     rng = np.random.default_rng(targets * 100 + k)
     seen = {"joined": 0, "exited": 0, "displaced": 0, "captured": 0, "done": 0}

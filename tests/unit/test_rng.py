@@ -1,6 +1,7 @@
 import numpy as np
 
 from swarmctl.core import rng
+from tests.helpers import count_calls
 
 
 def test_a_draw_depends_only_on_its_coordinates_not_on_the_batch_it_is_drawn_in():
@@ -31,9 +32,7 @@ def test_the_compiled_draws_are_numpys_bit_for_bit(monkeypatch):
     broadcasting; and the kernel really ran."""
     import swarmctl.core.rng_jit as rng_jit
 
-    calls = []
-    kernel = rng_jit.uniform_rows
-    monkeypatch.setattr(rng_jit, "uniform_rows", lambda *a: calls.append(1) or kernel(*a))
+    calls = count_calls(monkeypatch, rng_jit, "uniform_rows")
     g = np.random.default_rng(0)
     seed = g.integers(-(2**63), 2**63 - 1, 40, dtype=np.int64)
     robot = g.integers(-5, 1000, 40)

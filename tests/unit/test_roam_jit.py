@@ -13,6 +13,7 @@ from swarmctl.config import scenario
 from swarmctl.core.stages.hear import Neighbourhood
 from swarmctl.core.stages.steer import _roam
 from swarmctl.core.state import Inbox, SearchMode
+from tests.helpers import count_calls
 
 pytestmark = pytest.mark.unit
 
@@ -22,9 +23,7 @@ pytestmark = pytest.mark.unit
 @pytest.mark.parametrize("eq6", ["centre", "velocity"])
 @pytest.mark.parametrize("heading", ["fixed", "random"])
 def test_compiled_roaming_is_numpys_bit_for_bit(roaming, eq6, heading, k, monkeypatch):
-    calls = []
-    kernel = roam_jit.roam_rows
-    monkeypatch.setattr(roam_jit, "roam_rows", lambda *a: calls.append(1) or kernel(*a))
+    calls = count_calls(monkeypatch, roam_jit, "roam_rows")
     sc = scenario(robots=2, roaming=roaming, apf_eq6=eq6, spiral_heading=heading, area_width_m=400.0,
                   area_height_m=300.0)  # fmt: skip
     cfg = sc.robot_config()

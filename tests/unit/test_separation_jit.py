@@ -23,6 +23,7 @@ from swarmctl.config import scenario
 from swarmctl.core.jit_numpy import np_sum
 from swarmctl.core.stages.hear import Neighbourhood
 from swarmctl.core.state import Inbox, Observation
+from tests.helpers import count_calls
 
 pytestmark = pytest.mark.unit
 
@@ -36,16 +37,7 @@ CFG = _cfg(3)
 
 @pytest.fixture
 def kernel_calls(monkeypatch) -> list[int]:
-    """How many times the kernel ran (so that a comparison is never numpy against numpy)."""
-    calls: list[int] = []
-    kernel = separation_jit.filter_rows
-
-    def counted(*args):
-        calls.append(args[1].size)
-        return kernel(*args)
-
-    monkeypatch.setattr(separation_jit, "filter_rows", counted)
-    return calls
+    return count_calls(monkeypatch, separation_jit, "filter_rows")
 
 
 @pytest.mark.parametrize("n", [*range(0, 140), 250, 511, 1000, 4099])

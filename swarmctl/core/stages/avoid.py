@@ -21,10 +21,10 @@ def avoid(
 ) -> F64:
     """The velocity setpoint each robot sends for the next step. `compiled`: by the numba kernel
     (swarmctl.core.avoid_jit), with the same result."""
-    m, mission = cfg.model, cfg.mission
-    pos_m, step_s = obs.pos_m, mission.step_s
     if compiled:
         return _avoid_compiled(cfg, command_mps, mode, hood, obs)
+    m, mission = cfg.model, cfg.mission
+    pos_m, step_s = obs.pos_m, mission.step_s
     moving = (mode == SearchMode.ROAMING) | (mode == SearchMode.SEARCH)
     # Only pairs that can be that close are worth the second geometry.
     push = np.zeros((mode.shape[0], 2))

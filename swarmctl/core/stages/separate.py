@@ -14,6 +14,7 @@ docs/model.md "Separation" states what this guarantees and under which assumptio
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,6 +161,14 @@ def _filter_rows(
         cmd[rows[bad]] = best
 
 
+@functools.cache
+def _ring(vmax_mps: float) -> F64:
+    """The ring of headings for the kernel, built once per Vmax (numpy's sines and cosines)."""
+    ring = np.ascontiguousarray(ring_setpoints(1, vmax_mps)[0])
+    ring.flags.writeable = False  # shared between calls
+    return ring
+
+
 def _filter_rows_compiled(
     cfg: RobotConfig, cmd: F64, near: _Near, pos: F64, v0_mps: F64, hood: Neighbourhood, prev_pos_m: F64,
     prev_range_m: F64,
@@ -179,7 +188,7 @@ def _filter_rows_compiled(
     assert near.pair_reach > 0.0
     # what numpy computes with vectorised functions of its own is handed over, not recomputed
     sig_d = near.r_now**3 * mission.noise_sigma / (2.0 * mission.signal_power)
-    ring = np.ascontiguousarray(ring_setpoints(1, mission.vmax_mps)[0])
+    ring = _ring(mission.vmax_mps)
     margin = mission.robot_radius_m
     hi = np.array(mission.area_m) - margin
     filter_rows(

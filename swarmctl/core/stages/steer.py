@@ -347,8 +347,8 @@ def steer(
     *, compiled: bool = False,
 ) -> Steering:  # fmt: skip
     """`st` is the state before this step (its spiral, its last velocity); `modes` the new modes and
-    targets. Searching robots' AO estimates are written into `per`'s estimate arrays. `compiled`: the
-    PSO's random draws from the numba kernel (the same draws)."""
+    targets. Searching robots' AO estimates are written into `per`'s estimate arrays. `compiled`: spiral
+    roaming and the PSO's random draws by their numba kernels (the same results)."""
     if cfg.model.roaming == Roaming.SECTOR:
         cmd, plan = sector_roam(cfg, st, modes.mode, obs.pos_m, hood, obs.step, obs.sensed)
         out = Steering(cmd, st.spiral_center_m, st.spiral_phi, plan)
