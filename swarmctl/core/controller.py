@@ -50,7 +50,7 @@ def decide(
     is the same bit for bit either way."""
     obs = Observation(pos_m, readings, step, fresh)
     hood = hear(cfg, obs, inbox)
-    per = perceive(cfg, st, obs, hood)
+    per = perceive(cfg, st, obs, hood, compiled=compiled)
     div = divide(cfg, st, per, hood, obs, compiled=compiled)
     modes = div.modes
     steering = steer(cfg, st, modes, per, hood, obs, compiled=compiled)

@@ -11,8 +11,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarmctl.config import RobotConfig
 
@@ -92,7 +94,13 @@ def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, sensed: B8
     return out
 
 
-def perceive(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
+def perceive(
+    cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood, *, compiled: bool = False
+) -> Perception:
+    """`compiled`: the Kalman step, bests, history, estimate and its plausibility by the numba kernel
+    (swarmctl.core.perception_jit), bit for bit this code's result."""
+    if compiled:
+        return _perceive_compiled(cfg, st, obs, hood)
     pos_m, readings, step = obs.pos_m, obs.readings, obs.step
     sensed = obs.sensed
     hold = None if obs.fresh is None else np.broadcast_to(~sensed[:, None], readings.shape)
@@ -153,5 +161,59 @@ def perceive(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbour
         hist_var=hist_v,
         hist_count=hist_count,
         estimate_m=single_est,
+        estimate_step=est_step,
+    )
+
+
+def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
+    """`perceive` by the numba kernel: the same result, bit for bit."""
+    from ..perception_jit import perceive_rows  # numba is imported only where the batch engine asks for it
+
+    b, m = obs.readings.shape
+    h = st.hist_intensity.shape[-1]
+    # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
+    assert obs.pos_m.shape == (b, 2) and obs.sensed.shape == (b,), "perceive: rows disagree"
+    assert st.kf_x.shape == (b, m, 2) and st.kf_p.shape == (b, m, 3) and st.kf_on.shape == (b, m)
+    assert st.best_intensity.shape == (b, m) and st.best_pos_m.shape == (b, m, 2)
+    assert st.last_improve_step.shape == (b, m) and st.hist_count.shape == (b, m) and h >= 1
+    assert st.hist_pos_m.shape == (b, m, h, 2) and st.hist_var.shape == (b, m, h)
+    assert st.estimate_m.shape == (b, m, 2) and st.estimate_step.shape == (b, m)
+    prm = kalman_params(cfg)
+    u00, u01, u11 = prm.q_unit
+    f64, i64 = np.float64, np.int64
+
+    def fresh(a: NDArray[Any], dtype: type) -> NDArray[Any]:
+        return np.array(a, dtype=dtype, order="C")  # a C-ordered copy: the kernel writes it in place
+
+    kf_x, kf_p, kf_on = fresh(st.kf_x, f64), fresh(st.kf_p, f64), fresh(st.kf_on, bool)
+    best_i, best_pos = fresh(st.best_intensity, f64), fresh(st.best_pos_m, f64)
+    last_improve, hist_count = fresh(st.last_improve_step, i64), fresh(st.hist_count, i64)
+    hist_pos, hist_i, hist_v = fresh(st.hist_pos_m, f64), fresh(st.hist_intensity, f64), fresh(st.hist_var, f64)
+    est, est_step = fresh(st.estimate_m, f64), fresh(st.estimate_step, i64)
+    own_i, keep = np.empty((b, m)), np.empty((b, m), bool)
+    model, mission = cfg.model, cfg.mission
+    perceive_rows(
+        obs.step, np.ascontiguousarray(obs.pos_m, f64), np.ascontiguousarray(obs.readings, f64),
+        np.ascontiguousarray(obs.sensed, bool), obs.fresh is not None,
+        kf_x, kf_p, kf_on, best_i, best_pos, last_improve, hist_pos, hist_i, hist_v, hist_count, est, est_step,
+        prm.dt_s, prm.process_var_abs, prm.process_var_rel, prm.measurement_var, prm.init_rate_var, u00, u01, u11,
+        model.ao_history, mission.signal_power, model.ao_estimate_max_sigma_m, mission.detect_range_m,
+        model.ao_choice_tolerance_m, model.ao_estimate_ttl_steps, own_i, keep,
+    )  # fmt: skip
+    if model.negative_information:
+        keep &= ~_ruled_out_own(cfg, est, obs.pos_m, kf_on, obs.sensed, hood)
+    return Perception(
+        kf_x=kf_x,
+        kf_p=kf_p,
+        kf_on=kf_on,
+        own_i=own_i,
+        best_intensity=best_i,
+        best_pos_m=best_pos,
+        last_improve_step=last_improve,
+        hist_pos_m=hist_pos,
+        hist_intensity=hist_i,
+        hist_var=hist_v,
+        hist_count=hist_count,
+        estimate_m=np.where(keep[..., None], est, np.nan),
         estimate_step=est_step,
     )

@@ -1,0 +1,184 @@
+"""The perceive stage (stages/perceive.py: the Kalman step of kalman.py, personal bests, the §4.3
+reading history, the single-robot estimate of orientation.history_estimate and the plausibility and
+expiry of estimates) compiled with numba, one (robot, frequency) pair at a time, for the batch engine.
+
+The numpy code remains the definition; this follows it operation for operation, so the results are
+the same bit for bit (tests/unit/test_perception_jit.py compares them): every product and sum is
+grouped as numpy's left-to-right evaluation groups it, `np.maximum` is jit_numpy.np_max, a sum over
+the history's last axis is numpy's pairwise sum (jit_numpy.np_sum) and one over a middle axis a
+running total from +0, and `np.linalg.norm` over a pair is sqrt((0 + x*x) + y*y).
+`error_model="numpy"`: a division by zero gives inf or NaN, as in numpy, where numba would raise.
+Negative information (stages/perceive._ruled_out_own) is left to numpy: it reads the neighbours'
+messages, which the engine gathers only when an estimate exists.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from .jit_numpy import np_max, np_sum
+
+F64 = NDArray[np.float64]
+B8 = NDArray[np.bool_]
+I64 = NDArray[np.int64]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _norm2(x: float, y: float) -> float:
+    """np.linalg.norm over a last axis of two: sqrt of numpy's sum of squares (from +0)."""
+    return math.sqrt((0.0 + x * x) + y * y)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _history_estimate(
+    pos: F64, inten: F64, var: F64, n_valid: int, power: float, max_sigma_m: float, max_range_m: float,
+    w: F64, t1: F64, t2: F64, t3: F64, t4: F64, t5: F64, t6: F64, t7: F64,
+) -> tuple[float, float]:  # fmt: skip
+    """orientation.history_estimate for one ring buffer: pos (H, 2), inten and var (H,), slots below
+    `n_valid` filled. `w` and `t1`..`t7` are (H,) scratch rows. NaN, NaN where it cannot place one."""
+    h = inten.shape[0]
+    n = 0
+    for j in range(h):
+        v = j < n_valid and inten[j] > 0 and var[j] > 0
+        i_safe = inten[j] if v else 1.0
+        d2 = power / i_safe
+        w[j] = (i_safe * i_safe) / ((d2 * d2) * var[j]) if v else 0.0
+        t1[j] = d2 if v else 0.0  # dd
+        n += v
+    ws = np_max(np_sum(w, 0, h), 1e-300)
+    xb0 = 0.0  # (pos * w[..., None]).sum(axis=-2): a middle axis, a running total
+    xb1 = 0.0
+    for j in range(h):
+        xb0 += pos[j, 0] * w[j]
+        xb1 += pos[j, 1] * w[j]
+    xb0 /= ws
+    xb1 /= ws
+    for j in range(h):
+        t2[j] = (0.0 + pos[j, 0] * pos[j, 0]) + pos[j, 1] * pos[j, 1]  # sq
+        t3[j] = t2[j] * w[j]
+        t4[j] = t1[j] * w[j]
+    msq = np_sum(t3, 0, h) / ws
+    mdd = np_sum(t4, 0, h) / ws
+    for j in range(h):
+        rhs = (t2[j] - msq) - (t1[j] - mdd)
+        dx0 = pos[j, 0] - xb0
+        dx1 = pos[j, 1] - xb1
+        t3[j] = (w[j] * dx0) * dx0
+        t4[j] = (w[j] * dx0) * dx1
+        t5[j] = (w[j] * dx1) * dx1
+        t6[j] = (w[j] * dx0) * rhs
+        t7[j] = (w[j] * dx1) * rhs
+    sxx = np_sum(t3, 0, h)
+    sxy = np_sum(t4, 0, h)
+    syy = np_sum(t5, 0, h)
+    bx = np_sum(t6, 0, h)
+    by = np_sum(t7, 0, h)
+    det = sxx * syy - sxy * sxy
+    ok = n >= 3 and det > 0
+    safe_det = det if ok else 1.0
+    sigma = math.sqrt((sxx + syy) / (4.0 * safe_det)) if ok else math.inf
+    good = ok and sigma <= max_sigma_m
+    sx = 0.5 * (syy * bx - sxy * by) / safe_det
+    sy = 0.5 * (sxx * by - sxy * bx) / safe_det
+    for j in range(h):
+        v = j < n_valid and inten[j] > 0 and var[j] > 0
+        if v and _norm2(pos[j, 0] - sx, pos[j, 1] - sy) > max_range_m:
+            good = False
+    if good:
+        return sx, sy
+    return math.nan, math.nan
+
+
+@numba.njit(cache=True, error_model="numpy")
+def perceive_rows(
+    step: int, pos: F64, z: F64, sensed: B8, holding: bool,
+    kf_x: F64, kf_p: F64, kf_on: B8, best_i: F64, best_pos: F64, last_improve: I64,
+    hist_pos: F64, hist_i: F64, hist_v: F64, hist_count: I64, est: F64, est_step: I64,
+    dt: float, var_abs: float, var_rel: float, r: float, init_rate_var: float, u00: float, u01: float, u11: float,
+    ao_history: bool, power: float, max_sigma_m: float, detect_range_m: float, tolerance_m: float, ttl_steps: int,
+    own_i: F64, keep: B8,
+) -> None:  # fmt: skip
+    """Everything in place: the state arrays (copies the caller made) become the new ones, and
+    `own_i` and `keep` (the plausible, unexpired estimates, before negative information) are filled.
+    `holding`: the step has a sensed flag per robot (Observation.fresh given), and a robot whose
+    sensor was silent keeps the filters' prediction."""
+    b, m = z.shape
+    h = hist_i.shape[2]
+    scratch = np.empty((8, h))
+    for i in range(b):
+        for t in range(m):
+            # kalman.kalman_step: predict, then the Joseph-form update, as numpy evaluates it
+            zi = z[i, t]
+            have = math.isfinite(zi) and not (holding and not sensed[i])
+            on = kf_on[i, t]
+            xa, xr = kf_x[i, t, 0], kf_x[i, t, 1]
+            pa, pb, pc = kf_p[i, t, 0], kf_p[i, t, 1], kf_p[i, t, 2]
+            lvl = np_max(xa, 0.0)
+            qs = var_abs + var_rel * (lvl * lvl)
+            q00, q01, q11 = u00 * qs, u01 * qs, u11 * qs
+            x0 = xa + dt * xr
+            x1 = xr
+            p00 = pa + 2.0 * dt * pb + dt * dt * pc + q00
+            p01 = pb + dt * pc + q01
+            p11 = pc + q11
+            zz = zi if have else 0.0
+            s = p00 + r
+            k0 = p00 / s
+            k1 = p01 / s
+            y = zz - x0
+            upd = have and on
+            coast = holding and not sensed[i] and on
+            if upd:
+                a = 1.0 - k0
+                kf_x[i, t, 0] = x0 + k0 * y
+                kf_x[i, t, 1] = x1 + k1 * y
+                kf_p[i, t, 0] = a * a * p00 + k0 * k0 * r
+                kf_p[i, t, 1] = a * (p01 - k1 * p00) + k0 * k1 * r
+                kf_p[i, t, 2] = p11 - 2.0 * k1 * p01 + k1 * k1 * p00 + k1 * k1 * r
+            elif coast:  # filterpy's predict() without update()
+                kf_x[i, t, 0], kf_x[i, t, 1] = x0, x1
+                kf_p[i, t, 0], kf_p[i, t, 1], kf_p[i, t, 2] = p00, p01, p11
+            else:
+                kf_x[i, t, 0] = zz if have else 0.0
+                kf_x[i, t, 1] = 0.0
+                kf_p[i, t, 0], kf_p[i, t, 1], kf_p[i, t, 2] = r, 0.0, init_rate_var
+            now_on = have or coast
+            kf_on[i, t] = now_on
+            oi = kf_x[i, t, 0] if now_on else math.nan
+            own_i[i, t] = oi
+            measured = now_on and sensed[i]
+            # personal bests (Eq. 11's x*_p); a NaN best counts as worse
+            if measured and not (oi <= best_i[i, t]):
+                best_i[i, t] = oi
+                best_pos[i, t, 0], best_pos[i, t, 1] = pos[i, 0], pos[i, 1]
+                last_improve[i, t] = step
+            # the §4.3 ring buffer, and the estimate re-solved where a reading was added
+            if measured:
+                slot = hist_count[i, t] % h
+                hist_pos[i, t, slot, 0], hist_pos[i, t, slot, 1] = pos[i, 0], pos[i, 1]
+                hist_i[i, t, slot] = oi
+                hist_v[i, t, slot] = kf_p[i, t, 0]
+                hist_count[i, t] += 1
+                if ao_history:
+                    sx, sy = _history_estimate(
+                        hist_pos[i, t], hist_i[i, t], hist_v[i, t], min(hist_count[i, t], h), power, max_sigma_m,
+                        detect_range_m, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5],
+                        scratch[6], scratch[7],
+                    )  # fmt: skip
+                    if math.isfinite(sx):
+                        est[i, t, 0], est[i, t, 1] = sx, sy
+                        est_step[i, t] = step
+            # perceive.plausible, then expiry
+            ex, ey = est[i, t, 0], est[i, t, 1]
+            d_est = _norm2(ex - pos[i, 0], ey - pos[i, 1])
+            detect = now_on and oi > 0
+            i_safe = oi if detect else 1.0
+            d_now = math.sqrt(power / i_safe)
+            sigma = d_now / (2.0 * i_safe) * math.sqrt(np_max(kf_p[i, t, 0], 0.0))
+            agree = abs(d_est - d_now) <= 3.0 * sigma + tolerance_m and d_est <= detect_range_m
+            ok = math.isfinite(d_est) and (agree if detect else True)
+            keep[i, t] = ok and step - est_step[i, t] <= ttl_steps
