@@ -49,7 +49,7 @@ def decide(
     process, deciding for itself alone, runs numpy: docs/architecture.md "Compiled stages"). The result
     is the same bit for bit either way."""
     obs = Observation(pos_m, readings, step, fresh)
-    hood = hear(cfg, obs, inbox)
+    hood = hear(cfg, obs, inbox, compiled=compiled)
     per = perceive(cfg, st, obs, hood, compiled=compiled)
     div = divide(cfg, st, per, hood, obs, compiled=compiled)
     modes = div.modes

@@ -254,3 +254,66 @@ def _target_geometry(
             gap_pt[p] = np_nan_to_num(gp)
         gap_blind[j] = np_nan_to_num(r_lo[r, j] - d_keep)
         blind[j] = near[r, j] and not placed
+
+
+@numba.njit(cache=True)
+def _fence_one(p: float, c: float, lo: float, hi: float, dt: float) -> float:
+    """separate._fence for one coordinate: (clip(p + c dt, lo, hi) - p) / dt, clip with array bounds."""
+    return (np_clip(p + c * dt, lo, hi) - p) / dt
+
+
+@numba.njit(cache=True)
+def separate_rows(
+    desired: F64, v0: F64, pos: F64, dist: F64, nb_next: F64, nb_valid: B8, prev_p: F64, r_prev: F64,
+    r_now: F64, r_lo: F64, sig_d: F64, ring: F64, maybe_reach: float, near_reach: float,
+    d_min: float, pair_reach: float, gamma: float, accel: float, dt: float, d_keep: float,
+    lo_x: float, lo_y: float, hi_x: float, hi_y: float, cmd: F64, pos_next: F64,
+) -> None:  # fmt: skip
+    """The whole of stages/separate.py after the ranges, for all B rows: the fence, the rows near a
+    neighbour (`dist` (B, K) below maybe_reach) or a target (a range floor below near_reach), the
+    filter over those (filter_rows), and where the setpoint takes each robot (separation.displacement,
+    clipped to the fence). Fills cmd and pos_next (B, 2). Shapes must agree (the caller checks)."""
+    b, k = nb_valid.shape
+    m = r_now.shape[1]
+    for i in range(b):
+        cmd[i, 0] = _fence_one(pos[i, 0], desired[i, 0], lo_x, hi_x, dt)
+        cmd[i, 1] = _fence_one(pos[i, 1], desired[i, 1], lo_y, hi_y, dt)
+    # the rows near something, ascending (np.union1d of the two sets)
+    pick = np.zeros(b, np.bool_)
+    near_all = np.zeros((b, m), np.bool_)
+    n_rows = 0
+    for i in range(b):
+        hit = False
+        for j in range(k):
+            if dist[i, j] < maybe_reach:
+                hit = True
+                break
+        for t in range(m):
+            lo_t = r_lo[i, t]
+            near_all[i, t] = math.isfinite(lo_t) and lo_t < near_reach
+            hit = hit or near_all[i, t]
+        pick[i] = hit
+        n_rows += hit
+    if n_rows:
+        rows = np.empty(n_rows, np.int64)
+        c = 0
+        for i in range(b):
+            if pick[i]:
+                rows[c] = i
+                c += 1
+        p_r, v_r, prev_r = np.empty((n_rows, 2)), np.empty((n_rows, 2)), np.empty((n_rows, 2))
+        nb_r, ok_r = np.empty((n_rows, k, 2)), np.empty((n_rows, k), np.bool_)
+        rp_r, rn_r, rl_r = np.empty((n_rows, m)), np.empty((n_rows, m)), np.empty((n_rows, m))
+        near_r, sig_r = np.empty((n_rows, m), np.bool_), np.empty((n_rows, m))
+        for r in range(n_rows):
+            g = rows[r]
+            p_r[r], v_r[r], prev_r[r] = pos[g], v0[g], prev_p[g]
+            nb_r[r], ok_r[r] = nb_next[g], nb_valid[g]
+            rp_r[r], rn_r[r], rl_r[r], near_r[r], sig_r[r] = r_prev[g], r_now[g], r_lo[g], near_all[g], sig_d[g]
+        filter_rows(cmd, rows, p_r, v_r, nb_r, ok_r, prev_r, rp_r, rn_r, rl_r, near_r, sig_r, ring, d_min,
+                    pair_reach, gamma, accel, dt, d_keep, lo_x, lo_y, hi_x, hi_y)  # fmt: skip
+    for i in range(b):
+        cx, cy, vx, vy = cmd[i, 0], cmd[i, 1], v0[i, 0], v0[i, 1]
+        ramp = np_min(dt, math.hypot(cx - vx, cy - vy) / accel)  # separation.ramp_time
+        pos_next[i, 0] = np_clip(pos[i, 0] + ((vx + cx) * ramp / 2.0 + cx * (dt - ramp)), lo_x, hi_x)
+        pos_next[i, 1] = np_clip(pos[i, 1] + ((vy + cy) * ramp / 2.0 + cy * (dt - ramp)), lo_y, hi_y)

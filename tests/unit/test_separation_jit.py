@@ -37,7 +37,7 @@ CFG = _cfg(3)
 
 @pytest.fixture
 def kernel_calls(monkeypatch) -> list[int]:
-    return count_calls(monkeypatch, separation_jit, "filter_rows")
+    return count_calls(monkeypatch, separation_jit, "separate_rows")
 
 
 @pytest.mark.parametrize("n", [*range(0, 140), 250, 511, 1000, 4099])

@@ -23,7 +23,25 @@ class Neighbourhood:
     dist_m: F64  # (B, K) distance to each neighbour; +inf where not heard
 
 
-def hear(cfg: RobotConfig, obs: Observation, inbox: Inbox) -> Neighbourhood:
+def hear(cfg: RobotConfig, obs: Observation, inbox: Inbox, *, compiled: bool = False) -> Neighbourhood:
+    """`compiled`: by the numba kernel (swarmctl.core.hearing_jit), bit for bit this code's result."""
+    if compiled:
+        return _hear_compiled(cfg, obs, inbox)
     delta, dist = pair_geometry(obs.pos_m, inbox.msg.pos_m, inbox.valid)
     heard = dist <= cfg.model.comm_range_m
     return Neighbourhood(Inbox(valid=heard, msg=inbox.msg), delta, np.where(heard, dist, np.inf))
+
+
+def _hear_compiled(cfg: RobotConfig, obs: Observation, inbox: Inbox) -> Neighbourhood:
+    from ..hearing_jit import hear_rows  # numba is imported only where the batch engine asks for it
+
+    b, k = inbox.valid.shape
+    other = inbox.msg.pos_m
+    # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
+    assert obs.pos_m.shape == (b, 2) and other.shape == (b, k, 2), "hear: rows or slots disagree"
+    delta, dist, heard = np.empty((b, k, 2)), np.empty((b, k)), np.empty((b, k), bool)
+    hear_rows(
+        np.ascontiguousarray(obs.pos_m, np.float64), np.ascontiguousarray(other, np.float64),
+        np.ascontiguousarray(inbox.valid, bool), float(cfg.model.comm_range_m), delta, dist, heard,
+    )  # fmt: skip
+    return Neighbourhood(Inbox(valid=heard, msg=inbox.msg), delta, dist)

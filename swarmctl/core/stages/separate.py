@@ -98,6 +98,17 @@ def _fence(cfg: RobotConfig, pos_m: F64, cmd: F64) -> F64:
     return out
 
 
+@dataclass(frozen=True)
+class _Reach:
+    """The stage's distances: beyond them no rule can bind this step."""
+
+    d_min: float  # the pairs' minimum distance
+    pair_reach: float  # a predicted gap beyond this binds no pair rule
+    maybe: float  # a neighbour heard farther than this (a step ago) cannot be within pair_reach now
+    d_keep: float  # the targets' keep-out distance
+    near_target: float  # a range floor beyond this binds no target rule
+
+
 @dataclass
 class _Near:
     """The rows near something (a neighbour or a target) and what the filter needs of them."""
@@ -169,36 +180,42 @@ def _ring(vmax_mps: float) -> F64:
     return ring
 
 
-def _filter_rows_compiled(
-    cfg: RobotConfig, cmd: F64, near: _Near, pos: F64, v0_mps: F64, hood: Neighbourhood, prev_pos_m: F64,
-    prev_range_m: F64,
-) -> None:  # fmt: skip
-    """`_filter_rows` by the numba kernel: the same result, bit for bit."""
-    from ..separation_jit import filter_rows  # numba is imported only where the batch engine asks for it
+def _separate_compiled(
+    cfg: RobotConfig, desired_mps: F64, v0_mps: F64, hood: Neighbourhood, obs: Observation, prev_pos_m: F64,
+    prev_range_m: F64, rng_m: F64, rng_lo: F64, reach: _Reach,
+) -> Separation:  # fmt: skip
+    """`separate` after the ranges by the numba kernel (swarmctl.core.separation_jit.separate_rows):
+    the same result, bit for bit."""
+    from ..separation_jit import separate_rows  # numba is imported only where the batch engine asks for it
 
     mission = cfg.mission
-    rows = near.rows
+    pos = obs.pos_m
     b, k = hood.inbox.valid.shape
-    m = near.r_now.shape[1]
+    m = rng_m.shape[1]
+    nb_next = hood.inbox.msg.pos_next_m
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
-    assert cmd.shape == (b, 2) and pos.shape == (b, 2) and v0_mps.shape == (b, 2), "separate: rows disagree"
-    assert prev_pos_m.shape == (b, 2) and prev_range_m.shape == (b, m) and near.near_t.shape == (rows.size, m)
-    assert hood.inbox.msg.pos_next_m.shape == (b, k, 2), "separate: neighbour slots disagree"
-    assert rows.size == 0 or (0 <= rows.min() and rows.max() < b)
-    assert near.pair_reach > 0.0
+    assert desired_mps.shape == (b, 2) and pos.shape == (b, 2) and v0_mps.shape == (b, 2), "separate: rows disagree"
+    assert prev_pos_m.shape == (b, 2) and prev_range_m.shape == (b, m) and rng_lo.shape == (b, m)
+    assert nb_next.shape == (b, k, 2) and hood.dist_m.shape == (b, k), "separate: neighbour slots disagree"
+    assert reach.pair_reach > 0.0
+    vmax, dt = mission.vmax_mps, mission.step_s
     # what numpy computes with vectorised functions of its own is handed over, not recomputed
-    sig_d = near.r_now**3 * mission.noise_sigma / (2.0 * mission.signal_power)
-    ring = _ring(mission.vmax_mps)
+    sig_d = rng_m**3 * mission.noise_sigma / (2.0 * mission.signal_power)
     margin = mission.robot_radius_m
     hi = np.array(mission.area_m) - margin
-    filter_rows(
-        cmd, rows.astype(np.int64), np.ascontiguousarray(pos[rows]), np.ascontiguousarray(v0_mps[rows]),
-        np.ascontiguousarray(hood.inbox.msg.pos_next_m[rows]), np.ascontiguousarray(hood.inbox.valid[rows]),
-        np.ascontiguousarray(prev_pos_m[rows]), np.ascontiguousarray(prev_range_m[rows]),
-        np.ascontiguousarray(near.r_now), np.ascontiguousarray(near.r_lo), np.ascontiguousarray(near.near_t),
-        np.ascontiguousarray(sig_d), ring, near.d_min, near.pair_reach, cfg.model.separation_gamma,
-        mission.max_accel_mps2, mission.step_s, near.d_keep, margin, margin, float(hi[0]), float(hi[1]),
+    cmd, pos_next = np.empty((b, 2)), np.empty((b, 2))
+
+    def c64(a: F64) -> F64:
+        return np.ascontiguousarray(a, np.float64)
+
+    separate_rows(
+        c64(desired_mps), c64(v0_mps), c64(pos), c64(hood.dist_m), c64(nb_next),
+        np.ascontiguousarray(hood.inbox.valid, bool), c64(prev_pos_m), c64(prev_range_m), c64(rng_m), c64(rng_lo),
+        c64(sig_d), _ring(vmax), reach.maybe, reach.near_target, reach.d_min, reach.pair_reach,
+        cfg.model.separation_gamma, mission.max_accel_mps2, dt, reach.d_keep,
+        margin, margin, float(hi[0]), float(hi[1]), cmd, pos_next,
     )  # fmt: skip
+    return Separation(cmd, pos_next, rng_m)
 
 
 def separate(
@@ -226,10 +243,15 @@ def separate(
     gamma = m.separation_gamma
     # Beyond this gap neither rule can bind this step: peak closing <= Vmax dt, braking <= Vmax^2 / 2a.
     pair_reach = d_min + max(2.0 * vmax * dt / gamma, vmax * vmax / (accel * gamma * (1.0 - gamma))) + 1.0
-    maybe = np.nonzero((hood.dist_m < pair_reach + 2.0 * vmax * dt).any(axis=1))[0]
+    maybe_reach = pair_reach + 2.0 * vmax * dt  # `hear`'s distances are a step old
     # Targets: keep-out distance, and which ranges are short enough to matter.
     d_keep = mission.robot_radius_m + mission.target_radius_m + m.separation_margin_m
-    near_t = np.isfinite(rng_lo) & (rng_lo < d_keep + _TARGET_REACH_STEPS * vmax * dt)
+    near_reach = d_keep + _TARGET_REACH_STEPS * vmax * dt
+    if compiled:
+        reach = _Reach(d_min, pair_reach, maybe_reach, d_keep, near_reach)
+        return _separate_compiled(cfg, desired_mps, v0_mps, hood, obs, prev_pos_m, prev_range_m, rng_m, rng_lo, reach)
+    maybe = np.nonzero((hood.dist_m < maybe_reach).any(axis=1))[0]
+    near_t = np.isfinite(rng_lo) & (rng_lo < near_reach)
     t_rows = np.nonzero(near_t.any(axis=1))[0]
 
     cmd = _fence(cfg, pos, desired_mps)
@@ -237,10 +259,7 @@ def separate(
     if rows.size:
         cmd = cmd.copy()
         near = _Near(rows, d_min, pair_reach, d_keep, rng_m[rows], rng_lo[rows], near_t[rows])
-        if compiled:
-            _filter_rows_compiled(cfg, cmd, near, pos, v0_mps, hood, prev_pos_m, prev_range_m)
-        else:
-            _filter_rows(cfg, cmd, near, pos, v0_mps, hood, prev_pos_m, prev_range_m)
+        _filter_rows(cfg, cmd, near, pos, v0_mps, hood, prev_pos_m, prev_range_m)
     # Where the setpoint takes the robot, held inside the fence as the vehicle is.
     margin = mission.robot_radius_m
     pos_next = np.clip(pos + displacement(v0_mps, cmd, accel, dt), margin, np.array(mission.area_m) - margin)

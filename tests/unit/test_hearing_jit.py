@@ -1,0 +1,57 @@
+"""The compiled hear stage (swarmctl.core.hearing_jit) gives the numpy code's neighbourhood bit for bit:
+pairs near and far, exactly at Rcom and one rounding either side of it, slots not valid, and NaN and
+infinite positions."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import swarmctl.core.hearing_jit as hearing_jit
+from swarmctl.config import scenario
+from swarmctl.core.stages.hear import hear
+from swarmctl.core.state import Inbox, Observation
+from tests.helpers import count_calls
+
+pytestmark = pytest.mark.unit
+
+CFG = scenario(robots=2).robot_config()
+
+
+@pytest.mark.parametrize("k", [0, 1, 7, 40])
+def test_compiled_hearing_is_numpys_bit_for_bit(k, monkeypatch):
+    calls = count_calls(monkeypatch, hearing_jit, "hear_rows")
+    rng = np.random.default_rng(k)
+    b, rcom = 2000, CFG.model.comm_range_m
+    pos = rng.uniform(0.0, 1000.0, (b, 2))
+    ang = rng.uniform(0.0, 2 * np.pi, (b, k))
+    reach = rcom * rng.choice([0.3, 1.0, 2.0], (b, k))
+    other = pos[:, None, :] + reach[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    # on the boundary: exactly Rcom along an axis, and one rounding either side of it
+    edge = rng.random((b, k)) < 0.1
+    other[edge, 0] = pos[np.nonzero(edge)[0], 0] + rng.choice([-1.0, 1.0], int(edge.sum())) * np.nextafter(
+        rcom, rng.choice([0.0, np.inf], int(edge.sum()))
+    )
+    other[edge, 1] = pos[np.nonzero(edge)[0], 1]
+    exact = rng.random((b, k)) < 0.05
+    other[exact] = pos[np.nonzero(exact)[0]] + np.array([rcom, 0.0])
+    odd = rng.random((b, k)) < 0.02
+    other[odd] = rng.choice([np.nan, np.inf, -np.inf], (int(odd.sum()), 2))
+    other[rng.random((b, k)) < 0.02] = pos[0]  # -0.0 deltas
+    valid = rng.random((b, k)) < 0.8
+    msg = SimpleNamespace(pos_m=other)
+    obs = Observation(pos, np.full((b, 1), np.nan), 3)
+    inbox = Inbox(valid=valid, msg=msg)  # type: ignore[arg-type]
+    with np.errstate(invalid="ignore"):
+        want = hear(CFG, obs, inbox)
+        got = hear(CFG, obs, inbox, compiled=True)
+    assert got.inbox.msg is msg
+    assert np.array_equal(got.inbox.valid, want.inbox.valid)
+    for a, w in ((got.delta_m, want.delta_m), (got.dist_m, want.dist_m)):
+        assert a.shape == w.shape and np.array_equal(a, w, equal_nan=True)
+        assert np.array_equal(np.signbit(a), np.signbit(w))
+    assert len(calls) == 1
+    if k:
+        heard, far = want.inbox.valid, valid & ~want.inbox.valid
+        assert heard.any() and far.any()
+        assert (want.dist_m == rcom).any(), "no pair at exactly Rcom"
