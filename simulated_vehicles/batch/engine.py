@@ -22,7 +22,15 @@ from numpy.typing import NDArray
 
 from swarmctl.config import Scenario
 from swarmctl.core.controller import decide, swept_grid_bytes
-from swarmctl.core.state import Inbox, MessageView, RobotState, StateMessage, empty_inbox, hello_message, initial_state
+from swarmctl.core.state import (
+    Inbox,
+    IndexedMessages,
+    RobotState,
+    StateMessage,
+    empty_inbox,
+    hello_message,
+    initial_state,
+)
 
 from ..referee import CaptureBook
 from ..world import InitialConditions, World, initial_conditions
@@ -90,17 +98,15 @@ def _keep_episodes(obj: Rows, idx: NDArray[np.intp], n: int) -> Rows:
 
 def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
     """Every robot's neighbour slots: all other robots of its episode, each episode's messages seen by
-    each of its robots through one lazy view. The exact Rcom check is the receiving robot's (core), as
-    it is over a real network."""
+    each of its robots through one lazy, indexed view (the kernels read the messages in place). The
+    exact Rcom check is the receiving robot's (core), as it is over a real network."""
     if msg is None:
         return empty_inbox(e * n, m)
 
-    def per_robot(a: NDArray[Any]) -> NDArray[Any]:
-        a = a.reshape((e, 1, n) + a.shape[1:])
-        return np.broadcast_to(a, (e, n, n) + a.shape[3:]).reshape((e * n, n) + a.shape[3:])
-
+    rows = np.arange(e * n, dtype=np.int64).reshape(e, 1, n)  # slot k of a robot: robot k of its episode
+    index = np.broadcast_to(rows, (e, n, n)).reshape(e * n, n)
     valid = np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n)
-    return Inbox(valid=valid, msg=MessageView(msg, per_robot))
+    return Inbox(valid=valid, msg=IndexedMessages(msg, index))
 
 
 def run_episodes(

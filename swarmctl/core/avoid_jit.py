@@ -28,7 +28,7 @@ _ROAMING, _SEARCH, _CAPTURE, _DONE = (int(m) for m in SearchMode)
 
 @numba.njit(cache=True)
 def avoid_rows(
-    command: F64, mode: I64, pos: F64, dist: F64, nb_pos: F64, nb_vel: F64,
+    command: F64, mode: I64, pos: F64, dist: F64, nb_pos: F64, nb_vel: F64, slot: I64,
     close_m: float, gain: float, range_m: float, vmax: float, dt: float,
     lo_x: float, lo_y: float, hi_x: float, hi_y: float, out: F64,
 ) -> None:  # fmt: skip
@@ -46,13 +46,13 @@ def avoid_rows(
             any_near = False
             for j in range(k):
                 if dist[i, j] < close_m:
-                    dx = px - (nb_pos[i, j, 0] + nb_vel[i, j, 0] * dt)
-                    dy = py - (nb_pos[i, j, 1] + nb_vel[i, j, 1] * dt)
+                    dx = px - (nb_pos[slot[i, j], 0] + nb_vel[slot[i, j], 0] * dt)
+                    dy = py - (nb_pos[slot[i, j], 1] + nb_vel[slot[i, j], 1] * dt)
                     any_near = any_near or math.hypot(dx, dy) < range_m
             if any_near:
                 for j in range(k):
-                    dx = px - (nb_pos[i, j, 0] + nb_vel[i, j, 0] * dt)
-                    dy = py - (nb_pos[i, j, 1] + nb_vel[i, j, 1] * dt)
+                    dx = px - (nb_pos[slot[i, j], 0] + nb_vel[slot[i, j], 0] * dt)
+                    dy = py - (nb_pos[slot[i, j], 1] + nb_vel[slot[i, j], 1] * dt)
                     r = math.hypot(dx, dy) if dist[i, j] < close_m else math.inf
                     mag = 0.0
                     if r < range_m:

@@ -28,7 +28,16 @@ _NO = NO_TARGET
 
 @numba.njit(cache=True)
 def _outranked(
-    i: int, key: float, my_id: int, target: int, valid: B8, nb_mode: I64, nb_target: I64, nb_i: F64, nb_id: I64
+    i: int,
+    key: float,
+    my_id: int,
+    target: int,
+    valid: B8,
+    slot: I64,
+    nb_mode: I64,
+    nb_target: I64,
+    nb_i: F64,
+    nb_id: I64,
 ) -> int:
     """division.outranked_by for robot i: neighbours searching `target` above it (intensity, then id)."""
     if target < 0:
@@ -36,10 +45,11 @@ def _outranked(
     mine = key if math.isfinite(key) else 0.0
     count = 0
     for k in range(valid.shape[1]):
-        if valid[i, k] and nb_mode[i, k] == _SEARCH and nb_target[i, k] == target:
-            theirs = nb_i[i, k, target]
+        q = slot[i, k]
+        if valid[i, k] and nb_mode[q] == _SEARCH and nb_target[q] == target:
+            theirs = nb_i[q, target]
             theirs = theirs if math.isfinite(theirs) else 0.0
-            if theirs > mine or (theirs == mine and nb_id[i, k] < my_id):
+            if theirs > mine or (theirs == mine and nb_id[q] < my_id):
                 count += 1
     return count
 
@@ -48,7 +58,7 @@ def _outranked(
 def divide_rows(
     step: int, readings: F64, capture_intensity: float, was_captured: B8, own_i: F64, gain: float, theta: float,
     u: F64, mode0: I64, target0: I64, robot_id: I64, last_improve_step: I64, punished_until: I64,
-    valid: B8, nb_captured: B8, nb_i: F64, nb_mode: I64, nb_target: I64, nb_id: I64,
+    valid: B8, slot: I64, nb_captured: B8, nb_i: F64, nb_mode: I64, nb_target: I64, nb_id: I64,
     alliance_max: int, patience: int, punishment: int,
     captured: B8, captured_now: B8, stimulus: F64, mode: I64, target: I64, joined: I64, exited: I64, displaced: I64,
 ) -> None:  # fmt: skip
@@ -63,7 +73,7 @@ def divide_rows(
         for j in range(m):
             gossip = False
             for k in range(n_slots):
-                if valid[i, k] and nb_captured[i, k, j]:
+                if valid[i, k] and nb_captured[slot[i, k], j]:
                     gossip = True
                     break
             now = readings[i, j] >= capture_intensity and not was_captured[i, j] and not gossip
@@ -77,7 +87,7 @@ def divide_rows(
                 best = -math.inf
                 for k in range(n_slots):
                     if valid[i, k]:
-                        h = nb_i[i, k, j]
+                        h = nb_i[slot[i, k], j]
                         if math.isfinite(h) and h > best:
                             best = h
                 stimulus[i, j] = (best if best > 0.0 else 0.0) * gain if math.isfinite(best) else 0.0
@@ -95,7 +105,7 @@ def divide_rows(
             crowded = (
                 not done_target
                 and not stale
-                and _outranked(i, my_key, robot_id[i], t, valid, nb_mode, nb_target, nb_i, nb_id) >= alliance_max
+                and _outranked(i, my_key, robot_id[i], t, valid, slot, nb_mode, nb_target, nb_i, nb_id) >= alliance_max
             )
             if stale:
                 ex = t
@@ -115,7 +125,7 @@ def divide_rows(
                     choice = j
             if math.isfinite(allowed_s[choice]):
                 key = own_i[i, choice]
-                if _outranked(i, key, robot_id[i], choice, valid, nb_mode, nb_target, nb_i, nb_id) < alliance_max:
+                if _outranked(i, key, robot_id[i], choice, valid, slot, nb_mode, nb_target, nb_i, nb_id) < alliance_max:
                     md, t, jn = _SEARCH, choice, choice
                     last_improve_step[i, choice] = step
         # own capture overrides everything; every target known captured ends the search

@@ -17,18 +17,23 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
+I64 = NDArray[np.int64]
 
 
 @numba.njit(cache=True)
-def hear_rows(pos: F64, other: F64, valid: B8, comm_range_m: float, delta: F64, dist: F64, heard: B8) -> None:
-    """pos (B, 2), other (B, K, 2), valid (B, K): fill delta (B, K, 2) from each neighbour to the
-    robot, dist (B, K) (+inf where not heard) and heard (B, K) (valid and within Rcom)."""
+def hear_rows(
+    pos: F64, other: F64, slot: I64, valid: B8, comm_range_m: float, delta: F64, dist: F64, heard: B8
+) -> None:
+    """pos (B, 2); the neighbours' positions are rows slot (B, K) of other (R, 2); valid (B, K). Fill
+    delta (B, K, 2) from each neighbour to the robot, dist (B, K) (+inf where not heard) and heard
+    (B, K) (valid and within Rcom)."""
     b, k = valid.shape
     beyond = (comm_range_m * (1.0 + 1e-9)) ** 2
     for i in range(b):
         for j in range(k):
-            dx = pos[i, 0] - other[i, j, 0]
-            dy = pos[i, 1] - other[i, j, 1]
+            q = slot[i, j]
+            dx = pos[i, 0] - other[q, 0]
+            dy = pos[i, 1] - other[q, 1]
             delta[i, j, 0], delta[i, j, 1] = dx, dy
             r = math.inf
             if valid[i, j] and not dx * dx + dy * dy > beyond:

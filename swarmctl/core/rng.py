@@ -9,6 +9,8 @@ the batching. The key is still an argument: nothing here is global.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -72,17 +74,26 @@ def uniform(
     return (np.asarray(h) >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
+def _flat_keys(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike
+) -> tuple[tuple[int, ...], list[NDArray[np.uint64]]]:  # fmt: skip
+    """The draws' shape, and each coordinate as the kernel takes it: all its values, or one."""
+    keys = [_u64(seed), _u64(robot), _u64(step)]
+    shape = np.broadcast_shapes(*(k.shape for k in keys))
+    flat = [k.reshape(1) if k.size == 1 else np.broadcast_to(k, shape).ravel() for k in keys]
+    return shape, flat
+
+
 def _uniform_compiled(
     seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...]
 ) -> NDArray[np.float64]:
     from .rng_jit import uniform_rows  # numba is imported only where the batch engine asks for it
 
-    s, r, t = np.broadcast_arrays(_u64(seed), _u64(robot), _u64(step))
-    shape = s.shape
+    shape, (s, r, t) = _flat_keys(seed, robot, step)
     n = int(np.prod(lanes)) if lanes else 0
     if lanes and n == 0:
         return np.empty(shape + lanes)
-    out = uniform_rows(s.ravel(), r.ravel(), t.ravel(), np.uint64(stream), n)
+    out = uniform_rows(s, r, t, np.uint64(stream), n, math.prod(shape))
     drawn: NDArray[np.float64] = out.reshape(shape + lanes)[()]  # [()]: a scalar for a 0-d draw, as numpy's
     return drawn
 
@@ -90,7 +101,24 @@ def _uniform_compiled(
 def normal(
     seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...] = (), *, compiled: bool = False
 ) -> NDArray[np.float64]:
-    """Standard normal draws (Box-Muller over two independent streams)."""
-    u1 = uniform(seed, robot, step, STREAM_NOISE, lanes, compiled=compiled)
-    u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes, compiled=compiled)
+    """Standard normal draws (Box-Muller over two independent streams). `compiled`: the two uniform
+    draws by one kernel call (the transforms stay numpy's: its log1p is not the C library's)."""
+    if compiled:
+        u1, u2 = _uniform_pair_compiled(seed, robot, step, lanes)
+    else:
+        u1 = uniform(seed, robot, step, STREAM_NOISE, lanes)
+        u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes)
     return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
+
+
+def _uniform_pair_compiled(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    from .rng_jit import uniform_pair_rows  # numba is imported only where the batch engine asks for it
+
+    shape, (s, r, t) = _flat_keys(seed, robot, step)
+    n = int(np.prod(lanes)) if lanes else 0
+    if lanes and n == 0:
+        return np.empty(shape + lanes), np.empty(shape + lanes)
+    a, b = uniform_pair_rows(s, r, t, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), n, math.prod(shape))
+    return a.reshape(shape + lanes)[()], b.reshape(shape + lanes)[()]

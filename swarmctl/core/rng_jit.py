@@ -30,18 +30,47 @@ def _mix(z: np.uint64) -> np.uint64:
 
 
 @numba.njit(cache=True)
+def _key(seed: NDArray[np.uint64], robot: NDArray[np.uint64], step: NDArray[np.uint64], i: int) -> np.uint64:
+    """The hash of draw i's (seed, robot, step); an input of length 1 is broadcast."""
+    a = seed[i if seed.shape[0] > 1 else 0]
+    b = robot[i if robot.shape[0] > 1 else 0]
+    c = step[i if step.shape[0] > 1 else 0]
+    return _mix(_mix(_mix(a) ^ b) ^ c)
+
+
+@numba.njit(cache=True)
+def _fill(out: NDArray[np.float64], i: int, h: np.uint64, lanes: int) -> None:
+    """Row i of out: the draws of stream hash h (rng.uniform's lanes; lanes = 0: one draw)."""
+    if lanes == 0:
+        out[i, 0] = np.float64(h >> _S11) * _TO_UNIT
+    else:
+        for j in range(lanes):
+            g = _mix(h + np.uint64(j + 1) * _GOLDEN)
+            out[i, j] = np.float64(g >> _S11) * _TO_UNIT
+
+
+@numba.njit(cache=True)
 def uniform_rows(
-    seed: NDArray[np.uint64], robot: NDArray[np.uint64], step: NDArray[np.uint64], stream: np.uint64, lanes: int
-) -> NDArray[np.float64]:
-    """(n, lanes) draws for n (seed, robot, step) triples, as rng.uniform; lanes = 0 gives (n, 1)."""
-    n = seed.shape[0]
+    seed: NDArray[np.uint64], robot: NDArray[np.uint64], step: NDArray[np.uint64], stream: np.uint64, lanes: int,
+    n: int,
+) -> NDArray[np.float64]:  # fmt: skip
+    """(n, lanes) draws for n (seed, robot, step) triples, as rng.uniform; lanes = 0 gives (n, 1).
+    Each input has n values or one (broadcast)."""
     out = np.empty((n, max(lanes, 1)))
     for i in range(n):
-        h = _mix(_mix(_mix(_mix(seed[i]) ^ robot[i]) ^ step[i]) ^ stream)
-        if lanes == 0:
-            out[i, 0] = np.float64(h >> _S11) * _TO_UNIT
-        else:
-            for j in range(lanes):
-                g = _mix(h + np.uint64(j + 1) * _GOLDEN)
-                out[i, j] = np.float64(g >> _S11) * _TO_UNIT
+        _fill(out, i, _mix(_key(seed, robot, step, i) ^ stream), lanes)
     return out
+
+
+@numba.njit(cache=True)
+def uniform_pair_rows(
+    seed: NDArray[np.uint64], robot: NDArray[np.uint64], step: NDArray[np.uint64], stream_a: np.uint64,
+    stream_b: np.uint64, lanes: int, n: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+    """uniform_rows for two streams of the same triples at once (rng.normal's Box-Muller pair)."""
+    out_a, out_b = np.empty((n, max(lanes, 1))), np.empty((n, max(lanes, 1)))
+    for i in range(n):
+        key = _key(seed, robot, step, i)
+        _fill(out_a, i, _mix(key ^ stream_a), lanes)
+        _fill(out_b, i, _mix(key ^ stream_b), lanes)
+    return out_a, out_b

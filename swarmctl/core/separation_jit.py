@@ -264,7 +264,7 @@ def _fence_one(p: float, c: float, lo: float, hi: float, dt: float) -> float:
 
 @numba.njit(cache=True)
 def separate_rows(
-    desired: F64, v0: F64, pos: F64, dist: F64, nb_next: F64, nb_valid: B8, prev_p: F64, r_prev: F64,
+    desired: F64, v0: F64, pos: F64, dist: F64, nb_next: F64, slot: I64, nb_valid: B8, prev_p: F64, r_prev: F64,
     r_now: F64, r_lo: F64, sig_d: F64, ring: F64, maybe_reach: float, near_reach: float,
     d_min: float, pair_reach: float, gamma: float, accel: float, dt: float, d_keep: float,
     lo_x: float, lo_y: float, hi_x: float, hi_y: float, cmd: F64, pos_next: F64,
@@ -272,7 +272,8 @@ def separate_rows(
     """The whole of stages/separate.py after the ranges, for all B rows: the fence, the rows near a
     neighbour (`dist` (B, K) below maybe_reach) or a target (a range floor below near_reach), the
     filter over those (filter_rows), and where the setpoint takes each robot (separation.displacement,
-    clipped to the fence). Fills cmd and pos_next (B, 2). Shapes must agree (the caller checks)."""
+    clipped to the fence). The neighbours' next positions are rows slot (B, K) of nb_next (R, 2).
+    Fills cmd and pos_next (B, 2). Shapes must agree (the caller checks)."""
     b, k = nb_valid.shape
     m = r_now.shape[1]
     for i in range(b):
@@ -305,11 +306,17 @@ def separate_rows(
         nb_r, ok_r = np.empty((n_rows, k, 2)), np.empty((n_rows, k), np.bool_)
         rp_r, rn_r, rl_r = np.empty((n_rows, m)), np.empty((n_rows, m)), np.empty((n_rows, m))
         near_r, sig_r = np.empty((n_rows, m), np.bool_), np.empty((n_rows, m))
-        for r in range(n_rows):
+        for r in range(n_rows):  # element by element: numba's row slices cost a view each
             g = rows[r]
-            p_r[r], v_r[r], prev_r[r] = pos[g], v0[g], prev_p[g]
-            nb_r[r], ok_r[r] = nb_next[g], nb_valid[g]
-            rp_r[r], rn_r[r], rl_r[r], near_r[r], sig_r[r] = r_prev[g], r_now[g], r_lo[g], near_all[g], sig_d[g]
+            for c in range(2):
+                p_r[r, c], v_r[r, c], prev_r[r, c] = pos[g, c], v0[g, c], prev_p[g, c]
+            for j in range(k):
+                q = slot[g, j]
+                ok_r[r, j] = nb_valid[g, j]
+                nb_r[r, j, 0], nb_r[r, j, 1] = nb_next[q, 0], nb_next[q, 1]
+            for t in range(m):
+                rp_r[r, t], rn_r[r, t], rl_r[r, t] = r_prev[g, t], r_now[g, t], r_lo[g, t]
+                near_r[r, t], sig_r[r, t] = near_all[g, t], sig_d[g, t]
         filter_rows(cmd, rows, p_r, v_r, nb_r, ok_r, prev_r, rp_r, rn_r, rl_r, near_r, sig_r, ring, d_min,
                     pair_reach, gamma, accel, dt, d_keep, lo_x, lo_y, hi_x, hi_y)  # fmt: skip
     for i in range(b):

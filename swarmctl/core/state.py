@@ -29,8 +29,9 @@ U8 = NDArray[np.uint8]
 Rows = NDArray[np.intp] | B8
 
 __all__ = [
-    "B8", "F64", "I64", "NO_TARGET", "U8", "Events", "Inbox", "MessageTable", "MessageView", "Observation",
-    "RobotState", "SearchMode", "StateMessage", "SweepPlan", "empty_inbox", "hello_message", "initial_state",
+    "B8", "F64", "I64", "NO_TARGET", "U8", "Events", "IndexedMessages", "Inbox", "MessageTable", "MessageView",
+    "Observation", "RobotState", "SearchMode", "StateMessage", "SweepPlan", "empty_inbox", "hello_message",
+    "initial_state", "message_rows", "select_rows",
 ]  # fmt: skip
 
 
@@ -209,6 +210,45 @@ class MessageView:
     @cached_property
     def sensed(self) -> B8:
         return self._gather(self._source.sensed)
+
+
+class IndexedMessages(MessageView):
+    """Slot (b, k) is row `index[b, k]` of a flat message table (the batch engine's: every robot of an
+    episode hears every other's message). Numpy stages gather fields lazily, as from any view; the
+    compiled kernels read `source` through `index` (message_rows), so no (B, K, ...) copy is made."""
+
+    def __init__(self, source: MessageTable, index: NDArray[np.integer[Any]]):
+        idx: I64 = np.ascontiguousarray(index, np.int64)
+        n = source.robot_id.shape[0]
+        # checked once here: the kernels index with it unchecked
+        if idx.ndim != 2 or (idx.size and not (0 <= idx.min() and idx.max() < n)):
+            raise ValueError(f"message index of shape {idx.shape} outside a table of {n} rows")
+        super().__init__(source, lambda a: np.take(a, idx, axis=0))
+        self.source, self.index = source, idx
+
+    def rows(self, sel: NDArray[np.intp]) -> IndexedMessages:
+        """The slots of robots `sel` only."""
+        return IndexedMessages(self.source, self.index[sel])
+
+
+def message_rows(msg: MessageTable, name: str) -> tuple[NDArray[Any], I64]:
+    """A (B, K, ...) message field as a flat (R, ...) C-ordered table and the (B, K) row of each slot in
+    it, for a kernel: an IndexedMessages' own source and index, else the field itself, slot by slot."""
+    if isinstance(msg, IndexedMessages):
+        src = getattr(msg.source, name)
+        if src.shape[0] != msg.source.robot_id.shape[0]:  # the index was checked against robot_id's rows
+            raise ValueError(f"message field {name} has {src.shape[0]} rows, robot_id {msg.source.robot_id.shape[0]}")
+        return np.ascontiguousarray(src), msg.index
+    a = getattr(msg, name)
+    b, k = a.shape[:2]
+    return np.ascontiguousarray(a).reshape((b * k, *a.shape[2:])), np.arange(b * k, dtype=np.int64).reshape(b, k)
+
+
+def select_rows(msg: MessageTable, sel: NDArray[np.intp]) -> MessageTable:
+    """The neighbour slots of robots `sel` (rows of the (B, K, ...) table), gathered lazily."""
+    if isinstance(msg, IndexedMessages):
+        return msg.rows(sel)
+    return MessageView(msg, lambda a: a[sel])
 
 
 @dataclass

@@ -33,6 +33,7 @@ def test_the_compiled_draws_are_numpys_bit_for_bit(monkeypatch):
     import swarmctl.core.rng_jit as rng_jit
 
     calls = count_calls(monkeypatch, rng_jit, "uniform_rows")
+    pairs = count_calls(monkeypatch, rng_jit, "uniform_pair_rows")
     g = np.random.default_rng(0)
     seed = g.integers(-(2**63), 2**63 - 1, 40, dtype=np.int64)
     robot = g.integers(-5, 1000, 40)
@@ -51,4 +52,7 @@ def test_the_compiled_draws_are_numpys_bit_for_bit(monkeypatch):
     assert rng.uniform(seed, robot, 4, 1, (0,), compiled=True).shape == rng.uniform(seed, robot, 4, 1, (0,)).shape
     s, r = np.arange(4)[:, None], np.arange(3)[None, :]
     assert np.array_equal(rng.normal(s, r, 11, (2,), compiled=True), rng.normal(s, r, 11, (2,)))
-    assert len(calls) == 4 * 5 * 3 + 1 + 1 + 1 + 2
+    assert np.array_equal(rng.normal(seed, robot, -3, compiled=True), rng.normal(seed, robot, -3))
+    assert rng.normal(7, 2, 5, compiled=True) == rng.normal(7, 2, 5)  # 0-d: every coordinate broadcast
+    assert rng.normal(seed, robot, 4, (0,), compiled=True).shape == (40, 0)
+    assert len(calls) == 4 * 5 * 3 + 1 + 1 + 1 and len(pairs) == 3  # no call for empty lanes

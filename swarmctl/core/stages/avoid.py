@@ -12,7 +12,7 @@ import numpy as np
 from swarmctl.config import RobotConfig
 
 from ..apf import avoidance_force, clamp_speed, pair_geometry
-from ..state import F64, I64, Observation, SearchMode
+from ..state import F64, I64, Observation, SearchMode, message_rows
 from .hear import Neighbourhood
 
 
@@ -49,16 +49,18 @@ def _avoid_compiled(cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbo
     m, mission = cfg.model, cfg.mission
     b, k = hood.dist_m.shape
     msg = hood.inbox.msg
-    nb_pos, nb_vel = np.ascontiguousarray(msg.pos_m), np.ascontiguousarray(msg.vel_mps)
+    (nb_pos, slot), (nb_vel, slot_v) = message_rows(msg, "pos_m"), message_rows(msg, "vel_mps")
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
-    assert nb_pos.shape == nb_vel.shape == (b, k, 2) and obs.pos_m.shape == command_mps.shape == (b, 2)
+    assert nb_pos.shape == nb_vel.shape and nb_pos.shape[1:] == (2,) and obs.pos_m.shape == command_mps.shape == (b, 2)
+    assert slot.shape == slot_v.shape == (b, k), "avoid: neighbour slots disagree"  # (one index, or two aranges)
     assert mode.shape == (b,)
     margin = mission.robot_radius_m
     hi = np.array(mission.area_m) - margin
     out = np.empty((b, 2))
     avoid_rows(
         np.ascontiguousarray(command_mps), np.ascontiguousarray(mode), np.ascontiguousarray(obs.pos_m),
-        np.ascontiguousarray(hood.dist_m), nb_pos, nb_vel, m.avoid_range_m + 2.0 * mission.vmax_mps * mission.step_s,
+        np.ascontiguousarray(hood.dist_m), nb_pos, nb_vel, slot,
+        m.avoid_range_m + 2.0 * mission.vmax_mps * mission.step_s,
         m.avoid_gain, m.avoid_range_m, mission.vmax_mps, mission.step_s, margin, margin, float(hi[0]), float(hi[1]),
         out,
     )  # fmt: skip

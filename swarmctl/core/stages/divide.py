@@ -17,7 +17,7 @@ from swarmctl.config import RobotConfig
 from .. import rng
 from ..division import response_probability, stimulus
 from ..modes import ModeInputs, ModeRules, ModeUpdate, next_modes
-from ..state import B8, F64, Events, Observation, RobotState
+from ..state import B8, F64, Events, Observation, RobotState, message_rows
 from .hear import Neighbourhood
 from .perceive import Perception
 
@@ -71,11 +71,13 @@ def _divide_compiled(
     b, m = readings.shape
     k = inbox.valid.shape[1]
     msg = inbox.msg
-    nb_captured, nb_i = np.ascontiguousarray(msg.captured), np.ascontiguousarray(msg.intensity)
-    nb_mode, nb_target, nb_id = (np.ascontiguousarray(a) for a in (msg.mode, msg.target, msg.robot_id))
+    fields = [message_rows(msg, name) for name in ("captured", "intensity", "mode", "target", "robot_id")]
+    (nb_captured, slot), (nb_i, _), (nb_mode, _), (nb_target, _), (nb_id, _) = fields
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
-    shapes = [a.shape for a in (nb_captured, nb_i, nb_mode, nb_target, nb_id)]
-    assert shapes == [(b, k, m), (b, k, m), (b, k), (b, k), (b, k)], "divide: neighbour slots disagree"
+    r = nb_id.shape[0]
+    shapes = [a.shape for a, _ in fields]
+    assert shapes == [(r, m), (r, m), (r,), (r,), (r,)], "divide: neighbour messages disagree"
+    assert all(s.shape == (b, k) for _, s in fields), "divide: neighbour slots disagree"
     assert m >= 1 and inbox.valid.shape == (b, k)
     assert st.captured.shape == per.own_i.shape == u.shape == (b, m)
     assert st.mode.shape == st.target.shape == st.robot_id.shape == (b,)
@@ -90,7 +92,7 @@ def _divide_compiled(
         obs.step, np.ascontiguousarray(readings), cfg.mission.capture_intensity, np.ascontiguousarray(st.captured),
         np.ascontiguousarray(per.own_i), rules.indirect_stimulus_gain, theta, np.ascontiguousarray(u),
         np.ascontiguousarray(st.mode), np.ascontiguousarray(st.target), np.ascontiguousarray(st.robot_id),
-        last_improve, punished, np.ascontiguousarray(inbox.valid), nb_captured, nb_i, nb_mode, nb_target, nb_id,
+        last_improve, punished, np.ascontiguousarray(inbox.valid), slot, nb_captured, nb_i, nb_mode, nb_target, nb_id,
         rules.alliance_max, rules.exit_patience_steps, rules.punishment_steps,
         captured, captured_now, np.empty((b, m)), mode, target, joined, exited, displaced,
     )  # fmt: skip

@@ -32,7 +32,7 @@ from ..separation import (
     pick,
     ring_setpoints,
 )
-from ..state import B8, F64, Observation
+from ..state import B8, F64, Observation, message_rows
 from .hear import Neighbourhood
 
 # Beyond this many steps' flight (plus braking) of a target's range no rule can bind this step.
@@ -192,11 +192,11 @@ def _separate_compiled(
     pos = obs.pos_m
     b, k = hood.inbox.valid.shape
     m = rng_m.shape[1]
-    nb_next = hood.inbox.msg.pos_next_m
+    nb_next, slot = message_rows(hood.inbox.msg, "pos_next_m")
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
     assert desired_mps.shape == (b, 2) and pos.shape == (b, 2) and v0_mps.shape == (b, 2), "separate: rows disagree"
     assert prev_pos_m.shape == (b, 2) and prev_range_m.shape == (b, m) and rng_lo.shape == (b, m)
-    assert nb_next.shape == (b, k, 2) and hood.dist_m.shape == (b, k), "separate: neighbour slots disagree"
+    assert nb_next.shape[1:] == (2,) and slot.shape == hood.dist_m.shape == (b, k), "separate: neighbour slots disagree"
     assert reach.pair_reach > 0.0
     vmax, dt = mission.vmax_mps, mission.step_s
     # what numpy computes with vectorised functions of its own is handed over, not recomputed
@@ -209,7 +209,7 @@ def _separate_compiled(
         return np.ascontiguousarray(a, np.float64)
 
     separate_rows(
-        c64(desired_mps), c64(v0_mps), c64(pos), c64(hood.dist_m), c64(nb_next),
+        c64(desired_mps), c64(v0_mps), c64(pos), c64(hood.dist_m), c64(nb_next), slot,
         np.ascontiguousarray(hood.inbox.valid, bool), c64(prev_pos_m), c64(prev_range_m), c64(rng_m), c64(rng_lo),
         c64(sig_d), _ring(vmax), reach.maybe, reach.near_target, reach.d_min, reach.pair_reach,
         cfg.model.separation_gamma, mission.max_accel_mps2, dt, reach.d_keep,

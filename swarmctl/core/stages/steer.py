@@ -27,7 +27,7 @@ from ..orientation import three_robot_estimate
 from ..pso import pso_velocity
 from ..signal import distance_from_intensity
 from ..spiral import advance as spiral_advance
-from ..state import B8, F64, I64, Inbox, MessageView, Observation, RobotState, SearchMode
+from ..state import B8, F64, I64, Inbox, Observation, RobotState, SearchMode, select_rows
 from .hear import Neighbourhood
 from .perceive import Perception, negative_reach_m, plausible
 from .sector import PlanState, sector_roam
@@ -67,7 +67,7 @@ class Searchers:
         if sr.size == 0:
             return None
         target = modes.target
-        inbox = Inbox(valid=hood.inbox.valid[sr], msg=MessageView(hood.inbox.msg, lambda a: a[sr]))
+        inbox = Inbox(valid=hood.inbox.valid[sr], msg=select_rows(hood.inbox.msg, sr))
         return cls(
             rows=sr,
             target=target[sr],
