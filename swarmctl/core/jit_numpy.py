@@ -9,6 +9,8 @@
 * `np_clip`: `np.clip` with array bounds (as every caller's are): minimum(maximum(x, lo), hi), so NaN
   is kept and a tie between +0 and -0 gives the bound. (With two scalar bounds numpy gives x itself.)
 * `np_nan_to_num`: `np.nan_to_num` for one float.
+* `np_norm2`: `np.linalg.norm` over a last axis of two: the square root of numpy's sum of squares, from
+  +0 (not hypot, which rounds differently).
 """
 
 from __future__ import annotations
@@ -58,6 +60,12 @@ def np_nan_to_num(x: float) -> float:
     if x == -math.inf:
         return -_F64_MAX
     return x
+
+
+@numba.njit(cache=True)
+def np_norm2(x: float, y: float) -> float:
+    """np.linalg.norm([x, y]): sqrt((0 + x*x) + y*y)."""
+    return math.sqrt((0.0 + x * x) + y * y)
 
 
 @numba.njit(cache=True)

@@ -6,7 +6,7 @@ The numpy code remains the definition; this follows it operation for operation, 
 the same bit for bit (tests/unit/test_perception_jit.py compares them): every product and sum is
 grouped as numpy's left-to-right evaluation groups it, `np.maximum` is jit_numpy.np_max, a sum over
 the history's last axis is numpy's pairwise sum (jit_numpy.np_sum) and one over a middle axis a
-running total from +0, and `np.linalg.norm` over a pair is sqrt((0 + x*x) + y*y).
+running total from +0, and `np.linalg.norm` over a pair is jit_numpy.np_norm2.
 `error_model="numpy"`: a division by zero gives inf or NaN, as in numpy, where numba would raise.
 Negative information (stages/perceive._ruled_out_own) is left to numpy: it reads the neighbours'
 messages, which the engine gathers only when an estimate exists.
@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import np_max, np_sum
+from .jit_numpy import np_max, np_norm2, np_sum
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -28,9 +28,18 @@ I64 = NDArray[np.int64]
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _norm2(x: float, y: float) -> float:
-    """np.linalg.norm over a last axis of two: sqrt of numpy's sum of squares (from +0)."""
-    return math.sqrt((0.0 + x * x) + y * y)
+def plausible_one(
+    ex: float, ey: float, px: float, py: float, own_i: float, own_var: float, on: bool, power: float,
+    tolerance_m: float, detect_range_m: float,
+) -> bool:  # fmt: skip
+    """stages/perceive.plausible for one estimate (ex, ey) seen from (px, py)."""
+    d_est = np_norm2(ex - px, ey - py)
+    detect = on and own_i > 0
+    i_safe = own_i if detect else 1.0
+    d_now = math.sqrt(power / i_safe)
+    sigma = d_now / (2.0 * i_safe) * math.sqrt(np_max(own_var, 0.0))
+    agree = abs(d_est - d_now) <= 3.0 * sigma + tolerance_m and d_est <= detect_range_m
+    return math.isfinite(d_est) and (agree if detect else True)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -86,7 +95,7 @@ def _history_estimate(
     sy = 0.5 * (sxx * by - sxy * bx) / safe_det
     for j in range(h):
         v = j < n_valid and inten[j] > 0 and var[j] > 0
-        if v and _norm2(pos[j, 0] - sx, pos[j, 1] - sy) > max_range_m:
+        if v and np_norm2(pos[j, 0] - sx, pos[j, 1] - sy) > max_range_m:
             good = False
     if good:
         return sx, sy
@@ -173,12 +182,6 @@ def perceive_rows(
                         est[i, t, 0], est[i, t, 1] = sx, sy
                         est_step[i, t] = step
             # perceive.plausible, then expiry
-            ex, ey = est[i, t, 0], est[i, t, 1]
-            d_est = _norm2(ex - pos[i, 0], ey - pos[i, 1])
-            detect = now_on and oi > 0
-            i_safe = oi if detect else 1.0
-            d_now = math.sqrt(power / i_safe)
-            sigma = d_now / (2.0 * i_safe) * math.sqrt(np_max(kf_p[i, t, 0], 0.0))
-            agree = abs(d_est - d_now) <= 3.0 * sigma + tolerance_m and d_est <= detect_range_m
-            ok = math.isfinite(d_est) and (agree if detect else True)
+            ok = plausible_one(est[i, t, 0], est[i, t, 1], pos[i, 0], pos[i, 1], oi, kf_p[i, t, 0], now_on, power,
+                               tolerance_m, detect_range_m)  # fmt: skip
             keep[i, t] = ok and step - est_step[i, t] <= ttl_steps

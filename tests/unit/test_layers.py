@@ -44,7 +44,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "swarmctl.core": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core.separation_jit",
                        "swarmctl.core.rng_jit", "swarmctl.core.division_jit", "swarmctl.core.avoid_jit",
                        "swarmctl.core.roam_jit", "swarmctl.core.perception_jit",
-                       "swarmctl.core.hearing_jit"}, {"numpy"}),
+                       "swarmctl.core.hearing_jit", "swarmctl.core.search_jit"}, {"numpy"}),
     # the compiled stages: imported only when the batch engine asks for them (a robot never loads numba)
     "swarmctl.core.jit_numpy": (set(), {"numpy", "numba"}),
     "swarmctl.core.separation_jit": ({"swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
@@ -55,6 +55,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                                {"numpy", "numba"}),
     "swarmctl.core.perception_jit": ({"swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
     "swarmctl.core.hearing_jit": (set(), {"numpy", "numba"}),
+    "swarmctl.core.search_jit": ({"swarmctl.core.jit_numpy", "swarmctl.core.perception_jit"}, {"numpy", "numba"}),
     "swarmctl.runtime": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core", "swarmctl.geo",
                           "swarmctl.private_files", "swarmctl.credentials"},
                          {"numpy", "pymavlink", "zenoh"}),

@@ -9,6 +9,7 @@ import pytest
 
 import swarmctl.core.perception_jit as perception_jit
 from swarmctl.config import scenario
+from swarmctl.core.jit_numpy import np_norm2
 from swarmctl.core.stages.hear import hear
 from swarmctl.core.stages.perceive import Perception, perceive
 from swarmctl.core.state import Inbox, Observation, RobotState, initial_state
@@ -109,6 +110,6 @@ def test_the_pair_norm_is_numpys_not_hypot():
     rng = np.random.default_rng(3)
     xy = rng.normal(0.0, 100.0, (5000, 2)) * np.exp(rng.uniform(-5.0, 5.0, (5000, 1)))
     want = np.linalg.norm(xy, axis=-1)
-    got = np.array([perception_jit._norm2(x, y) for x, y in xy])
+    got = np.array([np_norm2(x, y) for x, y in xy])
     assert np.array_equal(got, want)
     assert (np.hypot(xy[:, 0], xy[:, 1]) != want).any(), "no pair tells the two apart"

@@ -27,7 +27,7 @@ from ..orientation import three_robot_estimate
 from ..pso import pso_velocity
 from ..signal import distance_from_intensity
 from ..spiral import advance as spiral_advance
-from ..state import B8, F64, I64, Inbox, Observation, RobotState, SearchMode, select_rows
+from ..state import B8, F64, I64, Inbox, Observation, RobotState, SearchMode, message_rows, select_rows
 from .hear import Neighbourhood
 from .perceive import Perception, negative_reach_m, plausible
 from .sector import PlanState, sector_roam
@@ -354,7 +354,56 @@ def steer(
         out = Steering(cmd, st.spiral_center_m, st.spiral_phi, plan)
     else:
         out = _roam(cfg, st, modes.mode, obs.pos_m, hood, compiled)
+    if compiled and cfg.model.search != Search.HOMING:
+        _search_compiled(cfg, st, modes, per, hood, obs, out.command_mps)
+        return out
     sub = Searchers.select(st, modes, per, obs.pos_m, hood)
     if sub is not None:  # only the searching robots pay for the PSO bookkeeping
         out.command_mps[sub.rows] = _search(cfg, sub, per, obs.step, compiled)
     return out
+
+
+def _search_compiled(
+    cfg: RobotConfig, st: RobotState, modes: ModeUpdate, per: Perception, hood: Neighbourhood, obs: Observation,
+    command_mps: F64,
+) -> None:  # fmt: skip
+    """`_search` by the numba kernel (swarmctl.core.search_jit), for the searching robots' rows of
+    `command_mps`, and the estimates they adopt into `per`'s arrays: the same result, bit for bit."""
+    sr = np.nonzero(modes.mode == SearchMode.SEARCH)[0]
+    if sr.size == 0:
+        return
+    from ..search_jit import search_rows  # numba is imported only where the batch engine asks for it
+
+    m, mission = cfg.model, cfg.mission
+    b, k = hood.inbox.valid.shape
+    n_t = per.own_i.shape[1]
+    target = np.ascontiguousarray(modes.target[sr], np.int64)
+    r12 = rng.uniform(st.seed[sr], st.robot_id[sr], obs.step, rng.STREAM_PSO, (2, 2), compiled=True)
+    names = ("best_intensity", "best_pos_m", "intensity", "pos_m", "sensed", "estimate_step", "estimate_m")
+    fields = [message_rows(hood.inbox.msg, name) for name in names]
+    (nb_best_i, slot), (nb_best_p, _), (nb_i, _), (nb_pos, _), (nb_sensed, _), (nb_est_step, _), (nb_est, _) = fields
+    # the kernel is not bounds-checked, and writes the estimates in place: shapes must agree
+    r = nb_pos.shape[0]
+    assert [a.shape for a, _ in fields] == [(r, n_t), (r, n_t, 2), (r, n_t), (r, 2), (r,), (r, n_t), (r, n_t, 2)]
+    assert all(sl.shape == (b, k) for _, sl in fields), "steer: neighbour slots disagree"
+    assert r12.shape == (sr.size, 2, 2) and -n_t <= target.min() and target.max() < n_t
+    assert per.estimate_m.shape == (b, n_t, 2) and per.estimate_m.flags.c_contiguous
+    assert per.estimate_step.shape == (b, n_t) and per.estimate_step.flags.c_contiguous
+    assert per.estimate_m.dtype == np.float64 and per.estimate_step.dtype == np.int64
+    assert obs.pos_m.shape == st.vel_mps.shape == (b, 2) and per.best_pos_m.shape == (b, n_t, 2)
+    v = np.empty((sr.size, 2))
+
+    def c(a: NDArray[Any]) -> NDArray[Any]:
+        return np.ascontiguousarray(a)
+
+    search_rows(
+        obs.step, sr.astype(np.int64), target, c(obs.pos_m), c(st.vel_mps), c(per.own_i), c(per.own_var),
+        c(per.best_intensity), c(per.best_pos_m), per.estimate_m, per.estimate_step, c(r12),
+        c(hood.inbox.valid), slot, nb_best_i, nb_best_p, nb_i, nb_pos, nb_sensed, nb_est_step, nb_est,
+        m.search == Search.AO_PSO, m.ao_eq10, m.negative_information, m.lone_detector_orbit, mission.signal_power,
+        max(mission.noise_sigma, 1e-6) ** 2, m.ao_choice_sigmas, m.ao_choice_tolerance_m, m.ao_min_baseline_m,
+        mission.detect_range_m, m.ao_estimate_ttl_steps, negative_reach_m(cfg), m.pso_inertia,
+        m.pso_personal_weight, m.pso_social_weight, float(np.cos(m.ao_probe_turn_rad)),
+        float(np.sin(m.ao_probe_turn_rad)), mission.vmax_mps, v,
+    )  # fmt: skip
+    command_mps[sr] = v
