@@ -80,7 +80,8 @@ def _flat_keys(
     """The draws' shape, and each coordinate as the kernel takes it: all its values, or one."""
     keys = [_u64(seed), _u64(robot), _u64(step)]
     shape = np.broadcast_shapes(*(k.shape for k in keys))
-    flat = [k.reshape(1) if k.size == 1 else np.broadcast_to(k, shape).ravel() for k in keys]
+    flat = [k.reshape(1) if k.size == 1 else k.ravel() if k.shape == shape else np.broadcast_to(k, shape).ravel()
+            for k in keys]  # fmt: skip
     return shape, flat
 
 
