@@ -115,6 +115,7 @@ class World:
         self._rr_touch = np.zeros((e, n, n), bool)
         self._rt_touch = np.zeros((e, n, m), bool)
         self._size = np.array([cfg.area_width_m, cfg.area_height_m])
+        self._keys: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None  # sense()'s, per episode set
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -123,6 +124,7 @@ class World:
 
     def take(self, idx: NDArray[np.intp]) -> None:
         """Keep only the episodes `idx` (the engine drops finished episodes to save work)."""
+        self._keys = None
         for name in (
             "seeds",
             "pos_m",
@@ -146,8 +148,12 @@ class World:
         cfg = self.cfg
         d = self.target_distance_m()
         e, n, m = d.shape
-        # the draws compiled (numba, as the physics): the same numbers as the robots' numpy would give
-        eta = cfg.noise_sigma * rng.normal(self.seeds[:, None], np.arange(n)[None, :], step, (m,), compiled=True)
+        # the draws compiled (numba, as the physics): the same numbers as the robots' numpy would give;
+        # one (seed, robot) key per row, flat, so the draw need not broadcast them every step
+        if self._keys is None:
+            self._keys = (np.repeat(self.seeds, n), np.tile(np.arange(n, dtype=np.int64), e))
+        noise = rng.normal(*self._keys, step, (m,), compiled=True).reshape(e, n, m)
+        eta = cfg.noise_sigma * noise
         reading = expected_intensity(cfg.signal_power, d, cfg.target_radius_m) + eta
         return np.where(d <= cfg.detect_range_m, reading, np.nan)
 
