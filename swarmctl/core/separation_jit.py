@@ -127,17 +127,21 @@ def filter_rows(
     # The neighbours are packed, nearest first, into as many columns as the busiest row needs: the
     # columns summed (padding included) decide numpy's summation order, so the width is the batch's.
     width = 1
+    near_nb = np.empty((n_rows, n_slots), np.bool_)
     for r in range(n_rows):
         c = 0
         for j in range(n_slots):
-            if nb_valid[r, j] and _near(nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1], pair_reach):
-                c += 1
+            near_nb[r, j] = nb_valid[r, j] and _near(nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1],
+                                                     pair_reach)  # fmt: skip
+            c += near_nb[r, j]
         width = max(width, c)
     k = min(width, n_slots)
-    targets = False
+    # A row near no target adds +0 for the targets (numpy sums their zeros): it skips them, as numpy
+    # skips them all when no row is near one.
+    row_t = np.zeros(n_rows, np.bool_)
     for r in range(n_rows):
         for j in range(n_m):
-            targets = targets or near[r, j]
+            row_t[r] = row_t[r] or near[r, j]
     dist = np.empty(n_slots)
     is_near = np.empty(n_slots, np.bool_)
     sel = np.empty(n_slots, np.int64)
@@ -159,7 +163,7 @@ def filter_rows(
         # nearest first (a stable sort: ties keep slot order), then the slots not near, in slot order
         n_near = 0
         for j in range(n_slots):
-            is_near[j] = nb_valid[r, j] and _near(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py, pair_reach)
+            is_near[j] = near_nb[r, j]
             if is_near[j]:
                 dist[j] = math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
                 a = n_near
@@ -177,12 +181,16 @@ def filter_rows(
                 fill += 1
         for q in range(k):
             j = sel[q]
-            d = math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+            ok[q] = q < n_near
+            if not ok[q] and q > 0:  # padding: only slot 0's bearing is ever read (the slide candidate)
+                u[q, 0], u[q, 1], gap[q] = 0.0, 0.0, 0.0
+                continue
+            d = dist[j] if ok[q] else math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
             dd = np_max(d, 1e-9)
             u[q, 0] = (nb_next[r, j, 0] - px) / dd
             u[q, 1] = (nb_next[r, j, 1] - py) / dd
             gap[q] = d - d_min
-            ok[q] = q < n_near
+        targets = row_t[r]
         if targets:
             _target_geometry(r, px, py, prev_p, r_prev, r_now, r_lo, near, sig_d, d_keep,
                              u_pt, gap_pt, pt_ok, gap_blind, blind)  # fmt: skip
