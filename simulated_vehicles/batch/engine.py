@@ -11,6 +11,7 @@ for the rest.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
@@ -96,6 +97,17 @@ def _keep_episodes(obj: Rows, idx: NDArray[np.intp], n: int) -> Rows:
     return type(obj)(**out)
 
 
+@functools.lru_cache(maxsize=64)
+def _slots(e: int, n: int) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """(E*N, N): the message row of each robot's slot k (robot k of its episode), and which slots are
+    another robot's. Built once per batch shape (it changes only when episodes finish); read-only."""
+    rows = np.arange(e * n, dtype=np.int64).reshape(e, 1, n)  # slot k of a robot: robot k of its episode
+    index = np.ascontiguousarray(np.broadcast_to(rows, (e, n, n)).reshape(e * n, n))
+    valid = np.ascontiguousarray(np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n))
+    index.flags.writeable = valid.flags.writeable = False
+    return index, valid
+
+
 def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
     """Every robot's neighbour slots: all other robots of its episode, each episode's messages seen by
     each of its robots through one lazy, indexed view (the kernels read the messages in place). The
@@ -103,9 +115,7 @@ def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
     if msg is None:
         return empty_inbox(e * n, m)
 
-    rows = np.arange(e * n, dtype=np.int64).reshape(e, 1, n)  # slot k of a robot: robot k of its episode
-    index = np.broadcast_to(rows, (e, n, n)).reshape(e * n, n)
-    valid = np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n)
+    index, valid = _slots(e, n)
     return Inbox(valid=valid, msg=IndexedMessages(msg, index))
 
 
