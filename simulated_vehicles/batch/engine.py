@@ -115,6 +115,8 @@ def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
     if msg is None:
         return empty_inbox(e * n, m)
 
+    if msg.robot_id.shape != (e * n,):
+        raise ValueError(f"a message table of {msg.robot_id.shape[0]} rows for {e} episodes of {n} robots")
     index, valid = _slots(e, n)
     return Inbox(valid=valid, msg=IndexedMessages(msg, index))
 

@@ -4,7 +4,8 @@ batch engine.
 The vectors are the same subtractions as numpy's and the lengths the C library's hypot, as np.hypot's
 are (tests/unit/test_hearing_jit.py compares them bit for bit). A pair whose squared distance is
 beyond Rcom by more than rounding can explain is not heard, so its hypot is not needed: the one
-shortcut, and it cannot change a result (the margin is 1e-9, the rounding of either form ~1e-16).
+shortcut, and it cannot change a result (the margin is 1e-9, the rounding of either form ~1e-16; for
+any Rcom above 1e-150 m, whose square is a normal float).
 """
 
 from __future__ import annotations

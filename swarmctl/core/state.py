@@ -219,6 +219,9 @@ class IndexedMessages(MessageView):
 
     def __init__(self, source: MessageTable, index: NDArray[np.integer[Any]]):
         idx: I64 = np.ascontiguousarray(index, np.int64)
+        if idx.flags.writeable:  # a copy of the caller's array, so it cannot change after the check
+            idx = idx.copy() if idx is index else idx
+            idx.flags.writeable = False
         n = source.robot_id.shape[0]
         # checked once here: the kernels index with it unchecked
         if idx.ndim != 2 or (idx.size and not (0 <= idx.min() and idx.max() < n)):

@@ -10,7 +10,7 @@ import pytest
 import swarmctl.core.hearing_jit as hearing_jit
 from swarmctl.config import scenario
 from swarmctl.core.stages.hear import hear
-from swarmctl.core.state import Inbox, Observation
+from swarmctl.core.state import Inbox, IndexedMessages, Observation
 from tests.helpers import count_calls
 
 pytestmark = pytest.mark.unit
@@ -18,8 +18,9 @@ pytestmark = pytest.mark.unit
 CFG = scenario(robots=2).robot_config()
 
 
+@pytest.mark.parametrize("indexed", [False, True])
 @pytest.mark.parametrize("k", [0, 1, 7, 40])
-def test_compiled_hearing_is_numpys_bit_for_bit(k, monkeypatch):
+def test_compiled_hearing_is_numpys_bit_for_bit(k, indexed, monkeypatch):
     calls = count_calls(monkeypatch, hearing_jit, "hear_rows")
     rng = np.random.default_rng(k)
     b, rcom = 2000, CFG.model.comm_range_m
@@ -37,9 +38,17 @@ def test_compiled_hearing_is_numpys_bit_for_bit(k, monkeypatch):
     other[exact] = pos[np.nonzero(exact)[0]] + np.array([rcom, 0.0])
     odd = rng.random((b, k)) < 0.02
     other[odd] = rng.choice([np.nan, np.inf, -np.inf], (int(odd.sum()), 2))
-    other[rng.random((b, k)) < 0.02] = pos[0]  # -0.0 deltas
+    pos[:20] = -0.0  # robots at -0 and neighbours at +0: -0.0 deltas
+    other[:20, : max(k // 2, 1)] = 0.0
     valid = rng.random((b, k)) < 0.8
-    msg = SimpleNamespace(pos_m=other)
+    if indexed:  # the batch engine's form: slots are rows of a flat table, shuffled
+        order = rng.permutation(b * k)
+        flat = np.empty((b * k, 2))
+        flat[order] = other.reshape(b * k, 2)
+        msg = IndexedMessages(SimpleNamespace(robot_id=np.zeros(b * k), pos_m=flat), order.reshape(b, k))
+        assert np.array_equal(msg.pos_m, other, equal_nan=True)
+    else:
+        msg = SimpleNamespace(pos_m=other)
     obs = Observation(pos, np.full((b, 1), np.nan), 3)
     inbox = Inbox(valid=valid, msg=msg)  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
@@ -55,3 +64,4 @@ def test_compiled_hearing_is_numpys_bit_for_bit(k, monkeypatch):
         heard, far = want.inbox.valid, valid & ~want.inbox.valid
         assert heard.any() and far.any()
         assert (want.dist_m == rcom).any(), "no pair at exactly Rcom"
+        assert ((want.delta_m == 0) & np.signbit(want.delta_m)).any(), "no -0.0 delta"

@@ -66,7 +66,7 @@ def test_compiled_perception_is_numpys_bit_for_bit(history, negative, noise, sil
     radius, phase = rng.uniform(5.0, 60.0, b), rng.uniform(0.0, 2 * np.pi, b)
     st = initial_state(np.arange(b) % 6, np.arange(b) // 6, centre, np.zeros((b, 2)), m, cfg.model.history_len)
     steps = 60
-    solved = coasted = ruled = expired = 0
+    solved = coasted = dropped = expired = 0
     for step in range(steps):
         ang = phase + 0.15 * step
         pos = centre + radius[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
@@ -92,16 +92,17 @@ def test_compiled_perception_is_numpys_bit_for_bit(history, negative, noise, sil
         solved += int((want.estimate_step == step).sum())
         if fresh is not None:
             coasted += int((want.kf_on & ~fresh[:, None] & st.kf_on).sum())
-        gone = np.isfinite(st.estimate_m[..., 0]) & ~np.isfinite(want.estimate_m[..., 0])
-        ruled += int(gone.sum())
-        expired += int((step - want.estimate_step > cfg.model.ao_estimate_ttl_steps).sum())
+        had = np.isfinite(st.estimate_m[..., 0])
+        gone = had & ~np.isfinite(want.estimate_m[..., 0])
+        dropped += int(gone.sum())
+        expired += int((gone & (step - want.estimate_step > cfg.model.ao_estimate_ttl_steps)).sum())
         st = _advance(st, want, pos)
     assert len(calls) == steps
     assert int(st.hist_count.max()) > cfg.model.history_len, "no ring buffer wrapped"
     assert not history or solved > 50, "few single-robot estimates were solved"
     assert not silent or coasted, "no filter coasted on a silent sensor"
-    assert not history or ruled, "no estimate was dropped"
-    assert expired, "no estimate expired"
+    assert not history or dropped > expired, "no estimate was dropped as implausible or ruled out"
+    assert not history or expired, "no estimate expired"
 
 
 def test_the_pair_norm_is_numpys_not_hypot():

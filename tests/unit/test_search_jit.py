@@ -12,13 +12,14 @@ import pytest
 import simulated_vehicles.batch.engine as engine
 import swarmctl.core.controller as controller
 import swarmctl.core.search_jit as search_jit
+import swarmctl.core.stages.steer as steer_module
 from simulated_vehicles.batch.engine import run_episodes
 from swarmctl.config import scenario
 from swarmctl.core.modes import ModeUpdate
 from swarmctl.core.stages.hear import Neighbourhood
 from swarmctl.core.stages.perceive import Perception
 from swarmctl.core.stages.steer import steer as steer_stage
-from swarmctl.core.state import Events, Inbox, Observation, SearchMode, StateMessage, initial_state
+from swarmctl.core.state import Events, Inbox, IndexedMessages, Observation, SearchMode, StateMessage, initial_state
 from tests.helpers import count_calls
 
 pytestmark = pytest.mark.unit
@@ -39,19 +40,33 @@ def test_compiled_search_is_numpys_bit_for_bit(name, monkeypatch):
     calls = count_calls(monkeypatch, search_jit, "search_rows")
     sc = scenario(robots=12, targets_count=3, area_width_m=400.0, area_height_m=400.0, max_steps=220, **VARIANTS[name])
     steer = controller.steer
-    seen = {"searchers": 0, "adopted": 0, "fresh3": 0}
+    seen = {"searchers": 0, "from_three": 0, "fallback": 0, "orbit": 0, "ruled_out": 0}
+    pull, ruled_out = steer_module.social_pull, steer_module.ruled_out
+
+    def counting_pull(cfg, sub, step):  # what the numpy side's social pull chose
+        out = pull(cfg, sub, step)
+        seen["from_three"] += int(out.from_three.sum())
+        seen["fallback"] += int((np.isfinite(out.estimate_m[:, 0]) & ~out.from_three).sum())
+        seen["orbit"] += int(out.orbit.sum())
+        return out
+
+    def counting_ruled_out(*a, **kw):
+        out = ruled_out(*a, **kw)
+        seen["ruled_out"] += int(out.sum())
+        return out
+
+    monkeypatch.setattr(steer_module, "social_pull", counting_pull)
+    monkeypatch.setattr(steer_module, "ruled_out", counting_ruled_out)
 
     def both(cfg, st, modes, per, hood, obs, *, compiled=False):
         mine = dataclasses.replace(per, estimate_m=per.estimate_m.copy(), estimate_step=per.estimate_step.copy())
         with np.errstate(all="ignore"):
+            want = steer(cfg, st, modes, per, hood, obs, compiled=False)  # numpy first: the reference is clean
             got = steer(cfg, st, modes, mine, hood, obs, compiled=True)
-            want = steer(cfg, st, modes, per, hood, obs, compiled=False)
         for a, b in ((got.command_mps, want.command_mps), (mine.estimate_m, per.estimate_m)):
             assert np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
         assert np.array_equal(mine.estimate_step, per.estimate_step)
-        searching = modes.mode == SearchMode.SEARCH
-        seen["searchers"] += int(searching.sum())
-        seen["fresh3"] += int((per.estimate_step == obs.step).any(axis=1)[searching].sum())
+        seen["searchers"] += int((modes.mode == SearchMode.SEARCH).sum())
         return want
 
     monkeypatch.setattr(controller, "steer", both)
@@ -59,9 +74,13 @@ def test_compiled_search_is_numpys_bit_for_bit(name, monkeypatch):
     monkeypatch.setattr(engine, "decide", lambda *a, compiled=True, **kw: decide(*a, compiled=False, **kw))
     run_episodes(sc, [11, 12, 13, 14])
     assert bool(calls) == (name != "homing (numpy)"), f"the kernel ran {len(calls)} times: {seen}"
-    assert seen["searchers"] > 500, "few robots searched"
-    if name in ("AO-PSO", "no negative information", "no orbit", "no history", "homing (numpy)"):
-        assert seen["fresh3"], "no estimate was adopted this step"
+    assert seen["searchers"] > 500, f"few robots searched: {seen}"
+    if name != "standard PSO":
+        assert seen["fallback"], f"no single-robot estimate was used: {seen}"
+    if name != "no orbit":
+        assert seen["orbit"], f"no lone detector orbited: {seen}"
+    if name in ("AO-PSO", "no orbit", "no history", "homing (numpy)"):
+        assert seen["from_three"] and seen["ruled_out"], f"a branch of the social pull never ran: {seen}"
 
 
 def _tied_inputs(rng: np.random.Generator, cfg, b: int, k: int, m: int, step: int):
@@ -92,7 +111,7 @@ def _tied_inputs(rng: np.random.Generator, cfg, b: int, k: int, m: int, step: in
         best_intensity=pick(levels, b, m), best_pos_m=grid(b, m, 2), last_improve_step=np.zeros((b, m), np.int64),
         hist_pos_m=np.zeros((b, m, 4, 2)), hist_intensity=np.zeros((b, m, 4)), hist_var=np.zeros((b, m, 4)),
         hist_count=np.zeros((b, m), np.int64), estimate_m=own_est,
-        estimate_step=np.full((b, m), step, np.int64),
+        estimate_step=step - rng.integers(0, 40, (b, m)),
     )  # fmt: skip
     ttl = cfg.model.ao_estimate_ttl_steps
     nb_pos = pos[:, None, :] + pick([-10.0, -5.0, 0.0, 5.0, 10.0], b, k, 2)
@@ -110,18 +129,41 @@ def _tied_inputs(rng: np.random.Generator, cfg, b: int, k: int, m: int, step: in
     return st, modes, per, hood, Observation(pos, own_i, step)
 
 
+def _indexed(msg, rng: np.random.Generator) -> IndexedMessages:
+    """The same neighbour table as an index into a flat message table (the batch engine's form), the
+    slots shuffled through it."""
+    b, k = msg.robot_id.shape
+    order = rng.permutation(b * k)
+    flat = {f.name: getattr(msg, f.name).reshape((b * k, *getattr(msg, f.name).shape[2:])) for f in
+            dataclasses.fields(msg)}  # fmt: skip
+    source = type(msg)(**{n: np.empty_like(a) for n, a in flat.items()})
+    for n, a in flat.items():
+        getattr(source, n)[order] = a
+    return IndexedMessages(source, order.reshape(b, k))
+
+
+@pytest.mark.parametrize("indexed", [False, True])
 @pytest.mark.parametrize("k", [0, 1, 2, 8, 30])
-def test_compiled_search_keeps_numpys_tie_rules(k, monkeypatch):
+def test_compiled_search_keeps_numpys_tie_rules(k, indexed, monkeypatch):
     calls = count_calls(monkeypatch, search_jit, "search_rows")
     cfg = scenario(robots=2, targets_count=2, search="ao-pso", noise_sigma=0.2).robot_config()
     rng = np.random.default_rng(k)
+    written = 0
     for step in (50, 51, 52):
         st, modes, per, hood, obs = _tied_inputs(rng, cfg, 3000, k, 2, step)
+        if indexed:
+            msg = _indexed(hood.inbox.msg, rng)
+            assert all(np.array_equal(getattr(msg, f.name), getattr(hood.inbox.msg, f.name), equal_nan=True)
+                       for f in dataclasses.fields(hood.inbox.msg))  # fmt: skip
+            hood = Neighbourhood(Inbox(hood.inbox.valid, msg), hood.delta_m, hood.dist_m)
         mine = dataclasses.replace(per, estimate_m=per.estimate_m.copy(), estimate_step=per.estimate_step.copy())
+        before = per.estimate_step.copy()
         with np.errstate(all="ignore"):
+            want = steer_stage(cfg, st, modes, per, hood, obs, compiled=False)  # numpy first: a clean reference
             got = steer_stage(cfg, st, modes, mine, hood, obs, compiled=True)
-            want = steer_stage(cfg, st, modes, per, hood, obs, compiled=False)
         for a, b in ((got.command_mps, want.command_mps), (mine.estimate_m, per.estimate_m)):
             assert np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
         assert np.array_equal(mine.estimate_step, per.estimate_step)
+        written += int((per.estimate_step != before).sum())
     assert len(calls) == 3
+    assert k < 2 or written, "no Eq. 10 estimate was adopted: its step was never written"

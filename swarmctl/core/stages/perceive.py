@@ -176,7 +176,7 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
     assert st.kf_x.shape == (b, m, 2) and st.kf_p.shape == (b, m, 3) and st.kf_on.shape == (b, m)
     assert st.best_intensity.shape == (b, m) and st.best_pos_m.shape == (b, m, 2)
     assert st.last_improve_step.shape == (b, m) and st.hist_count.shape == (b, m) and h >= 1
-    assert st.hist_pos_m.shape == (b, m, h, 2) and st.hist_var.shape == (b, m, h)
+    assert st.hist_pos_m.shape == (b, m, h, 2) and st.hist_var.shape == st.hist_intensity.shape == (b, m, h)
     assert st.estimate_m.shape == (b, m, 2) and st.estimate_step.shape == (b, m)
     prm = kalman_params(cfg)
     u00, u01, u11 = prm.q_unit

@@ -391,6 +391,8 @@ def _search_compiled(
     assert per.estimate_step.shape == (b, n_t) and per.estimate_step.flags.c_contiguous
     assert per.estimate_m.dtype == np.float64 and per.estimate_step.dtype == np.int64
     assert obs.pos_m.shape == st.vel_mps.shape == (b, 2) and per.best_pos_m.shape == (b, n_t, 2)
+    assert modes.mode.shape == modes.target.shape == st.seed.shape == st.robot_id.shape == (b,)
+    assert per.own_i.shape == per.own_var.shape == per.best_intensity.shape == (b, n_t)
     v = np.empty((sr.size, 2))
 
     def c(a: NDArray[Any]) -> NDArray[Any]:
