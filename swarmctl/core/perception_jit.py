@@ -185,3 +185,29 @@ def perceive_rows(
             ok = plausible_one(est[i, t, 0], est[i, t, 1], pos[i, 0], pos[i, 1], oi, kf_p[i, t, 0], now_on, power,
                                tolerance_m, detect_range_m)  # fmt: skip
             keep[i, t] = ok and step - est_step[i, t] <= ttl_steps
+
+
+@numba.njit(cache=True, error_model="numpy")
+def drop_ruled_out(
+    est: F64, pos: F64, kf_on: B8, sensed: B8, valid: B8, slot: I64, nb_pos: F64, nb_sensed: B8, nb_i: F64,
+    reach_m: float, keep: B8,
+) -> None:  # fmt: skip
+    """stages/perceive._ruled_out_own, in place on `keep` (B, M): an estimate is dropped where this
+    robot read nothing on its frequency (a sensed step without a detection), or a neighbour heard this
+    step did (its message sensed and its intensity NaN), from within reach_m of it (negative.ruled_out).
+    The neighbours' records are rows slot (B, K) of nb_pos (R, 2), nb_sensed (R,), nb_i (R, M)."""
+    b, m = keep.shape
+    k = valid.shape[1]
+    for i in range(b):
+        for t in range(m):
+            ex, ey = est[i, t, 0], est[i, t, 1]
+            if not keep[i, t] or not math.isfinite(ex):
+                continue
+            out = not kf_on[i, t] and sensed[i] and math.hypot(pos[i, 0] - ex, pos[i, 1] - ey) < reach_m
+            for j in range(k):
+                if out:
+                    break
+                q = slot[i, j]
+                if valid[i, j] and nb_sensed[q] and math.isnan(nb_i[q, t]):
+                    out = math.hypot(nb_pos[q, 0] - ex, nb_pos[q, 1] - ey) < reach_m
+            keep[i, t] = not out

@@ -58,6 +58,7 @@ def test_compiled_perception_is_numpys_bit_for_bit(history, negative, noise, sil
     """Robots circling and crossing three sources for 60 steps, each step perceived both ways from
     the same state (the numpy result carried on), with neighbours' messages for negative information."""
     calls = count_calls(monkeypatch, perception_jit, "perceive_rows")
+    ruled_calls = count_calls(monkeypatch, perception_jit, "drop_ruled_out")
     cfg = _cfg(history, negative, noise)
     rng = np.random.default_rng(7 + 2 * history + negative)
     b, k, m, power = 240, 5, len(_TARGETS), cfg.mission.signal_power
@@ -97,7 +98,7 @@ def test_compiled_perception_is_numpys_bit_for_bit(history, negative, noise, sil
         dropped += int(gone.sum())
         expired += int((gone & (step - want.estimate_step > cfg.model.ao_estimate_ttl_steps)).sum())
         st = _advance(st, want, pos)
-    assert len(calls) == steps
+    assert len(calls) == steps and len(ruled_calls) == (steps if negative else 0)
     assert int(st.hist_count.max()) > cfg.model.history_len, "no ring buffer wrapped"
     assert not history or solved > 50, "few single-robot estimates were solved"
     assert not silent or coasted, "no filter coasted on a silent sensor"

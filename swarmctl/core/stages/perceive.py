@@ -21,7 +21,7 @@ from swarmctl.config import RobotConfig
 from ..kalman import KalmanParams, kalman_step
 from ..negative import ruled_out
 from ..orientation import history_estimate
-from ..state import B8, F64, I64, Observation, RobotState
+from ..state import B8, F64, I64, Observation, RobotState, message_rows
 from .hear import Neighbourhood
 
 
@@ -167,7 +167,10 @@ def perceive(
 
 def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
     """`perceive` by the numba kernel: the same result, bit for bit."""
-    from ..perception_jit import perceive_rows  # numba is imported only where the batch engine asks for it
+    from ..perception_jit import (
+        drop_ruled_out,
+        perceive_rows,
+    )  # numba is imported only where the batch engine asks for it
 
     b, m = obs.readings.shape
     h = st.hist_intensity.shape[-1]
@@ -201,7 +204,17 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
         model.ao_choice_tolerance_m, model.ao_estimate_ttl_steps, own_i, keep,
     )  # fmt: skip
     if model.negative_information:
-        keep &= ~_ruled_out_own(cfg, est, obs.pos_m, kf_on, obs.sensed, hood)
+        (nb_pos, slot), (nb_sensed, _), (nb_i, _) = (
+            message_rows(hood.inbox.msg, f) for f in ("pos_m", "sensed", "intensity")
+        )
+        k = hood.inbox.valid.shape[1]
+        assert hood.inbox.valid.shape == slot.shape == (b, k) and nb_pos.shape[1:] == (2,), "perceive: slots disagree"
+        assert nb_sensed.shape == nb_pos.shape[:1] and nb_i.shape == (nb_pos.shape[0], m)
+        drop_ruled_out(
+            est, np.ascontiguousarray(obs.pos_m, f64), kf_on, np.ascontiguousarray(obs.sensed, bool),
+            np.ascontiguousarray(hood.inbox.valid, bool), slot, nb_pos.astype(f64, copy=False),
+            nb_sensed.astype(bool, copy=False), nb_i.astype(f64, copy=False), negative_reach_m(cfg), keep,
+        )  # fmt: skip
     return Perception(
         kf_x=kf_x,
         kf_p=kf_p,
