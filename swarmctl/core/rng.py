@@ -91,7 +91,7 @@ def _uniform_compiled(
     from .rng_jit import uniform_rows  # numba is imported only where the batch engine asks for it
 
     shape, (s, r, t) = _flat_keys(seed, robot, step)
-    n = int(np.prod(lanes)) if lanes else 0
+    n = math.prod(lanes) if lanes else 0
     if lanes and n == 0:
         return np.empty(shape + lanes)
     out = uniform_rows(s, r, t, np.uint64(stream), n, math.prod(shape))
@@ -118,7 +118,7 @@ def _uniform_pair_compiled(
     from .rng_jit import uniform_pair_rows  # numba is imported only where the batch engine asks for it
 
     shape, (s, r, t) = _flat_keys(seed, robot, step)
-    n = int(np.prod(lanes)) if lanes else 0
+    n = math.prod(lanes) if lanes else 0
     if lanes and n == 0:
         return np.empty(shape + lanes), np.empty(shape + lanes)
     a, b = uniform_pair_rows(s, r, t, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), n, math.prod(shape))

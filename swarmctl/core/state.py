@@ -273,10 +273,14 @@ class Observation:
     # the robot knows nothing new. None: every robot sensed (the batch engine's world always answers).
     fresh: B8 | None = None
 
-    @property
+    @cached_property
     def sensed(self) -> B8:
         """(B,) whether each robot's readings are this step's (a NaN then means 'nothing detected')."""
-        return np.ones(self.pos_m.shape[0], bool) if self.fresh is None else self.fresh
+        if self.fresh is not None:
+            return self.fresh
+        every: B8 = np.ones(self.pos_m.shape[0], bool)
+        every.flags.writeable = False  # made once per observation and shared by the stages
+        return every
 
 
 @dataclass
