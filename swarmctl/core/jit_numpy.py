@@ -11,6 +11,9 @@
 * `np_nan_to_num`: `np.nan_to_num` for one float.
 * `np_norm2`: `np.linalg.norm` over a last axis of two: the square root of numpy's sum of squares, from
   +0 (not hypot, which rounds differently).
+
+And one piece of the core's geometry that two kernels share, in numpy's arithmetic:
+* `circle_points`: orientation.circle_intersections (Eq. 8) for one pair of circles.
 """
 
 from __future__ import annotations
@@ -66,6 +69,21 @@ def np_nan_to_num(x: float) -> float:
 def np_norm2(x: float, y: float) -> float:
     """np.linalg.norm([x, y]): sqrt((0 + x*x) + y*y)."""
     return math.sqrt((0.0 + x * x) + y * y)
+
+
+@numba.njit(cache=True)
+def circle_points(
+    qx: float, qy: float, dx: float, dy: float, dist: float, d1: float, d2: float
+) -> tuple[float, float, float, float, bool]:
+    """orientation.circle_intersections for circles of radius d1 about (qx, qy) and d2 about
+    (qx + dx, qy + dy), dist = hypot(dx, dy) given by the caller: (s1x, s1y, s2x, s2y, ok)."""
+    ok = dist > 1e-9 and math.isfinite(d1) and math.isfinite(d2)
+    safe = dist if ok else 1.0
+    a = (d1 * d1 - d2 * d2 + safe * safe) / (2.0 * safe) if ok else 0.0
+    h = math.sqrt(np_max(d1 * d1 - a * a if ok else 0.0, 0.0))
+    ex, ey = dx / safe, dy / safe
+    mx, my = qx + a * ex, qy + a * ey
+    return mx + h * -ey, my + h * ex, mx - h * -ey, my - h * ex, ok
 
 
 @numba.njit(cache=True)

@@ -94,8 +94,12 @@ def _uniform_compiled(
     n = math.prod(lanes) if lanes else 0
     if lanes and n == 0:
         return np.empty(shape + lanes)
-    out = uniform_rows(s, r, t, np.uint64(stream), n, math.prod(shape))
-    drawn: NDArray[np.float64] = out.reshape(shape + lanes)[()]  # [()]: a scalar for a 0-d draw, as numpy's
+    return _shaped(uniform_rows(s, r, t, np.uint64(stream), n, math.prod(shape)), shape, lanes)
+
+
+def _shaped(out: NDArray[np.float64], shape: tuple[int, ...], lanes: tuple[int, ...]) -> NDArray[np.float64]:
+    """A kernel's (n, lanes) draws in the draw's shape; a scalar for a 0-d draw, as numpy's."""
+    drawn: NDArray[np.float64] = out.reshape(shape + lanes)[()]
     return drawn
 
 
@@ -122,4 +126,4 @@ def _uniform_pair_compiled(
     if lanes and n == 0:
         return np.empty(shape + lanes), np.empty(shape + lanes)
     a, b = uniform_pair_rows(s, r, t, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), n, math.prod(shape))
-    return a.reshape(shape + lanes)[()], b.reshape(shape + lanes)[()]
+    return _shaped(a, shape, lanes), _shaped(b, shape, lanes)

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import np_max, np_min, np_norm2
+from .jit_numpy import circle_points, np_max, np_min, np_norm2
 from .perception_jit import plausible_one
 
 F64 = NDArray[np.float64]
@@ -38,22 +38,10 @@ def _ruled_out(ex: float, ey: float, cur_p: F64, nothing: B8, n: int, reach_m: f
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _three_robot(
-    p: F64, d: F64, tol: float
-) -> tuple[float, float]:  # fmt: skip
+def _three_robot(p: F64, d: F64, tol: float) -> tuple[float, float]:
     """orientation.three_robot_estimate: p (3, 2) best first, d (3,) ranges. NaN where it cannot choose."""
     dx, dy = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1]
-    dist = math.hypot(dx, dy)
-    ok = dist > 1e-9 and math.isfinite(d[0]) and math.isfinite(d[1])
-    safe = dist if ok else 1.0
-    a = (d[0] * d[0] - d[1] * d[1] + safe * safe) / (2.0 * safe)
-    a = a if ok else 0.0
-    h2 = d[0] * d[0] - a * a if ok else 0.0
-    h = math.sqrt(np_max(h2, 0.0))
-    ex, ey = dx / safe, dy / safe
-    mx, my = p[0, 0] + a * ex, p[0, 1] + a * ey
-    s1x, s1y = mx + h * -ey, my + h * ex
-    s2x, s2y = mx - h * -ey, my - h * ex
+    s1x, s1y, s2x, s2y, ok = circle_points(p[0, 0], p[0, 1], dx, dy, math.hypot(dx, dy), d[0], d[1])
     # choose_intersection (Eq. 9-10)
     e1 = abs(np_norm2(p[2, 0] - s1x, p[2, 1] - s1y) - d[2])
     e2 = abs(np_norm2(p[2, 0] - s2x, p[2, 1] - s2y) - d[2])
@@ -157,7 +145,7 @@ def search_rows(
                 ss = 0.0
                 for a in range(3):
                     ti = ck[top[a]] if three else 1.0
-                    d[a] = math.sqrt(power / (ti if ti > 0 else 1.0)) if ti > 0 else math.inf
+                    d[a] = math.sqrt(power / ti) if ti > 0 else math.inf  # signal.distance_from_intensity
                     tv = own_var[i, t] if top[a] == 0 else noise_var
                     sig = d[a] / (2.0 * ti) * math.sqrt(np_max(tv, 0.0))
                     ss += sig * sig

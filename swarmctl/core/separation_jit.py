@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import np_clip, np_max, np_min, np_nan_to_num, np_sum
+from .jit_numpy import circle_points, np_clip, np_max, np_min, np_nan_to_num, np_sum
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -241,17 +241,11 @@ def _target_geometry(
     base = math.hypot(ex0, ey0)
     for j in range(n_m):
         d1, d2 = r_prev[r, j], r_now[r, j]
-        ok = base > 1e-9 and math.isfinite(d1) and math.isfinite(d2)
-        safe = base if ok else 1.0
-        a = (d1 * d1 - d2 * d2 + safe * safe) / (2.0 * safe) if ok else 0.0
-        h = math.sqrt(np_max(d1 * d1 - a * a if ok else 0.0, 0.0))
-        ex, ey = ex0 / safe, ey0 / safe
-        mx, my = qx + a * ex, qy + a * ey
+        s1x, s1y, s2x, s2y, ok = circle_points(qx, qy, ex0, ey0, base, d1, d2)
         placed = near[r, j] and ok and math.isfinite(d1) and base > 0.5
         slack = 0.5 + 3.0 * sig_d[r, j] * d2 / np_max(base, 0.5)
         for side in range(2):
-            sx = mx + h * -ey if side == 0 else mx - h * -ey
-            sy = my + h * ex if side == 0 else my - h * ex
+            sx, sy = (s1x, s1y) if side == 0 else (s2x, s2y)
             tx, ty = sx - px, sy - py
             d_pt = math.hypot(tx, ty)
             gp = d_pt - d_keep - slack

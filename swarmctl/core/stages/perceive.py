@@ -167,10 +167,8 @@ def perceive(
 
 def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
     """`perceive` by the numba kernel: the same result, bit for bit."""
-    from ..perception_jit import (
-        drop_ruled_out,
-        perceive_rows,
-    )  # numba is imported only where the batch engine asks for it
+    # numba is imported only where the batch engine asks for it
+    from ..perception_jit import drop_ruled_out, perceive_rows
 
     b, m = obs.readings.shape
     h = st.hist_intensity.shape[-1]
@@ -195,9 +193,9 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
     est, est_step = fresh(st.estimate_m, f64), fresh(st.estimate_step, i64)
     own_i, keep = np.empty((b, m)), np.empty((b, m), bool)
     model, mission = cfg.model, cfg.mission
+    pos, sensed = np.ascontiguousarray(obs.pos_m, f64), np.ascontiguousarray(obs.sensed, bool)
     perceive_rows(
-        obs.step, np.ascontiguousarray(obs.pos_m, f64), np.ascontiguousarray(obs.readings, f64),
-        np.ascontiguousarray(obs.sensed, bool), obs.fresh is not None,
+        obs.step, pos, np.ascontiguousarray(obs.readings, f64), sensed, obs.fresh is not None,
         kf_x, kf_p, kf_on, best_i, best_pos, last_improve, hist_pos, hist_i, hist_v, hist_count, est, est_step,
         prm.dt_s, prm.process_var_abs, prm.process_var_rel, prm.measurement_var, prm.init_rate_var, u00, u01, u11,
         model.ao_history, mission.signal_power, model.ao_estimate_max_sigma_m, mission.detect_range_m,
@@ -211,8 +209,7 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
         assert hood.inbox.valid.shape == slot.shape == (b, k) and nb_pos.shape[1:] == (2,), "perceive: slots disagree"
         assert nb_sensed.shape == nb_pos.shape[:1] and nb_i.shape == (nb_pos.shape[0], m)
         drop_ruled_out(
-            est, np.ascontiguousarray(obs.pos_m, f64), kf_on, np.ascontiguousarray(obs.sensed, bool),
-            np.ascontiguousarray(hood.inbox.valid, bool), slot, nb_pos.astype(f64, copy=False),
+            est, pos, kf_on, sensed, np.ascontiguousarray(hood.inbox.valid, bool), slot, nb_pos.astype(f64, copy=False),
             nb_sensed.astype(bool, copy=False), nb_i.astype(f64, copy=False), negative_reach_m(cfg), keep,
         )  # fmt: skip
     return Perception(
