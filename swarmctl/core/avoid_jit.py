@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from swarmctl.protocol.state import SearchMode
 
-from .jit_numpy import np_clip, np_max
+from .jit_numpy import np_clip, np_hypot, np_max
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -48,12 +48,12 @@ def avoid_rows(
                 if dist[i, j] < close_m:
                     dx = px - (nb_pos[slot[i, j], 0] + nb_vel[slot[i, j], 0] * dt)
                     dy = py - (nb_pos[slot[i, j], 1] + nb_vel[slot[i, j], 1] * dt)
-                    any_near = any_near or math.hypot(dx, dy) < range_m
+                    any_near = any_near or np_hypot(dx, dy) < range_m
             if any_near:
                 for j in range(k):
                     dx = px - (nb_pos[slot[i, j], 0] + nb_vel[slot[i, j], 0] * dt)
                     dy = py - (nb_pos[slot[i, j], 1] + nb_vel[slot[i, j], 1] * dt)
-                    r = math.hypot(dx, dy) if dist[i, j] < close_m else math.inf
+                    r = np_hypot(dx, dy) if dist[i, j] < close_m else math.inf
                     mag = 0.0
                     if r < range_m:
                         rr = np_max(r, 0.5)
@@ -64,7 +64,7 @@ def avoid_rows(
         moving = md == _ROAMING or md == _SEARCH
         cx = command[i, 0] + fx if moving else 0.0
         cy = command[i, 1] + fy if moving else 0.0
-        s = math.hypot(cx, cy)  # apf.clamp_speed
+        s = np_hypot(cx, cy)  # apf.clamp_speed
         scale = vmax / np_max(s, 1e-12) if s > vmax else 1.0
         cx, cy = cx * scale, cy * scale
         cx = (np_clip(px + cx * dt, lo_x, hi_x) - px) / dt  # the geofence

@@ -18,6 +18,8 @@ from numpy.typing import NDArray
 
 from swarmctl.protocol.state import NO_TARGET, SearchMode
 
+from .jit_numpy import drop_stale_caches  # noqa: F401  (importing it drops stale kernel caches first)
+
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 I64 = NDArray[np.int64]

@@ -1,8 +1,8 @@
 """The hear stage (stages/hear.py: apf.pair_geometry and the Rcom check) compiled with numba for the
 batch engine.
 
-The vectors are the same subtractions as numpy's and the lengths the C library's hypot, as np.hypot's
-are (tests/unit/test_hearing_jit.py compares them bit for bit). A pair whose squared distance is
+The vectors are the same subtractions as numpy's and the lengths np.hypot's (jit_numpy.np_hypot;
+tests/unit/test_hearing_jit.py compares them bit for bit). A pair whose squared distance is
 beyond Rcom by more than rounding can explain is not heard, so its hypot is not needed: the one
 shortcut, and it cannot change a result (the margin is 1e-9, the rounding of either form ~1e-16; for
 any Rcom above 1e-150 m, whose square is a normal float).
@@ -15,6 +15,8 @@ import math
 import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from .jit_numpy import np_hypot
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -38,7 +40,7 @@ def hear_rows(
             delta[i, j, 0], delta[i, j, 1] = dx, dy
             r = math.inf
             if valid[i, j] and not dx * dx + dy * dy > beyond:
-                r = math.hypot(dx, dy)
+                r = np_hypot(dx, dy)
             ok = r <= comm_range_m
             heard[i, j] = ok
             dist[i, j] = r if ok else math.inf

@@ -11,18 +11,61 @@
 * `np_nan_to_num`: `np.nan_to_num` for one float.
 * `np_norm2`: `np.linalg.norm` over a last axis of two: the square root of numpy's sum of squares, from
   +0 (not hypot, which rounds differently).
+* `np_hypot`: `np.hypot`, which is the C library's hypot. The kernels need it for every neighbour
+  of every robot at every step, and a call into libm cost 23-26 ns here, so this is the algorithm
+  glibc uses since 2.35 (C. F. Borges, "An improved algorithm for hypot(a, b)", arXiv:1904.09481,
+  2019: sqrt(x^2 + y^2) and one correction step, as glibc builds it for x86-64 without FMA), inlined:
+  14 ns in the same loop. A platform whose hypot is another algorithm fails
+  tests/unit/test_jit_numpy.py rather than drifting in silence.
 
 And one piece of the core's geometry that two kernels share, in numpy's arithmetic:
 * `circle_points`: orientation.circle_intersections (Eq. 8) for one pair of circles.
+
+Importing this module first drops kernel caches older than the code they were compiled from
+(`drop_stale_caches`): every kernel module imports it before numba loads anything.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
+
+_HERE = Path(__file__).resolve().parent
+# What the kernels' machine code is compiled from besides their own module: numba's cache checks only
+# that module's source, so a change here (np_hypot), in perception_jit (which search_jit calls), in
+# spiral.py or in the protocol's mode numbers would leave the other kernels running their old copies.
+_SOURCES = (
+    *sorted(_HERE.glob("*_jit.py")), _HERE / "jit_numpy.py", _HERE / "spiral.py",
+    _HERE.parent / "protocol" / "state.py",
+)  # fmt: skip
+
+
+def drop_stale_caches(cache_dir: Path = _HERE / "__pycache__") -> int:
+    """Delete the kernels' cache files (numba's .nbi index and .nbc code) older than the newest of
+    `_SOURCES`, so that numba recompiles them once; returns how many went. A cache elsewhere
+    (NUMBA_CACHE_DIR) is not looked at. Failures are ignored: a file another process removed, or a
+    read-only install, leaves numba's own check as it was."""
+    try:
+        newest = max(p.stat().st_mtime for p in _SOURCES if p.exists())
+        files = [p for p in cache_dir.iterdir() if p.suffix in (".nbi", ".nbc")]
+    except OSError:
+        return 0
+    dropped = 0
+    for p in files:
+        try:
+            if p.stat().st_mtime < newest:
+                p.unlink()
+                dropped += 1
+        except OSError:
+            pass
+    return dropped
+
+
+drop_stale_caches()
 
 F64 = NDArray[np.float64]
 _F64_MAX = 1.7976931348623157e308  # np.nan_to_num's stand-in for +inf
@@ -69,6 +112,58 @@ def np_nan_to_num(x: float) -> float:
 def np_norm2(x: float, y: float) -> float:
     """np.linalg.norm([x, y]): sqrt((0 + x*x) + y*y)."""
     return math.sqrt((0.0 + x * x) + y * y)
+
+
+_SCALE = 2.0**-600  # hypot's rescaling of huge or tiny operands (an exact power of two)
+_LARGE = 2.0**511
+_TINY = 2.0**-459
+_EPS = 2.0**-54  # below this ratio the smaller operand cannot change the rounded result
+
+
+@numba.njit(cache=True)
+def _hypot_kernel(ax: float, ay: float) -> float:
+    """Borges' corrected sqrt(ax^2 + ay^2) for ax >= ay >= 0 whose squares neither overflow nor
+    underflow. Both branches are computed and one picked: a select, not a mispredicted jump."""
+    h = math.sqrt(ax * ax + ay * ay)
+    d1 = h - ay
+    t1a = ax * (2.0 * d1 - ax)
+    t2a = (d1 - 2.0 * (ax - ay)) * d1
+    d2 = h - ax
+    t1b = 2.0 * d2 * (ax - 2.0 * ay)
+    t2b = (4.0 * d2 - ay) * ay + d2 * d2
+    near = h <= 2.0 * ay
+    t1 = t1a if near else t1b
+    t2 = t2a if near else t2b
+    return h - (t1 + t2) / (2.0 * h)
+
+
+@numba.njit(cache=True)
+def _hypot_edges(x: float, y: float) -> float:
+    """hypot outside the common case: infinities, NaN (whose sign x + y keeps, as glibc's does), zero,
+    and operands that need rescaling."""
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return math.inf if (math.isinf(x) or math.isinf(y)) else x + y
+    x, y = abs(x), abs(y)
+    ax, ay = (y, x) if x < y else (x, y)
+    if ax > _LARGE:
+        if ay <= ax * _EPS:
+            return ax + ay
+        return _hypot_kernel(ax * _SCALE, ay * _SCALE) / _SCALE
+    if ay < _TINY:
+        if ax >= ay / _EPS:
+            return ax + ay
+        return _hypot_kernel(ax / _SCALE, ay / _SCALE) * _SCALE
+    return ax + ay  # ay <= ax * EPS
+
+
+@numba.njit(cache=True)
+def np_hypot(x: float, y: float) -> float:
+    """np.hypot(x, y) as glibc (>= 2.35) computes it: see the module's docstring."""
+    ux, uy = abs(x), abs(y)
+    ax, ay = (uy, ux) if ux < uy else (ux, uy)
+    if ax <= _LARGE and ay >= _TINY and ay > ax * _EPS:  # the common case; NaN fails every test
+        return _hypot_kernel(ax, ay)
+    return _hypot_edges(x, y)
 
 
 @numba.njit(cache=True)

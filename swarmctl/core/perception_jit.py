@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import np_max, np_norm2, np_sum
+from .jit_numpy import np_hypot, np_max, np_norm2, np_sum
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -203,11 +203,11 @@ def drop_ruled_out(
             ex, ey = est[i, t, 0], est[i, t, 1]
             if not keep[i, t] or not math.isfinite(ex):
                 continue
-            out = not kf_on[i, t] and sensed[i] and math.hypot(pos[i, 0] - ex, pos[i, 1] - ey) < reach_m
+            out = not kf_on[i, t] and sensed[i] and np_hypot(pos[i, 0] - ex, pos[i, 1] - ey) < reach_m
             for j in range(k):
                 if out:
                     break
                 q = slot[i, j]
                 if valid[i, j] and nb_sensed[q] and math.isnan(nb_i[q, t]):
-                    out = math.hypot(nb_pos[q, 0] - ex, nb_pos[q, 1] - ey) < reach_m
+                    out = np_hypot(nb_pos[q, 0] - ex, nb_pos[q, 1] - ey) < reach_m
             keep[i, t] = not out

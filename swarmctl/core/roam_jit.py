@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from swarmctl.protocol.state import SearchMode
 
-from .jit_numpy import np_clip, np_max, np_sum
+from .jit_numpy import np_clip, np_hypot, np_max, np_sum
 from .spiral import SKIP_DPHI, SKIP_STEPS
 
 F64 = NDArray[np.float64]
@@ -69,7 +69,7 @@ def roam_rows(
                 fx_terms[j] = delta[i, j, 0] * mag
                 fy_terms[j] = delta[i, j, 1] * mag
             ux, uy = np_sum(fx_terms, 0, k), np_sum(fy_terms, 0, k)
-            s = math.hypot(ux, uy)
+            s = np_hypot(ux, uy)
             scale = vmax / np_max(s, 1e-12) if s > vmax else 1.0
             ux, uy = ux * scale, uy * scale
             if centre:  # Eq. 6, our reading: the push displaces the spiral's centre

@@ -6,7 +6,7 @@ The numpy code remains the definition; this follows it operation for operation, 
 the same bit for bit (tests/unit/test_search_jit.py compares them). numpy's rules that matter here:
 `np.argmax` takes the first maximum, the stable `argsort` of -I keeps ties in slot order, a sum over
 three range sigmas is a running total from +0, `np.linalg.norm` of a pair is jit_numpy.np_norm2 while
-`np.hypot` is the C library's, and the orbit's cos and sin come in computed by numpy. Homing search
+`np.hypot` is jit_numpy.np_hypot, and the orbit's cos and sin come in computed by numpy. Homing search
 (Search.HOMING) stays numpy.
 """
 
@@ -18,7 +18,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import circle_points, np_max, np_min, np_norm2
+from .jit_numpy import circle_points, np_hypot, np_max, np_min, np_norm2
 from .perception_jit import plausible_one
 
 F64 = NDArray[np.float64]
@@ -32,7 +32,7 @@ def _ruled_out(ex: float, ey: float, cur_p: F64, nothing: B8, n: int, reach_m: f
     if not math.isfinite(ex):
         return False
     for j in range(n):
-        if nothing[j] and math.hypot(cur_p[j, 0] - ex, cur_p[j, 1] - ey) < reach_m:
+        if nothing[j] and np_hypot(cur_p[j, 0] - ex, cur_p[j, 1] - ey) < reach_m:
             return True
     return False
 
@@ -41,7 +41,7 @@ def _ruled_out(ex: float, ey: float, cur_p: F64, nothing: B8, n: int, reach_m: f
 def _three_robot(p: F64, d: F64, tol: float) -> tuple[float, float]:
     """orientation.three_robot_estimate: p (3, 2) best first, d (3,) ranges. NaN where it cannot choose."""
     dx, dy = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1]
-    s1x, s1y, s2x, s2y, ok = circle_points(p[0, 0], p[0, 1], dx, dy, math.hypot(dx, dy), d[0], d[1])
+    s1x, s1y, s2x, s2y, ok = circle_points(p[0, 0], p[0, 1], dx, dy, np_hypot(dx, dy), d[0], d[1])
     # choose_intersection (Eq. 9-10)
     e1 = abs(np_norm2(p[2, 0] - s1x, p[2, 1] - s1y) - d[2])
     e2 = abs(np_norm2(p[2, 0] - s2x, p[2, 1] - s2y) - d[2])
@@ -63,7 +63,7 @@ def _three_robot(p: F64, d: F64, tol: float) -> tuple[float, float]:
 def _orbit(vx: float, vy: float, c: float, s: float, speed: float) -> tuple[float, float]:
     """steer._orbit: rotate by the angle of cos c, sin s at full speed (+x if the robot was still)."""
     rx, ry = c * vx - s * vy, s * vx + c * vy
-    n = math.hypot(rx, ry)
+    n = np_hypot(rx, ry)
     if n > 1e-9:
         nn = np_max(n, 1e-9)
         return rx / nn * speed, ry / nn * speed

@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import circle_points, np_clip, np_max, np_min, np_nan_to_num, np_sum
+from .jit_numpy import circle_points, np_clip, np_hypot, np_max, np_min, np_nan_to_num, np_sum
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -34,7 +34,7 @@ _CLEAN = 1e-9  # a violation this small is none (separation.pick)
 
 @numba.njit(cache=True)
 def _near(dx: float, dy: float, reach: float) -> bool:
-    """hypot(dx, dy) < reach for reach > 0 (reach**2 a normal float), with hypot (a slow libm call)
+    """hypot(dx, dy) < reach for reach > 0 (reach**2 a normal float), with hypot (the costliest call here)
     only where the squares cannot tell: they are within a few units in the last place of it, so a
     margin of 1e-9 is far more than enough. An overflow (s = inf) is far; a NaN falls to hypot."""
     s = dx * dx + dy * dy
@@ -42,7 +42,7 @@ def _near(dx: float, dy: float, reach: float) -> bool:
         return False
     if s < reach * reach * (1.0 - 1e-9):
         return True
-    return math.hypot(dx, dy) < reach
+    return np_hypot(dx, dy) < reach
 
 
 @numba.njit(cache=True)
@@ -69,7 +69,7 @@ def _violations(
     n_pt, n_m = gap_pt.shape[0], gap_blind.shape[0]
     for c in range(first, last):
         cx, cy = cand[c, 0], cand[c, 1]
-        t = np_min(dt, math.hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
+        t = np_min(dt, np_hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
         brake = (cx * cx + cy * cy) / (2.0 * accel)  # braking_m
         for q in range(k):
             if ok[q]:
@@ -89,7 +89,7 @@ def _violations(
                 else:
                     scratch[p] = 0.0
             obstacles = np_sum(scratch, 0, n_pt)
-            reach = np_max(math.hypot(v0x, v0y), math.hypot(cx, cy)) * dt + brake
+            reach = np_max(np_hypot(v0x, v0y), np_hypot(cx, cy)) * dt + brake
             for j in range(n_m):
                 scratch[j] = np_max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
             obstacles += np_sum(scratch, 0, n_m)
@@ -102,7 +102,7 @@ def _pick(dx: float, dy: float, cand: F64, viol: F64, n: int) -> int:
     """separation.pick's argmin (numpy's: the first minimum, and a NaN before anything)."""
     best, best_key = 0, 0.0
     for j in range(n):
-        cost = math.hypot(cand[j, 0] - dx, cand[j, 1] - dy)
+        cost = np_hypot(cand[j, 0] - dx, cand[j, 1] - dy)
         key = cost if viol[j] <= _CLEAN else 1e6 + viol[j] * 1e3 + cost * 1e-3
         if key != key:
             return j
@@ -165,7 +165,7 @@ def filter_rows(
         for j in range(n_slots):
             is_near[j] = near_nb[r, j]
             if is_near[j]:
-                dist[j] = math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+                dist[j] = np_hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
                 a = n_near
                 while a > 0 and dist[sel[a - 1]] > dist[j]:
                     sel[a] = sel[a - 1]
@@ -185,7 +185,7 @@ def filter_rows(
             if not ok[q] and q > 0:  # padding: only slot 0's bearing is ever read (the slide candidate)
                 u[q, 0], u[q, 1], gap[q] = 0.0, 0.0, 0.0
                 continue
-            d = dist[j] if ok[q] else math.hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+            d = dist[j] if ok[q] else np_hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
             dd = np_max(d, 1e-9)
             u[q, 0] = (nb_next[r, j, 0] - px) / dd
             u[q, 1] = (nb_next[r, j, 1] - py) / dd
@@ -238,7 +238,7 @@ def _target_geometry(
     n_m = r_now.shape[1]
     qx, qy = prev_p[r, 0], prev_p[r, 1]
     ex0, ey0 = px - qx, py - qy
-    base = math.hypot(ex0, ey0)
+    base = np_hypot(ex0, ey0)
     for j in range(n_m):
         d1, d2 = r_prev[r, j], r_now[r, j]
         s1x, s1y, s2x, s2y, ok = circle_points(qx, qy, ex0, ey0, base, d1, d2)
@@ -247,7 +247,7 @@ def _target_geometry(
         for side in range(2):
             sx, sy = (s1x, s1y) if side == 0 else (s2x, s2y)
             tx, ty = sx - px, sy - py
-            d_pt = math.hypot(tx, ty)
+            d_pt = np_hypot(tx, ty)
             gp = d_pt - d_keep - slack
             p = side * n_m + j
             dd = np_max(d_pt, 1e-9)
@@ -323,6 +323,6 @@ def separate_rows(
                     pair_reach, gamma, accel, dt, d_keep, lo_x, lo_y, hi_x, hi_y)  # fmt: skip
     for i in range(b):
         cx, cy, vx, vy = cmd[i, 0], cmd[i, 1], v0[i, 0], v0[i, 1]
-        ramp = np_min(dt, math.hypot(cx - vx, cy - vy) / accel)  # separation.ramp_time
+        ramp = np_min(dt, np_hypot(cx - vx, cy - vy) / accel)  # separation.ramp_time
         pos_next[i, 0] = np_clip(pos[i, 0] + ((vx + cx) * ramp / 2.0 + cx * (dt - ramp)), lo_x, hi_x)
         pos_next[i, 1] = np_clip(pos[i, 1] + ((vy + cy) * ramp / 2.0 + cy * (dt - ramp)), lo_y, hi_y)

@@ -1,0 +1,75 @@
+"""The compiled kernels' copy of numpy's hypot (swarmctl.core.jit_numpy.np_hypot) against np.hypot, bit
+for bit, over the distances the kernels see and every edge the algorithm has; and the kernels' stale
+caches dropped."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from swarmctl.core import jit_numpy
+from swarmctl.core.jit_numpy import np_hypot
+
+F64 = np.ndarray
+_KINDS = ["area", "lopsided", "near-equal", "integers", "any-magnitude"]
+
+
+@numba.njit  # not cached: numba's cache would not see a change to np_hypot (another module)
+def _hypot_all(x: F64, y: F64, out: F64) -> None:
+    for i in range(x.size):
+        out[i] = np_hypot(x[i], y[i])
+
+
+def _cases(kind: str, n: int) -> tuple[F64, F64]:
+    g = np.random.default_rng(_KINDS.index(kind))
+    a = g.uniform(0.0, 1000.0, (4, n))
+    x, y = a[0] - a[1], a[2] - a[3]  # differences of positions in a 1 km area
+    if kind == "lopsided":
+        x = x * 1e-6
+    elif kind == "near-equal":  # the other branch of Borges' correction
+        y = x * (1.0 + g.standard_normal(n) * 1e-8)
+    elif kind == "integers":
+        x, y = np.round(x), np.round(y)
+    elif kind == "any-magnitude":  # rescaled operands: huge, tiny, subnormal
+        x = g.standard_normal(n) * 10.0 ** g.integers(-320, 308, n)
+        y = g.standard_normal(n) * 10.0 ** g.integers(-320, 308, n)
+    return x, y
+
+
+@pytest.mark.parametrize("kind", _KINDS)
+def test_hypot_is_numpys_bit_for_bit(kind: str) -> None:
+    x, y = _cases(kind, 400_000)
+    out = np.empty_like(x)
+    _hypot_all(x, y, out)
+    ref = np.hypot(x, y)
+    same = (out == ref) | (np.isnan(out) & np.isnan(ref))
+    assert same.all(), f"{int((~same).sum())} differ, first at x={x[~same][0]!r}, y={y[~same][0]!r}"
+
+
+def test_hypot_edges() -> None:
+    v = [0.0, -0.0, 5e-324, -5e-324, 2.0**-459, 2.0**-460, 1.0, 3.0, 2.0**511, 2.0**512, 1.7976931348623157e308,
+         np.inf, -np.inf, np.nan, -np.nan]  # fmt: skip
+    x, y = (a.ravel().copy() for a in np.meshgrid(v, v))
+    out = np.empty_like(x)
+    _hypot_all(x, y, out)
+    with np.errstate(over="ignore"):  # hypot(max, max) is inf, as it should be
+        ref = np.hypot(x, y)
+    assert np.array_equal(out, ref, equal_nan=True)
+    assert np.array_equal(np.signbit(out), np.signbit(ref))
+
+
+def test_kernel_caches_older_than_their_sources_are_dropped(tmp_path: Path) -> None:
+    """numba checks a cache against its own module's source only; jit_numpy drops the rest."""
+    newest = max(p.stat().st_mtime for p in jit_numpy._SOURCES)
+    names = {"old.f-1.py311.nbi": newest - 10, "old.f-1.py311.1.nbc": newest - 10, "new.g-2.py311.nbi": newest + 10,
+             "notes.txt": newest - 10}  # fmt: skip
+    for name, t in names.items():
+        (tmp_path / name).write_bytes(b"")
+        os.utime(tmp_path / name, (t, t))
+    assert jit_numpy.drop_stale_caches(tmp_path) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new.g-2.py311.nbi", "notes.txt"]
+    assert jit_numpy.drop_stale_caches(tmp_path / "missing") == 0
