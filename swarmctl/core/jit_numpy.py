@@ -15,8 +15,8 @@
   of every robot at every step, and a call into libm cost 23-26 ns here, so this is the algorithm
   glibc uses since 2.35 (C. F. Borges, "An improved algorithm for hypot(a, b)", arXiv:1904.09481,
   2019: sqrt(x^2 + y^2) and one correction step, as glibc builds it for x86-64 without FMA), inlined:
-  14 ns in the same loop. A platform whose hypot is another algorithm fails
-  tests/unit/test_jit_numpy.py rather than drifting in silence.
+  14 ns in the same loop. `np_hypot_many` does it for whole arrays in SIMD lanes. A platform whose
+  hypot is another algorithm fails tests/unit/test_jit_numpy.py rather than drifting in silence.
 
 And one piece of the core's geometry that two kernels share, in numpy's arithmetic:
 * `circle_points`: orientation.circle_intersections (Eq. 8) for one pair of circles.
@@ -120,10 +120,11 @@ _TINY = 2.0**-459
 _EPS = 2.0**-54  # below this ratio the smaller operand cannot change the rounded result
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hypot_kernel(ax: float, ay: float) -> float:
     """Borges' corrected sqrt(ax^2 + ay^2) for ax >= ay >= 0 whose squares neither overflow nor
-    underflow. Both branches are computed and one picked: a select, not a mispredicted jump."""
+    underflow. Both branches are computed and one picked: a select, not a mispredicted jump. (numpy's
+    error model: np_hypot_many runs it on lanes outside that case too, and discards them.)"""
     h = math.sqrt(ax * ax + ay * ay)
     d1 = h - ay
     t1a = ax * (2.0 * d1 - ax)
@@ -164,6 +165,22 @@ def np_hypot(x: float, y: float) -> float:
     if ax <= _LARGE and ay >= _TINY and ay > ax * _EPS:  # the common case; NaN fails every test
         return _hypot_kernel(ax, ay)
     return _hypot_edges(x, y)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def np_hypot_many(x: F64, y: F64, out: F64) -> None:
+    """out[i] = np_hypot(x[i], y[i]) for flat arrays, in two passes: the common case for every element,
+    branch-free so that the loop runs in SIMD lanes (3.4 ns an element here, against 13 ns one call at
+    a time), with NaN where it does not apply; then np_hypot's other cases for those alone."""
+    for i in range(x.size):
+        ux, uy = abs(x[i]), abs(y[i])
+        ax, ay = (uy, ux) if ux < uy else (ux, uy)  # with a NaN, one of the tests below fails
+        common = ax <= _LARGE and ay >= _TINY and ay > ax * _EPS
+        h = _hypot_kernel(ax, ay)
+        out[i] = h if common else math.nan
+    for i in range(x.size):
+        if out[i] != out[i]:
+            out[i] = _hypot_edges(x[i], y[i])
 
 
 @numba.njit(cache=True)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from swarmctl.core import jit_numpy
-from swarmctl.core.jit_numpy import np_hypot
+from swarmctl.core.jit_numpy import np_hypot, np_hypot_many
 
 F64 = np.ndarray
 _KINDS = ["area", "lopsided", "near-equal", "integers", "any-magnitude"]
@@ -43,23 +43,27 @@ def _cases(kind: str, n: int) -> tuple[F64, F64]:
 @pytest.mark.parametrize("kind", _KINDS)
 def test_hypot_is_numpys_bit_for_bit(kind: str) -> None:
     x, y = _cases(kind, 400_000)
-    out = np.empty_like(x)
-    _hypot_all(x, y, out)
     ref = np.hypot(x, y)
-    same = (out == ref) | (np.isnan(out) & np.isnan(ref))
-    assert same.all(), f"{int((~same).sum())} differ, first at x={x[~same][0]!r}, y={y[~same][0]!r}"
+    for each in (_hypot_all, np_hypot_many):  # one call at a time, and the SIMD lanes
+        out = np.full_like(x, -1.0)
+        each(x, y, out)
+        same = (out == ref) | (np.isnan(out) & np.isnan(ref))
+        assert same.all(), (
+            f"{each.__name__}: {int((~same).sum())} differ, first at x={x[~same][0]!r}, y={y[~same][0]!r}"
+        )
 
 
 def test_hypot_edges() -> None:
     v = [0.0, -0.0, 5e-324, -5e-324, 2.0**-459, 2.0**-460, 1.0, 3.0, 2.0**511, 2.0**512, 1.7976931348623157e308,
          np.inf, -np.inf, np.nan, -np.nan]  # fmt: skip
     x, y = (a.ravel().copy() for a in np.meshgrid(v, v))
-    out = np.empty_like(x)
-    _hypot_all(x, y, out)
     with np.errstate(over="ignore"):  # hypot(max, max) is inf, as it should be
         ref = np.hypot(x, y)
-    assert np.array_equal(out, ref, equal_nan=True)
-    assert np.array_equal(np.signbit(out), np.signbit(ref))
+    for each in (_hypot_all, np_hypot_many):
+        out = np.full_like(x, -1.0)
+        each(x, y, out)
+        assert np.array_equal(out, ref, equal_nan=True), each.__name__
+        assert np.array_equal(np.signbit(out), np.signbit(ref)), each.__name__
 
 
 def test_kernel_caches_older_than_their_sources_are_dropped(tmp_path: Path) -> None:
