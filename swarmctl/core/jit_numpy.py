@@ -198,7 +198,7 @@ def circle_points(
     return mx + h * -ey, my + h * ex, mx - h * -ey, my - h * ex, ok
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sum_block(a: F64, lo: int, n: int) -> float:
     """numpy's pairwise sum of a[lo:lo+n] for n <= 128: a running total below 8, else eight."""
     if n < 8:
@@ -226,13 +226,24 @@ def _sum_block(a: F64, lo: int, n: int) -> float:
     return float(res)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def np_sum(a: F64, lo: int, n: int) -> float:
-    """numpy's pairwise sum of a[lo:lo+n] (what `.sum(axis=-1)` does along a contiguous axis). Above
-    128 numpy recurses, sum(first n2) + sum(rest) with n2 = n/2 rounded down to a multiple of 8; the
-    same tree is walked here with a stack (numba's cache mishandles recursive functions)."""
+    """numpy's pairwise sum of a[lo:lo+n] (what `.sum(axis=-1)` does along a contiguous axis).
+
+    Inlined into its callers (numba's inline="always"), as `_sum_block` is into it, so that the usual
+    case makes no call. A function that passes an array on to a call costs numba an atomic reference
+    count on entry and another on exit, ~25 ns, several times the sum of a few terms; measured in a
+    loop: 30 ns a call as a plain function, 5 ns inlined."""
     if n <= 128:
         return 0.0 + _sum_block(a, lo, n)  # numpy adds the pairwise sum to its reduction's start, +0
+    return _sum_large(a, lo, n)
+
+
+@numba.njit(cache=True)
+def _sum_large(a: F64, lo: int, n: int) -> float:
+    """np_sum above 128 terms: numpy recurses, sum(first n2) + sum(rest) with n2 = n/2 rounded down to
+    a multiple of 8; the same tree is walked here with a stack (numba's cache mishandles recursive
+    functions)."""
     los = np.empty(64, np.int64)
     ns = np.empty(64, np.int64)
     left = np.empty(64)

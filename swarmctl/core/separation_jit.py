@@ -56,48 +56,6 @@ def _peak(w0: float, wc: float, t: float, dt: float) -> float:
 
 
 @numba.njit(cache=True)
-def _violations(
-    v0x: float, v0y: float, cand: F64, first: int, last: int, out: F64,
-    u: F64, gap: F64, ok: B8, k: int,
-    u_pt: F64, gap_pt: F64, pt_ok: B8, gap_blind: F64, blind: B8, targets: bool,
-    gamma: float, accel: float, dt: float, scratch: F64,
-) -> None:  # fmt: skip
-    """out[c] for candidates c in [first, last): how far each breaks the rules against the row's packed
-    neighbours and targets (separation's pair_violation + obstacle_violation + blind_violation, summed
-    as numpy sums them). One call per set of candidates: numba counts references per call."""
-    g1 = gamma * (1.0 - gamma)
-    n_pt, n_m = gap_pt.shape[0], gap_blind.shape[0]
-    for c in range(first, last):
-        cx, cy = cand[c, 0], cand[c, 1]
-        t = np_min(dt, np_hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
-        brake = (cx * cx + cy * cy) / (2.0 * accel)  # braking_m
-        for q in range(k):
-            if ok[q]:
-                ux, uy = u[q, 0], u[q, 1]
-                peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
-                h = gap[q]
-                scratch[q] = np_max(peak - gamma * h / 2.0, 0.0) + np_max(brake - g1 * h / 2.0, 0.0)
-            else:
-                scratch[q] = 0.0
-        total = np_sum(scratch, 0, k)
-        if targets:
-            for p in range(n_pt):
-                if pt_ok[p]:
-                    ux, uy = u_pt[p, 0], u_pt[p, 1]
-                    peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
-                    scratch[p] = np_max(peak + brake - gap_pt[p], 0.0)
-                else:
-                    scratch[p] = 0.0
-            obstacles = np_sum(scratch, 0, n_pt)
-            reach = np_max(np_hypot(v0x, v0y), np_hypot(cx, cy)) * dt + brake
-            for j in range(n_m):
-                scratch[j] = np_max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
-            obstacles += np_sum(scratch, 0, n_m)
-            total = total + obstacles
-        out[c] = total
-
-
-@numba.njit(cache=True)
 def _pick(dx: float, dy: float, cand: F64, viol: F64, n: int) -> int:
     """separation.pick's argmin (numpy's: the first minimum, and a NaN before anything)."""
     best, best_key = 0, 0.0
@@ -155,9 +113,11 @@ def filter_rows(
     blind = np.zeros(n_m, np.bool_)
     scratch = np.empty(max(k, 2 * n_m, 1))
     n_ring = ring.shape[0]
-    cand = np.empty((7 + n_ring, 2))
-    viol = np.empty(7 + n_ring)
-    desired = np.empty((1, 2))
+    spare = 7 + n_ring  # the desired setpoint's own slot, after the candidates and the ring
+    cand = np.empty((spare + 1, 2))
+    viol = np.empty(spare + 1)
+    g1 = gamma * (1.0 - gamma)
+    n_pt = 2 * n_m
     for r in range(n_rows):
         px, py = pos[r, 0], pos[r, 1]
         # nearest first (a stable sort: ties keep slot order), then the slots not near, in slot order
@@ -197,35 +157,69 @@ def filter_rows(
         v0x, v0y = v0[r, 0], v0[r, 1]
         g = rows[r]
         dx, dy = cmd[g, 0], cmd[g, 1]
-        desired[0, 0], desired[0, 1] = dx, dy
-        _violations(v0x, v0y, desired, 0, 1, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind, blind, targets,
-                    gamma, accel, dt, scratch)  # fmt: skip
-        if not viol[0] > _CLEAN:
-            continue
-        # shorter along the desired setpoint, down to a stop; sliding past the nearest neighbour
-        wx, wy = (u[0, 0], u[0, 1]) if k > 0 else (0.0, 0.0)
-        for s in range(6):
-            cand[s, 0], cand[s, 1] = dx * scales[s], dy * scales[s]
-        towards = np_max(dx * wx + dy * wy, 0.0)
-        cand[6, 0], cand[6, 1] = dx - towards * wx, dy - towards * wy
-        n_c = 7
-        for s in range(n_c):  # the fence, as separate._fence
-            cand[s, 0] = (np_clip(px + cand[s, 0] * dt, lo_x, hi_x) - px) / dt
-            cand[s, 1] = (np_clip(py + cand[s, 1] * dt, lo_y, hi_y) - py) / dt
-        _violations(v0x, v0y, cand, 0, n_c, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind, blind, targets,
-                    gamma, accel, dt, scratch)  # fmt: skip
-        lowest = math.inf
-        for s in range(n_c):
-            lowest = np_min(lowest, viol[s])
-        if lowest > _CLEAN:  # stuck: then a ring of headings as well
-            for s in range(n_ring):
-                cand[n_c + s, 0] = (np_clip(px + ring[s, 0] * dt, lo_x, hi_x) - px) / dt
-                cand[n_c + s, 1] = (np_clip(py + ring[s, 1] * dt, lo_y, hi_y) - py) / dt
-            _violations(v0x, v0y, cand, n_c, n_c + n_ring, viol, u, gap, ok, k, u_pt, gap_pt, pt_ok, gap_blind,
-                        blind, targets, gamma, accel, dt, scratch)  # fmt: skip
-            n_c += n_ring
-        best = _pick(dx, dy, cand, viol, n_c)
-        cmd[g, 0], cmd[g, 1] = cand[best, 0], cand[best, 1]
+        cand[spare, 0], cand[spare, 1] = dx, dy
+        # Most of the time the desired setpoint breaks no rule; where it does, try it shorter or sliding
+        # past the nearest neighbour, and only then a ring of headings. One loop evaluates each set of
+        # candidates: its body is written once and inline, as a function taking this many arrays would
+        # cost numba ~30 atomic reference counts a call.
+        first, last, stage = spare, spare + 1, 0
+        while True:
+            # how far each candidate breaks the rules against the row's packed neighbours and targets
+            # (separation's pair_violation + obstacle_violation + blind_violation, summed as numpy does)
+            for c in range(first, last):
+                cx, cy = cand[c, 0], cand[c, 1]
+                t = np_min(dt, np_hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
+                brake = (cx * cx + cy * cy) / (2.0 * accel)  # braking_m
+                for q in range(k):
+                    if ok[q]:
+                        ux, uy = u[q, 0], u[q, 1]
+                        peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
+                        h = gap[q]
+                        scratch[q] = np_max(peak - gamma * h / 2.0, 0.0) + np_max(brake - g1 * h / 2.0, 0.0)
+                    else:
+                        scratch[q] = 0.0
+                total = np_sum(scratch, 0, k)
+                if targets:
+                    for p in range(n_pt):
+                        if pt_ok[p]:
+                            ux, uy = u_pt[p, 0], u_pt[p, 1]
+                            peak = _peak(v0x * ux + v0y * uy, cx * ux + cy * uy, t, dt)
+                            scratch[p] = np_max(peak + brake - gap_pt[p], 0.0)
+                        else:
+                            scratch[p] = 0.0
+                    obstacles = np_sum(scratch, 0, n_pt)
+                    reach = np_max(np_hypot(v0x, v0y), np_hypot(cx, cy)) * dt + brake
+                    for j in range(n_m):
+                        scratch[j] = np_max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
+                    obstacles += np_sum(scratch, 0, n_m)
+                    total = total + obstacles
+                viol[c] = total
+            if stage == 0:  # the desired setpoint
+                if not viol[spare] > _CLEAN:
+                    break
+                wx, wy = (u[0, 0], u[0, 1]) if k > 0 else (0.0, 0.0)
+                for s in range(6):
+                    cand[s, 0], cand[s, 1] = dx * scales[s], dy * scales[s]
+                towards = np_max(dx * wx + dy * wy, 0.0)
+                cand[6, 0], cand[6, 1] = dx - towards * wx, dy - towards * wy
+                for s in range(7):  # the fence, as separate._fence
+                    cand[s, 0] = (np_clip(px + cand[s, 0] * dt, lo_x, hi_x) - px) / dt
+                    cand[s, 1] = (np_clip(py + cand[s, 1] * dt, lo_y, hi_y) - py) / dt
+                first, last, stage = 0, 7, 1
+                continue
+            if stage == 1:
+                lowest = math.inf
+                for s in range(7):
+                    lowest = np_min(lowest, viol[s])
+                if lowest > _CLEAN:  # stuck: then a ring of headings as well
+                    for s in range(n_ring):
+                        cand[7 + s, 0] = (np_clip(px + ring[s, 0] * dt, lo_x, hi_x) - px) / dt
+                        cand[7 + s, 1] = (np_clip(py + ring[s, 1] * dt, lo_y, hi_y) - py) / dt
+                    first, last, stage = 7, 7 + n_ring, 2
+                    continue
+            best = _pick(dx, dy, cand, viol, last)
+            cmd[g, 0], cmd[g, 1] = cand[best, 0], cand[best, 1]
+            break
 
 
 @numba.njit(cache=True)
