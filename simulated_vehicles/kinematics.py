@@ -23,6 +23,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+F64 = NDArray[np.float64]
+
 
 class Bodies(NamedTuple):
     """The world's bodies and what their flight accumulates; every array is updated in place."""
@@ -48,6 +50,39 @@ class Limits(NamedTuple):
     target_r: float
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _segment(
+    px: F64, py: F64, vx: F64, vy: F64, cx: F64, cy: F64, path: F64,
+    dt: float, dvmax: float, lo_x: float, lo_y: float, hi_x: float, hi_y: float,
+) -> None:  # fmt: skip
+    """One segment for every vehicle of the batch, on flat arrays, in place. Written without branches
+    (each `if` a select, both sides computed: numpy's error model makes a discarded 0/0 harmless) so
+    that the loop runs in SIMD lanes."""
+    for i in range(px.size):
+        u0, u1 = vx[i], vy[i]
+        d0, d1 = cx[i] - u0, cy[i] - u1
+        dn = math.sqrt(d0 * d0 + d1 * d1)
+        big = dn > dvmax
+        s = dvmax / dn
+        d0 = d0 * s if big else d0
+        d1 = d1 * s if big else d1
+        f = 1.0 if big else (dn / dvmax if dvmax > 0.0 else 1.0)  # the fraction spent accelerating
+        v0, v1 = u0 + d0, u1 + d1
+        x0, y0 = px[i], py[i]
+        # exact for the piecewise-linear velocity (the separation layer predicts with the same model)
+        x = x0 + ((u0 + v0) * 0.5 * f + v0 * (1.0 - f)) * dt
+        y = y0 + ((u1 + v1) * 0.5 * f + v1 * (1.0 - f)) * dt
+        xl, xh = x < lo_x, x > hi_x  # the fence stops the vehicle: a blocked component is zeroed
+        yl, yh = y < lo_y, y > hi_y
+        x = lo_x if xl else (hi_x if xh else x)
+        v0 = 0.0 if (xl or xh) else v0
+        y = lo_y if yl else (hi_y if yh else y)
+        v1 = 0.0 if (yl or yh) else v1
+        sx, sy = x - x0, y - y0
+        path[i] += math.sqrt(sx * sx + sy * sy)
+        px[i], py[i], vx[i], vy[i] = x, y, v0, v1
+
+
 @numba.njit(cache=True, fastmath=False)
 def fly_step(
     bodies: Bodies,
@@ -56,6 +91,9 @@ def fly_step(
     lim: Limits,
     segments: int,
 ) -> None:
+    """Fly every vehicle for `segments` segments of lim.dt under its setpoint, updating `bodies` in
+    place. The vehicles move in flat arrays (_segment, all of them at once), then each segment's new
+    contacts are counted."""
     pos, vel, path, rr_touch, rt_touch = bodies.pos, bodies.vel, bodies.path, bodies.rr_touch, bodies.rt_touch
     robot_contacts, target_contacts = bodies.robot_contacts, bodies.target_contacts
     dt, vmax, amax, robot_r, target_r = lim.dt, lim.vmax, lim.amax, lim.robot_r, lim.target_r
@@ -65,17 +103,17 @@ def fly_step(
     dvmax = amax * dt
     rr2 = (2.0 * robot_r) ** 2
     rt2 = (robot_r + target_r) ** 2
-    # pairs that cannot meet this step are skipped (two bodies close at most 2 Vmax per step)
     reach = 2.0 * robot_r + 2.0 * vmax * dt * segments
     reach2 = reach * reach
     treach = robot_r + target_r + vmax * dt * segments
     treach2 = treach * treach
+    nb = e_n * n  # the vehicles, flat, for _segment: setpoints clamped to Vmax, then the state
+    px, py, vx, vy = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
+    cx, cy, pth = np.empty(nb), np.empty(nb), np.empty(nb)
     for e in range(e_n):
-        cx = np.empty(n)
-        cy = np.empty(n)
         for i in range(n):
-            c0 = cmd[e, i, 0]
-            c1 = cmd[e, i, 1]
+            r = e * n + i
+            c0, c1 = cmd[e, i, 0], cmd[e, i, 1]
             if not (math.isfinite(c0) and math.isfinite(c1)):
                 c0 = 0.0
                 c1 = 0.0
@@ -83,86 +121,60 @@ def fly_step(
             if s > vmax:
                 c0 *= vmax / s
                 c1 *= vmax / s
-            cx[i] = c0
-            cy[i] = c1
-        # candidate pairs for this step
-        near = np.zeros((n, n), dtype=np.bool_)
-        any_near = False
+            cx[r], cy[r] = c0, c1
+            px[r], py[r], vx[r], vy[r], pth[r] = pos[e, i, 0], pos[e, i, 1], vel[e, i, 0], vel[e, i, 1], path[e, i]
+    # candidate pairs for this step (two bodies close at most 2 Vmax per step)
+    near = np.zeros((e_n, n, n), dtype=np.bool_)
+    tnear = np.zeros((e_n, n, m), dtype=np.bool_)
+    any_near = np.zeros(e_n, dtype=np.bool_)
+    any_tnear = False
+    for e in range(e_n):
         for i in range(n):
             for j in range(i + 1, n):
                 dx = pos[e, i, 0] - pos[e, j, 0]
                 dy = pos[e, i, 1] - pos[e, j, 1]
                 if dx * dx + dy * dy < reach2:
-                    near[i, j] = True
-                    any_near = True
+                    near[e, i, j] = True
+                    any_near[e] = True
                 else:
                     rr_touch[e, i, j] = False
-        tnear = np.zeros((n, m), dtype=np.bool_)
         for i in range(n):
             for j in range(m):
                 dx = pos[e, i, 0] - targets[e, j, 0]
                 dy = pos[e, i, 1] - targets[e, j, 1]
                 if dx * dx + dy * dy < treach2:
-                    tnear[i, j] = True
+                    tnear[e, i, j] = True
+                    any_tnear = True
                 else:
                     rt_touch[e, i, j] = False
-        for _ in range(segments):
-            for i in range(n):
-                u0 = vel[e, i, 0]
-                u1 = vel[e, i, 1]
-                d0 = cx[i] - u0
-                d1 = cy[i] - u1
-                dn = math.sqrt(d0 * d0 + d1 * d1)
-                # The fraction of the segment spent accelerating (the rest is at the setpoint).
-                f = 1.0
-                if dn > dvmax:
-                    d0 *= dvmax / dn
-                    d1 *= dvmax / dn
-                elif dvmax > 0.0:
-                    f = dn / dvmax
-                v0 = u0 + d0
-                v1 = u1 + d1
-                # Exact for the piecewise-linear velocity (the separation layer predicts with the same model).
-                x = pos[e, i, 0] + ((u0 + v0) * 0.5 * f + v0 * (1.0 - f)) * dt
-                y = pos[e, i, 1] + ((u1 + v1) * 0.5 * f + v1 * (1.0 - f)) * dt
-                if x < lo_x:
-                    x = lo_x
-                    v0 = 0.0
-                elif x > hi_x:
-                    x = hi_x
-                    v0 = 0.0
-                if y < lo_y:
-                    y = lo_y
-                    v1 = 0.0
-                elif y > hi_y:
-                    y = hi_y
-                    v1 = 0.0
-                sx = x - pos[e, i, 0]
-                sy = y - pos[e, i, 1]
-                path[e, i] += math.sqrt(sx * sx + sy * sy)
-                pos[e, i, 0] = x
-                pos[e, i, 1] = y
-                vel[e, i, 0] = v0
-                vel[e, i, 1] = v1
-            if any_near:
+    for _ in range(segments):
+        _segment(px, py, vx, vy, cx, cy, pth, dt, dvmax, lo_x, lo_y, hi_x, hi_y)
+        for e in range(e_n):
+            if any_near[e]:
                 for i in range(n):
                     for j in range(i + 1, n):
-                        if near[i, j]:
-                            dx = pos[e, i, 0] - pos[e, j, 0]
-                            dy = pos[e, i, 1] - pos[e, j, 1]
+                        if near[e, i, j]:
+                            dx = px[e * n + i] - px[e * n + j]
+                            dy = py[e * n + i] - py[e * n + j]
                             t = dx * dx + dy * dy < rr2
                             if t and not rr_touch[e, i, j]:
                                 robot_contacts[e] += 1
                             rr_touch[e, i, j] = t
-            for i in range(n):
-                for j in range(m):
-                    if tnear[i, j]:
-                        dx = pos[e, i, 0] - targets[e, j, 0]
-                        dy = pos[e, i, 1] - targets[e, j, 1]
-                        t = dx * dx + dy * dy < rt2
-                        if t and not rt_touch[e, i, j]:
-                            target_contacts[e] += 1
-                        rt_touch[e, i, j] = t
+        if any_tnear:
+            for e in range(e_n):
+                for i in range(n):
+                    for j in range(m):
+                        if tnear[e, i, j]:
+                            dx = px[e * n + i] - targets[e, j, 0]
+                            dy = py[e * n + i] - targets[e, j, 1]
+                            t = dx * dx + dy * dy < rt2
+                            if t and not rt_touch[e, i, j]:
+                                target_contacts[e] += 1
+                            rt_touch[e, i, j] = t
+    for e in range(e_n):
+        for i in range(n):
+            r = e * n + i
+            pos[e, i, 0], pos[e, i, 1], vel[e, i, 0], vel[e, i, 1], path[e, i] = px[r], py[r], vx[r], vy[r], pth[r]
 
 
 def warm_up() -> None:

@@ -1,0 +1,109 @@
+"""The world's compiled flight (simulated_vehicles.kinematics.fly_step) against the model written out
+in plain Python, vehicle by vehicle and segment by segment, bit for bit; and contacts counted when
+bodies do touch (every other test asserts there are none, which a world that never counted would pass)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from simulated_vehicles.kinematics import Bodies, Limits, fly_step
+
+LIM = Limits(dt=0.1, vmax=5.0, amax=4.0, lo_x=0.5, lo_y=0.5, hi_x=99.5, hi_y=99.5, robot_r=0.5, target_r=1.0)
+
+
+def _bodies(pos: np.ndarray, m: int) -> Bodies:
+    e, n, _ = pos.shape
+    return Bodies(pos.copy(), np.zeros_like(pos), np.zeros((e, n)), np.zeros((e, n, n), bool),
+                  np.zeros((e, n, m), bool), np.zeros(e, np.int64), np.zeros(e, np.int64))  # fmt: skip
+
+
+def _reference(b: Bodies, cmd: np.ndarray, targets: np.ndarray, lim: Limits, segments: int) -> None:
+    """The model, one vehicle and one segment at a time (kinematics' docstring), in place."""
+    e_n, n, _ = b.pos.shape
+    dvmax = lim.amax * lim.dt
+    for e in range(e_n):
+        c = []
+        for i in range(n):
+            c0, c1 = float(cmd[e, i, 0]), float(cmd[e, i, 1])
+            if not (math.isfinite(c0) and math.isfinite(c1)):
+                c0 = c1 = 0.0
+            s = math.sqrt(c0 * c0 + c1 * c1)
+            if s > lim.vmax:
+                c0, c1 = c0 * (lim.vmax / s), c1 * (lim.vmax / s)
+            c.append((c0, c1))
+        for _ in range(segments):
+            for i in range(n):
+                u0, u1 = b.vel[e, i]
+                d0, d1 = c[i][0] - u0, c[i][1] - u1
+                dn = math.sqrt(d0 * d0 + d1 * d1)
+                f = 1.0
+                if dn > dvmax:
+                    d0, d1 = d0 * (dvmax / dn), d1 * (dvmax / dn)
+                elif dvmax > 0.0:
+                    f = dn / dvmax
+                v0, v1 = u0 + d0, u1 + d1
+                x0, y0 = b.pos[e, i]
+                x = x0 + ((u0 + v0) * 0.5 * f + v0 * (1.0 - f)) * lim.dt
+                y = y0 + ((u1 + v1) * 0.5 * f + v1 * (1.0 - f)) * lim.dt
+                if x < lim.lo_x or x > lim.hi_x:
+                    x, v0 = min(max(x, lim.lo_x), lim.hi_x), 0.0
+                if y < lim.lo_y or y > lim.hi_y:
+                    y, v1 = min(max(y, lim.lo_y), lim.hi_y), 0.0
+                b.path[e, i] += math.sqrt((x - x0) ** 2 + (y - y0) ** 2)
+                b.pos[e, i], b.vel[e, i] = (x, y), (v0, v1)
+            for i in range(n):
+                for j in range(i + 1, n):
+                    dx, dy = b.pos[e, i] - b.pos[e, j]
+                    t = dx * dx + dy * dy < (2.0 * lim.robot_r) ** 2
+                    b.robot_contacts[e] += t and not b.rr_touch[e, i, j]
+                    b.rr_touch[e, i, j] = t
+                for j in range(targets.shape[1]):
+                    dx, dy = b.pos[e, i] - targets[e, j]
+                    t = dx * dx + dy * dy < (lim.robot_r + lim.target_r) ** 2
+                    b.target_contacts[e] += t and not b.rt_touch[e, i, j]
+                    b.rt_touch[e, i, j] = t
+
+
+def test_flight_is_the_model_bit_for_bit() -> None:
+    g = np.random.default_rng(5)
+    pos = g.uniform(0.0, 100.0, (3, 6, 2))
+    pos[0, :3] = [[50.0, 50.0], [51.5, 50.0], [50.0, 98.0]]  # a close pair, and one by the fence
+    targets = g.uniform(0.0, 100.0, (3, 2, 2))
+    targets[0, 0] = [53.0, 50.0]
+    fast, slow = _bodies(pos, 2), _bodies(pos, 2)
+    for step in range(40):
+        cmd = g.normal(0.0, 4.0, pos.shape)
+        cmd[0, 0], cmd[0, 1], cmd[0, 2] = [3.0, 0.0], [-3.0, 0.0], [0.0, 6.0]  # head-on; into the fence
+        if step == 3:
+            cmd[1, 0] = [np.nan, 1.0]  # a bad setpoint is a stop
+        fly_step(fast, cmd, targets, LIM, 10)
+        _reference(slow, cmd, targets, LIM, 10)
+        for a, b in zip(fast, slow, strict=True):
+            assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b)), step
+    assert fast.robot_contacts[0] >= 1 and fast.target_contacts[0] >= 1  # the test saw contacts
+
+
+def test_a_contact_counts_once_until_the_bodies_part() -> None:
+    b = _bodies(np.array([[[40.0, 50.0], [42.0, 50.0]]]), 1)
+    far_target = np.array([[[90.0, 90.0]]])
+    towards, stop = np.array([[[1.0, 0.0], [-1.0, 0.0]]]), np.zeros((1, 2, 2))
+    fly_step(b, towards, far_target, LIM, 10)  # 2 m apart, closing at up to 2 m/s: they meet
+    for _ in range(3):  # and stay in contact, stopped: still one contact
+        fly_step(b, stop, far_target, LIM, 10)
+    assert b.robot_contacts[0] == 1 and b.rr_touch[0, 0, 1]
+    for _ in range(3):
+        fly_step(b, -towards, far_target, LIM, 10)
+    assert not b.rr_touch[0, 0, 1] and b.robot_contacts[0] == 1
+    for _ in range(3):
+        fly_step(b, towards, far_target, LIM, 10)
+    assert b.robot_contacts[0] == 2 and b.target_contacts[0] == 0
+
+
+def test_the_fence_stops_a_vehicle_and_vmax_holds() -> None:
+    b = _bodies(np.array([[[50.0, 98.0]]]), 1)
+    for _ in range(5):
+        fly_step(b, np.array([[[30.0, 30.0]]]), np.array([[[10.0, 10.0]]]), LIM, 10)
+        assert np.hypot(*b.vel[0, 0]) <= LIM.vmax
+    assert b.pos[0, 0, 1] == LIM.hi_y and b.vel[0, 0, 1] == 0.0 and b.vel[0, 0, 0] > 0.0
