@@ -40,26 +40,26 @@ def avoid_rows(
         fx, fy = 0.0, 0.0  # the push: zero for a robot with nobody close
         any_close = False
         for j in range(k):
-            any_close = any_close or dist[i, j] < close_m
+            any_close |= dist[i, j] < close_m
         if any_close:
-            # apf.pair_geometry against where each neighbour will be, then apf.avoidance_force
+            # apf.pair_geometry against where each neighbour will be, then apf.avoidance_force. One pass:
+            # every slot's term is summed as numpy sums it (an unheard one adds dx * 0); the push is
+            # kept only if a neighbour is within range (numpy's `near.any()`), else it is zero.
             any_near = False
             for j in range(k):
-                if dist[i, j] < close_m:
-                    dx = px - (nb_pos[slot[i, j], 0] + nb_vel[slot[i, j], 0] * dt)
-                    dy = py - (nb_pos[slot[i, j], 1] + nb_vel[slot[i, j], 1] * dt)
-                    any_near = any_near or np_hypot(dx, dy) < range_m
-            if any_near:
-                for j in range(k):
-                    dx = px - (nb_pos[slot[i, j], 0] + nb_vel[slot[i, j], 0] * dt)
-                    dy = py - (nb_pos[slot[i, j], 1] + nb_vel[slot[i, j], 1] * dt)
-                    r = np_hypot(dx, dy) if dist[i, j] < close_m else math.inf
-                    mag = 0.0
-                    if r < range_m:
-                        rr = np_max(r, 0.5)
-                        mag = gain / (rr * rr * np_max(r, 1e-9))
-                    fx += dx * mag
-                    fy += dy * mag
+                q = slot[i, j]
+                dx = px - (nb_pos[q, 0] + nb_vel[q, 0] * dt)
+                dy = py - (nb_pos[q, 1] + nb_vel[q, 1] * dt)
+                r = np_hypot(dx, dy) if dist[i, j] < close_m else math.inf
+                mag = 0.0
+                if r < range_m:
+                    any_near = True
+                    rr = np_max(r, 0.5)
+                    mag = gain / (rr * rr * np_max(r, 1e-9))
+                fx += dx * mag
+                fy += dy * mag
+            if not any_near:
+                fx, fy = 0.0, 0.0
         md = mode[i]
         moving = md == _ROAMING or md == _SEARCH
         cx = command[i, 0] + fx if moving else 0.0
