@@ -82,18 +82,21 @@ def roam_rows(
         lag = math.sqrt(lx * lx + ly * ly)
         ph = ph + np_max(step_m - lag, 0.0) / (a * math.sqrt(ph * ph + 1.0))
         ang = start[i] + ph
+        cos_a, sin_a = math.cos(ang), math.sin(ang)  # kept for the carrot unless the angle changes again
         out = False
-        if not _inside(cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang), w, h):
+        if not _inside(cx + a * ph * cos_a, cy + a * ph * sin_a, w, h):
             out = True  # skip the arcs outside the area, at a fixed angular step
             for _ in range(SKIP_STEPS):
                 ph = ph + SKIP_DPHI
                 ang = start[i] + ph
-                if _inside(cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang), w, h):
+                cos_a, sin_a = math.cos(ang), math.sin(ang)
+                if _inside(cx + a * ph * cos_a, cy + a * ph * sin_a, w, h):
                     out = False
                     break
         if out or a * ph > diag:  # exhausted: restart at the robot
             cx, cy, ph = px, py, 0.0
-        ang = start[i] + ph
-        qx, qy = cx + a * ph * math.cos(ang), cy + a * ph * math.sin(ang)
+            ang = start[i] + ph
+            cos_a, sin_a = math.cos(ang), math.sin(ang)
+        qx, qy = cx + a * ph * cos_a, cy + a * ph * sin_a
         cmd[i, 0], cmd[i, 1] = (qx - px) / dt + ux, (qy - py) / dt + uy
         center[i, 0], center[i, 1], phi[i] = cx, cy, ph
