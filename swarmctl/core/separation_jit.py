@@ -86,11 +86,17 @@ def filter_rows(
     # columns summed (padding included) decide numpy's summation order, so the width is the batch's.
     width = 1
     near_nb = np.empty((n_rows, n_slots), np.bool_)
+    sure_in, sure_out = pair_reach * pair_reach * (1.0 - 1e-9), pair_reach * pair_reach * (1.0 + 1e-9)
     for r in range(n_rows):
         c = 0
         for j in range(n_slots):
-            near_nb[r, j] = nb_valid[r, j] and _near(nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1],
-                                                     pair_reach)  # fmt: skip
+            # _near without its call and branches where the squares decide (all but a sliver of pairs)
+            dx, dy = nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1]
+            s2 = dx * dx + dy * dy
+            near_j = s2 < sure_in
+            if not (near_j or s2 > sure_out):  # within rounding of the reach, or NaN
+                near_j = _near(dx, dy, pair_reach)
+            near_nb[r, j] = nb_valid[r, j] & near_j
             c += near_nb[r, j]
         width = max(width, c)
     k = min(width, n_slots)
