@@ -19,6 +19,8 @@ F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 I64 = NDArray[np.int64]
 
+_BLOCK_SLOTS = 2048  # slots per block: three scratch arrays of 16 KiB
+
 
 @numba.njit(cache=True)
 def hear_rows(
@@ -29,18 +31,23 @@ def hear_rows(
     (B, K) (valid and within Rcom). Every slot's length is computed, in SIMD lanes (np_hypot_many):
     cheaper than deciding slot by slot which ones need it."""
     b, k = valid.shape
-    xs, ys, r = np.empty(b * k), np.empty(b * k), np.empty(b * k)
-    for i in range(b):
-        px, py = pos[i, 0], pos[i, 1]
-        for j in range(k):
-            q = slot[i, j]
-            dx, dy = px - other[q, 0], py - other[q, 1]
-            delta[i, j, 0], delta[i, j, 1] = dx, dy
-            xs[i * k + j], ys[i * k + j] = dx, dy
-    np_hypot_many(xs, ys, r)
-    for i in range(b):
-        for j in range(k):
-            d = r[i * k + j]
-            ok = valid[i, j] and d <= comm_range_m
-            heard[i, j] = ok
-            dist[i, j] = d if ok else math.inf
+    # In blocks of rows, so that the lengths' scratch stays in the core's cache: over the whole batch at
+    # once (10,800 rows in the paper's largest) it spills, and a row cost 2.5x as much.
+    block = max(1, _BLOCK_SLOTS // max(k, 1))
+    xs, ys, r = np.empty(block * k), np.empty(block * k), np.empty(block * k)
+    for i0 in range(0, b, block):
+        n = min(block, b - i0)
+        for i in range(n):
+            px, py = pos[i0 + i, 0], pos[i0 + i, 1]
+            for j in range(k):
+                q = slot[i0 + i, j]
+                dx, dy = px - other[q, 0], py - other[q, 1]
+                delta[i0 + i, j, 0], delta[i0 + i, j, 1] = dx, dy
+                xs[i * k + j], ys[i * k + j] = dx, dy
+        np_hypot_many(xs[: n * k], ys[: n * k], r[: n * k])
+        for i in range(n):
+            for j in range(k):
+                d = r[i * k + j]
+                ok = valid[i0 + i, j] and d <= comm_range_m
+                heard[i0 + i, j] = ok
+                dist[i0 + i, j] = d if ok else math.inf
