@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .kernels import kernel
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -88,13 +90,12 @@ def _flat_keys(
 def _uniform_compiled(
     seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...]
 ) -> NDArray[np.float64]:
-    from .rng_jit import uniform_rows  # numba is imported only where the batch engine asks for it
 
     shape, (s, r, t) = _flat_keys(seed, robot, step)
     n = math.prod(lanes) if lanes else 0
     if lanes and n == 0:
         return np.empty(shape + lanes)
-    return _shaped(uniform_rows(s, r, t, np.uint64(stream), n, math.prod(shape)), shape, lanes)
+    return _shaped(kernel("rng_jit").uniform_rows(s, r, t, np.uint64(stream), n, math.prod(shape)), shape, lanes)
 
 
 def _shaped(out: NDArray[np.float64], shape: tuple[int, ...], lanes: tuple[int, ...]) -> NDArray[np.float64]:
@@ -119,11 +120,11 @@ def normal(
 def _uniform_pair_compiled(
     seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    from .rng_jit import uniform_pair_rows  # numba is imported only where the batch engine asks for it
-
     shape, (s, r, t) = _flat_keys(seed, robot, step)
     n = math.prod(lanes) if lanes else 0
     if lanes and n == 0:
         return np.empty(shape + lanes), np.empty(shape + lanes)
-    a, b = uniform_pair_rows(s, r, t, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), n, math.prod(shape))
+    a, b = kernel("rng_jit").uniform_pair_rows(
+        s, r, t, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), n, math.prod(shape)
+    )
     return _shaped(a, shape, lanes), _shaped(b, shape, lanes)

@@ -12,6 +12,7 @@ import numpy as np
 from swarmctl.config import RobotConfig
 
 from ..apf import avoidance_force, clamp_speed, pair_geometry
+from ..kernels import kernel
 from ..state import F64, I64, Observation, SearchMode, message_rows
 from .hear import Neighbourhood
 
@@ -44,8 +45,6 @@ def avoid(
 
 
 def _avoid_compiled(cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbourhood, obs: Observation) -> F64:
-    from ..avoid_jit import avoid_rows  # numba is imported only where the batch engine asks for it
-
     m, mission = cfg.model, cfg.mission
     b, k = hood.dist_m.shape
     msg = hood.inbox.msg
@@ -57,7 +56,7 @@ def _avoid_compiled(cfg: RobotConfig, command_mps: F64, mode: I64, hood: Neighbo
     margin = mission.robot_radius_m
     hi = np.array(mission.area_m) - margin
     out = np.empty((b, 2))
-    avoid_rows(
+    kernel("avoid_jit").avoid_rows(
         np.ascontiguousarray(command_mps), np.ascontiguousarray(mode), np.ascontiguousarray(obs.pos_m),
         np.ascontiguousarray(hood.dist_m), nb_pos, nb_vel, slot,
         m.avoid_range_m + 2.0 * mission.vmax_mps * mission.step_s,

@@ -16,6 +16,7 @@ from swarmctl.config import RobotConfig
 
 from .. import rng
 from ..division import response_probability, stimulus
+from ..kernels import kernel
 from ..modes import ModeInputs, ModeRules, ModeUpdate, next_modes
 from ..state import B8, F64, Events, Observation, RobotState, message_rows
 from .hear import Neighbourhood
@@ -65,7 +66,6 @@ def _divide_compiled(
     cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, u: F64, theta: float
 ) -> Division:
     """`divide` by the numba kernel, one robot at a time: the same result."""
-    from ..division_jit import divide_rows  # numba is imported only where the batch engine asks for it
 
     inbox, readings = hood.inbox, obs.readings
     b, m = readings.shape
@@ -88,7 +88,7 @@ def _divide_compiled(
     mode, target = np.empty(b, np.int64), np.empty(b, np.int64)
     joined, exited, displaced = np.empty(b, np.int64), np.empty(b, np.int64), np.empty(b, np.int64)
     last_improve, punished = per.last_improve_step.copy(), st.punished_until.copy()
-    divide_rows(
+    kernel("division_jit").divide_rows(
         obs.step, np.ascontiguousarray(readings), cfg.mission.capture_intensity, np.ascontiguousarray(st.captured),
         np.ascontiguousarray(per.own_i), rules.indirect_stimulus_gain, theta, np.ascontiguousarray(u),
         np.ascontiguousarray(st.mode), np.ascontiguousarray(st.target), np.ascontiguousarray(st.robot_id),

@@ -13,6 +13,7 @@ import numpy as np
 from swarmctl.config import RobotConfig
 
 from ..apf import pair_geometry
+from ..kernels import kernel
 from ..state import F64, Inbox, Observation, message_rows
 
 
@@ -33,14 +34,12 @@ def hear(cfg: RobotConfig, obs: Observation, inbox: Inbox, *, compiled: bool = F
 
 
 def _hear_compiled(cfg: RobotConfig, obs: Observation, inbox: Inbox) -> Neighbourhood:
-    from ..hearing_jit import hear_rows  # numba is imported only where the batch engine asks for it
-
     b, k = inbox.valid.shape
     other, slot = message_rows(inbox.msg, "pos_m")
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
     assert obs.pos_m.shape == (b, 2) and other.shape[1:] == (2,) and slot.shape == (b, k), "hear: slots disagree"
     delta, dist, heard = np.empty((b, k, 2)), np.empty((b, k)), np.empty((b, k), bool)
-    hear_rows(
+    kernel("hearing_jit").hear_rows(
         np.ascontiguousarray(obs.pos_m, np.float64), other.astype(np.float64, copy=False), slot,
         np.ascontiguousarray(inbox.valid, bool), float(cfg.model.comm_range_m), delta, dist, heard,
     )  # fmt: skip

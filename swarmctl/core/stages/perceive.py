@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from swarmctl.config import RobotConfig
 
 from ..kalman import KalmanParams, kalman_step
+from ..kernels import kernel
 from ..negative import ruled_out
 from ..orientation import history_estimate
 from ..state import B8, F64, I64, Observation, RobotState, message_rows
@@ -167,8 +168,6 @@ def perceive(
 
 def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
     """`perceive` by the numba kernel: the same result, bit for bit."""
-    # numba is imported only where the batch engine asks for it
-    from ..perception_jit import drop_ruled_out, perceive_rows
 
     b, m = obs.readings.shape
     h = st.hist_intensity.shape[-1]
@@ -194,7 +193,7 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
     own_i, keep = np.empty((b, m)), np.empty((b, m), bool)
     model, mission = cfg.model, cfg.mission
     pos, sensed = np.ascontiguousarray(obs.pos_m, f64), np.ascontiguousarray(obs.sensed, bool)
-    perceive_rows(
+    kernel("perception_jit").perceive_rows(
         obs.step, pos, np.ascontiguousarray(obs.readings, f64), sensed, obs.fresh is not None,
         kf_x, kf_p, kf_on, best_i, best_pos, last_improve, hist_pos, hist_i, hist_v, hist_count, est, est_step,
         prm.dt_s, prm.process_var_abs, prm.process_var_rel, prm.measurement_var, prm.init_rate_var, u00, u01, u11,
@@ -208,7 +207,7 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
         k = hood.inbox.valid.shape[1]
         assert hood.inbox.valid.shape == slot.shape == (b, k) and nb_pos.shape[1:] == (2,), "perceive: slots disagree"
         assert nb_sensed.shape == nb_pos.shape[:1] and nb_i.shape == (nb_pos.shape[0], m)
-        drop_ruled_out(
+        kernel("perception_jit").drop_ruled_out(
             est, pos, kf_on, sensed, np.ascontiguousarray(hood.inbox.valid, bool), slot, nb_pos.astype(f64, copy=False),
             nb_sensed.astype(bool, copy=False), nb_i.astype(f64, copy=False), negative_reach_m(cfg), keep,
         )  # fmt: skip

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from swarmctl.config import RobotConfig
 
+from ..kernels import kernel
 from ..orientation import circle_intersections
 from ..separation import (
     along_setpoints,
@@ -186,7 +187,6 @@ def _separate_compiled(
 ) -> Separation:  # fmt: skip
     """`separate` after the ranges by the numba kernel (swarmctl.core.separation_jit.separate_rows):
     the same result, bit for bit."""
-    from ..separation_jit import separate_rows  # numba is imported only where the batch engine asks for it
 
     mission = cfg.mission
     pos = obs.pos_m
@@ -208,7 +208,7 @@ def _separate_compiled(
     def c64(a: F64) -> F64:
         return np.ascontiguousarray(a, np.float64)
 
-    separate_rows(
+    kernel("separation_jit").separate_rows(
         c64(desired_mps), c64(v0_mps), c64(pos), c64(hood.dist_m), c64(nb_next), slot,
         np.ascontiguousarray(hood.inbox.valid, bool), c64(prev_pos_m), c64(prev_range_m), c64(rng_m), c64(rng_lo),
         c64(sig_d), _ring(vmax), reach.maybe, reach.near_target, reach.d_min, reach.pair_reach,

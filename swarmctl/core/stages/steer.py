@@ -21,6 +21,7 @@ from swarmctl.config import Eq6Reading, Roaming, RobotConfig, Search, SpiralHead
 
 from .. import rng
 from ..apf import clamp_speed, roaming_force
+from ..kernels import kernel
 from ..modes import ModeUpdate
 from ..negative import ruled_out
 from ..orientation import three_robot_estimate
@@ -31,6 +32,9 @@ from ..state import B8, F64, I64, Inbox, Observation, RobotState, SearchMode, me
 from .hear import Neighbourhood
 from .perceive import Perception, negative_reach_m, plausible
 from .sector import PlanState, sector_roam
+
+# plain ints: comparing an array with an IntEnum member costs numpy ~5x as much
+_ROAMING, _SEARCH = int(SearchMode.ROAMING), int(SearchMode.SEARCH)
 
 
 @dataclass
@@ -63,7 +67,7 @@ class Searchers:
     def select(
         cls, st: RobotState, modes: ModeUpdate, per: Perception, pos_m: F64, hood: Neighbourhood
     ) -> Searchers | None:
-        sr = np.nonzero(modes.mode == SearchMode.SEARCH)[0]
+        sr = np.nonzero(modes.mode == _SEARCH)[0]
         if sr.size == 0:
             return None
         target = modes.target
@@ -261,21 +265,20 @@ def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbo
 
 
 def _roam_compiled(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood) -> Steering:
-    from ..roam_jit import roam_rows  # numba is imported only where the batch engine asks for it
-
     m, mission = cfg.model, cfg.mission
     b, k = hood.dist_m.shape
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
     assert hood.delta_m.shape == (b, k, 2) and pos_m.shape == st.spiral_center_m.shape == (b, 2)
     assert mode.shape == st.mode.shape == st.spiral_phi.shape == (b,)
-    start = np.ascontiguousarray(np.broadcast_to(spiral_start_angle(cfg, st.seed, st.robot_id), (b,)), np.float64)
+    ang = spiral_start_angle(cfg, st.seed, st.robot_id)  # one angle for all (Eq. 2 as printed), or one each
+    start = np.full(b, ang) if np.ndim(ang) == 0 else np.ascontiguousarray(np.broadcast_to(ang, (b,)), np.float64)
     w, h = mission.area_m
     cmd, center, phi = np.empty((b, 2)), np.empty((b, 2)), np.empty(b)
-    roam_rows(
+    kernel("roam_jit").roam_rows(
         np.ascontiguousarray(mode), np.ascontiguousarray(st.mode), np.ascontiguousarray(pos_m),
         np.ascontiguousarray(st.spiral_center_m), np.ascontiguousarray(st.spiral_phi), start,
         np.ascontiguousarray(hood.delta_m), np.ascontiguousarray(hood.dist_m),
-        m.roaming == Roaming.APF_SPIRAL, m.apf_eq6 == Eq6Reading.CENTRE, bool((mode == SearchMode.ROAMING).any()),
+        m.roaming == Roaming.APF_SPIRAL, m.apf_eq6 == Eq6Reading.CENTRE, bool((mode == _ROAMING).any()),
         m.apf_gravity * m.apf_mass**2,
         m.apf_r1_m, m.apf_r2_m, m.apf_r3_m, m.apf_attraction_k, mission.vmax_mps, mission.step_s,
         cfg.spiral_pitch_m, mission.vmax_mps * mission.step_s, float(w), float(h), float(np.hypot(w, h)),
@@ -369,10 +372,9 @@ def _search_compiled(
 ) -> None:  # fmt: skip
     """`_search` by the numba kernel (swarmctl.core.search_jit), for the searching robots' rows of
     `command_mps`, and the estimates they adopt into `per`'s arrays: the same result, bit for bit."""
-    sr = np.nonzero(modes.mode == SearchMode.SEARCH)[0]
+    sr = np.nonzero(modes.mode == _SEARCH)[0]
     if sr.size == 0:
         return
-    from ..search_jit import search_rows  # numba is imported only where the batch engine asks for it
 
     m, mission = cfg.model, cfg.mission
     b, k = hood.inbox.valid.shape
@@ -398,7 +400,7 @@ def _search_compiled(
     def c(a: NDArray[Any]) -> NDArray[Any]:
         return np.ascontiguousarray(a)
 
-    search_rows(
+    kernel("search_jit").search_rows(
         obs.step, sr.astype(np.int64), target, c(obs.pos_m), c(st.vel_mps), c(per.own_i), c(per.own_var),
         c(per.best_intensity), c(per.best_pos_m), per.estimate_m, per.estimate_step, c(r12),
         c(hood.inbox.valid), slot, nb_best_i, nb_best_p, nb_i, nb_pos, nb_sensed, nb_est_step, nb_est,
