@@ -86,8 +86,8 @@ def _segment(
 @numba.njit(cache=True, fastmath=False)
 def fly_step(
     bodies: Bodies,
-    cmd: NDArray[np.float64],  # (E, N, 2) velocity setpoints
-    targets: NDArray[np.float64],  # (E, M, 2)
+    cmd: F64,  # (E, N, 2) velocity setpoints
+    targets: F64,  # (E, M, 2)
     lim: Limits,
     segments: int,
 ) -> None:

@@ -32,9 +32,9 @@ def hear_rows(
     cheaper than deciding slot by slot which ones need it."""
     b, k = valid.shape
     # In blocks of rows, so that the lengths' scratch stays in the core's cache: over the whole batch at
-    # once (10,800 rows in the paper's largest) it spills, and a row cost 2.5x as much.
+    # once (10,800 rows in the paper's largest batches) it spilled, and a row cost 2.2x as much.
     block = max(1, _BLOCK_SLOTS // max(k, 1))
-    xs, ys, r = np.empty(block * k), np.empty(block * k), np.empty(block * k)
+    xs, ys, lengths = np.empty(block * k), np.empty(block * k), np.empty(block * k)
     for i0 in range(0, b, block):
         n = min(block, b - i0)
         for i in range(n):
@@ -44,10 +44,11 @@ def hear_rows(
                 dx, dy = px - other[q, 0], py - other[q, 1]
                 delta[i0 + i, j, 0], delta[i0 + i, j, 1] = dx, dy
                 xs[i * k + j], ys[i * k + j] = dx, dy
-        np_hypot_many(xs[: n * k], ys[: n * k], r[: n * k])
+        np_hypot_many(xs[: n * k], ys[: n * k], lengths[: n * k])
         for i in range(n):
             for j in range(k):
-                d = r[i * k + j]
-                ok = valid[i0 + i, j] and d <= comm_range_m
+                # an unheard slot is at +inf, as numpy's pair_geometry puts it (so Rcom = inf hears it)
+                d = lengths[i * k + j] if valid[i0 + i, j] else math.inf
+                ok = d <= comm_range_m
                 heard[i0 + i, j] = ok
                 dist[i0 + i, j] = d if ok else math.inf

@@ -15,57 +15,29 @@
   of every robot at every step, and a call into libm cost 23-26 ns here, so this is the algorithm
   glibc uses since 2.35 (C. F. Borges, "An improved algorithm for hypot(a, b)", arXiv:1904.09481,
   2019: sqrt(x^2 + y^2) and one correction step, as glibc builds it for x86-64 without FMA), inlined:
-  14 ns in the same loop. `np_hypot_many` does it for whole arrays in SIMD lanes. A platform whose
-  hypot is another algorithm fails tests/unit/test_jit_numpy.py rather than drifting in silence.
+  14 ns in the same loop. `np_hypot_many` does it for whole arrays in SIMD lanes. Other C libraries
+  (glibc before 2.35, glibc's FMA build on aarch64, musl, macOS) round some lengths differently, so
+  importing this module first checks the port against np.hypot on 40,000 pairs, and where they
+  differ the kernels call the C library's hypot instead (`HYPOT_IS_PORT`): slower, still exact.
 
 And one piece of the core's geometry that two kernels share, in numpy's arithmetic:
 * `circle_points`: orientation.circle_intersections (Eq. 8) for one pair of circles.
 
-Importing this module first drops kernel caches older than the code they were compiled from
-(`drop_stale_caches`): every kernel module imports it before numba loads anything.
+Importing this module also drops kernel caches compiled from other code (`drop_stale_caches`). Every
+kernel module imports it at its own import, before numba loads any cache (numba loads a kernel's
+cache at its first call).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import uuid
 from pathlib import Path
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
-
-_HERE = Path(__file__).resolve().parent
-# What the kernels' machine code is compiled from besides their own module: numba's cache checks only
-# that module's source, so a change here (np_hypot), in perception_jit (which search_jit calls), in
-# spiral.py or in the protocol's mode numbers would leave the other kernels running their old copies.
-_SOURCES = (
-    *sorted(_HERE.glob("*_jit.py")), _HERE / "jit_numpy.py", _HERE / "spiral.py",
-    _HERE.parent / "protocol" / "state.py",
-)  # fmt: skip
-
-
-def drop_stale_caches(cache_dir: Path = _HERE / "__pycache__") -> int:
-    """Delete the kernels' cache files (numba's .nbi index and .nbc code) older than the newest of
-    `_SOURCES`, so that numba recompiles them once; returns how many went. A cache elsewhere
-    (NUMBA_CACHE_DIR) is not looked at. Failures are ignored: a file another process removed, or a
-    read-only install, leaves numba's own check as it was."""
-    try:
-        newest = max(p.stat().st_mtime for p in _SOURCES if p.exists())
-        files = [p for p in cache_dir.iterdir() if p.suffix in (".nbi", ".nbc")]
-    except OSError:
-        return 0
-    dropped = 0
-    for p in files:
-        try:
-            if p.stat().st_mtime < newest:
-                p.unlink()
-                dropped += 1
-        except OSError:
-            pass
-    return dropped
-
-
-drop_stale_caches()
 
 F64 = NDArray[np.float64]
 _F64_MAX = 1.7976931348623157e308  # np.nan_to_num's stand-in for +inf
@@ -157,30 +129,127 @@ def _hypot_edges(x: float, y: float) -> float:
     return ax + ay  # ay <= ax * EPS
 
 
-@numba.njit(cache=True)
-def np_hypot(x: float, y: float) -> float:
-    """np.hypot(x, y) as glibc (>= 2.35) computes it: see the module's docstring."""
+@numba.njit(cache=True, inline="always")
+def _ordered(x: float, y: float) -> tuple[float, float, bool]:
+    """|x| and |y| as (larger, smaller), and whether they are Borges' common case (`_hypot_kernel`
+    applies). With a NaN one of the tests fails, whatever the ordering made of it."""
     ux, uy = abs(x), abs(y)
     ax, ay = (uy, ux) if ux < uy else (ux, uy)
-    if ax <= _LARGE and ay >= _TINY and ay > ax * _EPS:  # the common case; NaN fails every test
+    return ax, ay, ax <= _LARGE and ay >= _TINY and ay > ax * _EPS
+
+
+@numba.njit(cache=True)
+def _port_hypot(x: float, y: float) -> float:
+    """glibc's (>= 2.35) hypot(x, y): see the module's docstring."""
+    ax, ay, common = _ordered(x, y)
+    if common:
         return _hypot_kernel(ax, ay)
     return _hypot_edges(x, y)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def np_hypot_many(x: F64, y: F64, out: F64) -> None:
-    """out[i] = np_hypot(x[i], y[i]) for flat arrays, in two passes: the common case for every element,
-    branch-free so that the loop runs in SIMD lanes (3.4 ns an element here, against 13 ns one call at
-    a time), with NaN where it does not apply; then np_hypot's other cases for those alone."""
+def _port_hypot_many(x: F64, y: F64, out: F64) -> None:
+    """_port_hypot for flat arrays in two passes: the common case for every element, branch-free so
+    that the loop runs in SIMD lanes (3.4 ns an element here, against 13 ns one call at a time), with
+    NaN where it does not apply; then the other cases for those alone. `out` must not alias x or y."""
     for i in range(x.size):
-        ux, uy = abs(x[i]), abs(y[i])
-        ax, ay = (uy, ux) if ux < uy else (ux, uy)  # with a NaN, one of the tests below fails
-        common = ax <= _LARGE and ay >= _TINY and ay > ax * _EPS
+        ax, ay, common = _ordered(x[i], y[i])
         h = _hypot_kernel(ax, ay)
         out[i] = h if common else math.nan
     for i in range(x.size):
         if out[i] != out[i]:
             out[i] = _hypot_edges(x[i], y[i])
+
+
+def _port_is_libm(n: int = 20_000) -> bool:
+    """Does the port give np.hypot's lengths, bit for bit, here? Differences of positions in a 1 km
+    area, the same with one coordinate nearly equal to the other (the correction's other branch),
+    and the edge cases."""
+    # four well-spread sequences in [0, 1) (fractional parts of multiples of irrationals: no generator)
+    i = np.arange(1, n + 1, dtype=np.float64)[None, :]
+    a = (i * np.array([[2.0**0.5], [3.0**0.5], [5.0**0.5], [7.0**0.5]])) % 1.0 * 1000.0
+    x = np.concatenate([a[0] - a[1], a[0] - a[1], [0.0, -0.0, 5e-324, 2.0**-460, 2.0**512, np.inf, np.nan, 1.0]])
+    y = np.concatenate([a[2] - a[3], (a[0] - a[1]) * (1.0 + (a[2] - 500.0) * 2e-11),
+                        [-0.0, 3.0, 1.0, 2.0**-459, 1.0, np.nan, -np.inf, -np.nan]])  # fmt: skip
+    out = np.empty_like(x)
+    _port_hypot_many(x, y, out)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ref = np.hypot(x, y)
+    return bool(np.array_equal(out, ref, equal_nan=True) and np.array_equal(np.signbit(out), np.signbit(ref)))
+
+
+HYPOT_IS_PORT: bool = _port_is_libm()  # fixed for this process: the kernels compile it in
+
+
+@numba.njit(cache=True)
+def np_hypot(x: float, y: float) -> float:
+    """np.hypot(x, y): the port where it is the C library's (HYPOT_IS_PORT), else the C library."""
+    if HYPOT_IS_PORT:
+        return _port_hypot(x, y)
+    return math.hypot(x, y)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def np_hypot_many(x: F64, y: F64, out: F64) -> None:
+    """out[i] = np_hypot(x[i], y[i]) for flat arrays; `out` must not alias x or y."""
+    if HYPOT_IS_PORT:
+        _port_hypot_many(x, y, out)
+    else:
+        for i in range(x.size):
+            out[i] = math.hypot(x[i], y[i])
+
+
+_HERE = Path(__file__).resolve().parent
+# What the kernels' machine code is compiled from besides their own module: numba's cache checks only
+# that module's source, so a change here (np_hypot), in perception_jit (which search_jit calls), in
+# spiral.py or in the protocol's mode numbers would leave the other kernels running their old copies.
+_SOURCES = (
+    *sorted(_HERE.glob("*_jit.py")), _HERE / "jit_numpy.py", _HERE / "spiral.py",
+    _HERE.parent / "protocol" / "state.py",
+)  # fmt: skip
+
+
+def sources_stamp() -> str:
+    """What the kernel caches in this package's __pycache__ were compiled from: a hash of `_SOURCES`'
+    contents, and HYPOT_IS_PORT (compiled into every kernel that measures a length)."""
+    h = hashlib.sha256(f"hypot-port={HYPOT_IS_PORT}\n".encode())
+    for p in _SOURCES:
+        h.update(p.name.encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
+def drop_stale_caches(cache_dir: Path = _HERE / "__pycache__") -> int:
+    """Where `cache_dir`'s stamp file is not `sources_stamp()`, delete its numba cache files (.nbi
+    index, .nbc code) and write the stamp: numba then compiles every kernel once. Returns how many
+    files went. By content, not modification times (which `cp -p`, `tar` and clock skew keep or
+    skew). Not covered: a cache elsewhere (NUMBA_CACHE_DIR, or numba's user-wide cache, which a
+    read-only install uses), and a process still running old code that compiles a new variant after
+    the stamp changed. Failures (a read-only directory, a source inside a zip) change nothing."""
+    stamp_file = cache_dir / "kernel_sources.stamp"
+    try:
+        stamp = sources_stamp()
+        if stamp_file.exists() and stamp_file.read_bytes() == stamp.encode():
+            return 0
+        files = [p for p in cache_dir.iterdir() if p.suffix in (".nbi", ".nbc")]
+    except OSError:
+        return 0
+    dropped = 0
+    for p in files:
+        try:
+            p.unlink()
+            dropped += 1
+        except OSError:
+            pass
+    try:  # written whole, then renamed: a process reading it sees the old stamp or the new one
+        tmp = stamp_file.with_suffix(f".{uuid.uuid4().hex}.tmp")
+        tmp.write_text(stamp)
+        tmp.replace(stamp_file)
+    except OSError:
+        pass
+    return dropped
+
+
+drop_stale_caches()
 
 
 @numba.njit(cache=True)

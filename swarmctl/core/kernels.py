@@ -1,8 +1,8 @@
 """The numba kernels' modules (swarmctl.core.*_jit), for the stages' compiled paths.
 
 Each is imported at its first compiled call, never before, so that a robot process (which runs the
-numpy paths) never loads numba; and then kept, because an import statement run at every call cost
-~5 us, at every stage of every step (line_profiler, small batches). Callers name the module
+numpy paths) never loads numba; and then kept, because an import statement costs 1-2 us and ran at
+every stage of every step. Callers name the module
 (`kernel("hearing_jit").hear_rows(...)`) and look the function up on it at each call, so that a test
 can swap a kernel function on its module.
 """

@@ -90,7 +90,6 @@ def _flat_keys(
 def _uniform_compiled(
     seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lanes: tuple[int, ...]
 ) -> NDArray[np.float64]:
-
     shape, (s, r, t) = _flat_keys(seed, robot, step)
     n = math.prod(lanes) if lanes else 0
     if lanes and n == 0:

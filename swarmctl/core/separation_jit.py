@@ -33,19 +33,6 @@ _CLEAN = 1e-9  # a violation this small is none (separation.pick)
 
 
 @numba.njit(cache=True)
-def _near(dx: float, dy: float, reach: float) -> bool:
-    """hypot(dx, dy) < reach for reach > 0 (reach**2 a normal float), with hypot (the costliest call here)
-    only where the squares cannot tell: they are within a few units in the last place of it, so a
-    margin of 1e-9 is far more than enough. An overflow (s = inf) is far; a NaN falls to hypot."""
-    s = dx * dx + dy * dy
-    if s > reach * reach * (1.0 + 1e-9):
-        return False
-    if s < reach * reach * (1.0 - 1e-9):
-        return True
-    return np_hypot(dx, dy) < reach
-
-
-@numba.njit(cache=True)
 def _peak(w0: float, wc: float, t: float, dt: float) -> float:
     """separation._peak for one (candidate, bearing)."""
     end = (w0 + wc) * (t / 2.0) + wc * (dt - t)
@@ -90,12 +77,14 @@ def filter_rows(
     for r in range(n_rows):
         c = 0
         for j in range(n_slots):
-            # _near without its call and branches where the squares decide (all but a sliver of pairs)
+            # hypot(dx, dy) < reach, decided by the squares wherever they can tell (they are within a
+            # few units in the last place of it: a margin of 1e-9 is far more than enough). An overflow
+            # (s2 = inf) is far; a NaN, or a pair within rounding of the reach, falls to hypot.
             dx, dy = nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1]
             s2 = dx * dx + dy * dy
             near_j = s2 < sure_in
-            if not (near_j or s2 > sure_out):  # within rounding of the reach, or NaN
-                near_j = _near(dx, dy, pair_reach)
+            if not (near_j or s2 > sure_out):
+                near_j = np_hypot(dx, dy) < pair_reach
             near_nb[r, j] = nb_valid[r, j] & near_j
             c += near_nb[r, j]
         width = max(width, c)

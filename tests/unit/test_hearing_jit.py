@@ -65,3 +65,17 @@ def test_compiled_hearing_is_numpys_bit_for_bit(k, indexed, monkeypatch):
         assert heard.any() and far.any()
         assert (want.dist_m == rcom).any(), "no pair at exactly Rcom"
         assert ((want.delta_m == 0) & np.signbit(want.delta_m)).any(), "no -0.0 delta"
+
+
+def test_an_infinite_range_hears_as_numpy_does():
+    """With Rcom = inf numpy's `dist <= Rcom` holds for unheard slots too (their distance is +inf); the
+    kernel gives the same neighbourhood. (A configuration cannot ask for it: ranges must be finite.)"""
+    cfg = SimpleNamespace(model=SimpleNamespace(comm_range_m=np.inf))
+    rng = np.random.default_rng(3)
+    b, k = 300, 9
+    pos, other = rng.uniform(0.0, 1000.0, (b, 2)), rng.uniform(0.0, 1000.0, (b, k, 2))
+    inbox = Inbox(valid=rng.random((b, k)) < 0.7, msg=SimpleNamespace(pos_m=other))  # type: ignore[arg-type]
+    obs = Observation(pos, np.full((b, 1), np.nan), 3)
+    want, got = hear(cfg, obs, inbox), hear(cfg, obs, inbox, compiled=True)  # type: ignore[arg-type]
+    assert np.array_equal(got.inbox.valid, want.inbox.valid) and want.inbox.valid.all()
+    assert np.array_equal(got.dist_m, want.dist_m)

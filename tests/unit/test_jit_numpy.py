@@ -4,7 +4,6 @@ caches dropped."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numba
@@ -66,14 +65,26 @@ def test_hypot_edges() -> None:
         assert np.array_equal(np.signbit(out), np.signbit(ref)), each.__name__
 
 
-def test_kernel_caches_older_than_their_sources_are_dropped(tmp_path: Path) -> None:
-    """numba checks a cache against its own module's source only; jit_numpy drops the rest."""
-    newest = max(p.stat().st_mtime for p in jit_numpy._SOURCES)
-    names = {"old.f-1.py311.nbi": newest - 10, "old.f-1.py311.1.nbc": newest - 10, "new.g-2.py311.nbi": newest + 10,
-             "notes.txt": newest - 10}  # fmt: skip
-    for name, t in names.items():
+def test_the_port_is_used_where_it_is_the_c_librarys_hypot(monkeypatch) -> None:
+    """The import-time check passes here (so the tests above exercised the port), and fails against a
+    hypot that rounds otherwise (sqrt(x^2 + y^2)): there the kernels call the C library's."""
+    assert jit_numpy.HYPOT_IS_PORT, "this C library's hypot is not glibc's (>= 2.35, no FMA): kernels use libm's"
+    assert jit_numpy._port_is_libm()
+    monkeypatch.setattr(np, "hypot", lambda x, y: np.sqrt(x * x + y * y))
+    assert not jit_numpy._port_is_libm()
+
+
+def test_kernel_caches_compiled_from_other_sources_are_dropped(tmp_path: Path) -> None:
+    """numba checks a cache against its own module's source only; jit_numpy keeps a stamp of all the
+    sources the kernels are compiled from, and drops every kernel cache when it changes."""
+    names = ["a.f-1.py311.nbi", "a.f-1.py311.1.nbc", "b.g-2.py311.nbi", "notes.txt"]
+    for name in names:
         (tmp_path / name).write_bytes(b"")
-        os.utime(tmp_path / name, (t, t))
-    assert jit_numpy.drop_stale_caches(tmp_path) == 2
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["new.g-2.py311.nbi", "notes.txt"]
+    assert jit_numpy.drop_stale_caches(tmp_path) == 3  # no stamp yet: every cache goes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kernel_sources.stamp", "notes.txt"]
+    assert (tmp_path / "kernel_sources.stamp").read_text() == jit_numpy.sources_stamp()
+    (tmp_path / "c.h-3.py311.nbi").write_bytes(b"")
+    assert jit_numpy.drop_stale_caches(tmp_path) == 0  # the same sources: kept
+    (tmp_path / "kernel_sources.stamp").write_text("compiled from something else")
+    assert jit_numpy.drop_stale_caches(tmp_path) == 1
     assert jit_numpy.drop_stale_caches(tmp_path / "missing") == 0

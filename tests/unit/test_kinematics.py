@@ -69,20 +69,26 @@ def _reference(b: Bodies, cmd: np.ndarray, targets: np.ndarray, lim: Limits, seg
 def test_flight_is_the_model_bit_for_bit() -> None:
     g = np.random.default_rng(5)
     pos = g.uniform(0.0, 100.0, (3, 6, 2))
-    pos[0, :3] = [[50.0, 50.0], [51.5, 50.0], [50.0, 98.0]]  # a close pair, and one by the fence
+    for e in (0, 2):  # a close pair and one by the fence, in the first episode and the last
+        pos[e, :3] = [[50.0, 50.0], [51.5, 50.0], [50.0, 98.0]]
+    pos[2, 3:5] = [[20.0, 20.0], [20.8, 20.0]]  # and a pair there whose flat rows are not its slots
     targets = g.uniform(0.0, 100.0, (3, 2, 2))
-    targets[0, 0] = [53.0, 50.0]
+    targets[0, 0] = targets[2, 1] = [53.0, 50.0]
     fast, slow = _bodies(pos, 2), _bodies(pos, 2)
     for step in range(40):
         cmd = g.normal(0.0, 4.0, pos.shape)
-        cmd[0, 0], cmd[0, 1], cmd[0, 2] = [3.0, 0.0], [-3.0, 0.0], [0.0, 6.0]  # head-on; into the fence
+        for e in (0, 2):
+            cmd[e, 0], cmd[e, 1], cmd[e, 2] = [3.0, 0.0], [-3.0, 0.0], [0.0, 6.0]  # head-on; into the fence
+        cmd[2, 3], cmd[2, 4] = [0.5, 0.0], [-0.5, 0.0]
         if step == 3:
             cmd[1, 0] = [np.nan, 1.0]  # a bad setpoint is a stop
         fly_step(fast, cmd, targets, LIM, 10)
         _reference(slow, cmd, targets, LIM, 10)
         for a, b in zip(fast, slow, strict=True):
             assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b)), step
-    assert fast.robot_contacts[0] >= 1 and fast.target_contacts[0] >= 1  # the test saw contacts
+        if step == 0:  # the pair of the last episode whose flat rows are not its slots is in contact
+            assert fast.rr_touch[2, 3, 4] and fast.robot_contacts[2] >= 1
+    assert (fast.robot_contacts[[0, 2]] >= 1).all() and (fast.target_contacts[[0, 2]] >= 1).all()  # seen
 
 
 def test_a_contact_counts_once_until_the_bodies_part() -> None:

@@ -66,7 +66,6 @@ def _divide_compiled(
     cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, u: F64, theta: float
 ) -> Division:
     """`divide` by the numba kernel, one robot at a time: the same result."""
-
     inbox, readings = hood.inbox, obs.readings
     b, m = readings.shape
     k = inbox.valid.shape[1]

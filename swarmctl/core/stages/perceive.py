@@ -168,7 +168,6 @@ def perceive(
 
 def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
     """`perceive` by the numba kernel: the same result, bit for bit."""
-
     b, m = obs.readings.shape
     h = st.hist_intensity.shape[-1]
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it

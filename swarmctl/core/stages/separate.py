@@ -187,7 +187,6 @@ def _separate_compiled(
 ) -> Separation:  # fmt: skip
     """`separate` after the ranges by the numba kernel (swarmctl.core.separation_jit.separate_rows):
     the same result, bit for bit."""
-
     mission = cfg.mission
     pos = obs.pos_m
     b, k = hood.inbox.valid.shape
