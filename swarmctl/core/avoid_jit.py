@@ -43,7 +43,7 @@ def avoid_rows(
             any_close |= dist[i, j] < close_m
         if any_close:
             # apf.pair_geometry against where each neighbour will be, then apf.avoidance_force. One pass:
-            # every slot's term is summed as numpy sums it (an unheard one adds dx * 0); the push is
+            # every slot's term is summed as numpy sums it (one not close adds dx * 0); the push is
             # kept only if a neighbour is within range (numpy's `near.any()`), else it is zero.
             any_near = False
             for j in range(k):

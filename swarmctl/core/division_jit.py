@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from swarmctl.protocol.state import NO_TARGET, SearchMode
 
-from .jit_numpy import drop_stale_caches  # noqa: F401  (importing it drops stale kernel caches first)
+from .jit_numpy import drop_stale_caches  # noqa: F401  (its import checks the kernel caches)
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]

@@ -92,6 +92,15 @@ _TINY = 2.0**-459
 _EPS = 2.0**-54  # below this ratio the smaller operand cannot change the rounded result
 
 
+@numba.njit(cache=True, inline="always")
+def _ordered(x: float, y: float) -> tuple[float, float, bool]:
+    """|x| and |y| as (larger, smaller), and whether they are Borges' common case (`_hypot_kernel`
+    applies). With a NaN one of the tests fails, whatever the ordering made of it."""
+    ux, uy = abs(x), abs(y)
+    ax, ay = (uy, ux) if ux < uy else (ux, uy)
+    return ax, ay, ax <= _LARGE and ay >= _TINY and ay > ax * _EPS
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _hypot_kernel(ax: float, ay: float) -> float:
     """Borges' corrected sqrt(ax^2 + ay^2) for ax >= ay >= 0 whose squares neither overflow nor
@@ -116,8 +125,7 @@ def _hypot_edges(x: float, y: float) -> float:
     and operands that need rescaling."""
     if not (math.isfinite(x) and math.isfinite(y)):
         return math.inf if (math.isinf(x) or math.isinf(y)) else x + y
-    x, y = abs(x), abs(y)
-    ax, ay = (y, x) if x < y else (x, y)
+    ax, ay, _ = _ordered(x, y)
     if ax > _LARGE:
         if ay <= ax * _EPS:
             return ax + ay
@@ -127,15 +135,6 @@ def _hypot_edges(x: float, y: float) -> float:
             return ax + ay
         return _hypot_kernel(ax / _SCALE, ay / _SCALE) * _SCALE
     return ax + ay  # ay <= ax * EPS
-
-
-@numba.njit(cache=True, inline="always")
-def _ordered(x: float, y: float) -> tuple[float, float, bool]:
-    """|x| and |y| as (larger, smaller), and whether they are Borges' common case (`_hypot_kernel`
-    applies). With a NaN one of the tests fails, whatever the ordering made of it."""
-    ux, uy = abs(x), abs(y)
-    ax, ay = (uy, ux) if ux < uy else (ux, uy)
-    return ax, ay, ax <= _LARGE and ay >= _TINY and ay > ax * _EPS
 
 
 @numba.njit(cache=True)
@@ -300,9 +299,9 @@ def np_sum(a: F64, lo: int, n: int) -> float:
     """numpy's pairwise sum of a[lo:lo+n] (what `.sum(axis=-1)` does along a contiguous axis).
 
     Inlined into its callers (numba's inline="always"), as `_sum_block` is into it, so that the usual
-    case makes no call. A function that passes an array on to a call costs numba an atomic reference
-    count on entry and another on exit, ~25 ns, several times the sum of a few terms; measured in a
-    loop: 30 ns a call as a plain function, 5 ns inlined."""
+    case makes no call: a function that passes an array on to another pays numba's reference counting
+    and the call, several times the sum of a few terms (measured in a loop: 30 ns a call as a plain
+    function, 5 ns inlined)."""
     if n <= 128:
         return 0.0 + _sum_block(a, lo, n)  # numpy adds the pairwise sum to its reduction's start, +0
     return _sum_large(a, lo, n)

@@ -12,7 +12,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import drop_stale_caches  # noqa: F401  (importing it drops stale kernel caches first)
+from .jit_numpy import drop_stale_caches  # noqa: F401  (its import checks the kernel caches)
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -153,6 +153,7 @@ def filter_rows(
         g = rows[r]
         dx, dy = cmd[g, 0], cmd[g, 1]
         cand[spare, 0], cand[spare, 1] = dx, dy
+        speed0 = np_hypot(v0x, v0y) if targets else 0.0  # the blind rule's, the same for every candidate
         # Most of the time the desired setpoint breaks no rule; where it does, try it shorter or sliding
         # past the nearest neighbour, and only then a ring of headings. One loop evaluates each set of
         # candidates: its body is written once and inline, as a function taking this many arrays would
@@ -183,7 +184,7 @@ def filter_rows(
                         else:
                             scratch[p] = 0.0
                     obstacles = np_sum(scratch, 0, n_pt)
-                    reach = np_max(np_hypot(v0x, v0y), np_hypot(cx, cy)) * dt + brake
+                    reach = np_max(speed0, np_hypot(cx, cy)) * dt + brake
                     for j in range(n_m):
                         scratch[j] = np_max(reach - gap_blind[j], 0.0) if blind[j] else 0.0
                     obstacles += np_sum(scratch, 0, n_m)
@@ -198,8 +199,8 @@ def filter_rows(
                 towards = np_max(dx * wx + dy * wy, 0.0)
                 cand[6, 0], cand[6, 1] = dx - towards * wx, dy - towards * wy
                 for s in range(7):  # the fence, as separate._fence
-                    cand[s, 0] = (np_clip(px + cand[s, 0] * dt, lo_x, hi_x) - px) / dt
-                    cand[s, 1] = (np_clip(py + cand[s, 1] * dt, lo_y, hi_y) - py) / dt
+                    cand[s, 0] = _fence_one(px, cand[s, 0], lo_x, hi_x, dt)
+                    cand[s, 1] = _fence_one(py, cand[s, 1], lo_y, hi_y, dt)
                 first, last, stage = 0, 7, 1
                 continue
             if stage == 1:
@@ -208,8 +209,8 @@ def filter_rows(
                     lowest = np_min(lowest, viol[s])
                 if lowest > _CLEAN:  # stuck: then a ring of headings as well
                     for s in range(n_ring):
-                        cand[7 + s, 0] = (np_clip(px + ring[s, 0] * dt, lo_x, hi_x) - px) / dt
-                        cand[7 + s, 1] = (np_clip(py + ring[s, 1] * dt, lo_y, hi_y) - py) / dt
+                        cand[7 + s, 0] = _fence_one(px, ring[s, 0], lo_x, hi_x, dt)
+                        cand[7 + s, 1] = _fence_one(py, ring[s, 1], lo_y, hi_y, dt)
                     first, last, stage = 7, 7 + n_ring, 2
                     continue
             best = _pick(dx, dy, cand, viol, last)

@@ -4,6 +4,7 @@ caches dropped."""
 
 from __future__ import annotations
 
+import platform
 from pathlib import Path
 
 import numba
@@ -66,10 +67,13 @@ def test_hypot_edges() -> None:
 
 
 def test_the_port_is_used_where_it_is_the_c_librarys_hypot(monkeypatch) -> None:
-    """The import-time check passes here (so the tests above exercised the port), and fails against a
-    hypot that rounds otherwise (sqrt(x^2 + y^2)): there the kernels call the C library's."""
-    assert jit_numpy.HYPOT_IS_PORT, "this C library's hypot is not glibc's (>= 2.35, no FMA): kernels use libm's"
-    assert jit_numpy._port_is_libm()
+    """On x86-64 glibc >= 2.35 (a baseline build, like this one) the import-time check passes, so the
+    tests above exercised the port; and the check fails against a hypot that rounds otherwise
+    (sqrt(x^2 + y^2)): there the kernels call the C library's."""
+    libc, version = platform.libc_ver()
+    glibc_port = libc == "glibc" and tuple(map(int, version.split(".")[:2])) >= (2, 35)
+    if glibc_port and platform.machine() == "x86_64":  # where the port is glibc's build: it must be used
+        assert jit_numpy.HYPOT_IS_PORT and jit_numpy._port_is_libm()
     monkeypatch.setattr(np, "hypot", lambda x, y: np.sqrt(x * x + y * y))
     assert not jit_numpy._port_is_libm()
 
