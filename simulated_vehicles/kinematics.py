@@ -93,7 +93,9 @@ def fly_step(
 ) -> None:
     """Fly every vehicle for `segments` segments of lim.dt under its setpoint, updating `bodies` in
     place. The vehicles move in flat arrays (_segment, all of them at once), then each segment's new
-    contacts are counted."""
+    contacts are counted, among the pairs close enough to touch in this step, each pair only at the
+    segments where it can (a pair 6 m apart cannot touch for the next two): the same counts as
+    checking every pair at every segment, for a fraction of the work."""
     pos, vel, path, rr_touch, rt_touch = bodies.pos, bodies.vel, bodies.path, bodies.rr_touch, bodies.rt_touch
     robot_contacts, target_contacts = bodies.robot_contacts, bodies.target_contacts
     dt, vmax, amax, robot_r, target_r = lim.dt, lim.vmax, lim.amax, lim.robot_r, lim.target_r
@@ -103,10 +105,6 @@ def fly_step(
     dvmax = amax * dt
     rr2 = (2.0 * robot_r) ** 2
     rt2 = (robot_r + target_r) ** 2
-    reach = 2.0 * robot_r + 2.0 * vmax * dt * segments
-    reach2 = reach * reach
-    treach = robot_r + target_r + vmax * dt * segments
-    treach2 = treach * treach
     nb = e_n * n  # the vehicles, flat, for _segment: setpoints clamped to Vmax, then the state
     px, py, vx, vy = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
     cx, cy, pth = np.empty(nb), np.empty(nb), np.empty(nb)
@@ -123,54 +121,92 @@ def fly_step(
                 c1 *= vmax / s
             cx[r], cy[r] = c0, c1
             px[r], py[r], vx[r], vy[r], pth[r] = pos[e, i, 0], pos[e, i, 1], vel[e, i, 0], vel[e, i, 1], path[e, i]
-    # candidate pairs for this step (two bodies close at most 2 Vmax per step)
-    near = np.zeros((e_n, n, n), dtype=np.bool_)
-    tnear = np.zeros((e_n, n, m), dtype=np.bool_)
-    any_near = np.zeros(e_n, dtype=np.bool_)
-    any_tnear = False
+    # The pairs that can touch during this step: apart by less than twice the distance either can fly
+    # in it (pairs, flat indices into px/py, their touch state) and robots that can reach a target.
+    # No vehicle flies further than dmax in a segment: its velocity stays between its speed now and
+    # its setpoint's (<= Vmax), and the fence only shortens a move that starts inside it.
+    dmax = vmax * dt
+    inside = True
+    for r in range(nb):
+        inside = inside and lo_x <= px[r] <= hi_x and lo_y <= py[r] <= hi_y
+        dmax = max(dmax, math.sqrt(vx[r] * vx[r] + vy[r] * vy[r]) * dt)
+    reach = 2.0 * robot_r + 2.0 * dmax * segments
+    treach = robot_r + target_r + dmax * segments
+    reach2, treach2 = reach * reach, treach * treach
+    pa = np.empty(e_n * (n * (n - 1) // 2), np.int64)
+    pb = np.empty_like(pa)
+    pe = np.empty_like(pa)
+    ptouch = np.empty(pa.size, np.bool_)
+    n_pairs = 0
     for e in range(e_n):
         for i in range(n):
             for j in range(i + 1, n):
                 dx = pos[e, i, 0] - pos[e, j, 0]
                 dy = pos[e, i, 1] - pos[e, j, 1]
                 if dx * dx + dy * dy < reach2:
-                    near[e, i, j] = True
-                    any_near[e] = True
+                    pa[n_pairs], pb[n_pairs], pe[n_pairs] = e * n + i, e * n + j, e
+                    ptouch[n_pairs] = rr_touch[e, i, j]
+                    n_pairs += 1
                 else:
                     rr_touch[e, i, j] = False
+    ta = np.empty(e_n * n * m, np.int64)
+    tb = np.empty_like(ta)
+    te = np.empty_like(ta)
+    ttouch = np.empty(ta.size, np.bool_)
+    n_tp = 0
+    for e in range(e_n):
         for i in range(n):
             for j in range(m):
                 dx = pos[e, i, 0] - targets[e, j, 0]
                 dy = pos[e, i, 1] - targets[e, j, 1]
                 if dx * dx + dy * dy < treach2:
-                    tnear[e, i, j] = True
-                    any_tnear = True
+                    ta[n_tp], tb[n_tp], te[n_tp] = e * n + i, j, e
+                    ttouch[n_tp] = rt_touch[e, i, j]
+                    n_tp += 1
                 else:
                     rt_touch[e, i, j] = False
-    for _ in range(segments):
+    # A pair found apart by d at one segment cannot touch for (d - contact) / closing segments more
+    # (closing: 2 dmax for two vehicles, dmax for a vehicle and a target): it is checked again only
+    # then. A small absolute margin covers the rounding of the positions. Outside the fence (a host's
+    # vehicle placed there) the fence itself can move a vehicle further: then every segment is checked.
+    margin = 1e-6
+    skip = inside and dmax > 0.0
+    rr_c, rt_c = 2.0 * robot_r + margin, robot_r + target_r + margin
+    pnext = np.zeros(n_pairs, np.int64)
+    tnext = np.zeros(n_tp, np.int64)
+    for s in range(segments):
         _segment(px, py, vx, vy, cx, cy, pth, dt, dvmax, lo_x, lo_y, hi_x, hi_y)
-        for e in range(e_n):
-            if any_near[e]:
-                for i in range(n):
-                    for j in range(i + 1, n):
-                        if near[e, i, j]:
-                            dx = px[e * n + i] - px[e * n + j]
-                            dy = py[e * n + i] - py[e * n + j]
-                            t = dx * dx + dy * dy < rr2
-                            if t and not rr_touch[e, i, j]:
-                                robot_contacts[e] += 1
-                            rr_touch[e, i, j] = t
-        if any_tnear:
-            for e in range(e_n):
-                for i in range(n):
-                    for j in range(m):
-                        if tnear[e, i, j]:
-                            dx = px[e * n + i] - targets[e, j, 0]
-                            dy = py[e * n + i] - targets[e, j, 1]
-                            t = dx * dx + dy * dy < rt2
-                            if t and not rt_touch[e, i, j]:
-                                target_contacts[e] += 1
-                            rt_touch[e, i, j] = t
+        for p in range(n_pairs):
+            if pnext[p] <= s:
+                a, b = pa[p], pb[p]
+                dx = px[a] - px[b]
+                dy = py[a] - py[b]
+                d2 = dx * dx + dy * dy
+                t = d2 < rr2
+                if t and not ptouch[p]:
+                    robot_contacts[pe[p]] += 1
+                ptouch[p] = t
+                if skip and not t:
+                    pnext[p] = s + 1 + int((math.sqrt(d2) - rr_c) / (2.0 * dmax))
+        for p in range(n_tp):
+            if tnext[p] <= s:
+                a, j = ta[p], tb[p]
+                e = te[p]
+                dx = px[a] - targets[e, j, 0]
+                dy = py[a] - targets[e, j, 1]
+                d2 = dx * dx + dy * dy
+                t = d2 < rt2
+                if t and not ttouch[p]:
+                    target_contacts[e] += 1
+                ttouch[p] = t
+                if skip and not t:
+                    tnext[p] = s + 1 + int((math.sqrt(d2) - rt_c) / dmax)
+    for p in range(n_pairs):  # a pair skipped to the end cannot touch at its end
+        e, a, b = pe[p], pa[p] - pe[p] * n, pb[p] - pe[p] * n
+        rr_touch[e, a, b] = ptouch[p]
+    for p in range(n_tp):
+        e, a = te[p], ta[p] - te[p] * n
+        rt_touch[e, a, tb[p]] = ttouch[p]
     for e in range(e_n):
         for i in range(n):
             r = e * n + i

@@ -113,3 +113,33 @@ def test_the_fence_stops_a_vehicle_and_vmax_holds() -> None:
         fly_step(b, np.array([[[30.0, 30.0]]]), np.array([[[10.0, 10.0]]]), LIM, 10)
         assert np.hypot(*b.vel[0, 0]) <= LIM.vmax
     assert b.pos[0, 0, 1] == LIM.hi_y and b.vel[0, 0, 1] == 0.0 and b.vel[0, 0, 0] > 0.0
+
+
+def test_fast_pairs_are_checked_at_every_segment_they_can_touch() -> None:
+    """fly_step checks a pair only where it can touch (its distance less what the two can close since
+    it was last checked). Head-on at full speed and faster (a vehicle may start above Vmax) from
+    every distance up to the step's reach, and grazes that touch for a single segment, against the
+    reference that checks every pair at every segment."""
+    e_n = 48
+    d0 = np.linspace(1.05, 12.0, e_n)  # apart along x; the last ones beyond the step's reach
+    off = np.tile([0.0, 0.6, 0.95, 0.99], e_n // 4)  # across: 0.99 m grazes (contact below 1 m)
+    pos = np.zeros((e_n, 3, 2))
+    pos[:, 0] = np.stack([50.0 - d0 / 2, 50.0 + off / 2], axis=1)
+    pos[:, 1] = np.stack([50.0 + d0 / 2, 50.0 - off / 2], axis=1)
+    pos[:, 2] = [20.0, 20.0]
+    speed = np.where(np.arange(e_n) % 3 == 0, 7.0, 5.0)  # faster than Vmax in a third of them
+    fast, slow = _bodies(pos, 1), _bodies(pos, 1)
+    for b in (fast, slow):
+        b.vel[:, 0, 0], b.vel[:, 1, 0] = speed, -speed
+        b.vel[:, 2, 0] = speed  # and one flying at a target
+    targets = np.tile(np.array([[20.0, 20.0]]), (e_n, 1, 1))
+    targets[:, 0, 0] += np.linspace(1.6, 9.0, e_n)
+    cmd = np.zeros((e_n, 3, 2))
+    cmd[:, 0, 0], cmd[:, 1, 0], cmd[:, 2, 0] = 5.0, -5.0, 5.0
+    lim = LIM._replace(amax=0.5)  # they keep their speed through the step
+    fly_step(fast, cmd, targets, lim, 10)
+    _reference(slow, cmd, targets, lim, 10)
+    for a, b in zip(fast, slow, strict=True):
+        assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+    # some met within the step, some did not (the test's range of distances spans the reach)
+    assert 0 < (fast.robot_contacts > 0).sum() < e_n and 0 < (fast.target_contacts > 0).sum() < e_n
