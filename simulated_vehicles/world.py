@@ -115,7 +115,6 @@ class World:
         self._rr_touch = np.zeros((e, n, n), bool)
         self._rt_touch = np.zeros((e, n, m), bool)
         self._size = np.array([cfg.area_width_m, cfg.area_height_m])
-        self._keys: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None  # sense()'s, per episode set
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -124,7 +123,6 @@ class World:
 
     def take(self, idx: NDArray[np.intp]) -> None:
         """Keep only the episodes `idx` (the engine drops finished episodes to save work)."""
-        self._keys = None
         for name in (
             "seeds",
             "pos_m",
@@ -140,22 +138,25 @@ class World:
 
     def target_distance_m(self) -> F64:
         """(E, N, M) true distances. Ground truth: the controllers never see this."""
-        d = self.pos_m[:, :, None, :] - self.target_pos_m[:, None, :, :]
-        return np.hypot(d[..., 0], d[..., 1])
+        p, t = self.pos_m, self.target_pos_m
+        return np.hypot(p[:, :, None, 0] - t[:, None, :, 0], p[:, :, None, 1] - t[:, None, :, 1])
 
     def sense(self, step: int) -> F64:
         """(E, N, M) sensor readings I = P/d^2 + eta (Eq. 1); NaN beyond Rmax (no detection)."""
         cfg = self.cfg
         d = self.target_distance_m()
-        e, n, m = d.shape
-        # the draws compiled (numba, as the physics): the same numbers as the robots' numpy would give;
-        # one (seed, robot) key per row, flat, so the draw need not broadcast them every step
-        if self._keys is None:
-            self._keys = (np.repeat(self.seeds, n), np.tile(np.arange(n, dtype=np.int64), e))
-        noise = rng.normal(*self._keys, step, (m,), compiled=True).reshape(e, n, m)
-        eta = cfg.noise_sigma * noise
-        reading = expected_intensity(cfg.signal_power, d, cfg.target_radius_m) + eta
-        return np.where(d <= cfg.detect_range_m, reading, np.nan)
+        _, n, m = d.shape
+        out = np.full(d.shape, np.nan)
+        # Noise only where a target is within Rmax (a few percent of the (vehicle, target) pairs in the
+        # paper's experiments): draw k of a vehicle's step is lane k of its (seed, vehicle, step) key, the
+        # same number as drawing every lane (rng.normal_at); the draws compiled (numba, as the physics).
+        hit = np.flatnonzero(d <= cfg.detect_range_m)
+        if hit.size:
+            ep, rest = np.divmod(hit, n * m)
+            vehicle, target = np.divmod(rest, m)
+            eta = cfg.noise_sigma * rng.normal_at(self.seeds[ep], vehicle, step, target, compiled=True)
+            out.flat[hit] = expected_intensity(cfg.signal_power, d.flat[hit], cfg.target_radius_m) + eta
+        return out
 
     def advance(self, cmd_mps: F64, dt_s: float | None = None, segments: int | None = None) -> None:
         """Fly under velocity setpoints (E, N, 2) for one control step in `physics_substeps` segments,

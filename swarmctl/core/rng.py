@@ -116,6 +116,44 @@ def normal(
     return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
 
 
+def normal_at(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lane: ArrayLike, *, compiled: bool = False
+) -> NDArray[np.float64]:
+    """Lane `lane` of `normal(seed, robot, step, lanes)`, for each entry of the broadcast of the four
+    (lane < the lanes' count; 1-D lanes): the draws a world needs only where its sensor detects a
+    target, without drawing every other lane. The same numbers bit for bit; numpy's log1p, sqrt and
+    cos give each element the same result whichever elements surround it (tests/unit/test_rng.py)."""
+    if compiled:
+        u1, u2 = _uniform_lane_pair_compiled(seed, robot, step, lane)
+    else:
+        u1 = _lane_uniform(seed, robot, step, STREAM_NOISE, lane)
+        u2 = _lane_uniform(seed, robot, step, STREAM_NOISE2, lane)
+    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
+
+
+def _lane_uniform(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lane: ArrayLike) -> NDArray[np.float64]:
+    """uniform(seed, robot, step, stream, lanes)[..., lane], drawing that lane alone."""
+    h = _mix(_u64(seed))
+    with np.errstate(over="ignore"):
+        h = _mix(h ^ _u64(robot))
+        h = _mix(h ^ _u64(step))
+        h = _mix(h ^ np.uint64(stream))
+        h = _mix(h + (_u64(lane) + np.uint64(1)) * _GOLDEN)
+    return (np.asarray(h) >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def _uniform_lane_pair_compiled(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lane: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    keys = [_u64(seed), _u64(robot), _u64(step), _u64(lane)]
+    shape = np.broadcast_shapes(*(k.shape for k in keys))
+    s, r, t, j = (k.reshape(1) if k.size == 1 else np.ascontiguousarray(np.broadcast_to(k, shape)).ravel() for k in keys)
+    a, b = kernel("rng_jit").uniform_lane_pair_rows(
+        s, r, t, j, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), math.prod(shape)
+    )
+    return _shaped(a, shape, ()), _shaped(b, shape, ())
+
+
 def _uniform_pair_compiled(
     seed: ArrayLike, robot: ArrayLike, step: ArrayLike, lanes: tuple[int, ...]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

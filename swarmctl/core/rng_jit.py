@@ -76,3 +76,19 @@ def uniform_pair_rows(
         _fill(out_a, i, _mix(key ^ stream_a), lanes)
         _fill(out_b, i, _mix(key ^ stream_b), lanes)
     return out_a, out_b
+
+
+@numba.njit(cache=True)
+def uniform_lane_pair_rows(
+    seed: NDArray[np.uint64], robot: NDArray[np.uint64], step: NDArray[np.uint64], lane: NDArray[np.uint64],
+    stream_a: np.uint64, stream_b: np.uint64, n: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+    """uniform_pair_rows' draws of one lane per triple (lane[i] of triple i), (n, 1) each; every input
+    has n values or one."""
+    out_a, out_b = np.empty((n, 1)), np.empty((n, 1))
+    for i in range(n):
+        key = _key(seed, robot, step, i)
+        j = lane[i if lane.shape[0] > 1 else 0] + np.uint64(1)
+        out_a[i, 0] = np.float64(_mix(_mix(key ^ stream_a) + j * _GOLDEN) >> _S11) * _TO_UNIT
+        out_b[i, 0] = np.float64(_mix(_mix(key ^ stream_b) + j * _GOLDEN) >> _S11) * _TO_UNIT
+    return out_a, out_b

@@ -56,3 +56,21 @@ def test_the_compiled_draws_are_numpys_bit_for_bit(monkeypatch):
     assert rng.normal(7, 2, 5, compiled=True) == rng.normal(7, 2, 5)  # 0-d: every coordinate broadcast
     assert rng.normal(seed, robot, 4, (0,), compiled=True).shape == (40, 0)
     assert len(calls) == 4 * 5 * 3 + 1 + 1 + 1 and len(pairs) == 3  # no call for empty lanes
+
+
+def test_one_lane_is_that_lane_of_every_lane_bit_for_bit():
+    """normal_at (the world's draws where a sensor detects something) against normal's lanes, numpy
+    and compiled, over negative and 64-bit seeds and steps; and numpy's transforms give an element the
+    same bits alone as among others (the reason the world may draw only the lanes it needs)."""
+    g = np.random.default_rng(3)
+    seed = g.integers(-(2**63), 2**63 - 1, 3000, dtype=np.int64)
+    robot, lane = g.integers(-5, 1000, 3000), g.integers(0, 5, 3000)
+    for step in (0, 7, -3, 2**40):
+        want = rng.normal(seed, robot, step, (5,))[np.arange(3000), lane]
+        for compiled in (False, True):
+            got = rng.normal_at(seed, robot, step, lane, compiled=compiled)
+            assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64))
+        few = g.random(3000) < 0.02  # a sparse subset, as the world draws
+        alone = rng.normal_at(seed[few], robot[few], step, lane[few], compiled=True)
+        assert np.array_equal(alone.view(np.int64), want[few].view(np.int64))
+    assert rng.normal_at(5, 3, 9, 1, compiled=True) == rng.normal(5, 3, 9, (2,))[1] == rng.normal_at(5, 3, 9, 1)

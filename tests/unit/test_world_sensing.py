@@ -1,0 +1,33 @@
+"""The world's sensor (simulated_vehicles.world.World.sense): Eq. 1 with its noise, drawn only where a
+target is within Rmax, against every reading computed and masked as the model states it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simulated_vehicles.world import InitialConditions, World
+from swarmctl.config import scenario
+from swarmctl.core import rng
+from swarmctl.core.signal import expected_intensity
+
+
+def test_readings_are_eq1_with_the_robots_noise_where_a_target_is_within_rmax() -> None:
+    cfg = scenario(targets_count=3, robots=7).world
+    g = np.random.default_rng(11)
+    e = 9
+    inits = [InitialConditions(g.uniform(0, 300, (7, 2)), np.zeros((7, 2)), g.uniform(0, 300, (3, 2))) for _ in range(e)]
+    seeds = [int(s) for s in g.integers(-(2**40), 2**40, e)]
+    world = World(cfg, seeds, inits)
+    seen = 0
+    for step in (0, 1, 57):
+        got = world.sense(step)
+        p, t = world.pos_m[:, :, None, :], world.target_pos_m[:, None, :, :]
+        d = np.hypot(p[..., 0] - t[..., 0], p[..., 1] - t[..., 1])
+        keys = np.repeat(np.array(seeds), 7).reshape(e, 7), np.tile(np.arange(7), (e, 1))
+        noise = rng.normal(*keys, step, (3,))  # every lane of every vehicle, as a robot's numpy draws
+        want = np.where(d <= cfg.detect_range_m, expected_intensity(cfg.signal_power, d, cfg.target_radius_m)
+                        + cfg.noise_sigma * noise, np.nan)  # fmt: skip
+        assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
+        seen += int(np.isfinite(got).sum())
+        world.advance(g.normal(0.0, 3.0, world.pos_m.shape))
+    assert 0 < seen < 3 * e * 7 * 3  # some detections, not all
