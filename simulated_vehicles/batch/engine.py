@@ -187,8 +187,9 @@ def run_episodes(
             break
         pos = world.pos_m.reshape(-1, 2)
         inbox = build_inbox(msg, ea, n, m)
-        # compiled: the stages with a numba kernel run it (bit for bit the numpy code the robots run)
-        dec = decide(robot_cfg, state, pos, readings.reshape(ea * n, m), inbox, step, compiled=True)
+        # compiled: the stages with a numba kernel run it (bit for bit the numpy code the robots run);
+        # consume: this state is replaced by the decision's, so its private arrays may be reused
+        dec = decide(robot_cfg, state, pos, readings.reshape(ea * n, m), inbox, step, compiled=True, consume=True)
         # Score claimed captures against the truth.
         claims = dec.events.captured_now.reshape(ea, n, m) & ~finished[:, None, None]
         if claims.any():

@@ -43,14 +43,17 @@ class Decision:
 
 def decide(
     cfg: RobotConfig, st: RobotState, pos_m: F64, readings: F64, inbox: Inbox, step: int, fresh: B8 | None = None,
-    *, compiled: bool = False,
+    *, compiled: bool = False, consume: bool = False,
 ) -> Decision:  # fmt: skip
     """`compiled`: run the stages that have a numba kernel with it (the batch engine does; a robot
     process, deciding for itself alone, runs numpy: docs/architecture.md "Compiled stages"). The result
-    is the same bit for bit either way."""
+    is the same bit for bit either way. `consume`: the caller hands `st` over and never reads it
+    again (the batch engine replaces it by the new state at once), so the compiled perceive stage
+    updates the state's private arrays (Kalman filters, the reading history) in place instead of
+    copying them; arrays a message shares are never written."""
     obs = Observation(pos_m, readings, step, fresh)
     hood = hear(cfg, obs, inbox, compiled=compiled)
-    per = perceive(cfg, st, obs, hood, compiled=compiled)
+    per = perceive(cfg, st, obs, hood, compiled=compiled, consume=consume)
     div = divide(cfg, st, per, hood, obs, compiled=compiled)
     modes = div.modes
     steering = steer(cfg, st, modes, per, hood, obs, compiled=compiled)

@@ -131,7 +131,9 @@ def normal_at(
     return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
 
 
-def _lane_uniform(seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lane: ArrayLike) -> NDArray[np.float64]:
+def _lane_uniform(
+    seed: ArrayLike, robot: ArrayLike, step: ArrayLike, stream: int, lane: ArrayLike
+) -> NDArray[np.float64]:
     """uniform(seed, robot, step, stream, lanes)[..., lane], drawing that lane alone."""
     h = _mix(_u64(seed))
     with np.errstate(over="ignore"):
@@ -147,7 +149,9 @@ def _uniform_lane_pair_compiled(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     keys = [_u64(seed), _u64(robot), _u64(step), _u64(lane)]
     shape = np.broadcast_shapes(*(k.shape for k in keys))
-    s, r, t, j = (k.reshape(1) if k.size == 1 else np.ascontiguousarray(np.broadcast_to(k, shape)).ravel() for k in keys)
+    s, r, t, j = (
+        k.reshape(1) if k.size == 1 else np.ascontiguousarray(np.broadcast_to(k, shape)).ravel() for k in keys
+    )
     a, b = kernel("rng_jit").uniform_lane_pair_rows(
         s, r, t, j, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), math.prod(shape)
     )

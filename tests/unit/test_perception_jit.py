@@ -89,7 +89,18 @@ def test_compiled_perception_is_numpys_bit_for_bit(history, negative, noise, sil
         with np.errstate(all="ignore"):
             want = perceive(cfg, st, obs, hood)
             got = perceive(cfg, st, obs, hood, compiled=True)
+            mine = st.copy()  # handed over (the batch engine's consume): private arrays reused
+            shared = {
+                f: getattr(mine, f).copy() for f in ("best_pos_m", "best_intensity", "estimate_m", "estimate_step")
+            }
+            handed = perceive(cfg, mine, obs, hood, compiled=True, consume=True)
         _same(got, want)
+        _same(handed, want)
+        assert (
+            handed.hist_pos_m is mine.hist_pos_m and handed.kf_x is mine.kf_x and handed.hist_count is mine.hist_count
+        )
+        for f, before in shared.items():  # what a message shares is never written in place
+            assert np.array_equal(getattr(mine, f), before, equal_nan=True), f
         solved += int((want.estimate_step == step).sum())
         if fresh is not None:
             coasted += int((want.kf_on & ~fresh[:, None] & st.kf_on).sum())
@@ -98,7 +109,7 @@ def test_compiled_perception_is_numpys_bit_for_bit(history, negative, noise, sil
         dropped += int(gone.sum())
         expired += int((gone & (step - want.estimate_step > cfg.model.ao_estimate_ttl_steps)).sum())
         st = _advance(st, want, pos)
-    assert len(calls) == steps and len(ruled_calls) == (steps if negative else 0)
+    assert len(calls) == 2 * steps and len(ruled_calls) == (2 * steps if negative else 0)
     assert int(st.hist_count.max()) > cfg.model.history_len, "no ring buffer wrapped"
     assert not history or solved > 50, "few single-robot estimates were solved"
     assert not silent or coasted, "no filter coasted on a silent sensor"

@@ -15,7 +15,9 @@ def test_readings_are_eq1_with_the_robots_noise_where_a_target_is_within_rmax() 
     cfg = scenario(targets_count=3, robots=7).world
     g = np.random.default_rng(11)
     e = 9
-    inits = [InitialConditions(g.uniform(0, 300, (7, 2)), np.zeros((7, 2)), g.uniform(0, 300, (3, 2))) for _ in range(e)]
+    inits = [
+        InitialConditions(g.uniform(0, 300, (7, 2)), np.zeros((7, 2)), g.uniform(0, 300, (3, 2))) for _ in range(e)
+    ]
     seeds = [int(s) for s in g.integers(-(2**40), 2**40, e)]
     world = World(cfg, seeds, inits)
     seen = 0

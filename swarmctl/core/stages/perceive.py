@@ -96,12 +96,14 @@ def _ruled_out_own(cfg: RobotConfig, est: F64, pos_m: F64, kf_on: B8, sensed: B8
 
 
 def perceive(
-    cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood, *, compiled: bool = False
-) -> Perception:
+    cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood, *, compiled: bool = False,
+    consume: bool = False,
+) -> Perception:  # fmt: skip
     """`compiled`: the Kalman step, bests, history, estimate and its plausibility by the numba kernel
-    (swarmctl.core.perception_jit), bit for bit this code's result."""
+    (swarmctl.core.perception_jit), bit for bit this code's result. `consume` (compiled only): `st`
+    is the caller's no more, and its filters and history are updated in place (controller.decide)."""
     if compiled:
-        return _perceive_compiled(cfg, st, obs, hood)
+        return _perceive_compiled(cfg, st, obs, hood, consume)
     pos_m, readings, step = obs.pos_m, obs.readings, obs.step
     sensed = obs.sensed
     hold = None if obs.fresh is None else np.broadcast_to(~sensed[:, None], readings.shape)
@@ -166,7 +168,9 @@ def perceive(
     )
 
 
-def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood) -> Perception:
+def _perceive_compiled(
+    cfg: RobotConfig, st: RobotState, obs: Observation, hood: Neighbourhood, consume: bool
+) -> Perception:
     """`perceive` by the numba kernel: the same result, bit for bit."""
     b, m = obs.readings.shape
     h = st.hist_intensity.shape[-1]
@@ -184,10 +188,19 @@ def _perceive_compiled(cfg: RobotConfig, st: RobotState, obs: Observation, hood:
     def fresh(a: NDArray[Any], dtype: type) -> NDArray[Any]:
         return np.array(a, dtype=dtype, order="C")  # a C-ordered copy: the kernel writes it in place
 
-    kf_x, kf_p, kf_on = fresh(st.kf_x, f64), fresh(st.kf_p, f64), fresh(st.kf_on, bool)
-    best_i, best_pos = fresh(st.best_intensity, f64), fresh(st.best_pos_m, f64)
-    last_improve, hist_count = fresh(st.last_improve_step, i64), fresh(st.hist_count, i64)
-    hist_pos, hist_i, hist_v = fresh(st.hist_pos_m, f64), fresh(st.hist_intensity, f64), fresh(st.hist_var, f64)
+    def private(a: NDArray[Any], dtype: type) -> NDArray[Any]:
+        """An array only the state holds (no message shares it): the state's own when it is handed over
+        and the kernel can write it as it is, else a copy (~0.8 ms a step at 10,800 rows, mostly the
+        history)."""
+        if consume and a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable:
+            return a
+        return fresh(a, dtype)
+
+    kf_x, kf_p, kf_on = private(st.kf_x, f64), private(st.kf_p, f64), private(st.kf_on, bool)
+    best_i, best_pos = fresh(st.best_intensity, f64), fresh(st.best_pos_m, f64)  # the messages share these
+    last_improve, hist_count = private(st.last_improve_step, i64), private(st.hist_count, i64)
+    hist_pos, hist_i = private(st.hist_pos_m, f64), private(st.hist_intensity, f64)
+    hist_v = private(st.hist_var, f64)
     est, est_step = fresh(st.estimate_m, f64), fresh(st.estimate_step, i64)
     own_i, keep = np.empty((b, m)), np.empty((b, m), bool)
     model, mission = cfg.model, cfg.mission
