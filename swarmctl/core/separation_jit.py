@@ -58,15 +58,17 @@ def _pick(dx: float, dy: float, cand: F64, viol: F64, n: int) -> int:
 
 @numba.njit(cache=True)
 def filter_rows(
-    cmd: F64, rows: I64, pos: F64, v0: F64, nb_next: F64, nb_valid: B8,
+    cmd: F64, rows: I64, pos: F64, v0: F64, nb_next: F64, slot: I64, nb_valid: B8,
     prev_p: F64, r_prev: F64, r_now: F64, r_lo: F64, near: B8, sig_d: F64, ring: F64,
     d_min: float, pair_reach: float, gamma: float, accel: float, dt: float, d_keep: float,
     lo_x: float, lo_y: float, hi_x: float, hi_y: float,
 ) -> None:  # fmt: skip
-    """Replace, in place, cmd[rows[r]] by the nearest setpoint that keeps row r clear, as the numpy
-    `_filter_rows` of stages/separate.py does. Arrays after `rows` are those rows' only (R, ...), and
-    their shapes must agree (the caller checks: nothing here is bounds-checked). pair_reach > 0."""
-    n_rows, n_slots = nb_valid.shape[0], nb_valid.shape[1]
+    """Replace, in place, cmd[g] by the nearest setpoint that keeps robot g clear, for each g of `rows`,
+    as the numpy `_filter_rows` of stages/separate.py does. The arrays are every robot's (B, ...), read
+    at `rows` only, and the neighbours' next positions rows `slot` (B, K) of nb_next (R, 2): nothing is
+    copied out. Their shapes must agree (the caller checks: nothing here is bounds-checked).
+    pair_reach > 0."""
+    n_rows, n_slots = rows.shape[0], nb_valid.shape[1]
     n_m = r_now.shape[1]
     scales = (1.0, 0.7, 0.45, 0.25, 0.1, 0.0)
     # The neighbours are packed, nearest first, into as many columns as the busiest row needs: the
@@ -75,17 +77,19 @@ def filter_rows(
     near_nb = np.empty((n_rows, n_slots), np.bool_)
     sure_in, sure_out = pair_reach * pair_reach * (1.0 - 1e-9), pair_reach * pair_reach * (1.0 + 1e-9)
     for r in range(n_rows):
+        g = rows[r]
         c = 0
         for j in range(n_slots):
             # hypot(dx, dy) < reach, decided by the squares wherever they can tell (they are within a
             # few units in the last place of it: a margin of 1e-9 is far more than enough). An overflow
             # (s2 = inf) is far; a NaN, or a pair within rounding of the reach, falls to hypot.
-            dx, dy = nb_next[r, j, 0] - pos[r, 0], nb_next[r, j, 1] - pos[r, 1]
+            q = slot[g, j]
+            dx, dy = nb_next[q, 0] - pos[g, 0], nb_next[q, 1] - pos[g, 1]
             s2 = dx * dx + dy * dy
             near_j = s2 < sure_in
             if not (near_j or s2 > sure_out):
                 near_j = np_hypot(dx, dy) < pair_reach
-            near_nb[r, j] = nb_valid[r, j] & near_j
+            near_nb[r, j] = nb_valid[g, j] & near_j
             c += near_nb[r, j]
         width = max(width, c)
     k = min(width, n_slots)
@@ -94,7 +98,7 @@ def filter_rows(
     row_t = np.zeros(n_rows, np.bool_)
     for r in range(n_rows):
         for j in range(n_m):
-            row_t[r] = row_t[r] or near[r, j]
+            row_t[r] = row_t[r] or near[rows[r], j]
     dist = np.empty(n_slots)
     is_near = np.empty(n_slots, np.bool_)
     sel = np.empty(n_slots, np.int64)
@@ -114,13 +118,14 @@ def filter_rows(
     g1 = gamma * (1.0 - gamma)
     n_pt = 2 * n_m
     for r in range(n_rows):
-        px, py = pos[r, 0], pos[r, 1]
+        g = rows[r]
+        px, py = pos[g, 0], pos[g, 1]
         # nearest first (a stable sort: ties keep slot order), then the slots not near, in slot order
         n_near = 0
         for j in range(n_slots):
             is_near[j] = near_nb[r, j]
             if is_near[j]:
-                dist[j] = np_hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+                dist[j] = np_hypot(nb_next[slot[g, j], 0] - px, nb_next[slot[g, j], 1] - py)
                 a = n_near
                 while a > 0 and dist[sel[a - 1]] > dist[j]:
                     sel[a] = sel[a - 1]
@@ -140,17 +145,17 @@ def filter_rows(
             if not ok[q] and q > 0:  # padding: only slot 0's bearing is ever read (the slide candidate)
                 u[q, 0], u[q, 1], gap[q] = 0.0, 0.0, 0.0
                 continue
-            d = dist[j] if ok[q] else np_hypot(nb_next[r, j, 0] - px, nb_next[r, j, 1] - py)
+            nx, ny = nb_next[slot[g, j], 0] - px, nb_next[slot[g, j], 1] - py
+            d = dist[j] if ok[q] else np_hypot(nx, ny)
             dd = np_max(d, 1e-9)
-            u[q, 0] = (nb_next[r, j, 0] - px) / dd
-            u[q, 1] = (nb_next[r, j, 1] - py) / dd
+            u[q, 0] = nx / dd
+            u[q, 1] = ny / dd
             gap[q] = d - d_min
         targets = row_t[r]
         if targets:
-            _target_geometry(r, px, py, prev_p, r_prev, r_now, r_lo, near, sig_d, d_keep,
+            _target_geometry(g, px, py, prev_p, r_prev, r_now, r_lo, near, sig_d, d_keep,
                              u_pt, gap_pt, pt_ok, gap_blind, blind)  # fmt: skip
-        v0x, v0y = v0[r, 0], v0[r, 1]
-        g = rows[r]
+        v0x, v0y = v0[g, 0], v0[g, 1]
         dx, dy = cmd[g, 0], cmd[g, 1]
         cand[spare, 0], cand[spare, 1] = dx, dy
         speed0 = np_hypot(v0x, v0y) if targets else 0.0  # the blind rule's, the same for every candidate
@@ -294,23 +299,8 @@ def separate_rows(
             if pick[i]:
                 rows[c] = i
                 c += 1
-        p_r, v_r, prev_r = np.empty((n_rows, 2)), np.empty((n_rows, 2)), np.empty((n_rows, 2))
-        nb_r, ok_r = np.empty((n_rows, k, 2)), np.empty((n_rows, k), np.bool_)
-        rp_r, rn_r, rl_r = np.empty((n_rows, m)), np.empty((n_rows, m)), np.empty((n_rows, m))
-        near_r, sig_r = np.empty((n_rows, m), np.bool_), np.empty((n_rows, m))
-        for r in range(n_rows):  # element by element: numba's row slices cost a view each
-            g = rows[r]
-            for c in range(2):
-                p_r[r, c], v_r[r, c], prev_r[r, c] = pos[g, c], v0[g, c], prev_p[g, c]
-            for j in range(k):
-                q = slot[g, j]
-                ok_r[r, j] = nb_valid[g, j]
-                nb_r[r, j, 0], nb_r[r, j, 1] = nb_next[q, 0], nb_next[q, 1]
-            for t in range(m):
-                rp_r[r, t], rn_r[r, t], rl_r[r, t] = r_prev[g, t], r_now[g, t], r_lo[g, t]
-                near_r[r, t], sig_r[r, t] = near_all[g, t], sig_d[g, t]
-        filter_rows(cmd, rows, p_r, v_r, nb_r, ok_r, prev_r, rp_r, rn_r, rl_r, near_r, sig_r, ring, d_min,
-                    pair_reach, gamma, accel, dt, d_keep, lo_x, lo_y, hi_x, hi_y)  # fmt: skip
+        filter_rows(cmd, rows, pos, v0, nb_next, slot, nb_valid, prev_p, r_prev, r_now, r_lo, near_all, sig_d, ring,
+                    d_min, pair_reach, gamma, accel, dt, d_keep, lo_x, lo_y, hi_x, hi_y)  # fmt: skip
     for i in range(b):
         cx, cy, vx, vy = cmd[i, 0], cmd[i, 1], v0[i, 0], v0[i, 1]
         ramp = np_min(dt, np_hypot(cx - vx, cy - vy) / accel)  # separation.ramp_time
