@@ -5,7 +5,8 @@ The numpy code remains the definition; this follows it step for step, with the s
 (tests/unit/test_division_jit.py compares them). Little of it is floating point: the stimulus,
 max(I, 0) times a gain, and the response probability s^2 / (s^2 + theta^2). The rest is comparisons,
 and its ties go as numpy's do. `np.maximum` returns its second argument on a tie between +0 and -0,
-and `np.argmax` returns the first maximum. The random draws come in already drawn.
+and `np.argmax` returns the first maximum. The response draws are rng_jit's, drawn where they are
+read.
 """
 
 from __future__ import annotations
@@ -19,10 +20,12 @@ from numpy.typing import NDArray
 from swarmctl.protocol.state import NO_TARGET, SearchMode
 
 from .jit_numpy import drop_stale_caches  # noqa: F401  (its import checks the kernel caches)
+from .rng_jit import lane_uniform
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 I64 = NDArray[np.int64]
+U64 = NDArray[np.uint64]
 
 _ROAMING, _SEARCH, _CAPTURE, _DONE = (int(m) for m in SearchMode)
 _NO = NO_TARGET
@@ -58,13 +61,16 @@ def _outranked(
 @numba.njit(cache=True)
 def divide_rows(
     step: int, readings: F64, capture_intensity: float, was_captured: B8, own_i: F64, gain: float, theta: float,
-    u: F64, mode0: I64, target0: I64, robot_id: I64, last_improve_step: I64, punished_until: I64,
+    seed: U64, step_key: np.uint64, stream: np.uint64, mode0: I64, target0: I64, robot_id: I64,
+    last_improve_step: I64, punished_until: I64,
     valid: B8, slot: I64, nb_captured: B8, nb_i: F64, nb_mode: I64, nb_target: I64, nb_id: I64,
     alliance_max: int, patience: int, punishment: int,
     captured: B8, captured_now: B8, stimulus: F64, mode: I64, target: I64, joined: I64, exited: I64, displaced: I64,
 ) -> None:  # fmt: skip
     """Fill the arrays after `punishment` (all (B, ...) outputs); `last_improve_step` and
-    `punished_until` are updated in place (the caller passes copies)."""
+    `punished_until` are updated in place (the caller passes copies). A roaming robot's response draw
+    (rng.uniform(seed, robot_id, step, stream, (M,)), `seed` and `step_key` as uint64 bits) is drawn
+    here, only for a target it has a stimulus from: the same number, for a few robots of the batch."""
     b, m = readings.shape
     n_slots = valid.shape[1]
     theta2 = theta * theta
@@ -117,7 +123,9 @@ def divide_rows(
             choice = 0
             for j in range(m):
                 s = stimulus[i, j]
-                responds = s > 0 and u[i, j] < s * s / (s * s + theta2)
+                responds = s > 0 and lane_uniform(seed[i], np.uint64(robot_id[i]), step_key, stream, j) < s * s / (
+                    s * s + theta2
+                )
                 ok = responds and not captured[i, j] and punished_until[i, j] <= step
                 allowed_s[j] = s if ok else -math.inf
                 if allowed_s[j] > allowed_s[choice]:

@@ -52,6 +52,14 @@ def _fill(out: NDArray[np.float64], i: int, h: np.uint64, lanes: int) -> None:
 
 
 @numba.njit(cache=True)
+def lane_uniform(seed: np.uint64, robot: np.uint64, step: np.uint64, stream: np.uint64, lane: int) -> float:
+    """One draw: rng.uniform(seed, robot, step, stream, lanes)[..., lane], for a kernel that needs it for
+    a few rows only (lane < the lanes' count)."""
+    h = _mix(_mix(_mix(_mix(seed) ^ robot) ^ step) ^ stream)
+    return np.float64(_mix(h + np.uint64(lane + 1) * _GOLDEN) >> _S11) * _TO_UNIT
+
+
+@numba.njit(cache=True)
 def uniform_rows(
     seed: NDArray[np.uint64], robot: NDArray[np.uint64], step: NDArray[np.uint64], stream: np.uint64, lanes: int,
     n: int,

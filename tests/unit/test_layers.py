@@ -49,7 +49,10 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "swarmctl.core.jit_numpy": (set(), {"numpy", "numba"}),
     "swarmctl.core.separation_jit": ({"swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
     "swarmctl.core.rng_jit": ({"swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
-    "swarmctl.core.division_jit": ({"swarmctl.protocol", "swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
+    "swarmctl.core.division_jit": (
+        {"swarmctl.protocol", "swarmctl.core.jit_numpy", "swarmctl.core.rng_jit"},
+        {"numpy", "numba"},
+    ),
     "swarmctl.core.avoid_jit": ({"swarmctl.protocol", "swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
     "swarmctl.core.roam_jit": ({"swarmctl.protocol", "swarmctl.core.jit_numpy", "swarmctl.core.spiral"},
                                {"numpy", "numba"}),

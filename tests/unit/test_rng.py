@@ -74,3 +74,22 @@ def test_one_lane_is_that_lane_of_every_lane_bit_for_bit():
         alone = rng.normal_at(seed[few], robot[few], step, lane[few], compiled=True)
         assert np.array_equal(alone.view(np.int64), want[few].view(np.int64))
     assert rng.normal_at(5, 3, 9, 1, compiled=True) == rng.normal(5, 3, 9, (2,))[1] == rng.normal_at(5, 3, 9, 1)
+
+
+def test_a_kernels_single_draw_is_that_lane_of_numpys():
+    """rng_jit.lane_uniform (the divide kernel draws a roaming robot's response with it, where it reads
+    one) against numpy's lanes, over negative and 64-bit seeds, robots and steps."""
+    import swarmctl.core.rng_jit as rng_jit
+
+    g = np.random.default_rng(4)
+    seed = g.integers(-(2**63), 2**63 - 1, 200, dtype=np.int64)
+    robot = g.integers(-5, 1000, 200)
+    for step in (0, 7, -3, 2**40):
+        want = rng.uniform(seed, robot, step, rng.STREAM_RESPONSE, (3,))
+        key = np.uint64(step & 0xFFFFFFFFFFFFFFFF)
+        for i in range(200):
+            for lane in range(3):
+                got = rng_jit.lane_uniform(
+                    seed[i].view(np.uint64), robot[i].view(np.uint64), key, np.uint64(rng.STREAM_RESPONSE), lane
+                )
+                assert got == want[i, lane]

@@ -18,7 +18,7 @@ from .. import rng
 from ..division import response_probability, stimulus
 from ..kernels import kernel
 from ..modes import ModeInputs, ModeRules, ModeUpdate, next_modes
-from ..state import B8, F64, Events, Observation, RobotState, message_rows
+from ..state import B8, Events, Observation, RobotState, message_rows
 from .hear import Neighbourhood
 from .perceive import Perception
 
@@ -36,9 +36,9 @@ def divide(
     inbox, readings, step = hood.inbox, obs.readings, obs.step
     m = cfg.model
     theta = m.response_threshold_factor * cfg.mission.detect_threshold
-    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (readings.shape[1],), compiled=compiled)
-    if compiled:
-        return _divide_compiled(cfg, st, per, hood, obs, u, theta)
+    if compiled:  # the kernel draws the few responses it reads itself
+        return _divide_compiled(cfg, st, per, hood, obs, theta)
+    u = rng.uniform(st.seed, st.robot_id, step, rng.STREAM_RESPONSE, (readings.shape[1],))
     gossip = (inbox.valid[..., None] & inbox.msg.captured).any(axis=1)
     captured_now = (readings >= cfg.mission.capture_intensity) & ~st.captured & ~gossip
     captured = st.captured | gossip | captured_now
@@ -63,7 +63,7 @@ def divide(
 
 
 def _divide_compiled(
-    cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, u: F64, theta: float
+    cfg: RobotConfig, st: RobotState, per: Perception, hood: Neighbourhood, obs: Observation, theta: float
 ) -> Division:
     """`divide` by the numba kernel, one robot at a time: the same result."""
     inbox, readings = hood.inbox, obs.readings
@@ -78,8 +78,8 @@ def _divide_compiled(
     assert shapes == [(r, m), (r, m), (r,), (r,), (r,)], "divide: neighbour messages disagree"
     assert all(s.shape == (b, k) for _, s in fields), "divide: neighbour slots disagree"
     assert m >= 1 and inbox.valid.shape == (b, k)
-    assert st.captured.shape == per.own_i.shape == u.shape == (b, m)
-    assert st.mode.shape == st.target.shape == st.robot_id.shape == (b,)
+    assert st.captured.shape == per.own_i.shape == (b, m)
+    assert st.mode.shape == st.target.shape == st.robot_id.shape == st.seed.shape == (b,)
     assert st.target.max(initial=-1) < m, "divide: a target beyond the frequencies"
     assert per.last_improve_step.shape == st.punished_until.shape == (b, m)
     rules = cfg.model
@@ -89,8 +89,10 @@ def _divide_compiled(
     last_improve, punished = per.last_improve_step.copy(), st.punished_until.copy()
     kernel("division_jit").divide_rows(
         obs.step, np.ascontiguousarray(readings), cfg.mission.capture_intensity, np.ascontiguousarray(st.captured),
-        np.ascontiguousarray(per.own_i), rules.indirect_stimulus_gain, theta, np.ascontiguousarray(u),
-        np.ascontiguousarray(st.mode), np.ascontiguousarray(st.target), np.ascontiguousarray(st.robot_id),
+        np.ascontiguousarray(per.own_i), rules.indirect_stimulus_gain, theta,
+        np.ascontiguousarray(st.seed, np.int64).view(np.uint64), np.uint64(obs.step & 0xFFFFFFFFFFFFFFFF),
+        np.uint64(rng.STREAM_RESPONSE), np.ascontiguousarray(st.mode), np.ascontiguousarray(st.target),
+        np.ascontiguousarray(st.robot_id),
         last_improve, punished, np.ascontiguousarray(inbox.valid), slot, nb_captured, nb_i, nb_mode, nb_target, nb_id,
         rules.alliance_max, rules.exit_patience_steps, rules.punishment_steps,
         captured, captured_now, np.empty((b, m)), mode, target, joined, exited, displaced,
