@@ -24,11 +24,12 @@ _BLOCK_SLOTS = 2048  # slots per block: three scratch arrays of 16 KiB
 
 @numba.njit(cache=True)
 def hear_rows(
-    pos: F64, other: F64, slot: I64, valid: B8, comm_range_m: float, delta: F64, dist: F64, heard: B8
-) -> None:
+    pos: F64, other: F64, slot: I64, valid: B8, comm_range_m: float, vectors: bool, delta: F64, dist: F64,
+    heard: B8,
+) -> None:  # fmt: skip
     """pos (B, 2); the neighbours' positions are rows slot (B, K) of other (R, 2); valid (B, K). Fill
-    delta (B, K, 2) from each neighbour to the robot, dist (B, K) (+inf where not heard) and heard
-    (B, K) (valid and within Rcom). Every slot's length is computed, in SIMD lanes (np_hypot_many):
+    dist (B, K) (+inf where not heard), heard (B, K) (valid and within Rcom) and, if `vectors`, delta
+    (B, K, 2) from each neighbour to the robot. Every slot's length is computed, in SIMD lanes (np_hypot_many):
     cheaper than deciding slot by slot which ones need it."""
     b, k = valid.shape
     # In blocks of rows, so that the lengths' scratch stays in the core's cache: over the whole batch at
@@ -42,7 +43,8 @@ def hear_rows(
             for j in range(k):
                 q = slot[i0 + i, j]
                 dx, dy = px - other[q, 0], py - other[q, 1]
-                delta[i0 + i, j, 0], delta[i0 + i, j, 1] = dx, dy
+                if vectors:
+                    delta[i0 + i, j, 0], delta[i0 + i, j, 1] = dx, dy
                 xs[i * k + j], ys[i * k + j] = dx, dy
         np_hypot_many(xs[: n * k], ys[: n * k], lengths[: n * k])
         for i in range(n):

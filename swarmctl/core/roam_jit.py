@@ -40,7 +40,8 @@ def roam_rows(
     cmd: F64, center: F64, phi: F64,
 ) -> None:  # fmt: skip
     """Fill cmd (B, 2), center (B, 2), phi (B,) as `_roam` returns them. start (B,): each robot's
-    spiral start angle; delta, dist: hear's geometry (dist +inf where not heard)."""
+    spiral start angle; delta, dist: hear's geometry (dist +inf where not heard; delta read only for APF
+    roaming, and may be empty otherwise)."""
     b, k = dist.shape
     a = pitch / (2.0 * np.pi)
     fx_terms = np.empty(max(k, 1))

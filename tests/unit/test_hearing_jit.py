@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import swarmctl.core.hearing_jit as hearing_jit
-from swarmctl.config import scenario
+from swarmctl.config import Roaming, scenario
 from swarmctl.core.stages.hear import hear
 from swarmctl.core.state import Inbox, IndexedMessages, Observation
 from tests.helpers import count_calls
@@ -16,11 +16,15 @@ from tests.helpers import count_calls
 pytestmark = pytest.mark.unit
 
 CFG = scenario(robots=2).robot_config()
+APF = scenario(robots=2, roaming=Roaming.APF_SPIRAL).robot_config()  # the kernel writes the vectors then
 
 
+@pytest.mark.parametrize("cfg", [CFG, APF], ids=["spiral", "apf"])
 @pytest.mark.parametrize("indexed", [False, True])
 @pytest.mark.parametrize("k", [0, 1, 7, 40])
-def test_compiled_hearing_is_numpys_bit_for_bit(k, indexed, monkeypatch):
+def test_compiled_hearing_is_numpys_bit_for_bit(k, indexed, cfg, monkeypatch):
+    """Without APF roaming the compiled neighbourhood works its vectors out on first use instead: the
+    same numbers either way."""
     calls = count_calls(monkeypatch, hearing_jit, "hear_rows")
     rng = np.random.default_rng(k)
     b, rcom = 2000, CFG.model.comm_range_m
@@ -52,8 +56,8 @@ def test_compiled_hearing_is_numpys_bit_for_bit(k, indexed, monkeypatch):
     obs = Observation(pos, np.full((b, 1), np.nan), 3)
     inbox = Inbox(valid=valid, msg=msg)  # type: ignore[arg-type]
     with np.errstate(invalid="ignore"):
-        want = hear(CFG, obs, inbox)
-        got = hear(CFG, obs, inbox, compiled=True)
+        want = hear(cfg, obs, inbox)
+        got = hear(cfg, obs, inbox, compiled=True)
     assert got.inbox.msg is msg
     assert np.array_equal(got.inbox.valid, want.inbox.valid)
     for a, w in ((got.delta_m, want.delta_m), (got.dist_m, want.dist_m)):
@@ -70,7 +74,7 @@ def test_compiled_hearing_is_numpys_bit_for_bit(k, indexed, monkeypatch):
 def test_an_infinite_range_hears_as_numpy_does():
     """With Rcom = inf numpy's `dist <= Rcom` holds for unheard slots too (their distance is +inf); the
     kernel gives the same neighbourhood. (A configuration cannot ask for it: ranges must be finite.)"""
-    cfg = SimpleNamespace(model=SimpleNamespace(comm_range_m=np.inf))
+    cfg = SimpleNamespace(model=SimpleNamespace(comm_range_m=np.inf, roaming=Roaming.SPIRAL))
     rng = np.random.default_rng(3)
     b, k = 300, 9
     pos, other = rng.uniform(0.0, 1000.0, (b, 2)), rng.uniform(0.0, 1000.0, (b, k, 2))

@@ -6,22 +6,33 @@ episode): a message counts only if its sender was within Rcom when it spoke (§2
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from swarmctl.config import RobotConfig
+from swarmctl.config import Roaming, RobotConfig
 
 from ..apf import pair_geometry
 from ..kernels import kernel
 from ..state import F64, Inbox, Observation, message_rows
 
 
-@dataclass
 class Neighbourhood:
-    inbox: Inbox  # `valid` now marks the messages heard within Rcom
-    delta_m: F64  # (B, K, 2) from each neighbour to the robot
-    dist_m: F64  # (B, K) distance to each neighbour; +inf where not heard
+    """What the robot heard: `inbox` (its `valid` now marks the messages heard within Rcom), `dist_m`
+    (B, K) the distance to each neighbour (+inf where not heard) and `delta_m` (B, K, 2) the vector
+    from each neighbour to the robot. Given None, `delta_m` is worked out from `pos_m` on first use
+    (the same subtraction): the compiled stages read it only for APF roaming."""
+
+    def __init__(self, inbox: Inbox, delta_m: F64 | None, dist_m: F64, *, pos_m: F64 | None = None):
+        if delta_m is None and pos_m is None:
+            raise ValueError("a neighbourhood without its vectors needs the robots' positions")
+        self.inbox, self.dist_m = inbox, dist_m
+        self._delta_m, self._pos_m = delta_m, pos_m
+
+    @property
+    def delta_m(self) -> F64:
+        if self._delta_m is None:
+            assert self._pos_m is not None
+            self._delta_m = self._pos_m[:, None, :] - self.inbox.msg.pos_m
+        return self._delta_m
 
 
 def hear(cfg: RobotConfig, obs: Observation, inbox: Inbox, *, compiled: bool = False) -> Neighbourhood:
@@ -38,9 +49,12 @@ def _hear_compiled(cfg: RobotConfig, obs: Observation, inbox: Inbox) -> Neighbou
     other, slot = message_rows(inbox.msg, "pos_m")
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
     assert obs.pos_m.shape == (b, 2) and other.shape[1:] == (2,) and slot.shape == (b, k), "hear: slots disagree"
-    delta, dist, heard = np.empty((b, k, 2)), np.empty((b, k)), np.empty((b, k), bool)
+    # the vectors are written only where a compiled stage reads them (APF roaming): 16 bytes a slot
+    vectors = cfg.model.roaming == Roaming.APF_SPIRAL
+    delta, dist, heard = np.empty((b, k, 2) if vectors else (0, 0, 2)), np.empty((b, k)), np.empty((b, k), bool)
+    pos = np.ascontiguousarray(obs.pos_m, np.float64)
     kernel("hearing_jit").hear_rows(
-        np.ascontiguousarray(obs.pos_m, np.float64), other.astype(np.float64, copy=False), slot,
-        np.ascontiguousarray(inbox.valid, bool), float(cfg.model.comm_range_m), delta, dist, heard,
+        pos, other.astype(np.float64, copy=False), slot, np.ascontiguousarray(inbox.valid, bool),
+        float(cfg.model.comm_range_m), vectors, delta, dist, heard,
     )  # fmt: skip
-    return Neighbourhood(Inbox(valid=heard, msg=inbox.msg), delta, dist)
+    return Neighbourhood(Inbox(valid=heard, msg=inbox.msg), delta if vectors else None, dist, pos_m=pos)

@@ -268,7 +268,10 @@ def _roam_compiled(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood
     m, mission = cfg.model, cfg.mission
     b, k = hood.dist_m.shape
     # the kernel is not bounds-checked: shapes that numpy would refuse must not reach it
-    assert hood.delta_m.shape == (b, k, 2) and pos_m.shape == st.spiral_center_m.shape == (b, 2)
+    apf = m.roaming == Roaming.APF_SPIRAL  # only APF roaming reads the vectors (hear writes them only then)
+    delta = np.ascontiguousarray(hood.delta_m) if apf else np.empty((0, 0, 2))
+    assert not apf or delta.shape == (b, k, 2)
+    assert pos_m.shape == st.spiral_center_m.shape == (b, 2)
     assert mode.shape == st.mode.shape == st.spiral_phi.shape == (b,)
     ang = spiral_start_angle(cfg, st.seed, st.robot_id)  # one angle for all (Eq. 2 as printed), or one each
     start = np.full(b, ang) if np.ndim(ang) == 0 else np.ascontiguousarray(np.broadcast_to(ang, (b,)), np.float64)
@@ -277,8 +280,7 @@ def _roam_compiled(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood
     kernel("roam_jit").roam_rows(
         np.ascontiguousarray(mode), np.ascontiguousarray(st.mode), np.ascontiguousarray(pos_m),
         np.ascontiguousarray(st.spiral_center_m), np.ascontiguousarray(st.spiral_phi), start,
-        np.ascontiguousarray(hood.delta_m), np.ascontiguousarray(hood.dist_m),
-        m.roaming == Roaming.APF_SPIRAL, m.apf_eq6 == Eq6Reading.CENTRE, bool((mode == _ROAMING).any()),
+        delta, np.ascontiguousarray(hood.dist_m), apf, m.apf_eq6 == Eq6Reading.CENTRE, bool((mode == _ROAMING).any()),
         m.apf_gravity * m.apf_mass**2,
         m.apf_r1_m, m.apf_r2_m, m.apf_r3_m, m.apf_attraction_k, mission.vmax_mps, mission.step_s,
         cfg.spiral_pitch_m, mission.vmax_mps * mission.step_s, float(w), float(h), float(np.hypot(w, h)),
