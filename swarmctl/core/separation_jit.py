@@ -115,6 +115,9 @@ def filter_rows(
     spare = 7 + n_ring  # the desired setpoint's own slot, after the candidates and the ring
     cand = np.empty((spare + 1, 2))
     viol = np.empty(spare + 1)
+    cost = np.empty(7)
+    order = np.zeros(7, np.int64)
+    tried = 0
     g1 = gamma * (1.0 - gamma)
     n_pt = 2 * n_m
     for r in range(n_rows):
@@ -206,8 +209,38 @@ def filter_rows(
                 for s in range(7):  # the fence, as separate._fence
                     cand[s, 0] = _fence_one(px, cand[s, 0], lo_x, hi_x, dt)
                     cand[s, 1] = _fence_one(py, cand[s, 1], lo_y, hi_y, dt)
-                first, last, stage = 0, 7, 1
-                continue
+                # separation.pick takes the nearest clean candidate, so they are tried nearest first and
+                # the first clean one is the pick, usually the first or second tried instead of all
+                # seven. That holds where every key is a number: a clean key (its cost) then sorts
+                # before any other (1e6 + ...), and argmin's ties go to the lower index, as here.
+                # With finite inputs no violation is NaN; otherwise all seven are tried, as numpy does.
+                fast = _finite_row(dx, dy, v0x, v0y, k, ok, u, gap, targets, n_pt, pt_ok, u_pt, gap_pt, gap_blind)
+                for s in range(7):
+                    cost[s] = np_hypot(cand[s, 0] - dx, cand[s, 1] - dy)
+                    fast = fast and cost[s] < 1e6
+                    a = s  # a stable insertion: ties keep index order
+                    while a > 0 and cost[order[a - 1]] > cost[s]:
+                        order[a] = order[a - 1]
+                        a -= 1
+                    order[a] = s
+                if not fast:
+                    first, last, stage = 0, 7, 1
+                    continue
+                tried, stage = -1, 3  # none tried yet: stage 3 below goes on to the nearest
+            if stage == 3:  # the candidate order[tried] was evaluated: the pick if clean, else the next
+                if tried >= 0 and not viol[order[tried]] > _CLEAN:
+                    cmd[g, 0], cmd[g, 1] = cand[order[tried], 0], cand[order[tried], 1]
+                    break
+                tried += 1
+                # a candidate that is the desired setpoint to the bit (the full one, fenced again; a
+                # slide with nothing to take away) breaks the rules as it does: not evaluated again
+                while tried < 7 and _same_bits(cand[order[tried], 0], dx) and _same_bits(cand[order[tried], 1], dy):
+                    viol[order[tried]] = viol[spare]
+                    tried += 1
+                if tried < 7:
+                    first, last = order[tried], order[tried] + 1
+                    continue
+                stage = 1  # none of the seven is clean: all are evaluated, on to the ring below
             if stage == 1:
                 lowest = math.inf
                 for s in range(7):
@@ -221,6 +254,33 @@ def filter_rows(
             best = _pick(dx, dy, cand, viol, last)
             cmd[g, 0], cmd[g, 1] = cand[best, 0], cand[best, 1]
             break
+
+
+@numba.njit(cache=True, inline="always")
+def _same_bits(a: float, b: float) -> bool:
+    """a and b are the same float, sign of zero included (NaN never: it is no candidate's)."""
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
+
+
+@numba.njit(cache=True)
+def _finite_row(
+    dx: float, dy: float, v0x: float, v0y: float, k: int, ok: B8, u: F64, gap: F64, targets: bool, n_pt: int,
+    pt_ok: B8, u_pt: F64, gap_pt: F64, gap_blind: F64,
+) -> bool:  # fmt: skip
+    """Is everything a candidate's violation is computed from a finite number (so that no violation of
+    a finite candidate is NaN)? The desired setpoint, the velocity, and the packed neighbours' and
+    targets' bearings and gaps that are read."""
+    fin = math.isfinite(dx) and math.isfinite(dy) and math.isfinite(v0x) and math.isfinite(v0y)
+    for q in range(k):
+        if ok[q]:
+            fin = fin and math.isfinite(u[q, 0]) and math.isfinite(u[q, 1]) and math.isfinite(gap[q])
+    if targets:
+        for p in range(n_pt):
+            if pt_ok[p]:
+                fin = fin and math.isfinite(u_pt[p, 0]) and math.isfinite(u_pt[p, 1]) and math.isfinite(gap_pt[p])
+        for j in range(gap_blind.shape[0]):
+            fin = fin and math.isfinite(gap_blind[j])
+    return fin
 
 
 @numba.njit(cache=True)
