@@ -135,6 +135,10 @@ def filter_rows(
                     a -= 1
                 sel[a] = j
                 n_near += 1
+        if n_near == 0 and not row_t[r]:
+            # near nothing after all (its neighbours were within a step's reach of it, not now): every
+            # term is zero, so the desired setpoint is clean and stays (its row adds nothing to `k`)
+            continue
         fill = n_near
         for j in range(n_slots):
             if fill >= k:
