@@ -18,7 +18,7 @@ import csv
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -106,6 +106,14 @@ def run_group(base: Scenario, group: Group, reps: int, seed: int) -> tuple[Group
             inits.append(initial_conditions(pcfg.world, s))
     res = run_episodes(cfg, seeds, stop=group.stop, inits=inits)
     return group, [res[p * reps : (p + 1) * reps] for p in range(len(TARGET_POSITIONS))]
+
+
+def import_reporting() -> None:
+    """Import what the report of an experiment needs (scipy's statistics, matplotlib: ~2 s here) now,
+    while the workers run its batches, rather than after the last one."""
+    import scipy.stats  # noqa: F401
+
+    from . import plots  # noqa: F401
 
 
 def mean_ci95(x: Sequence[float]) -> tuple[float, float]:
@@ -271,9 +279,11 @@ def run_groups(
     progress: bool,
     desc: str,
     scheduler: str | None = None,
+    meanwhile: Callable[[], object] | None = None,
 ) -> dict[tuple[Group, int], list[EpisodeResult]]:
     """Every group at every target position, `reps` episodes each, over `jobs` worker processes (or the
-    Dask cluster at `scheduler`), with a progress bar: {(group, position index): episodes}."""
+    Dask cluster at `scheduler`), with a progress bar: {(group, position index): episodes}.
+    `meanwhile()`: run while the workers work (workers.completed)."""
     from tqdm import tqdm
 
     raw: dict[tuple[Group, int], list[EpisodeResult]] = {}
@@ -281,7 +291,8 @@ def run_groups(
     bar = tqdm(total=total, unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
     # Longest groups first so the workers finish together.
     order = sorted(groups, key=lambda g: (g.roaming != Roaming.SPIRAL or g.experiment == Experiment.EXP2, -g.robots))
-    for _, (g, per_pos) in completed(run_group, [(base, g, reps, seed) for g in order], jobs=jobs, scheduler=scheduler):
+    calls = [(base, g, reps, seed) for g in order]
+    for _, (g, per_pos) in completed(run_group, calls, jobs=jobs, scheduler=scheduler, meanwhile=meanwhile):
         for p, eps in enumerate(per_pos):
             raw[(g, p)] = eps
         bar.update(len(TARGET_POSITIONS) * reps)
@@ -304,7 +315,7 @@ def run_experiment(
     groups = paper_groups(which)
     t0 = time.perf_counter()
     raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc=f"experiment {which}",
-                     scheduler=scheduler)  # fmt: skip
+                     scheduler=scheduler, meanwhile=import_reporting)  # fmt: skip
     wall = time.perf_counter() - t0
     rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     comps = compare(raw)
@@ -313,7 +324,7 @@ def run_experiment(
     write_csv(out_dir / "comparison.csv", [comparison_row(c) for c in comps], COMPARISON_COLUMNS)
     from .plots import experiment_figures
 
-    experiment_figures(rows, out_dir)
+    experiment_figures(rows, out_dir, jobs=jobs if scheduler is None else 1)
     return rows, comps, wall
 
 

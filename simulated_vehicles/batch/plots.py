@@ -12,48 +12,58 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Path]:
+def experiment_figures(rows: Sequence[dict[str, Any]], out_dir: Path, *, jobs: int = 1) -> list[Path]:
     """One PNG per paper figure: mean steps and mean path per robot against the target position,
     both algorithms, 95 % confidence bars; the steps panel also shows the travel bound of what the
-    experiment stops on ((D - Rmax) / Vmax to a first detection, (D - lambda) / Vmax to a capture)."""
-    paths = []
-    for fig in sorted({int(r["figure"]) for r in rows}):
-        sel = [r for r in rows if int(r["figure"]) == fig]
-        first = sel[0]
-        f, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-        for alg in sorted({r["algorithm"] for r in sel}, key=lambda a: (a.startswith("M"), a)):
-            rs = sorted((r for r in sel if r["algorithm"] == alg), key=lambda r: r["target_x"])
-            xs = [r["target_x"] for r in rs]
-            ax1.errorbar(
-                xs, [r["steps_mean"] for r in rs], yerr=[r["steps_ci95"] for r in rs], marker="o", capsize=3, label=alg
-            )
-            ax2.errorbar(
-                xs, [r["path_mean"] for r in rs], yerr=[r["path_ci95"] for r in rs], marker="o", capsize=3, label=alg
-            )
-        rs = sorted(sel, key=lambda r: r["target_x"])
-        stop = "first detection" if first["experiment"] == "exp1" else "capture"
-        bound_label = "(D - Rmax) / Vmax" if first["experiment"] == "exp1" else "(D - lambda) / Vmax"
-        bounds: dict[float, list[float]] = {}
-        for r in rs:
-            bounds.setdefault(r["target_x"], []).append(r["travel_bound_steps"])
-        xs_b = sorted(bounds)
-        ax1.plot(xs_b, [sum(bounds[x]) / len(bounds[x]) for x in xs_b], "k--", lw=1, label=bound_label)
-        ax1.set_ylabel(f"mean steps to {stop}")
-        ax2.set_ylabel("mean path length per robot (m)")
-        for ax in (ax1, ax2):
-            ax.set_xlabel("target position (x = y, m)")
-            ax.grid(alpha=0.3)
-            ax.legend()
-        f.suptitle(
-            f"Fig. {fig}: {first['experiment']}, {first['robots']} robots, detect range "
-            f"{first['detect_range_m']:.0f} m ({first['reps']} reps per point)"
+    experiment stops on ((D - Rmax) / Vmax to a first detection, (D - lambda) / Vmax to a capture).
+    Drawn over `jobs` processes (forked: matplotlib takes ~0.4 s a figure here, eight for the paper)."""
+    per_fig = [[r for r in rows if int(r["figure"]) == fig] for fig in sorted({int(r["figure"]) for r in rows})]
+    if jobs <= 1 or len(per_fig) <= 1:
+        return [experiment_figure(sel, out_dir) for sel in per_fig]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(min(jobs, len(per_fig)), mp_context=multiprocessing.get_context("fork")) as pool:
+        return list(pool.map(experiment_figure, per_fig, [out_dir] * len(per_fig)))
+
+
+def experiment_figure(sel: Sequence[dict[str, Any]], out_dir: Path) -> Path:
+    """One paper figure from its rows (experiment_figures)."""
+    fig = int(sel[0]["figure"])
+    first = sel[0]
+    f, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for alg in sorted({r["algorithm"] for r in sel}, key=lambda a: (a.startswith("M"), a)):
+        rs = sorted((r for r in sel if r["algorithm"] == alg), key=lambda r: r["target_x"])
+        xs = [r["target_x"] for r in rs]
+        ax1.errorbar(
+            xs, [r["steps_mean"] for r in rs], yerr=[r["steps_ci95"] for r in rs], marker="o", capsize=3, label=alg
         )
-        f.tight_layout()
-        p = out_dir / f"fig{fig}_{first['experiment']}_{first['robots']}robots_R{first['detect_range_m']:.0f}.png"
-        f.savefig(p, dpi=110)
-        plt.close(f)
-        paths.append(p)
-    return paths
+        ax2.errorbar(
+            xs, [r["path_mean"] for r in rs], yerr=[r["path_ci95"] for r in rs], marker="o", capsize=3, label=alg
+        )
+    rs = sorted(sel, key=lambda r: r["target_x"])
+    stop = "first detection" if first["experiment"] == "exp1" else "capture"
+    bound_label = "(D - Rmax) / Vmax" if first["experiment"] == "exp1" else "(D - lambda) / Vmax"
+    bounds: dict[float, list[float]] = {}
+    for r in rs:
+        bounds.setdefault(r["target_x"], []).append(r["travel_bound_steps"])
+    xs_b = sorted(bounds)
+    ax1.plot(xs_b, [sum(bounds[x]) / len(bounds[x]) for x in xs_b], "k--", lw=1, label=bound_label)
+    ax1.set_ylabel(f"mean steps to {stop}")
+    ax2.set_ylabel("mean path length per robot (m)")
+    for ax in (ax1, ax2):
+        ax.set_xlabel("target position (x = y, m)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    f.suptitle(
+        f"Fig. {fig}: {first['experiment']}, {first['robots']} robots, detect range "
+        f"{first['detect_range_m']:.0f} m ({first['reps']} reps per point)"
+    )
+    f.tight_layout()
+    p = out_dir / f"fig{fig}_{first['experiment']}_{first['robots']}robots_R{first['detect_range_m']:.0f}.png"
+    f.savefig(p, dpi=110)
+    plt.close(f)
+    return p
 
 
 def episode_map(

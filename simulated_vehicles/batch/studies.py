@@ -25,6 +25,7 @@ from .experiment import (
     TARGET_POSITIONS,
     Experiment,
     Group,
+    import_reporting,
     paper_groups,
     run_groups,
     summarise,
@@ -152,7 +153,7 @@ def run_ablation(
     groups = ablation_groups()
     t0 = time.perf_counter()
     raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="ablation",
-                     scheduler=scheduler)  # fmt: skip
+                     scheduler=scheduler, meanwhile=import_reporting)  # fmt: skip
     wall = time.perf_counter() - t0
     rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     effs = effects(raw)
@@ -217,7 +218,7 @@ def run_bound(
     groups = bound_groups()
     t0 = time.perf_counter()
     raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="bound: paper points",
-                     scheduler=scheduler)  # fmt: skip
+                     scheduler=scheduler, meanwhile=import_reporting)  # fmt: skip
     rows: list[dict[str, Any]] = []
     for g in groups:
         for p, tgt in enumerate(TARGET_POSITIONS):

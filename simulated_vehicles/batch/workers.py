@@ -23,23 +23,33 @@ class SchedulerError(RuntimeError):
 
 
 def completed(
-    fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], *, jobs: int, scheduler: str | None = None
-) -> Iterator[tuple[int, Any]]:
+    fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], *, jobs: int, scheduler: str | None = None,
+    meanwhile: Callable[[], object] | None = None,
+) -> Iterator[tuple[int, Any]]:  # fmt: skip
     """fn(*calls[i]) for every i, yielded as (i, result) in the order they finish: on the Dask cluster
-    at `scheduler` if one is given, else over `jobs` local processes (1: in this process)."""
+    at `scheduler` if one is given, else over `jobs` local processes (1: in this process).
+    `meanwhile()` runs here once every call is handed out, while the workers work (an experiment
+    imports what its report needs then: ~2 s that would otherwise follow the last batch)."""
     if scheduler is not None:
-        yield from _on_dask(fn, calls, scheduler)
+        yield from _on_dask(fn, calls, scheduler, meanwhile)
     elif jobs <= 1:
+        if meanwhile is not None:
+            meanwhile()
         for i, args in enumerate(calls):
             yield i, fn(*args)
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futs = {pool.submit(fn, *args): i for i, args in enumerate(calls)}
+            # the workers are forked by now (at the submits), so nothing imported here is forked mid-way
+            if meanwhile is not None:
+                meanwhile()
             for fut in as_completed(futs):
                 yield futs[fut], fut.result()
 
 
-def _on_dask(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], scheduler: str) -> Iterator[tuple[int, Any]]:
+def _on_dask(
+    fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], scheduler: str, meanwhile: Callable[[], object] | None
+) -> Iterator[tuple[int, Any]]:
     try:
         from dask import distributed
     except ImportError:
@@ -52,5 +62,7 @@ def _on_dask(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], scheduler
         # pure=False: two identical calls are two batches (Dask would otherwise run one and share it)
         futs = [client.submit(fn, *args, pure=False) for args in calls]
         index = {f.key: i for i, f in enumerate(futs)}
+        if meanwhile is not None:
+            meanwhile()
         for fut in distributed.as_completed(futs):
             yield index[fut.key], fut.result()
