@@ -56,9 +56,8 @@ from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_out
 
 from .autopilot import Autopilot
 from .fleet import HOMES, SENSORS
-from .kinematics import warm_up
 from .streams import VehicleStreams
-from .world import World, initial_conditions
+from .world import World, initial_conditions, warm_up
 
 DEFAULT_BASE_PORT = GCS_UDP_PORT + 10  # vehicle k on base + k, clear of the GCS port
 DEFAULT_GCS = ("127.0.0.1", GCS_UDP_PORT)
@@ -238,7 +237,7 @@ class VehicleHost:
         except BaseException:
             self.close()
             raise
-        warm_up()  # load (or compile) the numba kernel now, not inside the first tick
+        warm_up()  # load (or compile) the world's numba kernels now, not inside a tick
         self._by_fd = {v.sock.fileno(): v for v in self.vehicles}
         self._indices = np.array([v.index for v in self.vehicles], dtype=np.intp)
         if self._truth_path is not None:

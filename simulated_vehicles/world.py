@@ -22,6 +22,7 @@ from swarmctl.config import WorldConfig
 from swarmctl.core import rng
 from swarmctl.core.signal import expected_intensity
 
+from . import kinematics
 from .kinematics import Bodies, Limits, fly_step
 
 F64 = NDArray[np.float64]
@@ -95,6 +96,14 @@ def _random_targets(cfg: WorldConfig, g: np.random.Generator, start: F64, size: 
         if len(out) == cfg.n_targets:
             return np.array(out)
     raise ValueError("cannot place the targets: area too small for targets_count and target_min_start_distance_m")
+
+
+def warm_up() -> None:
+    """Load (or compile) the world's numba kernels now, the flight's and the sensor noise's, so that
+    neither the first tick nor the first detection (when the noise is first drawn) stalls a host."""
+    kinematics.warm_up()
+    one = np.zeros(1, np.int64)
+    rng.normal_at(one, one, 0, one, compiled=True)
 
 
 class World:

@@ -269,6 +269,11 @@ def compare(raw: dict[tuple[Group, int], list[EpisodeResult]]) -> list[Compariso
     return out
 
 
+def longest_first(groups: Sequence[Group]) -> list[Group]:
+    """The groups, longest batches first (by a rule of thumb), so that the workers finish together."""
+    return sorted(groups, key=lambda g: (g.roaming != Roaming.SPIRAL or g.experiment == Experiment.EXP2, -g.robots))
+
+
 def run_groups(
     groups: Sequence[Group],
     *,
@@ -289,9 +294,7 @@ def run_groups(
     raw: dict[tuple[Group, int], list[EpisodeResult]] = {}
     total = len(groups) * len(TARGET_POSITIONS) * reps
     bar = tqdm(total=total, unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
-    # Longest groups first so the workers finish together.
-    order = sorted(groups, key=lambda g: (g.roaming != Roaming.SPIRAL or g.experiment == Experiment.EXP2, -g.robots))
-    calls = [(base, g, reps, seed) for g in order]
+    calls = [(base, g, reps, seed) for g in longest_first(groups)]
     for _, (g, per_pos) in completed(run_group, calls, jobs=jobs, scheduler=scheduler, meanwhile=meanwhile):
         for p, eps in enumerate(per_pos):
             raw[(g, p)] = eps

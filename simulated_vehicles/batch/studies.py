@@ -26,7 +26,9 @@ from .experiment import (
     Experiment,
     Group,
     import_reporting,
+    longest_first,
     paper_groups,
+    run_group,
     run_groups,
     summarise,
     write_csv,
@@ -183,6 +185,11 @@ def bound_groups() -> list[Group]:
     return out
 
 
+def _bound_batch(kind: str, args: tuple[Any, ...]) -> Any:
+    """One batch of the bound study: a group at the paper's points (run_group) or an environment."""
+    return _environment(*args) if kind == "environment" else run_group(*args)
+
+
 def _environment(base: Scenario, side_m: float, stack: Stack, reps: int, seed: int) -> tuple[str, float, list[Any]]:
     roam, search = stack.parts
     sc = base.replace(area_width_m=side_m, area_height_m=side_m, robots=ENV_ROBOTS, targets=(),
@@ -216,9 +223,27 @@ def run_bound(
     from tqdm import tqdm
 
     groups = bound_groups()
+    jobs_env = [(side, st) for side in ENVIRONMENTS for st in Stack]
     t0 = time.perf_counter()
-    raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc="bound: paper points",
-                     scheduler=scheduler, meanwhile=import_reporting)  # fmt: skip
+    # One pool for both parts, the environments (whole missions, the longest batches) first, so that
+    # neither part ends with a worker idle while the other finishes its last batch.
+    calls: list[tuple[Any, ...]] = [("environment", (base, side, st, reps, seed)) for side, st in jobs_env]
+    calls += [("group", (base, g, reps, seed)) for g in longest_first(groups)]
+    total = len(jobs_env) * reps + len(groups) * len(TARGET_POSITIONS) * reps
+    bar = tqdm(total=total, unit="ep", desc="bound", disable=not progress, dynamic_ncols=True)
+    raw: dict[tuple[Group, int], list[EpisodeResult]] = {}
+    results: dict[tuple[str, float], list[EpisodeResult]] = {}
+    for i, out in completed(_bound_batch, calls, jobs=jobs, scheduler=scheduler, meanwhile=import_reporting):
+        if calls[i][0] == "environment":
+            name, side, eps = out
+            results[(name, side)] = eps
+            bar.update(reps)
+        else:
+            g, per_pos = out
+            for p, pos_eps in enumerate(per_pos):
+                raw[(g, p)] = pos_eps
+            bar.update(len(TARGET_POSITIONS) * reps)
+    bar.close()
     rows: list[dict[str, Any]] = []
     for g in groups:
         for p, tgt in enumerate(TARGET_POSITIONS):
@@ -230,14 +255,6 @@ def run_bound(
                 "travel_bound_steps": r["travel_bound_steps"], "steps_ratio": r["steps_ratio"],
                 "robot_contacts": r["robot_contacts"], "target_contacts": r["target_contacts"],
             })  # fmt: skip
-    jobs_env = [(side, st) for side in ENVIRONMENTS for st in Stack]
-    bar = tqdm(total=len(jobs_env), unit="env", desc="bound: environments", disable=not progress, dynamic_ncols=True)
-    results: dict[tuple[str, float], list[EpisodeResult]] = {}
-    calls = [(base, side, st, reps, seed) for side, st in jobs_env]
-    for _, (name, side, eps) in completed(_environment, calls, jobs=jobs, scheduler=scheduler):
-        results[(name, side)] = eps
-        bar.update(1)
-    bar.close()
     for side, st in jobs_env:
         eps = results[(str(st), side)]
         ok = [e for e in eps if e.completed]
