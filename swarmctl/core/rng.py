@@ -82,9 +82,14 @@ def _flat_keys(
     """The draws' shape, and each coordinate as the kernel takes it: all its values, or one."""
     keys = [_u64(seed), _u64(robot), _u64(step)]
     shape = np.broadcast_shapes(*(k.shape for k in keys))
-    flat = [k.reshape(1) if k.size == 1 else k.ravel() if k.shape == shape else np.broadcast_to(k, shape).ravel()
-            for k in keys]  # fmt: skip
-    return shape, flat
+    return shape, [_flat(k, shape) for k in keys]
+
+
+def _flat(k: NDArray[np.uint64], shape: tuple[int, ...]) -> NDArray[np.uint64]:
+    """A coordinate as a kernel takes it: its one value, or all its values broadcast to `shape`, flat."""
+    if k.size == 1:
+        return k.reshape(1)
+    return k.ravel() if k.shape == shape else np.broadcast_to(k, shape).ravel()  # ravel: C-ordered
 
 
 def _uniform_compiled(
@@ -149,9 +154,7 @@ def _uniform_lane_pair_compiled(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     keys = [_u64(seed), _u64(robot), _u64(step), _u64(lane)]
     shape = np.broadcast_shapes(*(k.shape for k in keys))
-    s, r, t, j = (
-        k.reshape(1) if k.size == 1 else np.ascontiguousarray(np.broadcast_to(k, shape)).ravel() for k in keys
-    )
+    s, r, t, j = (_flat(k, shape) for k in keys)
     a, b = kernel("rng_jit").uniform_lane_pair_rows(
         s, r, t, j, np.uint64(STREAM_NOISE), np.uint64(STREAM_NOISE2), math.prod(shape)
     )
