@@ -35,6 +35,7 @@ def avoid_rows(
     """out (B, 2): the setpoints stages/avoid.py `avoid` returns. dist (B, K) is hear's distance to
     each neighbour (+inf where not heard)."""
     b, k = dist.shape
+    out_of_range2 = range_m * range_m * (1.0 + 1e-9)
     for i in range(b):
         px, py = pos[i, 0], pos[i, 1]
         fx, fy = 0.0, 0.0  # the push: zero for a robot with nobody close
@@ -50,7 +51,10 @@ def avoid_rows(
                 q = slot[i, j]
                 dx = px - (nb_pos[q, 0] + nb_vel[q, 0] * dt)
                 dy = py - (nb_pos[q, 1] + nb_vel[q, 1] * dt)
-                r = np_hypot(dx, dy) if dist[i, j] < close_m else math.inf
+                # hypot(dx, dy) only where it may be within range: beyond it by the squares (with a
+                # margin far above their rounding) the pair adds dx * 0 whatever its length
+                s2 = dx * dx + dy * dy
+                r = np_hypot(dx, dy) if dist[i, j] < close_m and not s2 >= out_of_range2 else math.inf
                 mag = 0.0
                 if r < range_m:
                     any_near = True

@@ -57,3 +57,30 @@ def test_compiled_avoidance_is_numpys_bit_for_bit(k, crowd_m, odd, monkeypatch):
     assert len(calls) == 3
     assert k == 0 or pushed, "nobody was within the avoidance range"
     assert clamped and fenced, "neither the Vmax clamp nor the fence bound"
+
+
+def test_pairs_at_the_edge_of_the_avoidance_range_are_numpys():
+    """The kernel decides by the squares that a neighbour is out of range, falling back to its length
+    within rounding of the range: neighbours just inside it, one rounding either side of it and
+    exactly at it, in every direction, against numpy."""
+    rng = np.random.default_rng(9)
+    b, reach = 400, CFG.model.avoid_range_m
+    pos = rng.uniform(100.0, 200.0, (b, 2))
+    ang = rng.uniform(0.0, 2 * np.pi, b)
+    radii = np.array([reach * (1 - 2e-4), np.nextafter(reach, 0.0), reach, np.nextafter(reach, np.inf), reach * 1.01])
+    nb_pos = np.empty((b, radii.size, 2))
+    nb_pos[:, :, 0] = pos[:, None, 0] + radii[None, :] * np.cos(ang)[:, None]
+    nb_pos[:, :, 1] = pos[:, None, 1] + radii[None, :] * np.sin(ang)[:, None]
+    nb_pos[: b // 4, 1:4, 1] = pos[: b // 4, None, 1]  # along an axis: the exact radii, not rounded by a sine
+    nb_pos[: b // 4, 1:4, 0] = pos[: b // 4, None, 0] + radii[1:4]
+    heard = np.ones((b, radii.size), bool)
+    dist = np.hypot(*(pos[:, None, :] - nb_pos).transpose(2, 0, 1))
+    msg = SimpleNamespace(pos_m=nb_pos, vel_mps=np.zeros_like(nb_pos))  # they stay where they are
+    hood = Neighbourhood(Inbox(valid=heard, msg=msg), pos[:, None, :] - nb_pos, dist)  # type: ignore[arg-type]
+    obs = Observation(pos, np.full((b, 1), np.nan), 5)
+    command = np.zeros((b, 2))
+    mode = np.full(b, int(SearchMode.ROAMING))
+    want = avoid(CFG, command, mode, hood, obs)
+    got = avoid(CFG, command, mode, hood, obs, compiled=True)
+    assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+    assert (np.hypot(want[:, 0], want[:, 1]) > 0).all()  # the neighbours just inside do push
