@@ -94,8 +94,8 @@ def fly_step(
     """Fly every vehicle for `segments` segments of lim.dt under its setpoint, updating `bodies` in
     place. The vehicles move in flat arrays (_segment, all of them at once), then each segment's new
     contacts are counted, among the pairs close enough to touch in this step, each pair only at the
-    segments where it can (a pair 6 m apart cannot touch for the next two): the same counts as
-    checking every pair at every segment, for a fraction of the work."""
+    segments where it can (two robots 6 m apart at 5 m/s cannot touch in the next four segments of
+    0.1 s): the same counts as checking every pair at every segment, for a fraction of the work."""
     pos, vel, path, rr_touch, rt_touch = bodies.pos, bodies.vel, bodies.path, bodies.rr_touch, bodies.rt_touch
     robot_contacts, target_contacts = bodies.robot_contacts, bodies.target_contacts
     dt, vmax, amax, robot_r, target_r = lim.dt, lim.vmax, lim.amax, lim.robot_r, lim.target_r
@@ -133,6 +133,8 @@ def fly_step(
     reach = 2.0 * robot_r + 2.0 * dmax * segments
     treach = robot_r + target_r + dmax * segments
     reach2, treach2 = reach * reach, treach * treach
+    if not inside:  # the fence can move a vehicle outside it further: every pair, at every segment
+        reach2 = treach2 = math.inf
     pa = np.empty(e_n * (n * (n - 1) // 2), np.int64)
     pb = np.empty_like(pa)
     pe = np.empty_like(pa)
@@ -168,7 +170,8 @@ def fly_step(
     # A pair found apart by d at one segment cannot touch for (d - contact) / closing segments more
     # (closing: 2 dmax for two vehicles, dmax for a vehicle and a target): it is checked again only
     # then. A small absolute margin covers the rounding of the positions. Outside the fence (a host's
-    # vehicle placed there) the fence itself can move a vehicle further: then every segment is checked.
+    # vehicle placed there) the fence itself can move a vehicle further: then every pair is a candidate
+    # and is checked at every segment.
     margin = 1e-6
     skip = inside and dmax > 0.0
     rr_c, rt_c = 2.0 * robot_r + margin, robot_r + target_r + margin

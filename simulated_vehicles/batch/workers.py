@@ -34,17 +34,27 @@ def completed(
         yield from _on_dask(fn, calls, scheduler, meanwhile)
     elif jobs <= 1:
         if meanwhile is not None:
-            meanwhile()
+            _quietly(meanwhile)
         for i, args in enumerate(calls):
             yield i, fn(*args)
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futs = {pool.submit(fn, *args): i for i, args in enumerate(calls)}
-            # the workers are forked by now (at the submits), so nothing imported here is forked mid-way
+            # a fork-started pool (Linux's default) has forked its workers by now, at the submits, so
+            # nothing imported here is forked mid-way. A failure here is the report's to tell (it
+            # imports again), not a reason to lose the batches.
             if meanwhile is not None:
-                meanwhile()
+                _quietly(meanwhile)
             for fut in as_completed(futs):
                 yield futs[fut], fut.result()
+
+
+def _quietly(fn: Callable[[], object]) -> None:
+    """fn(), whose failure would come up again later, where it can be told in context."""
+    try:
+        fn()
+    except Exception:  # noqa: BLE001, S110 (the report imports again and says what is missing)
+        pass
 
 
 def _on_dask(
@@ -63,6 +73,6 @@ def _on_dask(
         futs = [client.submit(fn, *args, pure=False) for args in calls]
         index = {f.key: i for i, f in enumerate(futs)}
         if meanwhile is not None:
-            meanwhile()
+            _quietly(meanwhile)
         for fut in distributed.as_completed(futs):
             yield index[fut.key], fut.result()

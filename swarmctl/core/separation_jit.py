@@ -2,7 +2,9 @@
 
 It is the same arithmetic as the numpy code in stages/separate.py (`_filter_rows`), operation for
 operation and in the same order, so that both give the same setpoints bit for bit
-(tests/unit/test_separation_jit.py holds them to it, on built inputs and whole episodes). What that
+(tests/unit/test_separation_jit.py holds them to it, on built inputs and whole episodes). Only work
+whose result is known is left out: candidates after the first clean one in the order of their cost
+(the pick cannot be another), and rows that turn out near nothing (their setpoint stays). What that
 takes, and why it matters: a robot's setpoint picks the nearest clean candidate, so one differing
 last bit can flip a near-tie and send an episode elsewhere. Hence:
 * sums are numpy's pairwise summation, not a running total (jit_numpy.np_sum);
@@ -214,10 +216,11 @@ def filter_rows(
                     cand[s, 0] = _fence_one(px, cand[s, 0], lo_x, hi_x, dt)
                     cand[s, 1] = _fence_one(py, cand[s, 1], lo_y, hi_y, dt)
                 # separation.pick takes the nearest clean candidate, so they are tried nearest first and
-                # the first clean one is the pick, usually the first or second tried instead of all
-                # seven. That holds where every key is a number: a clean key (its cost) then sorts
-                # before any other (1e6 + ...), and argmin's ties go to the lower index, as here.
-                # With finite inputs no violation is NaN; otherwise all seven are tried, as numpy does.
+                # the first clean one is the pick (3.2 of the seven tried, on average). That holds where
+                # every key is a number: a clean key (its cost) then sorts before any other (1e6 + ...),
+                # and argmin's ties go to the lower index, as here. Where an input is not finite, or a
+                # violation tried is NaN (finite inputs near overflow can make inf / inf), all seven
+                # are evaluated and picked from as numpy does: argmin takes the first NaN.
                 fast = _finite_row(dx, dy, v0x, v0y, k, ok, u, gap, targets, n_pt, pt_ok, u_pt, gap_pt, gap_blind)
                 for s in range(7):
                     cost[s] = np_hypot(cand[s, 0] - dx, cand[s, 1] - dy)
@@ -232,6 +235,9 @@ def filter_rows(
                     continue
                 tried, stage = -1, 3  # none tried yet: stage 3 below goes on to the nearest
             if stage == 3:  # the candidate order[tried] was evaluated: the pick if clean, else the next
+                if tried >= 0 and viol[order[tried]] != viol[order[tried]]:  # NaN: as numpy, all seven
+                    first, last, stage = 0, 7, 1
+                    continue
                 if tried >= 0 and not viol[order[tried]] > _CLEAN:
                     cmd[g, 0], cmd[g, 1] = cand[order[tried], 0], cand[order[tried], 1]
                     break

@@ -104,3 +104,16 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_1(tmp_path):
     )  # fmt: skip
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 1 and len(lines) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in lines[0]
+
+
+def test_the_bound_study_is_the_same_on_one_process_and_two(tmp_path):
+    """The bound study runs its paper points and its environments in one pool, in the order they
+    finish: its CSV is the same bytes as on one process."""
+    from simulated_vehicles.batch.studies import run_bound
+
+    base = scenario(targets_count=1, max_steps=120)
+    for jobs in (1, 2):
+        run_bound(reps=1, seed=5, jobs=jobs, out_dir=tmp_path / str(jobs), base=base, progress=False)
+    one, two = ((tmp_path / j / "bound.csv").read_bytes() for j in ("1", "2"))
+    assert one == two and one.count(b"\n") == 24 * 5 + 6 + 1  # every point and environment, and the header
+    assert (tmp_path / "2" / "bound.png").stat().st_size > 20_000

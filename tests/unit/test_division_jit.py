@@ -77,3 +77,23 @@ def test_compiled_division_is_numpys(targets, k, alliance_max, monkeypatch):
     if k == 0:
         del seen["displaced"]  # nobody to be displaced by
     assert all(seen.values()), f"a transition went untested: {seen}"
+
+
+def test_the_kernels_response_draws_are_numpys_for_any_seed_id_and_step():
+    """The kernel draws a roaming robot's response itself (rng_jit.lane_uniform): the same as numpy's
+    (B, M) draw for negative and 64-bit seeds, negative robot ids, negative and large steps, and a
+    step given as a numpy integer."""
+    cfg = scenario(robots=2, targets_count=3).robot_config()
+    rng = np.random.default_rng(1)
+    joined = 0
+    for step in (-7, 5, 2**40, np.int64(3)):
+        st, per, hood, obs = _case(rng, cfg, 3000, 5, int(step))
+        st.seed = rng.integers(-(2**63), 2**63 - 1, 3000, dtype=np.int64)
+        st.robot_id = rng.integers(-50, 50, 3000)
+        obs = Observation(obs.pos_m, obs.readings, step)  # type: ignore[arg-type]
+        want = divide(cfg, st, per, hood, obs)
+        got = divide(cfg, st, per, hood, obs, compiled=True)
+        for name in ("mode", "target", "last_improve_step", "punished_until"):
+            assert np.array_equal(getattr(got.modes, name), getattr(want.modes, name)), (step, name)
+        joined += int((want.modes.events.joined != NO_TARGET).sum())
+    assert joined  # responses were drawn and acted on

@@ -143,3 +143,16 @@ def test_fast_pairs_are_checked_at_every_segment_they_can_touch() -> None:
         assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
     # some met within the step, some did not (the test's range of distances spans the reach)
     assert 0 < (fast.robot_contacts > 0).sum() < e_n and 0 < (fast.target_contacts > 0).sum() < e_n
+
+
+def test_a_vehicle_outside_the_fence_is_checked_against_every_body():
+    """A vehicle placed outside the fence (a vehicle host may) is moved onto it by the fence in one
+    segment, further than it flies: every pair is then checked at every segment, as the reference does."""
+    pos = np.array([[[-20.0, 50.0], [0.5, 50.3], [30.0, -20.0]]])
+    targets = np.array([[[30.5, 1.2]]])  # the third vehicle lands on the fence beside it
+    fast, slow = _bodies(pos, 1), _bodies(pos, 1)
+    fly_step(fast, np.zeros((1, 3, 2)), targets, LIM, 10)
+    _reference(slow, np.zeros((1, 3, 2)), targets, LIM, 10)
+    for a, b in zip(fast, slow, strict=True):
+        assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+    assert fast.robot_contacts[0] == 1 and fast.target_contacts[0] == 1

@@ -162,3 +162,23 @@ print(np.isfinite(dec.command_mps).all(), sorted(m for m in sys.modules if m.spl
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert r.stdout.split() == ["True", "[]"], r.stdout + r.stderr
+
+
+def test_a_nan_violation_from_finite_inputs_is_picked_as_numpy_picks_it(kernel_calls):
+    """Velocities near overflow are finite, yet make a candidate's violation inf / inf = NaN. numpy's
+    argmin then takes the first NaN candidate; the kernel, which tries candidates nearest first, must
+    fall back to evaluating all seven and pick the same one (it took the nearest before the fix)."""
+    cfg = _cfg(3)
+    differing_rows = 0
+    for seed in (21, 3, 8):
+        rng = np.random.default_rng(seed)
+        desired, v0, hood, obs, prev_pos, prev_range = _case(rng, cfg, 300, 12, 8.0)
+        rows = rng.integers(0, 300, 60)
+        v0[rows] = rng.choice([-1, 1], (60, 2)) * rng.uniform(0.9, 1.0, (60, 2)) * 1.7e308  # finite, near overflow
+        kw = {"prev_pos_m": prev_pos, "prev_range_m": prev_range}
+        with np.errstate(all="ignore"):
+            want = separate_stage.separate(cfg, desired, v0, hood, obs, **kw)
+            got = separate_stage.separate(cfg, desired, v0, hood, obs, **kw, compiled=True)
+        assert np.array_equal(got.command_mps, want.command_mps, equal_nan=True), seed
+        differing_rows += int((want.command_mps != desired).any(axis=1).sum())
+    assert differing_rows and len(kernel_calls) == 3

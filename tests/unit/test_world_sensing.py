@@ -26,7 +26,7 @@ def test_readings_are_eq1_with_the_robots_noise_where_a_target_is_within_rmax() 
         p, t = world.pos_m[:, :, None, :], world.target_pos_m[:, None, :, :]
         d = np.hypot(p[..., 0] - t[..., 0], p[..., 1] - t[..., 1])
         keys = np.repeat(np.array(seeds), 7).reshape(e, 7), np.tile(np.arange(7), (e, 1))
-        noise = rng.normal(*keys, step, (3,))  # every lane of every vehicle, as a robot's numpy draws
+        noise = rng.normal(*keys, step, (3,))  # every lane of every vehicle's key, drawn by numpy
         want = np.where(d <= cfg.detect_range_m, expected_intensity(cfg.signal_power, d, cfg.target_radius_m)
                         + cfg.noise_sigma * noise, np.nan)  # fmt: skip
         assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
