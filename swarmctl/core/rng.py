@@ -118,7 +118,7 @@ def normal(
     else:
         u1 = uniform(seed, robot, step, STREAM_NOISE, lanes)
         u2 = uniform(seed, robot, step, STREAM_NOISE2, lanes)
-    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
+    return _box_muller(u1, u2)
 
 
 def normal_at(
@@ -133,7 +133,13 @@ def normal_at(
     else:
         u1 = _lane_uniform(seed, robot, step, STREAM_NOISE, lane)
         u2 = _lane_uniform(seed, robot, step, STREAM_NOISE2, lane)
-    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
+    return _box_muller(u1, u2)
+
+
+def _box_muller(u1: NDArray[np.float64], u2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Two independent uniform draws in [0, 1) to one standard normal draw (numpy's log1p, sqrt, cos)."""
+    out: NDArray[np.float64] = np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
+    return out
 
 
 def _lane_uniform(
