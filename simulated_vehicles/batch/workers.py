@@ -33,8 +33,7 @@ def completed(
     if scheduler is not None:
         yield from _on_dask(fn, calls, scheduler, meanwhile)
     elif jobs <= 1:
-        if meanwhile is not None:
-            _quietly(meanwhile)
+        _quietly(meanwhile)
         for i, args in enumerate(calls):
             yield i, fn(*args)
     else:
@@ -43,17 +42,19 @@ def completed(
             # a fork-started pool (Linux's default) has forked its workers by now, at the submits, so
             # nothing imported here is forked mid-way. A failure here is the report's to tell (it
             # imports again), not a reason to lose the batches.
-            if meanwhile is not None:
-                _quietly(meanwhile)
+            _quietly(meanwhile)
             for fut in as_completed(futs):
                 yield futs[fut], fut.result()
 
 
-def _quietly(fn: Callable[[], object]) -> None:
-    """fn(), whose failure would come up again later, where it can be told in context."""
+def _quietly(fn: Callable[[], object] | None) -> None:
+    """fn() if there is one, whose failure would come up again later, where it can be told in context
+    (the report imports again and says what is missing)."""
+    if fn is None:
+        return
     try:
         fn()
-    except Exception:  # noqa: BLE001, S110 (the report imports again and says what is missing)
+    except Exception:
         pass
 
 
@@ -72,7 +73,6 @@ def _on_dask(
         # pure=False: two identical calls are two batches (Dask would otherwise run one and share it)
         futs = [client.submit(fn, *args, pure=False) for args in calls]
         index = {f.key: i for i, f in enumerate(futs)}
-        if meanwhile is not None:
-            _quietly(meanwhile)
+        _quietly(meanwhile)
         for fut in distributed.as_completed(futs):
             yield index[fut.key], fut.result()

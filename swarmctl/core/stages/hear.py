@@ -57,7 +57,9 @@ def _hear_compiled(cfg: RobotConfig, obs: Observation, inbox: Inbox) -> Neighbou
         pos, other.astype(np.float64, copy=False), slot, np.ascontiguousarray(inbox.valid, bool),
         float(cfg.model.comm_range_m), vectors, delta, dist, heard,
     )  # fmt: skip
+    heard_inbox = Inbox(valid=heard, msg=inbox.msg)
+    if vectors:
+        return Neighbourhood(heard_inbox, delta, dist)
     # without the vectors, a copy of the positions to work them out from: the batch engine's are the
     # world's own array, which the flight moves in place after the decision
-    lazy = None if vectors else pos.copy()
-    return Neighbourhood(Inbox(valid=heard, msg=inbox.msg), delta if vectors else None, dist, pos_m=lazy)
+    return Neighbourhood(heard_inbox, None, dist, pos_m=pos.copy())
