@@ -693,7 +693,8 @@ def _stop_all(children: list[Child]) -> None:
 
 
 def summarise(sc: Scenario, ref: Referee, truth: TruthFollower) -> dict[str, Any]:
-    """The episode's summary from the referee and the truth file (the fields `simulate --json` has)."""
+    """The episode's summary from the referee and the truth file: the fields `simulate --json` has, and
+    the contacts by kind with the step of the first (what a contact's inquiry starts from)."""
     start = ref.start_seq
     caps = [None if (c is None or start is None) else c - start for c in ref.book.capture_steps(0)]
     done = all(c is not None for c in caps)
@@ -709,6 +710,9 @@ def summarise(sc: Scenario, ref: Referee, truth: TruthFollower) -> dict[str, Any
         pb = np.array(truth.samples[b].pos_m)[:, :2]
         path += np.hypot(*(pb - pa).T)
     last = truth.samples[seqs[-1]] if seqs else None
+    # the first sample that counted a contact, in steps from the release (negative: while taking off)
+    touched = next((s for s in sorted(truth.samples) if s <= end_seq and truth.samples[s].robot_contacts
+                    + truth.samples[s].target_contacts > 0), None)  # fmt: skip
     return {
         "completed": bool(done),
         "steps": int(end_seq - start) if start is not None else 0,
@@ -718,6 +722,9 @@ def summarise(sc: Scenario, ref: Referee, truth: TruthFollower) -> dict[str, Any
         "targets_captured": sum(c is not None for c in caps),
         "path_length_mean": float(path.mean()),
         "collisions": 0 if last is None else last.robot_contacts + last.target_contacts,
+        "robot_contacts": 0 if last is None else last.robot_contacts,
+        "target_contacts": 0 if last is None else last.target_contacts,
+        "first_contact_step": None if touched is None or start is None else touched - start,
         "robots": n,
         "false_captures": int(ref.book.false_captures[0]),
         "messages_seen": ref.messages,

@@ -105,6 +105,10 @@ def test_launch_and_the_batch_engine_are_equivalent_in_mean_steps_and_completion
         f"(n {b.size}, SD {b.std(ddof=1):.1f}), difference {diff:+.2f} (90 % CI {lo:+.2f} .. {hi:+.2f}) "
         f"within +-{delta:.2f}: TOST p = {p_tost:.4f}; same-seed correlation {rho:.2f}"
     )
+    touched = [(s, r["robot_contacts"], r["target_contacts"], r["first_contact_step"])
+               for s, r in zip(SEEDS, launched, strict=True) if r["collisions"]]  # fmt: skip
+    if touched:  # which launches, what touched and when: the inquiry starts from their truth files
+        report += "; contacts (seed, robot-robot, robot-target, first at step): " + repr(touched)
     print(report)
     assert p_completion < ALPHA, report
     assert -delta < lo and hi < delta and p_tost < ALPHA, report
