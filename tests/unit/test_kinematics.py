@@ -16,7 +16,8 @@ LIM = Limits(dt=0.1, vmax=5.0, amax=4.0, lo_x=0.5, lo_y=0.5, hi_x=99.5, hi_y=99.
 def _bodies(pos: np.ndarray, m: int) -> Bodies:
     e, n, _ = pos.shape
     return Bodies(pos.copy(), np.zeros_like(pos), np.zeros((e, n)), np.zeros((e, n, n), bool),
-                  np.zeros((e, n, m), bool), np.zeros(e, np.int64), np.zeros(e, np.int64))  # fmt: skip
+                  np.zeros((e, n, m), bool), np.zeros(e, np.int64), np.zeros(e, np.int64),
+                  np.zeros((e, n)))  # fmt: skip
 
 
 def _reference(b: Bodies, cmd: np.ndarray, targets: np.ndarray, lim: Limits, segments: int) -> None:
@@ -156,3 +157,20 @@ def test_a_vehicle_outside_the_fence_is_checked_against_every_body():
     for a, b in zip(fast, slow, strict=True):
         assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
     assert fast.robot_contacts[0] == 1 and fast.target_contacts[0] == 1
+
+
+def test_robots_apart_in_altitude_do_not_touch_and_targets_are_on_the_plane() -> None:
+    """A launch's robots fly at altitudes of their own: one flying at 10 m over another still on the
+    ground (its robot not yet started) is no contact, nor one climbing more than two radii below; a robot
+    less than that below is, and a target is one whatever the robot's altitude (the paper's plane)."""
+    pos = np.array([[[40.0, 50.0], [46.0, 50.0], [43.0, 50.0]]])  # the first two fly over the third
+    target = np.array([[[43.0, 50.0]]])  # under the still one
+    cmd = np.array([[[5.0, 0.0], [-5.0, 0.0], [0.0, 0.0]]])
+    for alt, robot_contacts in (([10.0, 5.0, 0.0], 0), ([10.0, 9.05, 0.0], 1), ([0.0, 0.0, 0.0], 3)):
+        b = _bodies(pos, 1)
+        b.alt[0] = alt
+        b.vel[0] = cmd[0]
+        for _ in range(2):
+            fly_step(b, cmd, target, LIM, 10)
+        assert b.robot_contacts[0] == robot_contacts, alt
+        assert b.target_contacts[0] == 3, alt  # each of them over the target, in the plane
