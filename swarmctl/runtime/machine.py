@@ -108,6 +108,7 @@ class _Climb(Enum):
     GUIDED = "guided"  # DO_SET_MODE GUIDED sent
     CONFIRM = "confirm"  # GUIDED accepted: waiting for a heartbeat that shows it
     FIX = "fix"  # waiting for a position: no arming before the vehicle knows where it is (GPS fix)
+    CLEAR = "clear"  # on the ground, disarmed: waiting for the sky above to be clear of neighbours
     ARM = "arm"
     TAKEOFF = "takeoff"
     CLIMB = "climb"  # waiting to be reported in the air, in GUIDED and armed
@@ -233,6 +234,7 @@ class RobotMachine:
         # might be within reach (see _lost_hold).
         self._ghosts: dict[int, StateRecord] = {}
         self._ghost_since: dict[int, int] = {}
+        self._takeoff_waiting_for: int | None = None  # the neighbour a take-off waits for (logged once)
         self.clock = VehicleClock(self.cfg.mission.step_s)
         self._window: dict[int, float] = {}  # readings since the last decision (sensors that number nothing)
         self._window_fresh = False
@@ -480,6 +482,8 @@ class RobotMachine:
             return
         self._command_timeouts(now_s)
         t, rt, sysid = self.telemetry, self.runtime, self.who.vehicle_sysid
+        if self._climb == _Climb.CLEAR:
+            self._arm_when_clear(now_s)
         if self._climb == _Climb.CONFIRM:
             # GUIDED was accepted; act on a heartbeat that shows it, not on telemetry from before it.
             if t.mode == CopterMode.GUIDED:
@@ -500,6 +504,50 @@ class RobotMachine:
                     f"vehicle {sysid} did not reach {rt.altitude_m} m within {rt.takeoff_timeout_s:.0f} s", now_s
                 )
 
+    def _arm_when_clear(self, now_s: float) -> None:
+        """Arm only once no neighbour is over us or within two steps' flight of it: a vehicle on the ground
+        is announced only once armed (docs/model.md, "Timing"), so a robot already searching may be flying
+        over it, and it must not climb into that robot. Two steps: what a neighbour flies before it hears
+        our first announcement and acts on it. No deadline: a neighbour that stays (held by its operator)
+        keeps us on the ground, which is safe; one that fell silent stops counting once its records age."""
+        blocker = self._nearest_overhead(now_s)
+        if blocker is None:
+            self._climb = _Climb.ARM
+            self._send(Request.ARM, now_s)
+            self._takeoff_waiting_for = None
+        elif blocker[0] != self._takeoff_waiting_for:
+            self._takeoff_waiting_for = blocker[0]
+            self._log(LogEvent.TAKEOFF_WAIT, peer=blocker[0], distance_m=round(blocker[1], 2))
+
+    def _nearest_overhead(self, now_s: float) -> tuple[int, float] | None:
+        """The nearest neighbour heard lately within the take-off clearance of our position, and how far."""
+        t, mission = self.telemetry, self.cfg.mission
+        if not math.isfinite(t.x_m):
+            return None
+        clear_m = self.takeoff_clearance_m
+        if not self.neighbours:
+            return None
+        mission_now = self.clock.mission_now(now_s) if self.clock.has_utc else None
+        # the swarm's step now: ours on UTC; without it yet, the newest step heard from anyone
+        newest = max(r.step for r in self.neighbours.values())
+        now_step = newest if mission_now is None else step_of(mission_now, mission.step_s)
+        near: tuple[int, float] | None = None
+        for rid, r in self.neighbours.items():
+            if rid in self._ghosts or r.step < now_step - self.runtime.neighbour_fresh_steps:
+                continue  # silent for a while: not over us (and a ghost's own robot holds it still)
+            at = max(now_step, r.step)
+            x, y = predicted_position(r, at, mission.step_s, self.runtime.setpoint_life_steps, mission.max_accel_mps2)
+            d = math.dist((x, y), (t.x_m, t.y_m))
+            if d <= clear_m and (near is None or d < near[1]):
+                near = (rid, d)
+        return near
+
+    @property
+    def takeoff_clearance_m(self) -> float:
+        """How far a neighbour must be for us to arm: the pairs' minimum distance plus two steps at Vmax."""
+        m = self.cfg.mission
+        return 2.0 * m.robot_radius_m + self.cfg.model.separation_margin_m + 2.0 * m.vmax_mps * m.step_s
+
     def _after_guided(self, now_s: float) -> None:
         """In GUIDED: already flying (a brake or landing interrupted), armed on the ground, or to be armed."""
         t = self.telemetry
@@ -512,8 +560,8 @@ class RobotMachine:
             self._climb = _Climb.FIX
             self._climb_deadline_s = now_s + self.runtime.vehicle_wait_s
         elif not t.armed:
-            self._climb = _Climb.ARM
-            self._send(Request.ARM, now_s)
+            self._climb = _Climb.CLEAR
+            self._arm_when_clear(now_s)
         else:
             self._climb = _Climb.TAKEOFF
             self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)

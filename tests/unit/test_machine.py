@@ -826,3 +826,35 @@ def test_a_neighbour_silent_beyond_the_hold_limit_is_forgotten_and_the_robot_mov
     assert [a.fields for a in r.actions if isinstance(a, Log) and a.event == LogEvent.NEIGHBOUR_FORGOTTEN] == [
         {"peer": 2, "steps": 6}]  # fmt: skip
     assert LogEvent.NEIGHBOUR_LOST not in r.logs(out) and 2 not in r.m.neighbours
+
+
+def test_a_grounded_robot_arms_only_once_no_neighbour_is_over_it():
+    """A vehicle on the ground is announced only once armed, so a searching robot may be flying over it:
+    it must not climb into it. Arming waits (logged once per neighbour) while a neighbour heard lately is
+    predicted within the take-off clearance, and goes ahead once it has flown on."""
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    clear = r.m.takeoff_clearance_m
+    assert clear == 2 * SC.world.robot_radius_m + SC.model.separation_margin_m + 2 * SC.world.vmax_mps * SC.world.step_s
+    out = r.step(PeerState(_record(2, 7, x=50.0 + clear - 0.5)), r.pos(50.0, 60.0))  # over its ground, nearly
+    assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF
+    (wait,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.TAKEOFF_WAIT]
+    assert wait.fields == {"peer": 2, "distance_m": round(clear - 0.5, 2)}
+    out = r.step(PeerState(_record(2, 8, x=50.0 + clear - 0.2)), dt=0.1)
+    assert r.commands(out) == [] and LogEvent.TAKEOFF_WAIT not in r.logs(out)  # still waiting, logged once
+    out = r.step(PeerState(_record(2, 9, x=50.0 + clear + 0.5)), dt=0.1)  # it has flown on
+    assert r.commands(out) == [SendCommand(Request.ARM, 0)]
+
+
+def test_a_neighbour_heard_long_ago_does_not_keep_a_robot_on_the_ground():
+    r = Rig()
+    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
+    r.ack(Request.SET_POSITION_RATE)
+    r.ack(Request.SET_GUIDED)
+    r.step(r.hb(GUIDED, armed=False))
+    stale = _record(2, 7, x=51.0)  # over us, but last heard steps before the swarm's newest message
+    out = r.step(PeerState(stale), PeerState(_record(3, 7 + RT.neighbour_fresh_steps + 1, x=500.0)), r.pos(50.0, 60.0))
+    assert r.commands(out) == [SendCommand(Request.ARM, 0)]
