@@ -441,8 +441,9 @@ class VehicleHost:
             x, y = pos[v.index]
             cmd[0, v.index] = v.ap.horizontal_command(x, y)
         before = w.pos_m.copy()
-        for v in self.vehicles:  # contacts between robots in 3-D: one on the ground is not touched from 10 m
+        for v in self.vehicles:  # a robot parked on the ground is not touched by one flying over it
             w.alt_m[0, v.index] = v.ap.alt_m
+            w.parked[0, v.index] = v.ap.landed_state == mav.MAV_LANDED_STATE_ON_GROUND and not v.ap.armed
         w.advance(cmd, dt_s=dt, segments=1)
         lo = self.cfg.robot_radius_m
         hi = np.array([self.cfg.area_width_m, self.cfg.area_height_m]) - lo

@@ -11,11 +11,12 @@ by at most a_max dt (acceleration limit), the setpoint having been clamped to Vm
 speed never exceeds Vmax; the position integrates that piecewise-linear velocity exactly and is held
 inside the area, a blocked
 velocity component being zeroed (the fence stops the vehicle). A contact is counted when two
-bodies that were apart come within the sum of their radii. Robots are at altitudes of their own in a
-launch (one on the ground, one taking off under another flying at 10 m): two robots at least two
-radii apart in altitude cannot touch (their altitudes are held through a step: the vehicle host's
-step is one 50 ms physics tick, in which a climb moves ~0.1 m). Targets are on the plane, as in the
-paper: a robot and a target are compared in the plane alone, whatever the robot's altitude.
+bodies that were apart come within the sum of their radii, in the plane, with one exception: a robot
+parked (on the ground, disarmed: its robot has not started, or has landed) does not touch one flying
+over it at two radii or more (a launch's vehicles have altitudes; the batch engine's have none, and
+nothing parked). Altitudes are held through a step: the vehicle host's step is one 50 ms physics
+tick, in which a climb moves ~0.1 m. A robot climbing under another is still counted, as every other
+pair: what the swarm must keep apart in the plane. Targets are on the plane, as in the paper.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ class Bodies(NamedTuple):
     robot_contacts: NDArray[np.int64]  # (E,) contacts counted so far
     target_contacts: NDArray[np.int64]  # (E,)
     alt: NDArray[np.float64]  # (E, N) altitude, m, held through the step (the batch engine's: all 0)
+    parked: NDArray[np.bool_]  # (E, N) on the ground, disarmed (the batch engine's: none)
 
 
 class Limits(NamedTuple):
@@ -102,7 +104,8 @@ def fly_step(
     segments where it can (two robots 6 m apart at 5 m/s cannot touch in the next four segments of
     0.1 s): the same counts as checking every pair at every segment, for a fraction of the work."""
     pos, vel, path, rr_touch, rt_touch = bodies.pos, bodies.vel, bodies.path, bodies.rr_touch, bodies.rt_touch
-    robot_contacts, target_contacts, alt = bodies.robot_contacts, bodies.target_contacts, bodies.alt
+    robot_contacts, target_contacts = bodies.robot_contacts, bodies.target_contacts
+    alt, parked = bodies.alt, bodies.parked
     dt, vmax, amax, robot_r, target_r = lim.dt, lim.vmax, lim.amax, lim.robot_r, lim.target_r
     lo_x, lo_y, hi_x, hi_y = lim.lo_x, lim.lo_y, lim.hi_x, lim.hi_y
     e_n, n, _ = pos.shape
@@ -150,7 +153,9 @@ def fly_step(
             for j in range(i + 1, n):
                 dx = pos[e, i, 0] - pos[e, j, 0]
                 dy = pos[e, i, 1] - pos[e, j, 1]
-                if dx * dx + dy * dy < reach2 and abs(alt[e, i] - alt[e, j]) < 2.0 * robot_r:
+                # flying over a parked robot (a NaN altitude compares False: counted)
+                over = (parked[e, i] and alt[e, j] >= 2.0 * robot_r) or (parked[e, j] and alt[e, i] >= 2.0 * robot_r)
+                if dx * dx + dy * dy < reach2 and not over:
                     pa[n_pairs], pb[n_pairs], pe[n_pairs] = e * n + i, e * n + j, e
                     ptouch[n_pairs] = rr_touch[e, i, j]
                     n_pairs += 1
@@ -224,6 +229,7 @@ def fly_step(
 def warm_up() -> None:
     """Load (or compile) the kernel now, so the first real step is not the slow one."""
     z = np.zeros((1, 1, 2))
-    bodies = Bodies(z.copy(), z.copy(), np.zeros((1, 1)), np.zeros((1, 1, 1), np.bool_), np.zeros((1, 1, 1), np.bool_),
-                    np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, 1)))  # fmt: skip
+    flags = np.zeros((1, 1, 1), np.bool_)
+    bodies = Bodies(z.copy(), z.copy(), np.zeros((1, 1)), flags.copy(), flags.copy(), np.zeros(1, np.int64),
+                    np.zeros(1, np.int64), np.zeros((1, 1)), np.zeros((1, 1), np.bool_))  # fmt: skip
     fly_step(bodies, z.copy(), z.copy(), Limits(0.05, 5.0, 10.0, 0.0, 0.0, 10.0, 10.0, 0.5, 1.0), 1)

@@ -119,7 +119,9 @@ class World:
         e, n, _ = self.pos_m.shape
         m = self.target_pos_m.shape[1]
         self.path_m = np.zeros((e, n))
-        self.alt_m = np.zeros((e, n))  # the vehicle host sets its vehicles' (robots vertically apart do not touch)
+        # the vehicle host sets these: a robot flying over one parked on the ground does not touch it
+        self.alt_m = np.zeros((e, n))
+        self.parked = np.zeros((e, n), bool)
         self.robot_contacts = np.zeros(e, np.int64)
         self.target_contacts = np.zeros(e, np.int64)
         self._rr_touch = np.zeros((e, n, n), bool)
@@ -140,6 +142,7 @@ class World:
             "target_pos_m",
             "path_m",
             "alt_m",
+            "parked",
             "robot_contacts",
             "target_contacts",
             "_rr_touch",
@@ -178,7 +181,7 @@ class World:
         lo = cfg.robot_radius_m
         hi = self._size - cfg.robot_radius_m
         bodies = Bodies(self.pos_m, self.vel_mps, self.path_m, self._rr_touch, self._rt_touch, self.robot_contacts,
-                        self.target_contacts, self.alt_m)  # fmt: skip
+                        self.target_contacts, self.alt_m, self.parked)  # fmt: skip
         lim = Limits(dt, cfg.vmax_mps, cfg.max_accel_mps2, lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m,
                      cfg.target_radius_m)  # fmt: skip
         fly_step(bodies, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)

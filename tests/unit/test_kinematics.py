@@ -17,7 +17,7 @@ def _bodies(pos: np.ndarray, m: int) -> Bodies:
     e, n, _ = pos.shape
     return Bodies(pos.copy(), np.zeros_like(pos), np.zeros((e, n)), np.zeros((e, n, n), bool),
                   np.zeros((e, n, m), bool), np.zeros(e, np.int64), np.zeros(e, np.int64),
-                  np.zeros((e, n)))  # fmt: skip
+                  np.zeros((e, n)), np.zeros((e, n), bool))  # fmt: skip
 
 
 def _reference(b: Bodies, cmd: np.ndarray, targets: np.ndarray, lim: Limits, segments: int) -> None:
@@ -159,18 +159,27 @@ def test_a_vehicle_outside_the_fence_is_checked_against_every_body():
     assert fast.robot_contacts[0] == 1 and fast.target_contacts[0] == 1
 
 
-def test_robots_apart_in_altitude_do_not_touch_and_targets_are_on_the_plane() -> None:
-    """A launch's robots fly at altitudes of their own: one flying at 10 m over another still on the
-    ground (its robot not yet started) is no contact, nor one climbing more than two radii below; a robot
-    less than that below is, and a target is one whatever the robot's altitude (the paper's plane)."""
+def test_a_robot_flying_over_one_parked_on_the_ground_does_not_touch_it_and_every_other_pair_does() -> None:
+    """A launch's vehicles have altitudes: one flying at 10 m over one parked (on the ground, disarmed:
+    its robot not yet started) is no contact; one lower than two radii over it, or over one that is not
+    parked (armed, climbing), is; a NaN altitude is; and a target is one whatever the altitude."""
     pos = np.array([[[40.0, 50.0], [46.0, 50.0], [43.0, 50.0]]])  # the first two fly over the third
     target = np.array([[[43.0, 50.0]]])  # under the still one
     cmd = np.array([[[5.0, 0.0], [-5.0, 0.0], [0.0, 0.0]]])
-    for alt, robot_contacts in (([10.0, 5.0, 0.0], 0), ([10.0, 9.05, 0.0], 1), ([0.0, 0.0, 0.0], 3)):
+    cases = (  # altitudes, the third parked, robot contacts: pairs (0, 1), (0, 2), (1, 2)
+        ([10.0, 10.0, 0.0], True, 1),
+        ([10.0, 1.0, 0.0], True, 1),  # exactly two radii over it: no contact
+        ([10.0, 0.99, 0.0], True, 2),
+        ([10.0, math.nan, 0.0], True, 2),
+        ([10.0, 10.0, 0.0], False, 3),
+        ([10.0, 10.0, 5.0], False, 3),  # climbing under them: counted, as in the plane
+    )
+    for alt, parked, robot_contacts in cases:
         b = _bodies(pos, 1)
         b.alt[0] = alt
+        b.parked[0, 2] = parked
         b.vel[0] = cmd[0]
         for _ in range(2):
             fly_step(b, cmd, target, LIM, 10)
-        assert b.robot_contacts[0] == robot_contacts, alt
+        assert b.robot_contacts[0] == robot_contacts, (alt, parked)
         assert b.target_contacts[0] == 3, alt  # each of them over the target, in the plane
