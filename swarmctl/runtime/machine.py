@@ -108,7 +108,7 @@ class _Climb(Enum):
     GUIDED = "guided"  # DO_SET_MODE GUIDED sent
     CONFIRM = "confirm"  # GUIDED accepted: waiting for a heartbeat that shows it
     FIX = "fix"  # waiting for a position: no arming before the vehicle knows where it is (GPS fix)
-    CLEAR = "clear"  # on the ground, disarmed: waiting for the sky above to be clear of neighbours
+    CLEAR = "clear"  # on the ground: waiting for the sky above to be clear of neighbours
     ARM = "arm"
     TAKEOFF = "takeoff"
     CLIMB = "climb"  # waiting to be reported in the air, in GUIDED and armed
@@ -234,7 +234,8 @@ class RobotMachine:
         # might be within reach (see _lost_hold).
         self._ghosts: dict[int, StateRecord] = {}
         self._ghost_since: dict[int, int] = {}
-        self._takeoff_waiting_for: int | None = None  # the neighbour a take-off waits for (logged once)
+        self._takeoff_waiting_for: int | None = None  # the neighbour a take-off waits for (logged as it changes)
+        self._heard_vt: dict[int, float] = {}  # when each neighbour's newest record came, on the vehicle's clock
         self.clock = VehicleClock(self.cfg.mission.step_s)
         self._window: dict[int, float] = {}  # readings since the last decision (sensors that number nothing)
         self._window_fresh = False
@@ -328,7 +329,7 @@ class RobotMachine:
                 self._pending = None
                 self._on_result(ev.request, ev.result, now_s, retried=p.attempt > 0)
         elif isinstance(ev, PeerState):
-            self._on_peer(ev.record)
+            self._on_peer(ev.record, now_s)
         elif isinstance(ev, PeerBad):
             self.stats.bad_messages += 1
             if self.stats.bad_messages <= BAD_MESSAGES_LOGGED:
@@ -349,7 +350,7 @@ class RobotMachine:
         elif isinstance(ev, StopRequested) and self.phase not in (Phase.LANDING, Phase.DONE):
             self._land(Exit(0), ev.reason, now_s)
 
-    def _on_peer(self, rec: StateRecord) -> None:
+    def _on_peer(self, rec: StateRecord, now_s: float) -> None:
         if rec.robot_id == self.who.robot_id or rec.robot_id in self._gone:
             return
         if self._last_seq is not None and abs(rec.step - self._last_seq) > PEER_STEP_SKEW_LIMIT:
@@ -364,6 +365,7 @@ class RobotMachine:
         prev = self.neighbours.get(rec.robot_id)
         if prev is None or rec.step >= prev.step:
             self.neighbours[rec.robot_id] = rec
+            self._heard_vt[rec.robot_id] = self._vehicle_now(now_s)
         ghost = self._ghosts.get(rec.robot_id)
         if ghost is not None and rec.step > ghost.step:  # heard again: separation sees it once more
             del self._ghosts[rec.robot_id]
@@ -483,7 +485,7 @@ class RobotMachine:
         self._command_timeouts(now_s)
         t, rt, sysid = self.telemetry, self.runtime, self.who.vehicle_sysid
         if self._climb == _Climb.CLEAR:
-            self._arm_when_clear(now_s)
+            self._climb_when_clear(now_s)
         if self._climb == _Climb.CONFIRM:
             # GUIDED was accepted; act on a heartbeat that shows it, not on telemetry from before it.
             if t.mode == CopterMode.GUIDED:
@@ -504,41 +506,48 @@ class RobotMachine:
                     f"vehicle {sysid} did not reach {rt.altitude_m} m within {rt.takeoff_timeout_s:.0f} s", now_s
                 )
 
-    def _arm_when_clear(self, now_s: float) -> None:
-        """Arm only once no neighbour is over us or within two steps' flight of it: a vehicle on the ground
-        is announced only once armed (docs/model.md, "Timing"), so a robot already searching may be flying
-        over it, and it must not climb into that robot. Two steps: what a neighbour flies before it hears
-        our first announcement and acts on it. No deadline: a neighbour that stays (held by its operator)
-        keeps us on the ground, which is safe; one that fell silent stops counting once its records age."""
+    def _climb_when_clear(self, now_s: float) -> None:
+        """Arm (or, armed already, take off) only once no neighbour may be over us or within two steps'
+        flight of it. A vehicle on the ground is announced only once armed (docs/model.md, "Timing"), so
+        a robot already searching may be flying over it, and it must not climb into that robot. Two
+        steps: what a neighbour flies before it hears our first announcement and acts on it. No
+        deadline: a neighbour that stays (held by its operator) keeps us on the ground, which is safe; a
+        silent one counts for as long as separation would hold for it (lost_neighbour_hold_max_steps)."""
         blocker = self._nearest_overhead(now_s)
         if blocker is None:
-            self._climb = _Climb.ARM
-            self._send(Request.ARM, now_s)
             self._takeoff_waiting_for = None
+            if self.telemetry.armed:  # armed on the ground (an operator, a restart): straight to the climb
+                self._climb = _Climb.TAKEOFF
+                self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
+            else:
+                self._climb = _Climb.ARM
+                self._send(Request.ARM, now_s)
         elif blocker[0] != self._takeoff_waiting_for:
             self._takeoff_waiting_for = blocker[0]
             self._log(LogEvent.TAKEOFF_WAIT, peer=blocker[0], distance_m=round(blocker[1], 2))
 
     def _nearest_overhead(self, now_s: float) -> tuple[int, float] | None:
-        """The nearest neighbour heard lately within the take-off clearance of our position, and how far."""
-        t, mission = self.telemetry, self.cfg.mission
+        """The nearest neighbour that may be within the take-off clearance of our position, and how far.
+        Records age by when we heard them (on the vehicle's clock, so with or without UTC): a neighbour
+        for neighbour_fresh_steps, a silent one (a ghost: its liveliness went, or it fell silent while
+        we searched) for lost_neighbour_hold_max_steps, predicted on to now (its setpoint's life, then
+        braking: a silent robot stops)."""
+        t, mission, rt = self.telemetry, self.cfg.mission, self.runtime
         if not math.isfinite(t.x_m):
             return None
-        clear_m = self.takeoff_clearance_m
-        if not self.neighbours:
-            return None
-        mission_now = self.clock.mission_now(now_s) if self.clock.has_utc else None
-        # the swarm's step now: ours on UTC; without it yet, the newest step heard from anyone
-        newest = max(r.step for r in self.neighbours.values())
-        now_step = newest if mission_now is None else step_of(mission_now, mission.step_s)
+        step_s, vt_now = mission.step_s, self._vehicle_now(now_s)
         near: tuple[int, float] | None = None
-        for rid, r in self.neighbours.items():
-            if rid in self._ghosts or r.step < now_step - self.runtime.neighbour_fresh_steps:
-                continue  # silent for a while: not over us (and a ghost's own robot holds it still)
-            at = max(now_step, r.step)
-            x, y = predicted_position(r, at, mission.step_s, self.runtime.setpoint_life_steps, mission.max_accel_mps2)
+        for rid in self.neighbours.keys() | self._ghosts.keys():
+            heard, ghost = self.neighbours.get(rid), self._ghosts.get(rid)
+            r = max((x for x in (heard, ghost) if x is not None), key=lambda x: x.step)
+            keep_steps = rt.neighbour_fresh_steps if ghost is None else rt.lost_neighbour_hold_max_steps
+            age_steps = max(0.0, vt_now - self._heard_vt.get(rid, vt_now)) / step_s
+            if age_steps > keep_steps:
+                continue
+            x, y = predicted_position(r, r.step + 1 + int(age_steps), step_s, rt.setpoint_life_steps,
+                                      mission.max_accel_mps2)  # fmt: skip
             d = math.dist((x, y), (t.x_m, t.y_m))
-            if d <= clear_m and (near is None or d < near[1]):
+            if d <= self.takeoff_clearance_m and (near is None or d < near[1]):
                 near = (rid, d)
         return near
 
@@ -554,17 +563,15 @@ class RobotMachine:
         if t.armed and _seems_up(t):
             self._climb = _Climb.CLIMB  # ArduCopter holds in GUIDED: wait to be reported in the air
             self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
-        elif not t.armed and not math.isfinite(t.x_m):
+        elif not math.isfinite(t.x_m):
             # An autopilot sends no GLOBAL_POSITION_INT worth reading before its GPS fix and EKF origin
-            # (the adapter drops ArduPilot's zero-filled ones): wait for one, and check it, before arming.
+            # (the adapter drops ArduPilot's zero-filled ones): wait for one, and check it, before arming
+            # (or, armed already, before the take-off: whether the sky over us is clear needs it too).
             self._climb = _Climb.FIX
             self._climb_deadline_s = now_s + self.runtime.vehicle_wait_s
-        elif not t.armed:
+        else:  # on the ground, armed or not: once the sky over us is clear
             self._climb = _Climb.CLEAR
-            self._arm_when_clear(now_s)
-        else:
-            self._climb = _Climb.TAKEOFF
-            self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
+            self._climb_when_clear(now_s)
 
     def _on_result(self, request: Request, result: int, now_s: float, retried: bool = False) -> None:
         if self.phase == Phase.LANDING:

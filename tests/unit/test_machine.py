@@ -3,6 +3,7 @@ the operator override, link loss and recovery, stopping, and bad peer data."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -183,9 +184,9 @@ def test_a_vehicle_refusing_guided_makes_the_robot_give_up_with_the_result_named
 
 def test_a_take_off_that_never_leaves_the_ground_gives_up_after_the_take_off_timeout():
     r = Rig()
-    r.step(RouterStatus(True), r.hb(GUIDED, armed=True), VehicleLanded(LandedState.ON_GROUND))
+    r.step(RouterStatus(True), r.hb(GUIDED, armed=True), VehicleLanded(LandedState.ON_GROUND), r.pos())
     r.ack(Request.SET_POSITION_RATE)
-    # already in GUIDED (the heartbeat says so) and armed on the ground: straight to NAV_TAKEOFF
+    # already in GUIDED (the heartbeat says so) and armed on the ground, nobody near: straight to NAV_TAKEOFF
     assert r.commands(r.ack(Request.SET_GUIDED)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
     r.ack(Request.TAKEOFF)
     r.step(r.hb(), dt=RT.takeoff_timeout_s - 1.0)
@@ -830,13 +831,10 @@ def test_a_neighbour_silent_beyond_the_hold_limit_is_forgotten_and_the_robot_mov
 
 def test_a_grounded_robot_arms_only_once_no_neighbour_is_over_it():
     """A vehicle on the ground is announced only once armed, so a searching robot may be flying over it:
-    it must not climb into it. Arming waits (logged once per neighbour) while a neighbour heard lately is
-    predicted within the take-off clearance, and goes ahead once it has flown on."""
+    it must not climb into it. Arming waits (logged as the neighbour it waits for changes) while a
+    neighbour heard lately is predicted within the take-off clearance, and goes ahead once it has flown on."""
     r = Rig()
-    r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
-    r.ack(Request.SET_POSITION_RATE)
-    r.ack(Request.SET_GUIDED)
-    r.step(r.hb(GUIDED, armed=False))
+    _on_the_ground_in_guided(r)
     clear = r.m.takeoff_clearance_m
     assert clear == 2 * SC.world.robot_radius_m + SC.model.separation_margin_m + 2 * SC.world.vmax_mps * SC.world.step_s
     out = r.step(PeerState(_record(2, 7, x=50.0 + clear - 0.5)), r.pos(50.0, 60.0))  # over its ground, nearly
@@ -849,12 +847,45 @@ def test_a_grounded_robot_arms_only_once_no_neighbour_is_over_it():
     assert r.commands(out) == [SendCommand(Request.ARM, 0)]
 
 
-def test_a_neighbour_heard_long_ago_does_not_keep_a_robot_on_the_ground():
-    r = Rig()
+def _on_the_ground_in_guided(r: Rig, armed: bool = False) -> None:
     r.step(RouterStatus(True), r.hb(CopterMode.STABILIZE, armed=False), VehicleLanded(LandedState.ON_GROUND))
     r.ack(Request.SET_POSITION_RATE)
     r.ack(Request.SET_GUIDED)
-    r.step(r.hb(GUIDED, armed=False))
-    stale = _record(2, 7, x=51.0)  # over us, but last heard steps before the swarm's newest message
-    out = r.step(PeerState(stale), PeerState(_record(3, 7 + RT.neighbour_fresh_steps + 1, x=500.0)), r.pos(50.0, 60.0))
-    assert r.commands(out) == [SendCommand(Request.ARM, 0)]
+    r.step(r.hb(GUIDED, armed=armed))
+
+
+def test_a_neighbour_heard_long_ago_does_not_keep_a_robot_on_the_ground():
+    """Records age by when they came, on the vehicle's clock (with or without UTC): one heard over it
+    neighbour_fresh_steps ago no longer counts, though nothing newer came from anyone."""
+    r = Rig()
+    _on_the_ground_in_guided(r)
+    assert r.commands(r.step(PeerState(_record(2, 7, x=51.0)), r.pos(50.0, 60.0))) == []  # over us: wait
+    r.vt = (RT.neighbour_fresh_steps - 0.5) * SC.world.step_s
+    assert r.commands(r.step(r.pos(50.0, 60.0), dt=0.1)) == []  # still fresh
+    r.vt = (RT.neighbour_fresh_steps + 1.0) * SC.world.step_s
+    assert r.commands(r.step(r.pos(50.0, 60.0), dt=0.1)) == [SendCommand(Request.ARM, 0)]
+
+
+def test_a_silent_neighbour_over_a_robot_keeps_it_down_as_long_as_separation_would_hold_for_it():
+    """A neighbour whose liveliness went (a partition, not only a landing) is a ghost: it counts for
+    lost_neighbour_hold_max_steps, predicted to stop within its setpoint's life, then no longer."""
+    r = Rig()
+    _on_the_ground_in_guided(r)
+    moving = dataclasses.replace(_record(2, 7, x=40.0), vel_mps=(3.0, 0.0))  # coming our way, then silent
+    r.step(PeerState(moving), PeerLeft(2), r.pos(50.0, 60.0))
+    assert 2 not in r.m.neighbours and r.m.phase == Phase.TAKING_OFF
+    for k in (1, RT.neighbour_fresh_steps + 2, RT.lost_neighbour_hold_max_steps - 1):
+        r.vt = k * SC.world.step_s
+        assert r.commands(r.step(r.pos(50.0, 60.0), dt=0.1)) == [], k
+    r.vt = (RT.lost_neighbour_hold_max_steps + 1) * SC.world.step_s
+    assert r.commands(r.step(r.pos(50.0, 60.0), dt=0.1)) == [SendCommand(Request.ARM, 0)]
+
+
+def test_a_vehicle_armed_on_the_ground_waits_too_then_takes_off_without_arming_again():
+    r = Rig()
+    _on_the_ground_in_guided(r, armed=True)
+    r.step(PeerState(_record(2, 7, x=52.0)), r.pos(50.0, 60.0))
+    assert r.commands(r.actions) == [SendCommand(Request.SET_POSITION_RATE, 0, RT.position_interval_s),
+                                     SendCommand(Request.SET_GUIDED, 0)]  # fmt: skip
+    out = r.step(PeerState(_record(2, 8, x=50.0 + r.m.takeoff_clearance_m + 1.0)), dt=0.1)
+    assert r.commands(out) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
