@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, Scenario, load_scenario
+from swarmctl.lifeline import die_with_parent
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
 
 from .fleet import add_fleet_arguments
@@ -53,11 +55,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="MAVLink 2 signing passphrase file (mode 0600), as if provisioned into every autopilot",
     )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        metavar="PID",
+        help="stop (as on SIGTERM) when this process, our parent, exits: launch passes its own",
+    )
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.parent_pid is not None and args.parent_pid != os.getppid():
+        print(f"swarm-vehicles: error: --parent-pid {args.parent_pid} is not this process's parent", file=sys.stderr)
+        return 2
     try:
         key = None if args.signing_key is None else load_key_file(args.signing_key)
         world = (load_scenario(args.world) if args.world else Scenario()).world
@@ -98,6 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    if args.parent_pid is not None:
+        die_with_parent(args.parent_pid)
     try:
         host.run()
     finally:

@@ -504,7 +504,7 @@ class _Swarm:
              str(run.truth_file), "--stats", str(run.world / "vehicles_stats.json"), "--gcs-port", str(self.gcs_port),
              "--homes", opt.homes, "--sensor", opt.sensor, "--first-sysid", str(self.first_sysid),
              "--fleet-size", str(self.sc.world.robots), "--first-index", str(self.first_id),
-             *gcs_args, *self.key_args],
+             "--parent-pid", str(os.getpid()), *gcs_args, *self.key_args],
             run.world / "vehicles.out",
         )  # fmt: skip
         self.children.append(host)
@@ -549,7 +549,7 @@ class _Swarm:
                 return self.forks.start(argv, out)
             except ForkServerError as exc:
                 raise LaunchError(str(exc)) from None
-        return _spawn(["swarmctl.cli", "robot", *argv], out)
+        return _spawn(["swarmctl.cli", "robot", *argv, "--parent-pid", str(os.getpid())], out)
 
     def supervise(self) -> None:
         """Referee until every target is captured, T steps have passed, or nobody is left to search."""

@@ -35,6 +35,8 @@ import traceback
 from pathlib import Path
 from typing import IO, Protocol
 
+from swarmctl.lifeline import die_with_parent
+
 # What a robot imports, loaded once in the server (swarmctl.cli's robot command pulls in the runtime,
 # the core and the protocol; the dialect is pymavlink's biggest module).
 PRELOAD = (
@@ -91,7 +93,7 @@ class RobotForks:
 
     def __init__(self, label: str, env: dict[str, str], nice: int = 0) -> None:
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "simulated_vehicles.robot_forks", label, str(nice)],
+            [sys.executable, "-m", "simulated_vehicles.robot_forks", label, str(nice), str(os.getpid())],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env | _ONE_THREAD, start_new_session=True,
         )  # fmt: skip
         assert self._proc.stdin is not None and self._proc.stdout is not None
@@ -194,15 +196,19 @@ def _lower_priority(nice: int) -> None:
         pass
 
 
-def serve(requests: IO[bytes], answers: IO[bytes], nice: int = 0) -> None:
+def serve(requests: IO[bytes], answers: IO[bytes], nice: int = 0, parent_pid: int | None = None) -> None:
     """The server's loop: fork on each request, report each child's exit. The server and so every
-    robot it forks run `nice` levels below the launch."""
+    robot it forks run `nice` levels below the launch. With `parent_pid` (the launch) the server goes
+    when the launch does, and each robot when the server does (it lands: swarmctl.lifeline)."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     _lower_priority(nice)
     for name in PRELOAD:
         __import__(name)
     import swarmctl.cli as cli
 
     children: set[int] = set()
+    server = os.getpid()
     fd, open_ = requests.fileno(), True
     buf = b""
 
@@ -227,7 +233,8 @@ def serve(requests: IO[bytes], answers: IO[bytes], nice: int = 0) -> None:
                         os.close(fd)
                         os.close(answers.fileno())
                         code = 0
-                        cli.robot_in_fork(list(req["argv"]), str(req["out"]))
+                        lifeline = [] if parent_pid is None else ["--parent-pid", str(server)]
+                        cli.robot_in_fork([*req["argv"], *lifeline], str(req["out"]))
                     except SystemExit as exc:
                         code = exc.code if isinstance(exc.code, int) else 1
                     except BaseException:
@@ -247,5 +254,5 @@ def serve(requests: IO[bytes], answers: IO[bytes], nice: int = 0) -> None:
             say({"exited": pid, "code": _status(status)})
 
 
-if __name__ == "__main__":  # the server: `python -m simulated_vehicles.robot_forks LABEL NICE`
-    serve(sys.stdin.buffer, sys.stdout.buffer, int(sys.argv[2]))
+if __name__ == "__main__":  # the server: `python -m simulated_vehicles.robot_forks LABEL NICE [PARENT_PID]`
+    serve(sys.stdin.buffer, sys.stdout.buffer, int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else None)

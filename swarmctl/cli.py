@@ -13,6 +13,7 @@ a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
@@ -28,6 +29,7 @@ from swarmctl.config import (
     robot_file_text,
     scenario_text,
 )
+from swarmctl.lifeline import die_with_parent
 from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
 
 EXIT_USAGE = 2
@@ -113,6 +115,12 @@ def build_parser(extra: Sequence[Command] = ()) -> argparse.ArgumentParser:
         metavar="FILE",
         help="the swarm's MAVLink 2 signing passphrase (mode 0600): sign every frame, take only signed ones",
     )
+    r.add_argument(
+        "--parent-pid",
+        type=int,
+        metavar="PID",
+        help="land and stop (as on SIGTERM) when this process, our parent, exits: launch passes its own",
+    )
 
     r.add_argument(
         "--zenoh-credentials",
@@ -161,6 +169,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
     from swarmctl.runtime.robot import RobotIdentity, run_robot
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.parent_pid is not None and args.parent_pid != os.getppid():
+        raise ConfigError(f"--parent-pid {args.parent_pid} is not this process's parent")
     cfg, runtime = load_robot_file(args.config) if args.config else (RobotConfig(), RuntimeSettings())
     if args.origin is not None:
         lat, lon, alt = args.origin
@@ -171,6 +181,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
     if args.sensor_component is not None:
         runtime = dataclasses.replace(runtime, sensor_component=args.sensor_component)  # validated: 0..255
     who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
+    if args.parent_pid is not None:  # a launch's robot: it must not fly on after the launch is gone
+        die_with_parent(args.parent_pid)
     return run_robot(cfg, runtime, who, _robot_secrets(args))  # prints its own one-line error when it gives up
 
 

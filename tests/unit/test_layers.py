@@ -34,6 +34,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "swarmctl.protocol": (set(), {"orjson"}),  # a parser, no I/O: state messages are decoded by the hundred
     "swarmctl.geo": (set(), set()),
     "swarmctl.netutil": (set(), set()),
+    "swarmctl.lifeline": (set(), set()),  # process plumbing: the standard library's ctypes alone
     "swarmctl.sessions": ({"swarmctl.protocol"}, set()),
     "swarmctl.private_files": (set(), set()),
     "swarmctl.credentials": ({"swarmctl.protocol", "swarmctl.private_files"}, set()),
@@ -64,7 +65,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                          {"numpy", "pymavlink", "zenoh"}),
     "swarmctl.cliutil": ({"swarmctl.config"}, set()),
     "swarmctl.cli": ({"swarmctl.cliutil", "swarmctl.config", "swarmctl.protocol", "swarmctl.runtime",
-                      "swarmctl.credentials", "swarmctl.secrets_dir"}, set()),
+                      "swarmctl.credentials", "swarmctl.secrets_dir", "swarmctl.lifeline"}, set()),
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm", "dask"}),
     "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions", "swarmctl.credentials",
              "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing"},

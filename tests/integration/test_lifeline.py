@@ -1,0 +1,84 @@
+"""A launch killed before its own cleanup (SIGKILL; or SIGTERM to a test run, which kills pytest and
+the launch inside it) leaves nothing behind: its vehicle host, fork server and robots go with it
+(swarmctl.lifeline), the robots by their own SIGTERM handling, landing as they would on Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+_LAUNCH = """
+import sys
+from pathlib import Path
+from simulated_vehicles.launch import LaunchOptions, launch
+from tests.fixtures import SMALL_LAUNCH
+launch(SMALL_LAUNCH, LaunchOptions(seed=1, speedup=10.0, run_dir=Path(sys.argv[1]), progress=False, streams=()))
+"""
+
+
+def _processes_of(run_dir: Path) -> list[int]:
+    """Every process whose command line names the run folder (the host, the fork server, its robots)."""
+    out = subprocess.run(["pgrep", "-f", str(run_dir)], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in out if int(p) != os.getpid()]
+
+
+def _wait_until(cond, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.1)
+    return cond()
+
+
+def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
+    run = tmp_path / "run"
+    launcher = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(run)], cwd=Path(__file__).parents[2],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        # flying: every robot has logged its take-off (robot logs are robots/robot_<id>.jsonl)
+        def airborne() -> bool:
+            logs = list((run / "robots").glob("robot_*.jsonl"))
+            return len(logs) == 6 and all('"airborne"' in p.read_text() for p in logs)
+
+        assert _wait_until(airborne, 120.0), "the launch's robots never took off"
+        children = _processes_of(run)
+        assert len(children) >= 8, children  # the host, the fork server and 6 robots
+    finally:
+        launcher.kill()  # no cleanup of its own runs
+        launcher.wait()
+    assert _wait_until(lambda: not _processes_of(run), 30.0), f"left running: {_processes_of(run)}"
+    stops = [p for p in (run / "robots").glob("robot_*.jsonl") if '"landing"' in p.read_text()]
+    assert len(stops) == 6  # each robot was told to stop and commanded a landing on its way out
+
+
+def test_a_child_is_signalled_when_its_parent_goes_and_at_once_if_it_already_has(tmp_path):
+    child = (
+        "import os, signal, sys, time\n"
+        "from swarmctl.lifeline import die_with_parent\n"
+        "signal.signal(signal.SIGTERM, lambda *a: (open(sys.argv[1] + '.term', 'w').close(), os._exit(0)))\n"
+        "assert die_with_parent(int(sys.argv[2]))\n"
+        "open(sys.argv[1] + '.ready', 'w').close()\n"
+        "time.sleep(60)\n"
+    )
+    mark = tmp_path / "child"
+    spawn = (
+        "import os, subprocess, sys, time\n"
+        "subprocess.Popen([sys.executable, '-c', *sys.argv[1:], str(os.getpid())])\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", spawn, child, str(mark)])
+    try:
+        assert _wait_until(Path(f"{mark}.ready").exists, 30.0)
+        assert not Path(f"{mark}.term").exists()  # the parent lives: the child goes on
+    finally:
+        parent.kill()
+        parent.wait()
+    assert _wait_until(Path(f"{mark}.term").exists, 10.0)  # the parent went: SIGTERM
+    # a parent already gone by the time the child asks (here: a pid that is not its parent): at once
+    late = tmp_path / "late"
+    assert subprocess.run([sys.executable, "-c", child, str(late), "1"], timeout=30).returncode == 0
+    assert Path(f"{late}.term").exists() and not Path(f"{late}.ready").exists()
