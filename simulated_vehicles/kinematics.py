@@ -154,7 +154,9 @@ def fly_step(
                 dx = pos[e, i, 0] - pos[e, j, 0]
                 dy = pos[e, i, 1] - pos[e, j, 1]
                 # flying over a parked robot (a NaN altitude compares False: counted)
-                over = (parked[e, i] and alt[e, j] >= 2.0 * robot_r) or (parked[e, j] and alt[e, i] >= 2.0 * robot_r)
+                over = (parked[e, i] and alt[e, j] - alt[e, i] >= 2.0 * robot_r) or (
+                    parked[e, j] and alt[e, i] - alt[e, j] >= 2.0 * robot_r
+                )
                 if dx * dx + dy * dy < reach2 and not over:
                     pa[n_pairs], pb[n_pairs], pe[n_pairs] = e * n + i, e * n + j, e
                     ptouch[n_pairs] = rr_touch[e, i, j]

@@ -135,10 +135,11 @@ class MergedTruth:
         """Robots of different hosts touching at this sample (counted once per touch, as the hosts count)."""
         owner = [i for i, r in enumerate(rows) for _ in r.pos_m]
         pos = [p for r in rows for p in r.pos_m]
+        armed = [a for r in rows for a in r.armed]
         touching = set()
         for a in range(len(pos)):
             for b in range(a + 1, len(pos)):
-                if owner[a] == owner[b]:
+                if owner[a] == owner[b] or self._over_parked(pos[a], armed[a], pos[b], armed[b]):
                     continue
                 d = math.hypot(pos[a][0] - pos[b][0], pos[a][1] - pos[b][1])
                 self.min_cross_distance_m = min(self.min_cross_distance_m, d)
@@ -146,6 +147,14 @@ class MergedTruth:
                     touching.add((a, b))
         self.cross_contacts += len(touching - self._touching)
         self._touching = touching
+
+    def _over_parked(self, pa: list[float], armed_a: bool, pb: list[float], armed_b: bool) -> bool:
+        """One robot parked (disarmed, on the ground) and the other two radii or more over it: no contact,
+        as each host's world counts (simulated_vehicles.kinematics)."""
+        clear = 2 * self.robot_radius_m
+        return (not armed_a and pa[2] < self.robot_radius_m and pb[2] - pa[2] >= clear) or (
+            not armed_b and pb[2] < self.robot_radius_m and pa[2] - pb[2] >= clear
+        )
 
     def close(self) -> None:
         self.local.close()

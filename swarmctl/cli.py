@@ -29,7 +29,6 @@ from swarmctl.config import (
     robot_file_text,
     scenario_text,
 )
-from swarmctl.lifeline import die_with_parent
 from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
 
 EXIT_USAGE = 2
@@ -181,9 +180,10 @@ def cmd_robot(args: argparse.Namespace) -> int:
     if args.sensor_component is not None:
         runtime = dataclasses.replace(runtime, sensor_component=args.sensor_component)  # validated: 0..255
     who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
-    if args.parent_pid is not None:  # a launch's robot: it must not fly on after the launch is gone
-        die_with_parent(args.parent_pid)
-    return run_robot(cfg, runtime, who, _robot_secrets(args))  # prints its own one-line error when it gives up
+    # a launch's robot: it must not fly on after the launch is gone (swarmctl.lifeline)
+    return run_robot(
+        cfg, runtime, who, _robot_secrets(args), parent_pid=args.parent_pid
+    )  # prints its own one-line error when it gives up
 
 
 def _robot_secrets(args: argparse.Namespace) -> Any:

@@ -507,10 +507,10 @@ class RobotMachine:
                 )
 
     def _climb_when_clear(self, now_s: float) -> None:
-        """Arm (or, armed already, take off) only once no neighbour may be over us or within two steps'
-        flight of it. A vehicle on the ground is announced only once armed (docs/model.md, "Timing"), so
-        a robot already searching may be flying over it, and it must not climb into that robot. Two
-        steps: what a neighbour flies before it hears our first announcement and acts on it. No
+        """Arm (or, armed already, take off) only once no neighbour may be over us or reach it before it
+        acts on our first announcement (takeoff_clearance_m). A vehicle on the ground is announced only
+        once armed (docs/model.md, "Timing"), so a robot already searching may be flying over it, and
+        it must not climb into that robot. No
         deadline: a neighbour that stays (held by its operator) keeps us on the ground, which is safe; a
         silent one counts for as long as separation would hold for it (lost_neighbour_hold_max_steps)."""
         blocker = self._nearest_overhead(now_s)
@@ -544,18 +544,25 @@ class RobotMachine:
             age_steps = max(0.0, vt_now - self._heard_vt.get(rid, vt_now)) / step_s
             if age_steps > keep_steps:
                 continue
+            if t.armed and r.vel_mps == (0.0, 0.0) and rid > self.who.robot_id:
+                # Two vehicles armed on the ground side by side would each wait for the other (both
+                # announce themselves still): the lower id climbs first. A still robot hovering over
+                # us hears our announcement and moves off during our climb (~4 steps to its altitude).
+                continue
             x, y = predicted_position(r, r.step + 1 + int(age_steps), step_s, rt.setpoint_life_steps,
                                       mission.max_accel_mps2)  # fmt: skip
             d = math.dist((x, y), (t.x_m, t.y_m))
-            if d <= self.takeoff_clearance_m and (near is None or d < near[1]):
+            if d <= self.takeoff_clearance_m(math.hypot(*r.vel_mps)) and (near is None or d < near[1]):
                 near = (rid, d)
         return near
 
-    @property
-    def takeoff_clearance_m(self) -> float:
-        """How far a neighbour must be for us to arm: the pairs' minimum distance plus two steps at Vmax."""
+    def takeoff_clearance_m(self, speed_mps: float) -> float:
+        """How far a neighbour flying at `speed_mps` must be for us to arm: the pairs' minimum distance,
+        plus a step on its command and a step at Vmax, from a decision that may not yet include our
+        first announcement. A neighbour hovering still (one climbing beside us: releases are at least
+        8 m apart) needs 7 m at the defaults, one at Vmax 12 m."""
         m = self.cfg.mission
-        return 2.0 * m.robot_radius_m + self.cfg.model.separation_margin_m + 2.0 * m.vmax_mps * m.step_s
+        return 2.0 * m.robot_radius_m + self.cfg.model.separation_margin_m + (speed_mps + m.vmax_mps) * m.step_s
 
     def _after_guided(self, now_s: float) -> None:
         """In GUIDED: already flying (a brake or landing interrupted), armed on the ground, or to be armed."""

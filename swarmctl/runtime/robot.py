@@ -17,6 +17,7 @@ from types import FrameType
 
 from swarmctl.config import RobotConfig, RuntimeSettings, SensorSource
 from swarmctl.credentials import Login
+from swarmctl.lifeline import die_with_parent
 from swarmctl.protocol import mission_log as schema
 from swarmctl.protocol.mission_log import LogEvent, LogRecord
 
@@ -57,9 +58,14 @@ ROUTER_RETRY_S = 0.5  # wall s between attempts to open the Zenoh session while 
 
 
 def run_robot(
-    cfg: RobotConfig, runtime: RuntimeSettings, who: RobotIdentity, secrets: RobotSecrets | None = None
+    cfg: RobotConfig,
+    runtime: RuntimeSettings,
+    who: RobotIdentity,
+    secrets: RobotSecrets | None = None,
+    parent_pid: int | None = None,
 ) -> int:
-    """Run one robot until it is stopped (SIGINT/SIGTERM: land, exit 0) or gives up (exit 1)."""
+    """Run one robot until it is stopped (SIGINT/SIGTERM: land, exit 0) or gives up (exit 1). With
+    `parent_pid` (a launch's robot) it is stopped so too when that parent exits (swarmctl.lifeline)."""
     log = MissionLog(who.log_dir / f"robot_{who.robot_id}.jsonl")
     log.write(LogRecord(time.time(), LogEvent.START, None, {
         "v": schema.SCHEMA_VERSION, "robot": who.robot_id, "vehicle": who.vehicle, "seed": who.seed,
@@ -74,6 +80,8 @@ def run_robot(
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    if parent_pid is not None:  # after the handler: the parent's going is a stop like Ctrl-C, logged
+        die_with_parent(parent_pid)
     vehicle: VehicleLink | None = None
     net: ZenohLink | None = None
     next_open_s = 0.0

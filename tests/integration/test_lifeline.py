@@ -45,12 +45,16 @@ def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
             return len(logs) == 6 and all('"airborne"' in p.read_text() for p in logs)
 
         assert _wait_until(airborne, 120.0), "the launch's robots never took off"
-        children = _processes_of(run)
+        children = [p for p in _processes_of(run) if p != launcher.pid]
         assert len(children) >= 8, children  # the host, the fork server and 6 robots
     finally:
         launcher.kill()  # no cleanup of its own runs
         launcher.wait()
-    assert _wait_until(lambda: not _processes_of(run), 30.0), f"left running: {_processes_of(run)}"
+    try:
+        assert _wait_until(lambda: not _processes_of(run), 30.0), f"left running: {_processes_of(run)}"
+    finally:  # a failure must not leave them to spoil the next tests' timing
+        for p in _processes_of(run):
+            os.kill(p, 9)
     stops = [p for p in (run / "robots").glob("robot_*.jsonl") if '"landing"' in p.read_text()]
     assert len(stops) == 6  # each robot was told to stop and commanded a landing on its way out
 

@@ -835,15 +835,22 @@ def test_a_grounded_robot_arms_only_once_no_neighbour_is_over_it():
     neighbour heard lately is predicted within the take-off clearance, and goes ahead once it has flown on."""
     r = Rig()
     _on_the_ground_in_guided(r)
-    clear = r.m.takeoff_clearance_m
-    assert clear == 2 * SC.world.robot_radius_m + SC.model.separation_margin_m + 2 * SC.world.vmax_mps * SC.world.step_s
-    out = r.step(PeerState(_record(2, 7, x=50.0 + clear - 0.5)), r.pos(50.0, 60.0))  # over its ground, nearly
+    w = SC.world
+    assert r.m.takeoff_clearance_m(0.0) == 2 * w.robot_radius_m + SC.model.separation_margin_m + w.vmax_mps * w.step_s
+    assert r.m.takeoff_clearance_m(0.0) < w.release_min_spacing_m  # a neighbour climbing beside us is no bar
+    clear = r.m.takeoff_clearance_m(w.vmax_mps)
+    assert clear == r.m.takeoff_clearance_m(0.0) + w.vmax_mps * w.step_s
+    # flying our way at Vmax, announced where it is now (its next position: the record's own step)
+    fast = dataclasses.replace(_record(2, 7, x=50.0 + clear - 0.5), vel_mps=(-w.vmax_mps, 0.0))
+    fast = dataclasses.replace(fast, pos_next_m=fast.pos_m)
+    out = r.step(PeerState(fast), r.pos(50.0, 60.0))  # nearly within reach of our ground
     assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF
     (wait,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.TAKEOFF_WAIT]
     assert wait.fields == {"peer": 2, "distance_m": round(clear - 0.5, 2)}
-    out = r.step(PeerState(_record(2, 8, x=50.0 + clear - 0.2)), dt=0.1)
+    later = dataclasses.replace(fast, step=8, pos_m=(50.0 + clear - 0.2, 60.0), pos_next_m=(50.0 + clear - 0.2, 60.0))
+    out = r.step(PeerState(later), dt=0.1)
     assert r.commands(out) == [] and LogEvent.TAKEOFF_WAIT not in r.logs(out)  # still waiting, logged once
-    out = r.step(PeerState(_record(2, 9, x=50.0 + clear + 0.5)), dt=0.1)  # it has flown on
+    out = r.step(PeerState(_record(2, 9, x=50.0 + r.m.takeoff_clearance_m(0.0) + 0.5)), dt=0.1)  # stopped, further
     assert r.commands(out) == [SendCommand(Request.ARM, 0)]
 
 
@@ -884,8 +891,24 @@ def test_a_silent_neighbour_over_a_robot_keeps_it_down_as_long_as_separation_wou
 def test_a_vehicle_armed_on_the_ground_waits_too_then_takes_off_without_arming_again():
     r = Rig()
     _on_the_ground_in_guided(r, armed=True)
-    r.step(PeerState(_record(2, 7, x=52.0)), r.pos(50.0, 60.0))
+    coming = dataclasses.replace(_record(2, 7, x=58.0), vel_mps=(-2.0, 0.0))  # flying our way
+    r.step(PeerState(coming), r.pos(50.0, 60.0))
     assert r.commands(r.actions) == [SendCommand(Request.SET_POSITION_RATE, 0, RT.position_interval_s),
                                      SendCommand(Request.SET_GUIDED, 0)]  # fmt: skip
-    out = r.step(PeerState(_record(2, 8, x=50.0 + r.m.takeoff_clearance_m + 1.0)), dt=0.1)
+    out = r.step(PeerState(_record(2, 8, x=50.0 + r.m.takeoff_clearance_m(0.0) + 1.0)), dt=0.1)
     assert r.commands(out) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
+
+
+def test_of_two_vehicles_armed_on_the_ground_side_by_side_the_lower_id_climbs_first():
+    """Both armed, both announcing themselves still: each would wait for the other. A still neighbour
+    with a higher id does not hold us (robot 0 here); one with a lower id does (seen as robot 2)."""
+    r = Rig()
+    _on_the_ground_in_guided(r, armed=True)
+    out = r.step(PeerState(_record(2, 7, x=53.0)), r.pos(50.0, 60.0))
+    assert r.commands(out) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
+    other = RobotMachine(SC.robot_config(), RT, RobotIdentity(2, "udpout:test:3", "tcp/test:1", seed=3))
+    q = Rig()
+    q.m = other
+    _on_the_ground_in_guided(q, armed=True)
+    out = q.step(PeerState(_record(0, 7, x=53.0)), q.pos(50.0, 60.0))
+    assert q.commands(out) == [] and LogEvent.TAKEOFF_WAIT in q.logs(out)
