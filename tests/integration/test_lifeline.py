@@ -7,8 +7,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
+
+from tests.fixtures import kill_processes_of, wait_for
 
 _LAUNCH = """
 import sys
@@ -25,15 +26,6 @@ def _processes_of(run_dir: Path) -> list[int]:
     return [int(p) for p in out if int(p) != os.getpid()]
 
 
-def _wait_until(cond, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.1)
-    return cond()
-
-
 def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
     run = tmp_path / "run"
     launcher = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(run)], cwd=Path(__file__).parents[2],
@@ -44,17 +36,16 @@ def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
             logs = list((run / "robots").glob("robot_*.jsonl"))
             return len(logs) == 6 and all('"airborne"' in p.read_text() for p in logs)
 
-        assert _wait_until(airborne, 120.0), "the launch's robots never took off"
+        assert wait_for(airborne, 120.0), "the launch's robots never took off"
         children = [p for p in _processes_of(run) if p != launcher.pid]
         assert len(children) >= 8, children  # the host, the fork server and 6 robots
     finally:
         launcher.kill()  # no cleanup of its own runs
         launcher.wait()
     try:
-        assert _wait_until(lambda: not _processes_of(run), 30.0), f"left running: {_processes_of(run)}"
+        assert wait_for(lambda: not _processes_of(run), 30.0), f"left running: {_processes_of(run)}"
     finally:  # a failure must not leave them to spoil the next tests' timing
-        for p in _processes_of(run):
-            os.kill(p, 9)
+        kill_processes_of(run)
     stops = [p for p in (run / "robots").glob("robot_*.jsonl") if '"landing"' in p.read_text()]
     assert len(stops) == 6  # each robot was told to stop and commanded a landing on its way out
 
@@ -76,12 +67,12 @@ def test_a_child_is_signalled_when_its_parent_goes_and_at_once_if_it_already_has
     )
     parent = subprocess.Popen([sys.executable, "-c", spawn, child, str(mark)])
     try:
-        assert _wait_until(Path(f"{mark}.ready").exists, 30.0)
+        assert wait_for(Path(f"{mark}.ready").exists, 30.0)
         assert not Path(f"{mark}.term").exists()  # the parent lives: the child goes on
     finally:
         parent.kill()
         parent.wait()
-    assert _wait_until(Path(f"{mark}.term").exists, 10.0)  # the parent went: SIGTERM
+    assert wait_for(Path(f"{mark}.term").exists, 10.0)  # the parent went: SIGTERM
     # a parent already gone by the time the child asks (here: a pid that is not its parent): at once
     late = tmp_path / "late"
     assert subprocess.run([sys.executable, "-c", child, str(late), "1"], timeout=30).returncode == 0
