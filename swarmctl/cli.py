@@ -180,10 +180,9 @@ def cmd_robot(args: argparse.Namespace) -> int:
     if args.sensor_component is not None:
         runtime = dataclasses.replace(runtime, sensor_component=args.sensor_component)  # validated: 0..255
     who = RobotIdentity(args.id, args.vehicle, args.zenoh, args.swarm, args.log_dir, args.seed, args.sysid)
-    # a launch's robot: it must not fly on after the launch is gone (swarmctl.lifeline)
-    return run_robot(
-        cfg, runtime, who, _robot_secrets(args), parent_pid=args.parent_pid
-    )  # prints its own one-line error when it gives up
+    # It prints its own one-line error when it gives up. --parent-pid: a launch's robot, which must not
+    # fly on after the launch is gone (swarmctl.lifeline).
+    return run_robot(cfg, runtime, who, _robot_secrets(args), parent_pid=args.parent_pid)
 
 
 def _robot_secrets(args: argparse.Namespace) -> Any:

@@ -510,9 +510,9 @@ class RobotMachine:
         """Arm (or, armed already, take off) only once no neighbour may be over us or reach it before it
         acts on our first announcement (takeoff_clearance_m). A vehicle on the ground is announced only
         once armed (docs/model.md, "Timing"), so a robot already searching may be flying over it, and
-        it must not climb into that robot. No
-        deadline: a neighbour that stays (held by its operator) keeps us on the ground, which is safe; a
-        silent one counts for as long as separation would hold for it (lost_neighbour_hold_max_steps)."""
+        it must not climb into that robot. No deadline: a neighbour that stays (held by its operator)
+        keeps us on the ground, which is safe; a silent one counts for as long as separation would hold
+        for it (lost_neighbour_hold_max_steps)."""
         blocker = self._nearest_overhead(now_s)
         if blocker is None:
             self._takeoff_waiting_for = None
