@@ -10,6 +10,7 @@ import socket
 import struct
 import time
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -439,3 +440,25 @@ def test_bad_cli_arguments_give_one_error_line(bad, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("swarm-vehicles: error:")
+
+
+def test_a_vehicle_flown_over_one_parked_on_the_ground_does_not_touch_it_but_over_one_armed_does(vehicles):
+    """The host tells the world which vehicles are parked (on the ground, disarmed): flying over one at
+    10 m is no contact (its robot may simply not have started); flying over one armed on the ground,
+    about to climb, is counted, as any pair in the plane."""
+    w = vehicles.host.world
+    p0, p1 = w.pos_m[0, 0].copy(), w.pos_m[0, 1].copy()
+    c = vehicles.client(0)
+    _fly(c, alt=10.0)
+    d = float(np.hypot(*(p1 - p0)))
+    u = (p1 - p0) / d
+    _hold_velocity(c, north=2.0 * u[1], east=2.0 * u[0], sim_s=(d + 3.0) / 2.0)  # over it, and 3 m on
+    c.velocity(0.0, 0.0)
+    past = w.pos_m[0, 0] - p1
+    assert float(past @ u) > 1.0 and abs(float(past[0] * u[1] - past[1] * u[0])) < 0.5  # flew right over it
+    assert w.robot_contacts[0] == 0
+    other = vehicles.client(1)
+    assert other.set_mode(CopterMode.GUIDED, 2) == mav.MAV_RESULT_ACCEPTED
+    assert other.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2) == mav.MAV_RESULT_ACCEPTED
+    _hold_velocity(c, north=-4.0 * u[1], east=-4.0 * u[0], sim_s=2.0)  # back over it, well before auto-disarm
+    assert vehicles.vehicle(1).armed and w.robot_contacts[0] == 1
