@@ -606,7 +606,13 @@ class RobotMachine:
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
         elif request == Request.TAKEOFF:
-            if result != CommandResult.ACCEPTED and not retried and not (t.armed and _seems_up(t)):
+            if result != CommandResult.ACCEPTED and retried and not t.armed and t.landed_state == LandedState.ON_GROUND:
+                # Refused on a retry, disarmed on the ground: no first attempt was taken; the vehicle
+                # disarmed itself meanwhile (ArduCopter's DISARM_DELAY: armed on the ground 10 s, the
+                # take-off lost on a lossy link, as the fault suite's radio did). Arm again.
+                self._climb = _Climb.CLEAR
+                self._climb_when_clear(now_s)
+            elif result != CommandResult.ACCEPTED and not retried and not (t.armed and _seems_up(t)):
                 self._climb_failed(f"vehicle {sysid} refused take-off (result {result})", now_s)
             else:  # accepted; or refused because the vehicle is up already (a retry whose first attempt's
                 # ACK was lost, or a robot restarted over a flying vehicle before its landed state was

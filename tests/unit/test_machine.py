@@ -793,6 +793,17 @@ def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused(
     assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
 
 
+def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_not_waited_for():
+    """Every NAV_TAKEOFF lost (a lossy radio) until the vehicle disarmed itself on the ground (its
+    DISARM_DELAY): the retry is refused because it is disarmed, so no attempt was taken and the robot
+    arms again (it used to wait for a climb that never came, and give up after takeoff_timeout_s)."""
+    r = _armed_awaiting_take_off()
+    r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # retried
+    r.step(r.hb(GUIDED, armed=False), dt=0.1)  # it disarmed itself
+    out = r.ack(Request.TAKEOFF, CommandResult.FAILED)
+    assert r.commands(out) == [SendCommand(Request.ARM, 0)] and r.m.phase == Phase.TAKING_OFF
+
+
 def test_a_robot_restarted_over_a_flying_vehicle_before_its_landed_state_takes_it_back():
     """Restarted mid-flight (the fault suite's same-id restart): the 1 Hz landed state not heard yet,
     the vehicle armed and 10 m up by its positions. No take-off is sent, and one refused would not
