@@ -63,20 +63,32 @@ def wait_for(cond: Callable[[], bool], timeout_s: float, every_s: float = 0.05) 
     return cond()
 
 
+def processes_of(run_dir: Path) -> list[int]:
+    """Every process but this one whose command line names `run_dir` (a launch's children: the vehicle
+    host's --world, the fork server's label and so its robots, the robots' --config)."""
+    import os
+
+    mark, found = str(run_dir).encode(), []
+    for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            if mark in Path(f"/proc/{pid}/cmdline").read_bytes() and pid != os.getpid():
+                found.append(pid)
+        except OSError:
+            continue
+    return found
+
+
 def kill_processes_of(run_dir: Path) -> int:
-    """SIGKILL every process whose command line names `run_dir` (a launch's children: the vehicle
-    host's --world, the robots' --config): a launch run in a thread cannot be Ctrl-C'd, and its
-    children live in their own sessions, so a failing test must not leave them running."""
+    """SIGKILL every process whose command line names `run_dir`: a launch run in a thread cannot be
+    Ctrl-C'd, and its children live in their own sessions, so a failing test must not leave them running."""
     import os
     import signal
 
     killed = 0
-    mark = str(run_dir).encode()
-    for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
+    for pid in processes_of(run_dir):
         try:
-            if mark in Path(f"/proc/{pid}/cmdline").read_bytes() and pid != os.getpid():
-                os.kill(pid, signal.SIGKILL)
-                killed += 1
+            os.kill(pid, signal.SIGKILL)
+            killed += 1
         except OSError:
             continue
     return killed

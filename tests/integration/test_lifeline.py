@@ -4,12 +4,11 @@ the launch inside it) leaves nothing behind: its vehicle host, fork server and r
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
-from tests.fixtures import kill_processes_of, wait_for
+from tests.fixtures import kill_processes_of, processes_of, wait_for
 
 _LAUNCH = """
 import sys
@@ -18,12 +17,6 @@ from simulated_vehicles.launch import LaunchOptions, launch
 from tests.fixtures import SMALL_LAUNCH
 launch(SMALL_LAUNCH, LaunchOptions(seed=1, speedup=10.0, run_dir=Path(sys.argv[1]), progress=False, streams=()))
 """
-
-
-def _processes_of(run_dir: Path) -> list[int]:
-    """Every process whose command line names the run folder (the host, the fork server, its robots)."""
-    out = subprocess.run(["pgrep", "-f", str(run_dir)], capture_output=True, text=True).stdout.split()
-    return [int(p) for p in out if int(p) != os.getpid()]
 
 
 def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
@@ -37,13 +30,13 @@ def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
             return len(logs) == 6 and all('"airborne"' in p.read_text() for p in logs)
 
         assert wait_for(airborne, 120.0), "the launch's robots never took off"
-        children = [p for p in _processes_of(run) if p != launcher.pid]
+        children = [p for p in processes_of(run) if p != launcher.pid]
         assert len(children) >= 8, children  # the host, the fork server and 6 robots
     finally:
         launcher.kill()  # no cleanup of its own runs
         launcher.wait()
     try:
-        assert wait_for(lambda: not _processes_of(run), 30.0), f"left running: {_processes_of(run)}"
+        assert wait_for(lambda: not processes_of(run), 30.0), f"left running: {processes_of(run)}"
     finally:  # a failure must not leave them to spoil the next tests' timing
         kill_processes_of(run)
     stops = [p for p in (run / "robots").glob("robot_*.jsonl") if '"landing"' in p.read_text()]
