@@ -13,6 +13,8 @@ Random draws come from per-episode seeds (initial conditions) and the counter-ba
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,11 +101,23 @@ def _random_targets(cfg: WorldConfig, g: np.random.Generator, start: F64, size: 
 
 
 def warm_up() -> None:
-    """Load (or compile) the world's numba kernels now, the flight's and the sensor noise's, so that
-    neither the first tick nor the first detection (when the noise is first drawn) stalls a host."""
+    """Load (or compile) the world's numba kernels now, the flight's, the ranges' and the sensor
+    noise's, so that neither the first tick nor the first detection (when the noise is first drawn)
+    stalls a host."""
     kinematics.warm_up()
     one = np.zeros(1, np.int64)
     rng.normal_at(one, one, 0, one, compiled=True)
+    _hypot_many()(np.ones(1), np.ones(1), np.empty(1))
+
+
+@functools.cache
+def _hypot_many() -> Callable[[F64, F64, F64], None]:
+    """swarmctl.core.jit_numpy.np_hypot_many, imported at the first range measured: its import checks
+    the port against np.hypot with numba (~0.6 s), which an experiment's parent process, forking its
+    workers, need not pay."""
+    from swarmctl.core.jit_numpy import np_hypot_many
+
+    return np_hypot_many
 
 
 class World:
@@ -153,7 +167,12 @@ class World:
     def target_distance_m(self) -> F64:
         """(E, N, M) true distances. Ground truth: the controllers never see this."""
         p, t = self.pos_m, self.target_pos_m
-        return np.hypot(p[:, :, None, 0] - t[:, None, :, 0], p[:, :, None, 1] - t[:, None, :, 1])
+        dx, dy = p[:, :, None, 0] - t[:, None, :, 0], p[:, :, None, 1] - t[:, None, :, 1]
+        out = np.empty(dx.shape)
+        # np.hypot's lengths bit for bit, in SIMD lanes: 3.5x faster at the paper's batch sizes, where
+        # this ran on every robot of every episode at every step (docs/results.md)
+        _hypot_many()(dx.ravel(), dy.ravel(), out.ravel())
+        return out
 
     def sense(self, step: int) -> F64:
         """(E, N, M) sensor readings I = P/d^2 + eta (Eq. 1); NaN beyond Rmax (no detection)."""
