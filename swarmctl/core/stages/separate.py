@@ -198,8 +198,13 @@ def _separate_compiled(
     assert nb_next.shape[1:] == (2,) and slot.shape == hood.dist_m.shape == (b, k), "separate: neighbour slots disagree"
     assert reach.pair_reach > 0.0
     vmax, dt = mission.vmax_mps, mission.step_s
-    # what numpy computes with vectorised functions of its own is handed over, not recomputed
-    sig_d = rng_m**3 * mission.noise_sigma / (2.0 * mission.signal_power)
+    # what numpy computes with vectorised functions of its own is handed over, not recomputed; the
+    # kernel reads the range's noise only on rows near a target (its _target_geometry), so the power,
+    # which costs numpy ~11 ns a NaN, is taken there alone (each element's result is its own)
+    sig_d = np.full((b, m), np.nan)
+    t_rows = np.flatnonzero((rng_lo < reach.near_target).any(axis=1))  # the kernel's near_all rows
+    if t_rows.size:
+        sig_d[t_rows] = rng_m[t_rows] ** 3 * mission.noise_sigma / (2.0 * mission.signal_power)
     margin = mission.robot_radius_m
     hi = np.array(mission.area_m) - margin
     cmd, pos_next = np.empty((b, 2)), np.empty((b, 2))
