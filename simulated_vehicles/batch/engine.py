@@ -98,14 +98,15 @@ def _keep_episodes(obj: Rows, idx: NDArray[np.intp], n: int) -> Rows:
 
 
 @functools.lru_cache(maxsize=64)
-def _slots(e: int, n: int) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
-    """(E*N, N): the message row of each robot's slot k (robot k of its episode), and which slots are
-    another robot's. Built once per batch shape (it changes only when episodes finish); read-only."""
+def _slots(e: int, n: int) -> tuple[NDArray[np.int64], NDArray[np.bool_], tuple[int, int]]:
+    """(E*N, N): the message row of each robot's slot k (robot k of its episode), which slots are
+    another robot's, and the rows' span. Built once per batch shape (it changes only when episodes
+    finish); read-only."""
     rows = np.arange(e * n, dtype=np.int64).reshape(e, 1, n)  # slot k of a robot: robot k of its episode
     index = np.ascontiguousarray(np.broadcast_to(rows, (e, n, n)).reshape(e * n, n))
     valid = np.ascontiguousarray(np.broadcast_to(~np.eye(n, dtype=bool)[None], (e, n, n)).reshape(e * n, n))
     index.flags.writeable = valid.flags.writeable = False
-    return index, valid
+    return index, valid, (int(index.min(initial=0)), int(index.max(initial=-1)))
 
 
 def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
@@ -117,8 +118,8 @@ def build_inbox(msg: StateMessage | None, e: int, n: int, m: int) -> Inbox:
 
     if msg.robot_id.shape != (e * n,):
         raise ValueError(f"a message table of {msg.robot_id.shape[0]} rows for {e} episodes of {n} robots")
-    index, valid = _slots(e, n)
-    return Inbox(valid=valid, msg=IndexedMessages(msg, index))
+    index, valid, span = _slots(e, n)
+    return Inbox(valid=valid, msg=IndexedMessages(msg, index, span=span))
 
 
 def run_episodes(

@@ -217,14 +217,21 @@ class IndexedMessages(MessageView):
     episode hears every other's message). Numpy stages gather fields lazily, as from any view; the
     compiled kernels read `source` through `index` (message_rows), so no (B, K, ...) copy is made."""
 
-    def __init__(self, source: MessageTable, index: NDArray[np.integer[Any]]):
+    def __init__(
+        self, source: MessageTable, index: NDArray[np.integer[Any]], *, span: tuple[int, int] | None = None
+    ) -> None:
+        """`span`: the index's (min, max), from a caller that measured them once for a read-only index
+        it reuses (the batch engine's, the same for every step of a batch shape), so that they are not
+        measured again at every step: two passes over (B, K), ~1 % of an experiment."""
         idx: I64 = np.ascontiguousarray(index, np.int64)
         if idx.flags.writeable:  # a copy of the caller's array, so it cannot change after the check
             idx = idx.copy() if idx is index else idx
             idx.flags.writeable = False
+            span = None  # measured on this copy, not taken from the caller
         n = source.robot_id.shape[0]
         # checked once here: the kernels index with it unchecked
-        if idx.ndim != 2 or (idx.size and not (0 <= idx.min() and idx.max() < n)):
+        lo, hi = span if span is not None else ((int(idx.min()), int(idx.max())) if idx.size else (0, -1))
+        if idx.ndim != 2 or (idx.size and not (0 <= lo and hi < n)):
             raise ValueError(f"message index of shape {idx.shape} outside a table of {n} rows")
         super().__init__(source, lambda a: np.take(a, idx, axis=0))
         self.source, self.index = source, idx
