@@ -59,7 +59,8 @@ def experiment_figure(sel: Sequence[dict[str, Any]], out_dir: Path) -> Path:
         f"Fig. {fig}: {first['experiment']}, {first['robots']} robots, detect range "
         f"{first['detect_range_m']:.0f} m ({first['reps']} reps per point)"
     )
-    f.tight_layout()
+    # fixed margins for this fixed layout: tight_layout measured every label again, ~40 % of a figure
+    f.subplots_adjust(left=0.07, right=0.985, bottom=0.12, top=0.87, wspace=0.2)
     p = out_dir / f"fig{fig}_{first['experiment']}_{first['robots']}robots_R{first['detect_range_m']:.0f}.png"
     f.savefig(p, dpi=110)
     plt.close(f)
