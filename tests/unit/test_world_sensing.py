@@ -33,3 +33,27 @@ def test_readings_are_eq1_with_the_robots_noise_where_a_target_is_within_rmax() 
         seen += int(np.isfinite(got).sum())
         world.advance(g.normal(0.0, 3.0, world.pos_m.shape))
     assert 0 < seen < 3 * e * 7 * 3  # some detections, not all
+
+
+def test_a_large_worlds_ranges_are_np_hypots_bit_for_bit() -> None:
+    """From _PORT_FROM_PAIRS (vehicle, target) pairs the world measures ranges with the SIMD port of
+    np.hypot (swarmctl.core.jit_numpy): the same lengths, also once finished episodes are dropped."""
+    from simulated_vehicles import world as world_mod
+
+    cfg = scenario(targets_count=3, robots=18).world
+    g = np.random.default_rng(5)
+    e = -(-world_mod._PORT_FROM_PAIRS // (18 * 3))
+    inits = [
+        InitialConditions(g.uniform(0, 1000, (18, 2)), np.zeros((18, 2)), g.uniform(0, 1000, (3, 2))) for _ in range(e)
+    ]
+    world = World(cfg, list(range(e)), inits)
+    assert world._port
+    world.pos_m[0, 0] = world.target_pos_m[0, 1]  # a vehicle on a target: a zero length
+    world.pos_m[1, 2, 0] = world.target_pos_m[1, 0, 0]  # one coordinate the same: an exact length
+    for keep in (None, np.arange(0, e, 3)):
+        if keep is not None:
+            world.take(keep)
+        p, t = world.pos_m[:, :, None, :], world.target_pos_m[:, None, :, :]
+        want = np.hypot(p[..., 0] - t[..., 0], p[..., 1] - t[..., 1])
+        got = world.target_distance_m()
+        assert got.shape == want.shape and np.array_equal(got, want)
