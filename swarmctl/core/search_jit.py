@@ -20,10 +20,12 @@ from numpy.typing import NDArray
 
 from .jit_numpy import circle_points, np_hypot, np_max, np_min, np_norm2
 from .perception_jit import plausible_one
+from .rng_jit import lane_uniform
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 I64 = NDArray[np.int64]
+U64 = NDArray[np.uint64]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -73,7 +75,7 @@ def _orbit(vx: float, vy: float, c: float, s: float, speed: float) -> tuple[floa
 @numba.njit(cache=True, error_model="numpy")
 def search_rows(
     step: int, rows: I64, target: I64, pos: F64, vel: F64, own_i: F64, own_var: F64, best_i: F64,
-    best_pos: F64, est: F64, est_step: I64, r12: F64,
+    best_pos: F64, est: F64, est_step: I64, seed: U64, robot_id: I64, step_key: np.uint64, stream: np.uint64,
     valid: B8, slot: I64, nb_best_i: F64, nb_best_pos: F64, nb_i: F64, nb_pos: F64, nb_sensed: B8,
     nb_est_step: I64, nb_est: F64,
     ao: bool, eq10: bool, negative: bool, orbit_on: bool, power: float, noise_var: float, sigmas: float,
@@ -83,7 +85,8 @@ def search_rows(
     """out (S, 2): the velocity of each searching robot (rows (S,) of the batch, target (S,)), as
     steer._search. Arrays of the batch are (B, ...) and indexed by rows; neighbour messages are rows
     slot (B, K) of the (R, ...) tables. The AO estimates adopted are written into est and est_step (B, M),
-    as _search writes them into the perception's."""
+    as _search writes them into the perception's. `seed` (B,) as uint64 bits and `step_key` key the
+    random terms, as divide_rows' response draws."""
     k = valid.shape[1]
     m = own_i.shape[1]
     cur_i = np.empty(k + 1)
@@ -189,8 +192,13 @@ def search_rows(
         socx, socy = (ex, ey) if math.isfinite(ex) else (gx, gy)
         vx, vy = vel[i, 0], vel[i, 1]
         mbx, mby = best_pos[i, t, 0], best_pos[i, t, 1]
-        r1x, r1y = r12[s, 0, 0], r12[s, 0, 1]
-        r2x, r2y = (1.0, 1.0) if deterministic else (r12[s, 1, 0], r12[s, 1, 1])
+        # Eq. 11's rand() terms: rng.uniform(seed, robot_id, step, STREAM_PSO, (2, 2)) drawn here, lane
+        # by lane (the same numbers: each lane is its own hash), and r2 only where it is read
+        sd, rid = seed[i], np.uint64(robot_id[i])
+        r1x, r1y = lane_uniform(sd, rid, step_key, stream, 0), lane_uniform(sd, rid, step_key, stream, 1)
+        r2x, r2y = 1.0, 1.0
+        if not deterministic:
+            r2x, r2y = lane_uniform(sd, rid, step_key, stream, 2), lane_uniform(sd, rid, step_key, stream, 3)
         ptx = mbx - px if math.isfinite(mbx) else 0.0
         pty = mby - py if math.isfinite(mby) else 0.0
         stx = socx - px if math.isfinite(socx) else 0.0

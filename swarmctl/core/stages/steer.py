@@ -382,7 +382,6 @@ def _search_compiled(
     b, k = hood.inbox.valid.shape
     n_t = per.own_i.shape[1]
     target = np.ascontiguousarray(modes.target[sr], np.int64)
-    r12 = rng.uniform(st.seed[sr], st.robot_id[sr], obs.step, rng.STREAM_PSO, (2, 2), compiled=True)
     names = ("best_intensity", "best_pos_m", "intensity", "pos_m", "sensed", "estimate_step", "estimate_m")
     fields = [message_rows(hood.inbox.msg, name) for name in names]
     (nb_best_i, slot), (nb_best_p, _), (nb_i, _), (nb_pos, _), (nb_sensed, _), (nb_est_step, _), (nb_est, _) = fields
@@ -390,7 +389,7 @@ def _search_compiled(
     r = nb_pos.shape[0]
     assert [a.shape for a, _ in fields] == [(r, n_t), (r, n_t, 2), (r, n_t), (r, 2), (r,), (r, n_t), (r, n_t, 2)]
     assert all(sl.shape == (b, k) for _, sl in fields), "steer: neighbour slots disagree"
-    assert r12.shape == (sr.size, 2, 2) and -n_t <= target.min() and target.max() < n_t
+    assert -n_t <= target.min() and target.max() < n_t
     assert per.estimate_m.shape == (b, n_t, 2) and per.estimate_m.flags.c_contiguous
     assert per.estimate_step.shape == (b, n_t) and per.estimate_step.flags.c_contiguous
     assert per.estimate_m.dtype == np.float64 and per.estimate_step.dtype == np.int64
@@ -404,7 +403,9 @@ def _search_compiled(
 
     kernel("search_jit").search_rows(
         obs.step, sr.astype(np.int64), target, c(obs.pos_m), c(st.vel_mps), c(per.own_i), c(per.own_var),
-        c(per.best_intensity), c(per.best_pos_m), per.estimate_m, per.estimate_step, c(r12),
+        c(per.best_intensity), c(per.best_pos_m), per.estimate_m, per.estimate_step,
+        np.ascontiguousarray(st.seed, np.int64).view(np.uint64), c(st.robot_id),
+        np.uint64(int(obs.step) & 0xFFFFFFFFFFFFFFFF), np.uint64(rng.STREAM_PSO),
         c(hood.inbox.valid), slot, nb_best_i, nb_best_p, nb_i, nb_pos, nb_sensed, nb_est_step, nb_est,
         m.search == Search.AO_PSO, m.ao_eq10, m.negative_information, m.lone_detector_orbit, mission.signal_power,
         max(mission.noise_sigma, 1e-6) ** 2, m.ao_choice_sigmas, m.ao_choice_tolerance_m, m.ao_min_baseline_m,
