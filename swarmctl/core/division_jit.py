@@ -75,14 +75,27 @@ def divide_rows(
     n_slots = valid.shape[1]
     theta2 = theta * theta
     allowed_s = np.empty(m)
+    # A message that tells of no capture and no finite intensity adds nothing to a robot's gossip or to
+    # its best heard intensity: a robot that hears only such messages (every robot of an episode before
+    # its first detection) skips those two loops over the slots.
+    news = np.empty(nb_i.shape[0], np.bool_)
+    for q in range(nb_i.shape[0]):
+        told = False
+        for j in range(m):
+            told |= nb_captured[q, j] | math.isfinite(nb_i[q, j])
+        news[q] = told
     for i in range(b):
+        hears_news = False
+        for k in range(n_slots):
+            hears_news |= valid[i, k] & news[slot[i, k]]
         # captures: own reading at the standard (not known already), and the neighbours' gossip
         for j in range(m):
             # Branch-free loops over the slots (no early exit, a select per slot: 2x faster than branching
             # on each). An unheard slot's row is still a row of the table, so reading it is safe.
             gossip = False
-            for k in range(n_slots):
-                gossip |= valid[i, k] & nb_captured[slot[i, k], j]
+            if hears_news:
+                for k in range(n_slots):
+                    gossip |= valid[i, k] & nb_captured[slot[i, k], j]
             now = readings[i, j] >= capture_intensity and not was_captured[i, j] and not gossip
             captured_now[i, j] = now
             captured[i, j] = was_captured[i, j] or gossip or now
@@ -92,7 +105,7 @@ def divide_rows(
                 stimulus[i, j] = own if own > 0.0 else 0.0
             else:
                 best = -math.inf
-                for k in range(n_slots):
+                for k in range(n_slots if hears_news else 0):
                     h = nb_i[slot[i, k], j]
                     best = h if (valid[i, k] and math.isfinite(h) and h > best) else best
                 stimulus[i, j] = (best if best > 0.0 else 0.0) * gain if math.isfinite(best) else 0.0

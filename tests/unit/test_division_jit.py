@@ -97,3 +97,31 @@ def test_the_kernels_response_draws_are_numpys_for_any_seed_id_and_step():
             assert np.array_equal(getattr(got.modes, name), getattr(want.modes, name)), (step, name)
         joined += int((want.modes.events.joined != NO_TARGET).sum())
     assert joined  # responses were drawn and acted on
+
+
+@pytest.mark.parametrize("k", [1, 5, 17])
+def test_compiled_division_is_numpys_for_robots_whose_neighbours_tell_nothing(k, monkeypatch):
+    """The kernel skips the slots of a robot whose messages tell of no capture and no finite intensity
+    (every robot of an episode before its first detection): where half the robots hear only such
+    messages (intensities NaN or +-inf), it decides as numpy does, and some of them still join a
+    search on their own reading or capture their own target."""
+    calls = count_calls(monkeypatch, division_jit, "divide_rows")
+    cfg = scenario(robots=2, targets_count=3).robot_config()
+    rng = np.random.default_rng(k)
+    quiet_joined = quiet_captured = 0
+    for step in (3, 40):
+        st, per, hood, obs = _case(rng, cfg, 2000, k, step)
+        quiet = rng.random(2000) < 0.5
+        msg = hood.inbox.msg
+        msg.intensity[quiet] = rng.choice([np.nan, np.inf, -np.inf], (int(quiet.sum()), k, 3))
+        msg.captured[quiet] = False
+        want = divide(cfg, st, per, hood, obs)
+        got = divide(cfg, st, per, hood, obs, compiled=True)
+        assert np.array_equal(got.captured, want.captured)
+        for name in ("mode", "target", "last_improve_step", "punished_until"):
+            assert np.array_equal(getattr(got.modes, name), getattr(want.modes, name)), name
+        for name in ("joined", "exited", "displaced", "captured_now"):
+            assert np.array_equal(getattr(got.modes.events, name), getattr(want.modes.events, name)), name
+        quiet_joined += int((want.modes.events.joined[quiet] != NO_TARGET).sum())
+        quiet_captured += int(want.modes.events.captured_now[quiet].any(axis=1).sum())
+    assert len(calls) == 2 and quiet_joined and quiet_captured
