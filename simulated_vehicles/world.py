@@ -107,22 +107,18 @@ def warm_up() -> None:
     kinematics.warm_up()
     one = np.zeros(1, np.int64)
     rng.normal_at(one, one, 0, one, compiled=True)
-
-
-# From this many (vehicle, target) pairs the ranges are measured by the SIMD port of np.hypot (the same
-# lengths bit for bit; 3.5x faster at the paper's batch sizes), below it by np.hypot: a vehicle host's
-# world is far smaller, and importing the port (it checks itself against np.hypot with numba, ~0.6 s
-# on a new process) would only add to its start.
-_PORT_FROM_PAIRS = 2048
+    _hypot_many()(np.ones(1), np.ones(1), np.empty(1))
 
 
 @functools.cache
 def _hypot_many() -> Callable[[F64, F64, F64], None]:
-    """swarmctl.core.jit_numpy.np_hypot_many, imported by the first world large enough to use it, when
-    it is built (never by an experiment's parent process, which only forks the workers)."""
+    """swarmctl.core.jit_numpy.np_hypot_many (np.hypot's lengths bit for bit, in SIMD lanes: 3.5x
+    faster at the paper's batch sizes), imported at the first range measured: its import checks the
+    port against np.hypot with numba (~0.6 s on a new process), which an experiment's parent process,
+    forking its workers, need not pay. (A vehicle host pays it in `warm_up`, as the noise's kernels
+    import it too.)"""
     from swarmctl.core.jit_numpy import np_hypot_many
 
-    np_hypot_many(np.ones(1), np.ones(1), np.empty(1))  # loaded now, not at the first step
     return np_hypot_many
 
 
@@ -147,9 +143,6 @@ class World:
         self._rr_touch = np.zeros((e, n, n), bool)
         self._rt_touch = np.zeros((e, n, m), bool)
         self._size = np.array([cfg.area_width_m, cfg.area_height_m])
-        self._port = e * n * m >= _PORT_FROM_PAIRS
-        if self._port:
-            _hypot_many()
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -177,8 +170,6 @@ class World:
         """(E, N, M) true distances. Ground truth: the controllers never see this."""
         p, t = self.pos_m, self.target_pos_m
         dx, dy = p[:, :, None, 0] - t[:, None, :, 0], p[:, :, None, 1] - t[:, None, :, 1]
-        if not self._port:  # kept when episodes finish: a batch shrinks, its ranges stay the port's
-            return np.hypot(dx, dy)
         out = np.empty(dx.shape)
         _hypot_many()(dx.ravel(), dy.ravel(), out.ravel())
         return out

@@ -35,22 +35,19 @@ def test_readings_are_eq1_with_the_robots_noise_where_a_target_is_within_rmax() 
     assert 0 < seen < 3 * e * 7 * 3  # some detections, not all
 
 
-def test_a_large_worlds_ranges_are_np_hypots_bit_for_bit() -> None:
-    """From _PORT_FROM_PAIRS (vehicle, target) pairs the world measures ranges with the SIMD port of
-    np.hypot (swarmctl.core.jit_numpy): the same lengths, also once finished episodes are dropped."""
-    from simulated_vehicles import world as world_mod
-
+def test_the_worlds_ranges_are_np_hypots_bit_for_bit() -> None:
+    """The world measures ranges with the SIMD port of np.hypot (swarmctl.core.jit_numpy): the same
+    lengths in a batch of the paper's size, also once finished episodes are dropped."""
     cfg = scenario(targets_count=3, robots=18).world
     g = np.random.default_rng(5)
-    e = -(-world_mod._PORT_FROM_PAIRS // (18 * 3))
+    e = 40
     inits = [
         InitialConditions(g.uniform(0, 1000, (18, 2)), np.zeros((18, 2)), g.uniform(0, 1000, (3, 2))) for _ in range(e)
     ]
     world = World(cfg, list(range(e)), inits)
-    assert world._port
     world.pos_m[0, 0] = world.target_pos_m[0, 1]  # a vehicle on a target: a zero length
     world.pos_m[1, 2, 0] = world.target_pos_m[1, 0, 0]  # one coordinate the same: an exact length
-    for keep in (None, np.arange(0, e, 3)):
+    for keep in (None, np.arange(0, e, 3), np.arange(0)):
         if keep is not None:
             world.take(keep)
         p, t = world.pos_m[:, :, None, :], world.target_pos_m[:, None, :, :]
