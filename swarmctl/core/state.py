@@ -222,7 +222,9 @@ class IndexedMessages(MessageView):
     ) -> None:
         """`span`: the index's (min, max), from a caller that measured them once for a read-only index
         it reuses (the batch engine's, the same for every step of a batch shape), so that they are not
-        measured again at every step: two passes over (B, K), ~1 % of an experiment."""
+        measured again at every step: two passes over (B, K), ~1 % of an experiment. The span is the
+        caller's word, not verified here (only checked against the table): a caller passes the span of
+        an index it built and holds read-only itself. A writeable index is copied and measured."""
         idx: I64 = np.ascontiguousarray(index, np.int64)
         if idx.flags.writeable:  # a copy of the caller's array, so it cannot change after the check
             idx = idx.copy() if idx is index else idx

@@ -202,7 +202,7 @@ def _separate_compiled(
     # kernel reads the range's noise only on rows near a target (its _target_geometry), so the power,
     # which costs numpy ~11 ns a NaN, is taken there alone (each element's result is its own)
     sig_d = np.full((b, m), np.nan)
-    t_rows = np.flatnonzero((rng_lo < reach.near_target).any(axis=1))  # the kernel's near_all rows
+    t_rows = np.flatnonzero((np.isfinite(rng_lo) & (rng_lo < reach.near_target)).any(axis=1))  # kernel's near_all
     if t_rows.size:
         sig_d[t_rows] = rng_m[t_rows] ** 3 * mission.noise_sigma / (2.0 * mission.signal_power)
     margin = mission.robot_radius_m
