@@ -104,7 +104,7 @@ def test_compiled_division_is_numpys_for_robots_whose_neighbours_tell_nothing(k,
     """The kernel skips the slots of a robot whose messages tell of no capture and no finite intensity
     (every robot of an episode before its first detection): where half the robots hear only such
     messages (intensities NaN or +-inf), it decides as numpy does, and some of them still join a
-    search on their own reading or capture their own target."""
+    search on their own reading or capture their own target; a capture heard alone is news."""
     calls = count_calls(monkeypatch, division_jit, "divide_rows")
     cfg = scenario(robots=2, targets_count=3).robot_config()
     rng = np.random.default_rng(k)
@@ -115,6 +115,9 @@ def test_compiled_division_is_numpys_for_robots_whose_neighbours_tell_nothing(k,
         msg = hood.inbox.msg
         msg.intensity[quiet] = rng.choice([np.nan, np.inf, -np.inf], (int(quiet.sum()), k, 3))
         msg.captured[quiet] = False
+        # and a tenth of those hear one capture alone (no finite intensity): news all the same
+        told = quiet & (rng.random(2000) < 0.2) & hood.inbox.valid[:, 0] & ~st.captured[:, 0]
+        msg.captured[told, 0, 0] = True
         want = divide(cfg, st, per, hood, obs)
         got = divide(cfg, st, per, hood, obs, compiled=True)
         assert np.array_equal(got.captured, want.captured)
@@ -124,4 +127,5 @@ def test_compiled_division_is_numpys_for_robots_whose_neighbours_tell_nothing(k,
             assert np.array_equal(getattr(got.modes.events, name), getattr(want.modes.events, name)), name
         quiet_joined += int((want.modes.events.joined[quiet] != NO_TARGET).sum())
         quiet_captured += int(want.modes.events.captured_now[quiet].any(axis=1).sum())
+        assert want.captured[told, 0].all() and told.sum() > 20  # the gossip was heard
     assert len(calls) == 2 and quiet_joined and quiet_captured

@@ -167,3 +167,36 @@ def test_compiled_search_keeps_numpys_tie_rules(k, indexed, monkeypatch):
         written += int((per.estimate_step != before).sum())
     assert len(calls) == 3
     assert k < 2 or written, "no Eq. 10 estimate was adopted: its step was never written"
+
+
+def test_the_kernels_pso_draws_are_numpys_for_any_seed_id_and_step(monkeypatch):
+    """The kernel draws Eq. 11's rand() terms itself (rng_jit.lane_uniform): the same velocities as
+    numpy's rng.uniform draw for negative and 64-bit seeds, negative robot ids, and negative, large and
+    numpy-integer steps, at every step of whole episodes that have searchers."""
+    calls = count_calls(monkeypatch, search_jit, "search_rows")
+    sc = scenario(robots=12, targets_count=3, area_width_m=400.0, area_height_m=400.0, max_steps=160, search="pso")
+    steer = controller.steer
+    g = np.random.default_rng(3)
+    compared = [0]
+
+    def both(cfg, st, modes, per, hood, obs, *, compiled=False):
+        searching = int((modes.mode == SearchMode.SEARCH).sum())
+        for step in (-7, 2**40, np.int64(3)):
+            b = st.seed.shape[0]
+            st2 = dataclasses.replace(
+                st, seed=g.integers(-(2**63), 2**63 - 1, b, dtype=np.int64), robot_id=g.integers(-50, 50, b)
+            )
+            obs2 = dataclasses.replace(obs, step=step)
+            outs = []
+            for flag in (False, True):
+                est, est_step = per.estimate_m.copy(), per.estimate_step.copy()
+                mine = dataclasses.replace(per, estimate_m=est, estimate_step=est_step)
+                with np.errstate(all="ignore"):
+                    outs.append(steer(cfg, st2, modes, mine, hood, obs2, compiled=flag).command_mps)
+            assert np.array_equal(outs[0], outs[1], equal_nan=True), step
+            compared[0] += searching
+        return steer(cfg, st, modes, per, hood, obs, compiled=compiled)
+
+    monkeypatch.setattr(controller, "steer", both)
+    run_episodes(sc, [21, 22])
+    assert calls and compared[0] > 200, f"few searchers compared: {compared[0]}"
