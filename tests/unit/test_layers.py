@@ -59,7 +59,9 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                                {"numpy", "numba"}),
     "swarmctl.core.perception_jit": ({"swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
     "swarmctl.core.hearing_jit": ({"swarmctl.core.jit_numpy"}, {"numpy", "numba"}),
-    "swarmctl.core.search_jit": ({"swarmctl.core.jit_numpy", "swarmctl.core.perception_jit"}, {"numpy", "numba"}),
+    "swarmctl.core.search_jit": (
+        {"swarmctl.core.jit_numpy", "swarmctl.core.perception_jit", "swarmctl.core.rng_jit"}, {"numpy", "numba"}
+    ),
     "swarmctl.runtime": ({"swarmctl.protocol", "swarmctl.config", "swarmctl.core", "swarmctl.geo",
                           "swarmctl.private_files", "swarmctl.credentials", "swarmctl.lifeline"},
                          {"numpy", "pymavlink", "zenoh"}),

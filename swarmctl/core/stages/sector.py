@@ -29,7 +29,18 @@ class PlanState:
     n: I64  # robots the sectors were cut for
 
     @classmethod
+    def kept(cls, st: RobotState) -> PlanState:
+        """The plan as it is, in `st`'s own arrays: for the stages that leave it alone (spiral and APF
+        roaming never plan), so that a step does not copy seven arrays it never changes (~1 % of an
+        experiment). Nothing writes a state's arrays after the state is made, except the sector stage,
+        which writes the copies `of` gives it."""
+        return cls(
+            st.plan, st.plan_sector_rad, st.plan_reach_m, st.plan_ring, st.plan_idx, st.goal_m, st.swept, st.plan_n
+        )
+
+    @classmethod
     def of(cls, st: RobotState) -> PlanState:
+        """The plan as a copy, for the sector stage to update in place."""
         return cls(
             st.plan.copy(), st.plan_sector_rad.copy(), st.plan_reach_m.copy(),
             st.plan_ring.copy(), st.plan_idx.copy(), st.goal_m.copy(), st.swept, st.plan_n.copy(),

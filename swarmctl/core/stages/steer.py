@@ -261,7 +261,7 @@ def _roam(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbo
         phi = np.where(roam, p2, phi)
         # Eq. 6 literally (apf_eq6 = velocity): v(t+1) = v_spiral + v_APF; otherwise push is zero here.
         cmd = np.where(roam[:, None], (carrot - pos_m) / mission.step_s + push, cmd)
-    return Steering(cmd, center, phi, PlanState.of(st))
+    return Steering(cmd, center, phi, PlanState.kept(st))
 
 
 def _roam_compiled(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood: Neighbourhood) -> Steering:
@@ -286,7 +286,7 @@ def _roam_compiled(cfg: RobotConfig, st: RobotState, mode: I64, pos_m: F64, hood
         cfg.spiral_pitch_m, mission.vmax_mps * mission.step_s, float(w), float(h), float(np.hypot(w, h)),
         cmd, center, phi,
     )  # fmt: skip
-    return Steering(cmd, center, phi, PlanState.of(st))
+    return Steering(cmd, center, phi, PlanState.kept(st))
 
 
 def _search(cfg: RobotConfig, sub: Searchers, per: Perception, step: int, compiled: bool) -> F64:
