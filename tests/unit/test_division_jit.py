@@ -115,7 +115,7 @@ def test_compiled_division_is_numpys_for_robots_whose_neighbours_tell_nothing(k,
         msg = hood.inbox.msg
         msg.intensity[quiet] = rng.choice([np.nan, np.inf, -np.inf], (int(quiet.sum()), k, 3))
         msg.captured[quiet] = False
-        # and a tenth of those hear one capture alone (no finite intensity): news all the same
+        # and about a fifth of those hear one capture alone (no finite intensity): news all the same
         told = quiet & (rng.random(2000) < 0.2) & hood.inbox.valid[:, 0] & ~st.captured[:, 0]
         msg.captured[told, 0, 0] = True
         want = divide(cfg, st, per, hood, obs)

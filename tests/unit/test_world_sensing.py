@@ -37,7 +37,8 @@ def test_readings_are_eq1_with_the_robots_noise_where_a_target_is_within_rmax() 
 
 def test_the_worlds_ranges_are_np_hypots_bit_for_bit() -> None:
     """The world measures ranges with the SIMD port of np.hypot (swarmctl.core.jit_numpy): the same
-    lengths in a batch of the paper's size, also once finished episodes are dropped."""
+    lengths for 2,160 vehicle-target pairs, then 756 (a partial SIMD block) and none, as finished
+    episodes are dropped."""
     cfg = scenario(targets_count=3, robots=18).world
     g = np.random.default_rng(5)
     e = 40

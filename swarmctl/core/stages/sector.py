@@ -32,8 +32,9 @@ class PlanState:
     def kept(cls, st: RobotState) -> PlanState:
         """The plan as it is, in `st`'s own arrays: for the stages that leave it alone (spiral and APF
         roaming never plan), so that a step does not copy seven arrays it never changes (~1 % of an
-        experiment). Nothing writes a state's arrays after the state is made, except the sector stage,
-        which writes the copies `of` gives it."""
+        experiment). Nothing writes a state's plan arrays in place: the sector stage updates the copies
+        `of` gives it. (The one in-place writer of a state's arrays is the compiled perceive stage under
+        `consume`, and only its filters and history.)"""
         return cls(
             st.plan, st.plan_sector_rad, st.plan_reach_m, st.plan_ring, st.plan_idx, st.goal_m, st.swept, st.plan_n
         )
