@@ -502,9 +502,7 @@ class RobotMachine:
                 self._climb_failed(f"no position (GPS fix) from vehicle {sysid} within {rt.vehicle_wait_s:.0f} s",
                                    now_s)  # fmt: skip
         if self._climb == _Climb.CLIMB:
-            # (in GUIDED still, as a vehicle that disarmed itself is: one an operator took to another
-            # mode and disarmed is not armed again by us)
-            if not t.armed and t.landed_state == LandedState.ON_GROUND and t.mode == CopterMode.GUIDED:
+            if not t.armed and t.landed_state == LandedState.ON_GROUND:
                 self._grounded_since_s = now_s if self._grounded_since_s is None else self._grounded_since_s
             else:
                 self._grounded_since_s = None

@@ -826,19 +826,6 @@ def test_a_retry_refused_before_the_disarm_was_heard_is_armed_again_once_the_veh
     assert RT.takeoff_timeout_s > GROUNDED_CLIMB_S + 3.0  # long before the take-off timeout
 
 
-def test_a_vehicle_an_operator_took_and_disarmed_during_the_take_off_is_not_armed_again():
-    """The same refused retry, but the vehicle reports itself disarmed in another mode (an operator
-    took it): the robot does not arm it; the take-off times out and the robot lands and exits."""
-    from swarmctl.runtime.machine import GROUNDED_CLIMB_S
-
-    r = _armed_awaiting_take_off()
-    r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)
-    r.ack(Request.TAKEOFF, CommandResult.TEMPORARILY_REJECTED)
-    out = r.step(r.hb(CopterMode.LOITER, armed=False), dt=0.5)
-    out += r.step(r.hb(CopterMode.LOITER, armed=False), dt=GROUNDED_CLIMB_S + 1.0)
-    assert Request.ARM not in [c.request for c in r.commands(out)] and r.m.phase == Phase.TAKING_OFF
-
-
 def test_a_robot_restarted_over_a_flying_vehicle_before_its_landed_state_takes_it_back():
     """Restarted mid-flight (the fault suite's same-id restart): the 1 Hz landed state not heard yet,
     the vehicle armed and 10 m up by its positions. No take-off is sent, and one refused would not
