@@ -87,8 +87,6 @@ ESTIMATE_LOG_MOVE_M = 1.0  # an estimate is logged again once it moves this far
 # being metres at this range). The whole area plus a generous approach.
 ORIGIN_REACH_MARGIN_M = 10_000.0
 UTC_WAIT_S = 3.0  # wall s an airborne robot waits for the vehicle's UTC before numbering steps on its boot clock
-GROUNDED_CLIMB_S = 3.0  # wall s a vehicle awaited in the climb may report itself disarmed on the ground before we
-# arm it again (its heartbeat is 1 Hz: three of them, so one reordered from before it was armed cannot)
 PEER_STEP_SKEW_LIMIT = 100  # a peer this many steps off ours counts steps on another clock: unusable
 
 
@@ -237,7 +235,6 @@ class RobotMachine:
         self._ghosts: dict[int, StateRecord] = {}
         self._ghost_since: dict[int, int] = {}
         self._takeoff_waiting_for: int | None = None  # the neighbour a take-off waits for (logged as it changes)
-        self._grounded_since_s: float | None = None  # awaiting the climb: since when it reports disarmed on the ground
         self._heard_vt: dict[int, float] = {}  # when each neighbour's newest record came, on the vehicle's clock
         self.clock = VehicleClock(self.cfg.mission.step_s)
         self._window: dict[int, float] = {}  # readings since the last decision (sensors that number nothing)
@@ -502,20 +499,8 @@ class RobotMachine:
                 self._climb_failed(f"no position (GPS fix) from vehicle {sysid} within {rt.vehicle_wait_s:.0f} s",
                                    now_s)  # fmt: skip
         if self._climb == _Climb.CLIMB:
-            if not t.armed and t.landed_state == LandedState.ON_GROUND:
-                self._grounded_since_s = now_s if self._grounded_since_s is None else self._grounded_since_s
-            else:
-                self._grounded_since_s = None
-            grounded_s = 0.0 if self._grounded_since_s is None else now_s - self._grounded_since_s
             if t.landed_state == LandedState.IN_AIR and t.flying_guided:
                 self._airborne(now_s)
-            elif grounded_s >= GROUNDED_CLIMB_S:
-                # No take-off is under way: a refused retry was read as "taken already" while the
-                # telemetry still showed the vehicle armed, and it had disarmed itself (DISARM_DELAY, the
-                # take-off lost on a lossy radio, as the fault suite's did). Arm it again.
-                self._grounded_since_s = None
-                self._climb = _Climb.CLEAR
-                self._climb_when_clear(now_s)
             elif now_s > self._climb_deadline_s:
                 self._climb_failed(
                     f"vehicle {sysid} did not reach {rt.altitude_m} m within {rt.takeoff_timeout_s:.0f} s", now_s

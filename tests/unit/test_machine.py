@@ -804,28 +804,6 @@ def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_not_wa
     assert r.commands(out) == [SendCommand(Request.ARM, 0)] and r.m.phase == Phase.TAKING_OFF
 
 
-def test_a_retry_refused_before_the_disarm_was_heard_is_armed_again_once_the_vehicle_says_so():
-    """The vehicle disarmed itself (DISARM_DELAY) as a lossy link lost the take-offs, and refused the
-    retry while the robot's telemetry still showed it armed: the refusal reads as "taken already" and
-    the robot awaits the climb. Once the vehicle has reported itself disarmed on the ground for
-    GROUNDED_CLIMB_S, the robot arms it again, instead of giving up at takeoff_timeout_s (the fault
-    suite's lossy radio, CI on 30cf5e8). One heartbeat from before it was armed does not."""
-    from swarmctl.runtime.machine import GROUNDED_CLIMB_S
-
-    r = _armed_awaiting_take_off()
-    r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # retried
-    r.ack(Request.TAKEOFF, CommandResult.TEMPORARILY_REJECTED)  # refused: it had disarmed, unheard yet
-    assert r.m.phase == Phase.TAKING_OFF
-    out = r.step(r.hb(GUIDED, armed=False), dt=0.1)  # one stale-looking heartbeat, then armed again
-    out += r.step(r.hb(GUIDED, armed=True), dt=0.5)
-    out += r.step(r.hb(GUIDED, armed=False), dt=0.5)  # now disarmed for good
-    out += r.step(r.hb(GUIDED, armed=False), dt=GROUNDED_CLIMB_S - 1.0)
-    assert Request.ARM not in [c.request for c in r.commands(out)]
-    out = r.step(r.hb(GUIDED, armed=False), dt=1.5)
-    assert r.commands(out) == [SendCommand(Request.ARM, 0)] and r.m.phase == Phase.TAKING_OFF
-    assert RT.takeoff_timeout_s > GROUNDED_CLIMB_S + 3.0  # long before the take-off timeout
-
-
 def test_a_robot_restarted_over_a_flying_vehicle_before_its_landed_state_takes_it_back():
     """Restarted mid-flight (the fault suite's same-id restart): the 1 Hz landed state not heard yet,
     the vehicle armed and 10 m up by its positions. No take-off is sent, and one refused would not
