@@ -46,6 +46,13 @@ def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
         return z
 
 
+def lane_keys(seed: ArrayLike, step: int) -> tuple[NDArray[np.uint64], np.uint64]:
+    """The (B,) seeds as C-ordered uint64 bit patterns and the step as one, for a kernel that draws
+    its own lanes (rng_jit.lane_uniform: the divide kernel's responses, the search kernel's Eq. 11
+    terms): the same bits as `_u64` gives them."""
+    return np.ascontiguousarray(seed, np.int64).view(np.uint64), np.uint64(int(step) & _MASK64)
+
+
 def _u64(x: ArrayLike) -> NDArray[np.uint64]:
     """Reinterpret integers (possibly negative) as uint64 bit patterns."""
     a = np.asarray(x)

@@ -90,7 +90,7 @@ def _divide_compiled(
     kernel("division_jit").divide_rows(
         obs.step, np.ascontiguousarray(readings), cfg.mission.capture_intensity, np.ascontiguousarray(st.captured),
         np.ascontiguousarray(per.own_i), rules.indirect_stimulus_gain, theta,
-        np.ascontiguousarray(st.seed, np.int64).view(np.uint64), np.uint64(int(obs.step) & 0xFFFFFFFFFFFFFFFF),
+        *rng.lane_keys(st.seed, obs.step),
         np.uint64(rng.STREAM_RESPONSE), np.ascontiguousarray(st.mode), np.ascontiguousarray(st.target),
         np.ascontiguousarray(st.robot_id),
         last_improve, punished, np.ascontiguousarray(inbox.valid), slot, nb_captured, nb_i, nb_mode, nb_target, nb_id,

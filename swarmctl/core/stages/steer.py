@@ -401,11 +401,11 @@ def _search_compiled(
     def c(a: NDArray[Any]) -> NDArray[Any]:
         return np.ascontiguousarray(a)
 
+    seed_bits, step_key = rng.lane_keys(st.seed, obs.step)
     kernel("search_jit").search_rows(
         obs.step, sr.astype(np.int64), target, c(obs.pos_m), c(st.vel_mps), c(per.own_i), c(per.own_var),
         c(per.best_intensity), c(per.best_pos_m), per.estimate_m, per.estimate_step,
-        np.ascontiguousarray(st.seed, np.int64).view(np.uint64), np.ascontiguousarray(st.robot_id, np.int64),
-        np.uint64(int(obs.step) & 0xFFFFFFFFFFFFFFFF), np.uint64(rng.STREAM_PSO),
+        seed_bits, np.ascontiguousarray(st.robot_id, np.int64), step_key, np.uint64(rng.STREAM_PSO),
         c(hood.inbox.valid), slot, nb_best_i, nb_best_p, nb_i, nb_pos, nb_sensed, nb_est_step, nb_est,
         m.search == Search.AO_PSO, m.ao_eq10, m.negative_information, m.lone_detector_orbit, mission.signal_power,
         max(mission.noise_sigma, 1e-6) ** 2, m.ao_choice_sigmas, m.ao_choice_tolerance_m, m.ao_min_baseline_m,
