@@ -55,6 +55,12 @@ class RuntimeSettings:
     command_timeout_s: float = spec(1.0, real(0, strict=True), "wall s to wait for each COMMAND_ACK")
     command_tries: int = spec(5, integer(1), "COMMAND_LONG attempts before giving up")
     takeoff_timeout_s: float = spec(60.0, real(0, strict=True), "wall s from NAV_TAKEOFF to airborne")
+    auto_disarm_s: float = spec(
+        10.0,
+        real(0),
+        "vehicle s the autopilot stays armed on the ground before disarming itself (ArduCopter's DISARM_DELAY): "
+        "a take-off lost until then is armed again; 0: never re-arm",
+    )
     vehicle_wait_s: float = spec(30.0, real(0, strict=True), "wall s to wait for the vehicle's first heartbeat")
     router_wait_s: float = spec(10.0, real(0, strict=True), "wall s to wait for the Zenoh router")
     recover_retry_s: float = spec(0.2, real(0, strict=True), "wall s between failed recovery attempts")

@@ -24,6 +24,7 @@ class LogEvent(StrEnum):
     PARAM_SET = "param_set"  # name, value: the vehicle echoed a parameter the robot set (GUID_TIMEOUT)
     PARAM_UNCONFIRMED = "param_unconfirmed"  # name, value: airborne without the vehicle confirming it
     TAKEOFF_WAIT = "takeoff_wait"  # peer, distance_m: a neighbour is (or may be) over us; arming waits
+    REARM = "rearm"  # armed_s, rearms: the take-off never got through and the vehicle disarmed itself; arm again
     STEP_CLOCK = "step_clock"  # basis (utc | boot), speedup, first_step: the step clock is fixed, decisions begin
     MODE = "mode"  # from, to (SearchMode labels), target
     JOIN = "join"  # target: joined that target's alliance

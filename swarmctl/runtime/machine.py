@@ -88,6 +88,11 @@ ESTIMATE_LOG_MOVE_M = 1.0  # an estimate is logged again once it moves this far
 ORIGIN_REACH_MARGIN_M = 10_000.0
 UTC_WAIT_S = 3.0  # wall s an airborne robot waits for the vehicle's UTC before numbering steps on its boot clock
 PEER_STEP_SKEW_LIMIT = 100  # a peer this many steps off ours counts steps on another clock: unusable
+# A take-off refused on a retry, then the vehicle seen disarmed on the ground: re-armed only if it had
+# been armed about as long as its auto-disarm takes (the robot's arm time is a few telemetry periods
+# late), and at most this many times in one take-off sequence (a lossy link cannot keep it going).
+AUTO_DISARM_SLACK_S = 1.0
+TAKEOFF_REARMS_MAX = 2
 
 
 class Phase(StrEnum):
@@ -143,6 +148,7 @@ class Telemetry:
     north_mps: float = 0.0
     position_vt: float = 0.0  # vehicle time of the newest position
     last_heartbeat_s: float | None = None  # wall (the `now_s` it arrived with)
+    heartbeats: int = 0  # how many have come: "a heartbeat after X" (UDP may hold one back past a later ACK)
 
     @property
     def flying_guided(self) -> bool:
@@ -221,6 +227,9 @@ class RobotMachine:
         self._pending: _Pending | None = None
         self._climb: _Climb | None = None
         self._climb_deadline_s = 0.0
+        self._armed_vt = 0.0  # vehicle s the take-off sequence's arm was acknowledged (or found armed)
+        self._refused_after_hb: int | None = None  # a take-off retry was refused: heartbeats counted then
+        self._rearms = 0  # re-arms in this take-off sequence (TAKEOFF_REARMS_MAX)
         self._retry_at_s: float | None = None  # a failed recovery is tried again then
         self._pace = _Pacing()
         self._last_seq: int | None = None
@@ -291,6 +300,7 @@ class RobotMachine:
         t = self.telemetry
         if isinstance(ev, VehicleHeartbeat):
             t.mode, t.armed, t.failsafe, t.last_heartbeat_s = ev.mode, ev.armed, ev.failsafe, now_s
+            t.heartbeats += 1
             if self.phase == Phase.LINK_LOST:
                 self._log(LogEvent.LINK_RESTORED)
                 # A take-off or recovery starts over; otherwise search, and the mode check decides.
@@ -431,6 +441,7 @@ class RobotMachine:
     # ---------------------------------------------------------------- take-off (and recovery)
     def _start_climb(self, now_s: float) -> None:
         self._climb = _Climb.RATE
+        self._refused_after_hb, self._rearms = None, 0
         self._send(Request.SET_POSITION_RATE, now_s, arg=self.runtime.position_interval_s)
 
     def _ask_guided_timeout(self) -> None:
@@ -501,6 +512,8 @@ class RobotMachine:
         if self._climb == _Climb.CLIMB:
             if t.landed_state == LandedState.IN_AIR and t.flying_guided:
                 self._airborne(now_s)
+            elif self._disarmed_since_refusal():
+                self._rearm_or_fail(now_s)
             elif now_s > self._climb_deadline_s:
                 self._climb_failed(
                     f"vehicle {sysid} did not reach {rt.altitude_m} m within {rt.takeoff_timeout_s:.0f} s", now_s
@@ -517,6 +530,7 @@ class RobotMachine:
         if blocker is None:
             self._takeoff_waiting_for = None
             if self.telemetry.armed:  # armed on the ground (an operator, a restart): straight to the climb
+                self._armed_vt = self.telemetry.vehicle_time_s  # armed since then at the latest
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
             else:
@@ -603,22 +617,52 @@ class RobotMachine:
             if result not in (CommandResult.ACCEPTED, CommandResult.TEMPORARILY_REJECTED):  # already armed: fine
                 self._climb_failed(f"vehicle {sysid} refused to arm (result {result})", now_s)
             else:
+                self._armed_vt = t.vehicle_time_s  # "already armed": armed since then at the latest
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
         elif request == Request.TAKEOFF:
-            if result != CommandResult.ACCEPTED and retried and not t.armed and t.landed_state == LandedState.ON_GROUND:
-                # Refused on a retry, disarmed on the ground: no first attempt was taken; the vehicle
-                # disarmed itself meanwhile (ArduCopter's DISARM_DELAY: armed on the ground 10 s, the
-                # take-off lost on a lossy link, as the fault suite's radio did). Arm again.
-                self._climb = _Climb.CLEAR
-                self._climb_when_clear(now_s)
-            elif result != CommandResult.ACCEPTED and not retried and not (t.armed and _seems_up(t)):
+            refused = result != CommandResult.ACCEPTED
+            if refused and not retried and not (t.armed and _seems_up(t)):
                 self._climb_failed(f"vehicle {sysid} refused take-off (result {result})", now_s)
             else:  # accepted; or refused because the vehicle is up already (a retry whose first attempt's
                 # ACK was lost, or a robot restarted over a flying vehicle before its landed state was
-                # reported): the climb decides (airborne, or the take-off timeout gives up)
+                # reported): the climb decides (airborne, or the take-off timeout gives up). A retry
+                # refused because no attempt got through and the vehicle disarmed itself meanwhile
+                # reads the same until a later heartbeat shows it disarmed (_disarmed_since_refusal).
                 self._climb = _Climb.CLIMB
                 self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
+                self._refused_after_hb = t.heartbeats if refused and retried else None
+
+    def _disarmed_since_refusal(self) -> bool:
+        """A heartbeat that came after a refused take-off retry shows the vehicle disarmed on the ground.
+        The refusal alone cannot tell "taken already, its ACK lost" from "never taken, disarmed since":
+        the telemetry the robot holds when the refusal comes may be older than the disarm (1 Hz
+        heartbeats), and a heartbeat sent before the refusal may arrive after it."""
+        t = self.telemetry
+        return (
+            self._refused_after_hb is not None and t.heartbeats > self._refused_after_hb
+            and not t.armed and not _seems_up(t)
+        )  # fmt: skip
+
+    def _rearm_or_fail(self, now_s: float) -> None:
+        """Every take-off attempt was lost until the vehicle disarmed itself on the ground (ArduCopter's
+        DISARM_DELAY: armed 10 s without taking off; the fault suite's lossy radio does this). Arm
+        again, but only a vehicle armed that long: one disarmed sooner was disarmed by someone (an
+        operator, a pre-arm check) and stays on the ground; and only TAKEOFF_REARMS_MAX times."""
+        t, rt, sysid = self.telemetry, self.runtime, self.who.vehicle_sysid
+        self._refused_after_hb = None
+        armed_s = t.vehicle_time_s - self._armed_vt
+        self_disarmed = rt.auto_disarm_s > 0 and armed_s >= rt.auto_disarm_s - AUTO_DISARM_SLACK_S
+        if self_disarmed and self._rearms < TAKEOFF_REARMS_MAX:
+            self._rearms += 1
+            self._log(LogEvent.REARM, armed_s=round(armed_s, 2), rearms=self._rearms)
+            self._climb = _Climb.CLEAR
+            self._climb_when_clear(now_s)
+        elif self_disarmed:  # and re-armed TAKEOFF_REARMS_MAX times already
+            self._climb_failed(f"vehicle {sysid} disarmed itself before taking off {self._rearms + 1} times", now_s)
+        else:
+            self._climb_failed(f"vehicle {sysid} was disarmed on the ground {armed_s:.1f} s after arming, before "
+                               "taking off: left on the ground", now_s)  # fmt: skip
 
     def _climb_failed(self, reason: str, now_s: float) -> None:
         self._pending = None

@@ -4,7 +4,10 @@ This kernel has no `tc netem`, so the faults are ours: between a robot (which co
 proxy's port) and its vehicle, each datagram is dropped with probability `loss`, duplicated with
 probability `duplicate`, held back and sent after the next one with probability `reorder`, and every
 `stall_every_s` the link freezes for `stall_s` (everything queued, then released at once, as a radio
-that lost its lock does). `drop_acks` / `duplicate_acks` act on the vehicle's COMMAND_ACKs only.
+that lost its lock does). `drop_acks` / `duplicate_acks` act on the vehicle's COMMAND_ACKs only;
+`drop_first_commands` on the robot's COMMAND_LONGs (the first N of a command id, whatever the timing);
+`drop_disarmed_until_ack` on the vehicle's HEARTBEATs: once one showed it armed, those that show it
+disarmed are lost until that command's ACK has gone through (the robot hears the ACK first).
 Seeded: the same seed gives the same faults for the same traffic.
 """
 
@@ -30,6 +33,8 @@ class Chaos:
     drop_acks: float = 0.0  # of the vehicle's COMMAND_ACKs
     drop_first_acks: int = 0  # the first N COMMAND_ACKs of each command id, whatever the timing: a sure retry
     duplicate_acks: float = 0.0
+    drop_first_commands: dict[int, int] = field(default_factory=dict)  # MAV_CMD -> how many of its first to drop
+    drop_disarmed_until_ack: int | None = None  # MAV_CMD
     seed: int = 1
 
 
@@ -42,6 +47,8 @@ class ChaosCounts:
     stalls: int = 0
     acks_dropped: int = 0
     acks_duplicated: int = 0
+    commands_dropped: int = 0
+    heartbeats_dropped: int = 0
     by_direction: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
 
 
@@ -55,6 +62,22 @@ def _acked_command(data: bytes) -> int:
     return data[10] | (data[11] << 8 if data[1] >= 2 else 0)
 
 
+def _long_command(data: bytes) -> int | None:
+    """The command of a MAVLink 2 COMMAND_LONG frame (message id 76), signed or not: the uint16 after
+    its seven float params (never trimmed: target_system, non-zero, follows it)."""
+    if len(data) > 40 and data[0] == mav.PROTOCOL_MARKER_V2 and (data[7] | data[8] << 8 | data[9] << 16) == 76:
+        return data[38] | data[39] << 8
+    return None
+
+
+def _heartbeat_armed(data: bytes) -> bool | None:
+    """Whether a MAVLink 2 HEARTBEAT frame (message id 0) shows the vehicle armed (base_mode's
+    SAFETY_ARMED flag, the payload's seventh byte); None for any other frame."""
+    if len(data) > 16 and data[0] == mav.PROTOCOL_MARKER_V2 and (data[7] | data[8] << 8 | data[9] << 16) == 0:
+        return bool(data[16] & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    return None
+
+
 class ChaosProxy:
     """Listens on 127.0.0.1:<port>; forwards to `target` and back to whoever spoke to it last."""
 
@@ -63,6 +86,9 @@ class ChaosProxy:
         self.rng = random.Random(chaos.seed)
         self.counts = ChaosCounts()
         self._acks_seen: dict[int, int] = {}  # command id -> its ACKs dropped by drop_first_acks
+        self._commands_seen: dict[int, int] = {}  # command id -> its COMMAND_LONGs dropped by drop_first_commands
+        self._seen_armed = False
+        self._ack_passed = False  # drop_disarmed_until_ack's command was acknowledged
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the robot's side
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
@@ -100,8 +126,20 @@ class ChaosProxy:
         if to is None:
             return
         self.counts.by_direction[direction] += 1
+        cmd_long = _long_command(data) if direction == "up" else None
+        if cmd_long is not None and self._commands_seen.get(cmd_long, 0) < c.drop_first_commands.get(cmd_long, 0):
+            self._commands_seen[cmd_long] = self._commands_seen.get(cmd_long, 0) + 1
+            self.counts.commands_dropped += 1
+            return
+        armed = _heartbeat_armed(data) if direction == "down" and c.drop_disarmed_until_ack is not None else None
+        if armed is not None:
+            self._seen_armed = self._seen_armed or armed
+            if self._seen_armed and not armed and not self._ack_passed:
+                self.counts.heartbeats_dropped += 1
+                return
         if direction == "down" and _is_ack(data):
             cmd = _acked_command(data)
+            self._ack_passed = self._ack_passed or cmd == c.drop_disarmed_until_ack
             if self._acks_seen.get(cmd, 0) < c.drop_first_acks:
                 self._acks_seen[cmd] = self._acks_seen.get(cmd, 0) + 1
                 self.counts.acks_dropped += 1

@@ -204,6 +204,24 @@ def test_dropped_and_duplicated_command_acks_are_retried_and_ignored(swarm_facto
     print(f"FAULT acks: robot 0 retried {stops[0]['mavlink']['commands_retried']}; {out}")
 
 
+def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_and_flown(swarm_factory):
+    """The lossy-radio test's rare failure, made certain. Robot 0's first 6 NAV_TAKEOFFs are lost (one
+    a second of wall time: 12 s of its vehicle's at speed-up 2), so its vehicle disarms itself on the
+    ground (DISARM_DELAY, 10 s) and the 7th is refused; the heartbeats that show the disarm are lost
+    until that refusal has come (1 Hz heartbeats on a lossy link: the robot still believes it armed).
+    The robot must arm again and fly; it used to wait for a climb that never came, then land, exit 1."""
+    take_off = mav.MAV_CMD_NAV_TAKEOFF
+    lost = Chaos(drop_first_commands={take_off: 6}, drop_disarmed_until_ack=take_off, seed=5)
+    sw = swarm_factory(chaos={0: lost}, speedup=2.0, command_tries=10)
+    wait_deciding(sw)
+    px, rearms = sw.proxies[0].counts, [e for e in sw.log(0) if e.event == "rearm"]
+    assert px.commands_dropped == 6 and px.heartbeats_dropped > 0
+    assert len(rearms) == 1 and rearms[0]["armed_s"] >= sw.sc.runtime.auto_disarm_s - 1.0, rearms
+    out = _finish(sw, "take-off lost until auto-disarm", armed_s=rearms[0]["armed_s"],
+                  heartbeats_dropped=px.heartbeats_dropped)  # fmt: skip
+    print(f"FAULT take-off lost: robot 0 re-armed after {rearms[0]['armed_s']} s armed; {out}")
+
+
 def test_a_log_line_torn_by_sigkill_loses_no_earlier_record_and_the_next_writer_starts_clean(tmp_path):
     """The writer fsyncs every record; a process killed mid-line leaves half a line, which readers
     skip, and a robot restarted with the same id ends it before appending (else its first record

@@ -793,15 +793,98 @@ def test_a_take_off_whose_ack_was_lost_is_not_undone_by_the_retry_being_refused(
     assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
 
 
-def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_not_waited_for():
-    """Every NAV_TAKEOFF lost (a lossy radio) until the vehicle disarmed itself on the ground (its
-    DISARM_DELAY): the retry is refused because it is disarmed, so no attempt was taken and the robot
-    arms again (it used to wait for a climb that never came, and give up after takeoff_timeout_s)."""
+def _error(out: list) -> str:
+    (error,) = [a.fields["error"] for a in out if isinstance(a, Log) and a.event == LogEvent.ERROR]
+    return error
+
+
+def _take_off_refused_on_a_retry(armed_for_s: float) -> Rig:
+    """Every NAV_TAKEOFF lost (a lossy radio): retried, and the retry refused `armed_for_s` vehicle
+    seconds after the arm, the robot's telemetry still showing the vehicle armed (heartbeats come at
+    1 Hz: the disarm is not heard yet). This is the fault suite's lossy-radio failure."""
     r = _armed_awaiting_take_off()
     r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # retried
-    r.step(r.hb(GUIDED, armed=False), dt=0.1)  # it disarmed itself
+    r.vt = armed_for_s
+    r.step(r.pos(), dt=0.1)
     out = r.ack(Request.TAKEOFF, CommandResult.FAILED)
+    assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF  # no evidence yet either way
+    return r
+
+
+def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_on_the_next_heartbeat():
+    """It used to wait for a climb that never came, give up after takeoff_timeout_s and exit."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s + 0.5)
+    out = r.step(r.hb(GUIDED, armed=True), dt=0.1)  # sent before the refusal, held back by the radio
+    assert r.commands(out) == [] and LogEvent.REARM not in r.logs(out)
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.5)  # the disarm, heard at last
     assert r.commands(out) == [SendCommand(Request.ARM, 0)] and r.m.phase == Phase.TAKING_OFF
+    (rearm,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.REARM]
+    assert rearm.fields == {"armed_s": RT.auto_disarm_s + 0.5, "rearms": 1}
+    assert r.commands(r.ack(Request.ARM)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
+    r.step(r.hb(GUIDED, armed=True))
+    r.ack(Request.TAKEOFF)
+    out = r.step(VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
+    assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
+
+
+def test_a_vehicle_disarmed_sooner_than_its_auto_disarm_is_left_on_the_ground():
+    """Disarmed well before DISARM_DELAY: someone else did it (an operator, a check). Not re-armed."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s - 3.0)
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert Request.ARM not in [c.request for c in r.commands(out)] and LogEvent.REARM not in r.logs(out)
+    assert r.m.phase == Phase.LANDING and "disarmed on the ground 7.0 s after arming" in _error(out)
+
+
+def test_re_arming_is_off_with_auto_disarm_0():
+    r = _take_off_refused_on_a_retry(60.0)
+    r.m.runtime = dataclasses.replace(RT, auto_disarm_s=0.0)
+    r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert r.m.phase == Phase.LANDING and LogEvent.REARM not in r.logs()
+
+
+def test_a_take_off_re_arms_at_most_twice_then_gives_up():
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    for n in (1, 2, 3):
+        out = r.step(r.hb(GUIDED, armed=False), dt=0.5)
+        if n == 3:
+            break
+        assert r.commands(out) == [SendCommand(Request.ARM, 0)]
+        r.ack(Request.ARM)
+        out = r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # every take-off lost again
+        assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
+        r.vt += RT.auto_disarm_s
+        r.step(r.pos(), dt=0.1)
+        r.ack(Request.TAKEOFF, CommandResult.FAILED)
+    assert r.logs().count(LogEvent.REARM) == 2 and r.m.phase == Phase.LANDING
+    assert "disarmed itself before taking off 3 times" in _error(out)
+
+
+def test_a_retry_refused_before_any_heartbeat_showed_the_arm_waits_for_the_climb():
+    """The last heartbeat the robot has predates its arm (the radio lost those after it); the first
+    NAV_TAKEOFF was taken, its ACK lost, the retry refused. Telemetry from before the refusal shows
+    "disarmed": it must not read as the vehicle disarming itself, which would land a vehicle taking off."""
+    r = _armed_awaiting_take_off()
+    out = r.step(dt=RT.command_timeout_s)
+    assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
+    assert not r.m.telemetry.armed
+    r.ack(Request.TAKEOFF, CommandResult.FAILED)
+    out = r.step(dt=0.5)
+    assert r.m.phase == Phase.TAKING_OFF and r.commands(out) == []
+    out = r.step(r.hb(GUIDED, armed=True), VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
+    assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
+
+
+def test_a_disarm_after_an_accepted_take_off_is_not_re_armed():
+    """Only a refused retry can mean "never taken": a vehicle disarmed after an accepted NAV_TAKEOFF
+    (an operator on the ground) is not armed again; the climb's timeout gives up."""
+    r = _armed_awaiting_take_off()
+    r.step(r.hb(GUIDED, armed=True))
+    r.ack(Request.TAKEOFF)
+    r.vt = 30.0
+    out = r.step(r.pos(), r.hb(GUIDED, armed=False), dt=0.5)
+    assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF
+    r.step(r.hb(GUIDED, armed=False), dt=RT.takeoff_timeout_s)
+    assert r.m.phase == Phase.LANDING and LogEvent.REARM not in r.logs()
 
 
 def test_a_robot_restarted_over_a_flying_vehicle_before_its_landed_state_takes_it_back():
