@@ -25,7 +25,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit_numpy import circle_points, np_clip, np_hypot, np_max, np_min, np_nan_to_num, np_sum
+from .jit_numpy import circle_points, np_clip, np_hypot, np_hypot_many, np_max, np_min, np_nan_to_num, np_sum
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
@@ -81,18 +81,30 @@ def filter_rows(
     for r in range(n_rows):
         g = rows[r]
         c = 0
+        unsure = False
         for j in range(n_slots):
             # hypot(dx, dy) < reach, decided by the squares wherever they can tell (they are within a
             # few units in the last place of it: a margin of 1e-9 is far more than enough). An overflow
-            # (s2 = inf) is far; a NaN, or a pair within rounding of the reach, falls to hypot.
+            # (s2 = inf) is far; a NaN, or a pair within rounding of the reach, is unsure: the row is
+            # then done again with hypot. No branch in this loop: it is the filter's busiest.
             q = slot[g, j]
             dx, dy = nb_next[q, 0] - pos[g, 0], nb_next[q, 1] - pos[g, 1]
             s2 = dx * dx + dy * dy
-            near_j = s2 < sure_in
-            if not (near_j or s2 > sure_out):
-                near_j = np_hypot(dx, dy) < pair_reach
-            near_nb[r, j] = nb_valid[g, j] & near_j
+            sure_near, sure_far = s2 < sure_in, s2 > sure_out
+            near_nb[r, j] = nb_valid[g, j] & sure_near
+            unsure |= nb_valid[g, j] & ~(sure_near | sure_far)
             c += near_nb[r, j]
+        if unsure:
+            c = 0
+            for j in range(n_slots):
+                q = slot[g, j]
+                dx, dy = nb_next[q, 0] - pos[g, 0], nb_next[q, 1] - pos[g, 1]
+                s2 = dx * dx + dy * dy
+                near_j = s2 < sure_in
+                if not (near_j or s2 > sure_out):
+                    near_j = np_hypot(dx, dy) < pair_reach
+                near_nb[r, j] = nb_valid[g, j] & near_j
+                c += near_nb[r, j]
         width = max(width, c)
     k = min(width, n_slots)
     # A row near no target adds +0 for the targets (numpy sums their zeros): it skips them, as numpy
@@ -371,8 +383,14 @@ def separate_rows(
                 c += 1
         filter_rows(cmd, rows, pos, v0, nb_next, slot, nb_valid, prev_p, r_prev, r_now, r_lo, near_all, sig_d, ring,
                     d_min, pair_reach, gamma, accel, dt, d_keep, lo_x, lo_y, hi_x, hi_y)  # fmt: skip
+    # separation.ramp_time's lengths, all at once: the port runs in SIMD lanes that way (numpy's hypot
+    # over an array, 3.4 ns a length here against 13 ns one call at a time)
+    dvx, dvy, dv = np.empty(b), np.empty(b), np.empty(b)
+    for i in range(b):
+        dvx[i], dvy[i] = cmd[i, 0] - v0[i, 0], cmd[i, 1] - v0[i, 1]
+    np_hypot_many(dvx, dvy, dv)
     for i in range(b):
         cx, cy, vx, vy = cmd[i, 0], cmd[i, 1], v0[i, 0], v0[i, 1]
-        ramp = np_min(dt, np_hypot(cx - vx, cy - vy) / accel)  # separation.ramp_time
+        ramp = np_min(dt, dv[i] / accel)  # separation.ramp_time
         pos_next[i, 0] = np_clip(pos[i, 0] + ((vx + cx) * ramp / 2.0 + cx * (dt - ramp)), lo_x, hi_x)
         pos_next[i, 1] = np_clip(pos[i, 1] + ((vy + cy) * ramp / 2.0 + cy * (dt - ramp)), lo_y, hi_y)

@@ -56,12 +56,18 @@ def _case(rng: np.random.Generator, cfg, b: int, k: int, crowd_m: float, *, dens
     m = cfg.n_targets
     pos = rng.uniform(0.0, crowd_m, (b, 2))
     pos[: b // 10, 0] = mission.robot_radius_m  # some on the fence
-    nb = pos[:, None, :] + rng.normal(0.0, crowd_m / 6, (b, k, 2))
+    nb = pos[:, None, :] + rng.normal(0.0, crowd_m / 6, (b, k, 2))  # where the neighbours will be
+    # where they spoke from (hear's distances are to there): up to a step's flight away, some still
+    spoke = nb - rng.uniform(-1.0, 1.0, (b, k, 2)) * mission.vmax_mps * mission.step_s * (rng.random((b, k, 1)) < 0.8)
     valid = rng.random((b, k)) < (1.0 if dense else 0.8)
     if not dense:
-        nb[rng.random((b, k)) < 0.05] = np.nan  # slots that hold nothing
-    dist = np.where(valid, np.hypot(*(pos[:, None, :] - nb).transpose(2, 0, 1)), np.inf)
+        empty = rng.random((b, k)) < 0.05  # slots that hold nothing
+        nb[empty] = np.nan
+        spoke[empty] = np.nan
+    dist = np.where(valid, np.hypot(*(pos[:, None, :] - spoke).transpose(2, 0, 1)), np.inf)
     dist = np.where(np.isnan(dist), np.inf, dist)
+    if odd:  # heard at +inf: what hear gives a slot it did not measure when Rcom is infinite
+        dist[valid & (rng.random((b, k)) < 0.1)] = np.inf
     speed = rng.uniform(0.0, mission.vmax_mps, (b, 1))
     ang = rng.uniform(0.0, 2 * np.pi, (b, 1))
     v0 = speed * np.hstack([np.cos(ang), np.sin(ang)])
@@ -74,7 +80,8 @@ def _case(rng: np.random.Generator, cfg, b: int, k: int, crowd_m: float, *, dens
     if odd:
         for a in (pos, v0, desired, prev_pos):
             a[rng.integers(0, b, 3), rng.integers(0, 2, 3)] = rng.choice([np.nan, np.inf, -np.inf], 3)
-    hood = Neighbourhood(Inbox(valid=valid, msg=SimpleNamespace(pos_next_m=nb)), pos[:, None, :] - nb, dist)  # type: ignore[arg-type]
+    msg = SimpleNamespace(pos_m=spoke, pos_next_m=nb)
+    hood = Neighbourhood(Inbox(valid=valid, msg=msg), pos[:, None, :] - spoke, dist)  # type: ignore[arg-type]
     return desired, v0, hood, Observation(pos, readings, 7), prev_pos, prev_range
 
 
