@@ -134,6 +134,7 @@ def filter_rows(
     tried = 0
     g1 = gamma * (1.0 - gamma)
     n_pt = 2 * n_m
+    ramp_far2 = ramp_far_squared(accel, dt)
     for r in range(n_rows):
         g = rows[r]
         px, py = pos[g, 0], pos[g, 1]
@@ -190,7 +191,7 @@ def filter_rows(
             # (separation's pair_violation + obstacle_violation + blind_violation, summed as numpy does)
             for c in range(first, last):
                 cx, cy = cand[c, 0], cand[c, 1]
-                t = np_min(dt, np_hypot(cx - v0x, cy - v0y) / accel)  # ramp_time
+                t = _ramp(cx - v0x, cy - v0y, accel, dt, ramp_far2)
                 brake = (cx * cx + cy * cy) / (2.0 * accel)  # braking_m
                 for q in range(k):
                     if ok[q]:
@@ -234,14 +235,7 @@ def filter_rows(
                 # violation tried is NaN (finite inputs near overflow can make inf / inf), all seven
                 # are evaluated and picked from as numpy does: argmin takes the first NaN.
                 fast = _finite_row(dx, dy, v0x, v0y, k, ok, u, gap, targets, n_pt, pt_ok, u_pt, gap_pt, gap_blind)
-                for s in range(7):
-                    cost[s] = np_hypot(cand[s, 0] - dx, cand[s, 1] - dy)
-                    fast = fast and cost[s] < 1e6
-                    a = s  # a stable insertion: ties keep index order
-                    while a > 0 and cost[order[a - 1]] > cost[s]:
-                        order[a] = order[a - 1]
-                        a -= 1
-                    order[a] = s
+                fast = _cost_order(cand, dx, dy, cost, order) and fast
                 if not fast:
                     first, last, stage = 0, 7, 1
                     continue
@@ -276,6 +270,59 @@ def filter_rows(
             best = _pick(dx, dy, cand, viol, last)
             cmd[g, 0], cmd[g, 1] = cand[best, 0], cand[best, 1]
             break
+
+
+@numba.njit(cache=True)
+def ramp_far_squared(accel: float, dt: float) -> float:
+    """A square of |c - v0| beyond which the ramp takes the whole step (_ramp)."""
+    return (accel * dt) * (accel * dt) * (1.0 + 1e-9)
+
+
+@numba.njit(cache=True, inline="always")
+def _ramp(ex: float, ey: float, accel: float, dt: float, far2: float) -> float:
+    """separation.ramp_time for c - v0 = (ex, ey), min(dt, |c - v0| / a): dt where the square says
+    so (beyond far2 = ramp_far_squared: the margin is far above its rounding), without the length."""
+    return dt if ex * ex + ey * ey > far2 else np_min(dt, np_hypot(ex, ey) / accel)
+
+
+@numba.njit(cache=True, inline="always")
+def _cost_order(cand: F64, dx: float, dy: float, cost: F64, order: I64) -> bool:
+    """order[:7]: candidates 0..6 by their cost, hypot(cand - (dx, dy)), as numpy's stable sort of
+    numpy's lengths orders them (argmin's ties go to the lower index). Returns whether every cost is
+    below 1e6 (then a clean candidate's key sorts before any other's, see separation.pick).
+
+    By the squared costs where they tell the lengths' order: each far from overflow and underflow
+    (an offset of exactly zero is fine), no two within 1e-9 of each other but two exact zeros (hypot
+    is faithful, so squares further apart than that order its lengths alike; nearer ones may not:
+    one case in ~700 of equal lengths). Else by numpy's lengths. A length costs as much as the rest
+    of a candidate's set-up, and the desired setpoint breaks a rule on a fifth of the rows."""
+    sure = True
+    for s in range(7):
+        ex, ey = cand[s, 0] - dx, cand[s, 1] - dy
+        c2 = ex * ex + ey * ey
+        sure = sure and c2 < 1e11 and (c2 > 1e-280 or (ex == 0.0 and ey == 0.0))
+        _insert(cost, order, s, c2)
+    for q in range(1, 7):
+        lo_c2, hi_c2 = cost[order[q - 1]], cost[order[q]]
+        sure = sure and (hi_c2 > lo_c2 * (1.0 + 1e-9) or hi_c2 == 0.0)
+    if sure:  # every cost below 1e6 (its square below 1e11)
+        return True
+    below = True
+    for s in range(7):
+        _insert(cost, order, s, np_hypot(cand[s, 0] - dx, cand[s, 1] - dy))
+        below = below and cost[s] < 1e6
+    return below
+
+
+@numba.njit(cache=True, inline="always")
+def _insert(cost: F64, order: I64, s: int, value: float) -> None:
+    """cost[s] = value, and s into order[:s + 1] by cost: a stable insertion (ties keep index order)."""
+    cost[s] = value
+    a = s
+    while a > 0 and cost[order[a - 1]] > value:
+        order[a] = order[a - 1]
+        a -= 1
+    order[a] = s
 
 
 @numba.njit(cache=True, inline="always")

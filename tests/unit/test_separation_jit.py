@@ -189,3 +189,49 @@ def test_a_nan_violation_from_finite_inputs_is_picked_as_numpy_picks_it(kernel_c
         assert np.array_equal(got.command_mps, want.command_mps, equal_nan=True), seed
         differing_rows += int((want.command_mps != desired).any(axis=1).sum())
     assert differing_rows and len(kernel_calls) == 3
+
+
+def test_candidates_are_tried_in_the_order_of_numpys_lengths_even_where_their_squares_tie():
+    """The kernel orders the seven candidates by their squared costs where those tell, else by numpy's
+    lengths. Lengths within an ulp of each other are common (a slide as long as a shortened setpoint;
+    the fence), and there the squares can order them otherwise than the lengths (about one pair in 700
+    of equal length): the order must still be numpy's stable argsort of np.hypot."""
+    rng = np.random.default_rng(5)
+    order, cost, planted = np.zeros(7, np.int64), np.empty(7), 0
+    for _ in range(20_000):
+        desired = rng.uniform(-5.0, 5.0, 2)
+        off = rng.uniform(-5.0, 5.0, (7, 2))
+        a, b = rng.choice(7, 2, replace=False)  # two of them equally far (up to rounding): a near-tie
+        r, ang = np.hypot(*off[a]), rng.uniform(0.0, 2 * np.pi)
+        off[b] = r * np.cos(ang), r * np.sin(ang)
+        if rng.random() < 0.1:
+            off[rng.choice(7, 2, replace=False)] = 0.0  # exactly the desired setpoint, twice
+        cand = desired + off
+        below = separation_jit._cost_order(cand, desired[0], desired[1], cost, order)
+        lengths = np.hypot(cand[:, 0] - desired[0], cand[:, 1] - desired[1])
+        want = np.argsort(lengths, kind="stable")
+        assert np.array_equal(order, want), (cand, desired)
+        assert below == bool((lengths < 1e6).all())
+        planted += int(np.sign(np.hypot(*(cand[a] - desired)) - np.hypot(*(cand[b] - desired)))
+                       != np.sign(np.sum((cand[a] - desired) ** 2) - np.sum((cand[b] - desired) ** 2)))  # fmt: skip
+    assert planted > 5, "no pair whose squares and lengths disagree: the test did not test the fallback"
+    big = np.array([[1e7, 0.0], *[[0.0, 0.0]] * 6])  # a cost beyond 1e6: not "below"
+    assert not separation_jit._cost_order(big, 0.0, 0.0, cost, order) and order[-1] == 0
+
+
+def test_the_ramp_time_is_numpys_at_the_edge_of_a_whole_step():
+    """The kernel takes a whole step's ramp from the square of |c - v0| where that tells, and numpy's
+    min(dt, hypot / a) otherwise: the same value on either side of a * dt, to the last bit."""
+    rng = np.random.default_rng(9)
+    accel, dt = 2.5, 1.0
+    far2 = separation_jit.ramp_far_squared(accel, dt)
+    length = accel * dt * (1.0 + rng.choice([-1.0, 1.0], 4000) * 10.0 ** rng.uniform(-16.0, -7.0, 4000))
+    ang = rng.uniform(0.0, 2 * np.pi, 4000)
+    ex, ey = length * np.cos(ang), length * np.sin(ang)
+    ex = np.concatenate([ex, [np.nan, np.inf, 1e300, 0.0]])
+    ey = np.concatenate([ey, [1.0, 1.0, 1e300, 0.0]])
+    with np.errstate(over="ignore"):
+        want = np.minimum(dt, np.hypot(ex, ey) / accel)
+    got = np.array([separation_jit._ramp(x, y, accel, dt, far2) for x, y in zip(ex, ey, strict=True)])
+    assert np.array_equal(got, want, equal_nan=True)
+    assert (want < dt).sum() > 1000 and (want == dt).sum() > 1000  # both sides of the edge
