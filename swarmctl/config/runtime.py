@@ -31,6 +31,9 @@ class SensorSource(StrEnum):
 # vehicle's GUID_TIMEOUT is what is left of the setpoint's life after that. (At half a step, 12 robots
 # at speed-up 10 on two cores held one decision in six: they finish late while waiting for a core.)
 SETPOINT_SEND_WINDOW_STEPS = 0.75
+# The shortest auto-disarm a robot re-arms after: it tells one from a disarm by someone else by how long
+# the vehicle was armed, measured 2.5 s short at worst (swarmctl.runtime.machine.AUTO_DISARM_SLACK_S).
+AUTO_DISARM_MIN_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -58,8 +61,8 @@ class RuntimeSettings:
     auto_disarm_s: float = spec(
         10.0,
         real(0),
-        "vehicle s the autopilot stays armed on the ground before disarming itself (ArduCopter's DISARM_DELAY): "
-        "a take-off lost until then is armed again; 0: never re-arm",
+        "vehicle s the autopilot stays armed on the ground before disarming itself (its DISARM_DELAY: set the "
+        f"same): a take-off lost until then is armed again; 0: never re-arm, else at least {AUTO_DISARM_MIN_S:g}",
     )
     vehicle_wait_s: float = spec(30.0, real(0, strict=True), "wall s to wait for the vehicle's first heartbeat")
     router_wait_s: float = spec(10.0, real(0, strict=True), "wall s to wait for the Zenoh router")
@@ -105,6 +108,11 @@ class RuntimeSettings:
 
     def __post_init__(self) -> None:
         validate(self)
+        if 0 < self.auto_disarm_s < AUTO_DISARM_MIN_S:
+            raise ConfigError(
+                f"auto_disarm_s must be 0 (never re-arm) or at least {AUTO_DISARM_MIN_S:g} s: a shorter "
+                "auto-disarm cannot be told from a disarm by someone else"
+            )
         if self.setpoint_period_s >= GUID_TIMEOUT_DEFAULT_S:
             raise ConfigError(
                 f"setpoint_period_s must be below the vehicle's guided timeout ({GUID_TIMEOUT_DEFAULT_S} s)"

@@ -88,11 +88,15 @@ ESTIMATE_LOG_MOVE_M = 1.0  # an estimate is logged again once it moves this far
 ORIGIN_REACH_MARGIN_M = 10_000.0
 UTC_WAIT_S = 3.0  # wall s an airborne robot waits for the vehicle's UTC before numbering steps on its boot clock
 PEER_STEP_SKEW_LIMIT = 100  # a peer this many steps off ours counts steps on another clock: unusable
-# A take-off refused on a retry, then the vehicle seen disarmed on the ground: re-armed only if it had
-# been armed about as long as its auto-disarm takes (the robot's arm time is a few telemetry periods
-# late), and at most this many times in one take-off sequence (a lossy link cannot keep it going).
-AUTO_DISARM_SLACK_S = 1.0
+# A take-off retry refused, then the vehicle seen disarmed on the ground in GUIDED (_Refusal): armed
+# again only if it had been armed about as long as its auto-disarm takes. What the robot measures is a
+# lower bound (from its ARM's acknowledgement to the last heartbeat that showed it armed), short of the
+# truth by a heartbeat period or two where heartbeats are lost: hence the slack. At most
+# TAKEOFF_REARMS_MAX times from the start of a take-off or recovery (a lossy link cannot keep it going).
+AUTO_DISARM_SLACK_S = 2.5
 TAKEOFF_REARMS_MAX = 2
+REFUSAL_DISARMED_HEARTBEATS = 2  # in a row after the refusal: one may be older than the arm, held back
+REFUSAL_HEARTBEATS = 3  # after the refusal, beyond which it no longer counts (an auto-disarm shows at once)
 
 
 class Phase(StrEnum):
@@ -185,6 +189,15 @@ class _Pending:
 
 
 @dataclass
+class _Refusal:
+    """A take-off retry refused: "taken already, its ACK lost" (the vehicle climbs) or "never taken, and
+    the vehicle disarmed itself since" (ArduCopter's DISARM_DELAY). The heartbeats after it tell."""
+
+    heartbeats: int  # Telemetry.heartbeats when it came
+    disarmed: int = 0  # heartbeats since then in a row that showed the vehicle disarmed, on the ground, in GUIDED
+
+
+@dataclass
 class _Pacing:
     """When things were last sent: setpoints and search heartbeats on vehicle time, others on wall time."""
 
@@ -227,9 +240,10 @@ class RobotMachine:
         self._pending: _Pending | None = None
         self._climb: _Climb | None = None
         self._climb_deadline_s = 0.0
-        self._armed_vt = 0.0  # vehicle s the take-off sequence's arm was acknowledged (or found armed)
-        self._refused_after_hb: int | None = None  # a take-off retry was refused: heartbeats counted then
-        self._rearms = 0  # re-arms in this take-off sequence (TAKEOFF_REARMS_MAX)
+        self._armed_vt = 0.0  # vehicle s the take-off's arm was acknowledged (or found armed): armed by then
+        self._armed_seen_vt = -math.inf  # vehicle s of the newest heartbeat that showed the vehicle armed
+        self._refusal: _Refusal | None = None  # a take-off retry refused, not yet judged
+        self._rearms = 0  # re-arms since the take-off or recovery began (TAKEOFF_REARMS_MAX)
         self._retry_at_s: float | None = None  # a failed recovery is tried again then
         self._pace = _Pacing()
         self._last_seq: int | None = None
@@ -301,6 +315,10 @@ class RobotMachine:
         if isinstance(ev, VehicleHeartbeat):
             t.mode, t.armed, t.failsafe, t.last_heartbeat_s = ev.mode, ev.armed, ev.failsafe, now_s
             t.heartbeats += 1
+            if ev.armed:
+                self._armed_seen_vt = self._vehicle_now(now_s)
+            if self._refusal is not None:
+                self._judge_refusal()
             if self.phase == Phase.LINK_LOST:
                 self._log(LogEvent.LINK_RESTORED)
                 # A take-off or recovery starts over; otherwise search, and the mode check decides.
@@ -311,6 +329,8 @@ class RobotMachine:
             t.x_m, t.y_m, t.alt_m, t.vehicle_time_s = ev.x_m, ev.y_m, ev.alt_m, ev.vehicle_time_s
             t.east_mps, t.north_mps, t.position_vt = ev.east_mps, ev.north_mps, ev.vehicle_time_s
             self.clock.observe(ev.vehicle_time_s, now_s)
+            if self._refusal is not None and t.alt_m > ALOFT_ALT_M:
+                self._refusal = None  # the refused retry's first attempt was taken: the climb decides
             if not self._origin_checked:
                 self._origin_checked = True
                 self._check_origin(now_s)
@@ -331,6 +351,8 @@ class RobotMachine:
                 self._log(LogEvent.BAD_READING, source=ev.source, error=ev.error)
         elif isinstance(ev, VehicleLanded):
             t.landed_state = ev.landed_state
+            if self._refusal is not None and _seems_up(t):
+                self._refusal = None  # the refused retry's first attempt was taken: the climb decides
         elif isinstance(ev, ParamValue):
             self._on_param(ev)
         elif isinstance(ev, CommandAck):
@@ -411,6 +433,7 @@ class RobotMachine:
             self.stats.link_losses += 1
             self._pending = None
             self._climb = None
+            self._refusal = None
             self._retry_at_s = None
             self._lost_in = self.phase
             self.phase = Phase.LINK_LOST
@@ -436,12 +459,17 @@ class RobotMachine:
                 )
             return
         self.phase = Phase.TAKING_OFF
-        self._start_climb(now_s)
+        self._begin_takeoff(now_s)
 
     # ---------------------------------------------------------------- take-off (and recovery)
+    def _begin_takeoff(self, now_s: float) -> None:
+        """A take-off or a recovery begins (not its retries, nor a restart after a lost link)."""
+        self._rearms = 0
+        self._start_climb(now_s)
+
     def _start_climb(self, now_s: float) -> None:
         self._climb = _Climb.RATE
-        self._refused_after_hb, self._rearms = None, 0
+        self._refusal = None
         self._send(Request.SET_POSITION_RATE, now_s, arg=self.runtime.position_interval_s)
 
     def _ask_guided_timeout(self) -> None:
@@ -512,7 +540,7 @@ class RobotMachine:
         if self._climb == _Climb.CLIMB:
             if t.landed_state == LandedState.IN_AIR and t.flying_guided:
                 self._airborne(now_s)
-            elif self._disarmed_since_refusal():
+            elif self._refusal is not None and self._refusal.disarmed >= REFUSAL_DISARMED_HEARTBEATS:
                 self._rearm_or_fail(now_s)
             elif now_s > self._climb_deadline_s:
                 self._climb_failed(
@@ -530,7 +558,7 @@ class RobotMachine:
         if blocker is None:
             self._takeoff_waiting_for = None
             if self.telemetry.armed:  # armed on the ground (an operator, a restart): straight to the climb
-                self._armed_vt = self.telemetry.vehicle_time_s  # armed since then at the latest
+                self._armed_vt = self._vehicle_now(now_s)  # armed since then at the latest
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
             else:
@@ -617,7 +645,7 @@ class RobotMachine:
             if result not in (CommandResult.ACCEPTED, CommandResult.TEMPORARILY_REJECTED):  # already armed: fine
                 self._climb_failed(f"vehicle {sysid} refused to arm (result {result})", now_s)
             else:
-                self._armed_vt = t.vehicle_time_s  # "already armed": armed since then at the latest
+                self._armed_vt = self._vehicle_now(now_s)  # armed by now (or, "already armed", before)
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
         elif request == Request.TAKEOFF:
@@ -628,30 +656,35 @@ class RobotMachine:
                 # ACK was lost, or a robot restarted over a flying vehicle before its landed state was
                 # reported): the climb decides (airborne, or the take-off timeout gives up). A retry
                 # refused because no attempt got through and the vehicle disarmed itself meanwhile
-                # reads the same until a later heartbeat shows it disarmed (_disarmed_since_refusal).
+                # reads the same until the heartbeats after it show the disarm (_judge_refusal).
                 self._climb = _Climb.CLIMB
                 self._climb_deadline_s = now_s + self.runtime.takeoff_timeout_s
-                self._refused_after_hb = t.heartbeats if refused and retried else None
+                self._refusal = _Refusal(t.heartbeats) if refused and retried and not _seems_up(t) else None
 
-    def _disarmed_since_refusal(self) -> bool:
-        """A heartbeat that came after a refused take-off retry shows the vehicle disarmed on the ground.
-        The refusal alone cannot tell "taken already, its ACK lost" from "never taken, disarmed since":
-        the telemetry the robot holds when the refusal comes may be older than the disarm (1 Hz
-        heartbeats), and a heartbeat sent before the refusal may arrive after it."""
-        t = self.telemetry
-        return (
-            self._refused_after_hb is not None and t.heartbeats > self._refused_after_hb
-            and not t.armed and not _seems_up(t)
-        )  # fmt: skip
+    def _judge_refusal(self) -> None:
+        """A heartbeat after a refused take-off retry. The refusal alone cannot tell "taken already, its
+        ACK lost" from "never taken, and the vehicle disarmed itself since": the telemetry the robot
+        holds when it comes may be older than the disarm (1 Hz heartbeats). An auto-disarm shows in
+        the heartbeats that follow, at once, on the ground and in GUIDED (it changes no mode): two in a
+        row (one sent before the refusal may arrive after it), within the first REFUSAL_HEARTBEATS.
+        Anything else (the vehicle seen up, by its landed state or its altitude, in _on_event; another
+        mode; armed all along) leaves the climb to decide."""
+        r, t = self._refusal, self.telemetry
+        assert r is not None
+        if t.heartbeats - r.heartbeats > REFUSAL_HEARTBEATS:
+            self._refusal = None
+            return
+        grounded = not t.armed and t.mode == CopterMode.GUIDED and t.landed_state == LandedState.ON_GROUND
+        r.disarmed = r.disarmed + 1 if grounded else 0
 
     def _rearm_or_fail(self, now_s: float) -> None:
         """Every take-off attempt was lost until the vehicle disarmed itself on the ground (ArduCopter's
         DISARM_DELAY: armed 10 s without taking off; the fault suite's lossy radio does this). Arm
         again, but only a vehicle armed that long: one disarmed sooner was disarmed by someone (an
-        operator, a pre-arm check) and stays on the ground; and only TAKEOFF_REARMS_MAX times."""
-        t, rt, sysid = self.telemetry, self.runtime, self.who.vehicle_sysid
-        self._refused_after_hb = None
-        armed_s = t.vehicle_time_s - self._armed_vt
+        operator, a check) and stays on the ground; and only TAKEOFF_REARMS_MAX times."""
+        rt, sysid = self.runtime, self.who.vehicle_sysid
+        self._refusal = None
+        armed_s = max(self._armed_seen_vt - self._armed_vt, 0.0)  # at least this long (see AUTO_DISARM_SLACK_S)
         self_disarmed = rt.auto_disarm_s > 0 and armed_s >= rt.auto_disarm_s - AUTO_DISARM_SLACK_S
         if self_disarmed and self._rearms < TAKEOFF_REARMS_MAX:
             self._rearms += 1
@@ -660,9 +693,15 @@ class RobotMachine:
             self._climb_when_clear(now_s)
         elif self_disarmed:  # and re-armed TAKEOFF_REARMS_MAX times already
             self._climb_failed(f"vehicle {sysid} disarmed itself before taking off {self._rearms + 1} times", now_s)
+        elif rt.auto_disarm_s == 0:
+            self._climb_failed(f"vehicle {sysid} was disarmed on the ground before taking off (auto_disarm_s = 0: "
+                               "not armed again)", now_s)  # fmt: skip
         else:
-            self._climb_failed(f"vehicle {sysid} was disarmed on the ground {armed_s:.1f} s after arming, before "
-                               "taking off: left on the ground", now_s)  # fmt: skip
+            self._climb_failed(
+                f"vehicle {sysid} was disarmed on the ground before taking off, {armed_s:.1f} s or more after "
+                f"arming: sooner than its auto-disarm ({rt.auto_disarm_s:g} s), so by someone else; not armed again",
+                now_s,
+            )
 
     def _climb_failed(self, reason: str, now_s: float) -> None:
         self._pending = None
@@ -732,7 +771,7 @@ class RobotMachine:
             if t.failsafe:  # our own silence (or a fault) tripped the vehicle's failsafe: fly again
                 self.phase = Phase.RECOVERING
                 self._log_recover()
-                self._start_climb(now_s)
+                self._begin_takeoff(now_s)
             else:  # a mode change we did not make and no failsafe: the operator rules
                 self.phase = Phase.OPERATOR_HOLD
                 self._log(LogEvent.OPERATOR_OVERRIDE, mode=t.mode, armed=t.armed)
@@ -766,7 +805,7 @@ class RobotMachine:
         elif t.failsafe:
             self.phase = Phase.RECOVERING
             self._log_recover()
-            self._start_climb(now_s)
+            self._begin_takeoff(now_s)
         else:
             self._idle_heartbeat(now_s)  # stay visible to the vehicle while we wait
 
@@ -1017,6 +1056,7 @@ class RobotMachine:
     def _land(self, then: Exit, reason: str, now_s: float) -> None:
         self._exit_after_landing = then
         self._climb = None
+        self._refusal = None
         self._retry_at_s = None
         self.phase = Phase.LANDING
         self._log(LogEvent.LANDING, reason=reason)

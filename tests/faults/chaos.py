@@ -5,9 +5,9 @@ proxy's port) and its vehicle, each datagram is dropped with probability `loss`,
 probability `duplicate`, held back and sent after the next one with probability `reorder`, and every
 `stall_every_s` the link freezes for `stall_s` (everything queued, then released at once, as a radio
 that lost its lock does). `drop_acks` / `duplicate_acks` act on the vehicle's COMMAND_ACKs only;
-`drop_first_commands` on the robot's COMMAND_LONGs (the first N of a command id, whatever the timing);
-`drop_disarmed_until_ack` on the vehicle's HEARTBEATs: once one showed it armed, those that show it
-disarmed are lost until that command's ACK has gone through (the robot hears the ACK first).
+`drop_until_disarm` loses one command's COMMAND_LONGs until a heartbeat shows the vehicle disarmed
+after one showed it armed, and the heartbeats that show the disarm until that command's ACK has gone
+through (so the robot hears the refusal first): a take-off lost until the vehicle disarmed itself.
 Seeded: the same seed gives the same faults for the same traffic.
 """
 
@@ -33,8 +33,7 @@ class Chaos:
     drop_acks: float = 0.0  # of the vehicle's COMMAND_ACKs
     drop_first_acks: int = 0  # the first N COMMAND_ACKs of each command id, whatever the timing: a sure retry
     duplicate_acks: float = 0.0
-    drop_first_commands: dict[int, int] = field(default_factory=dict)  # MAV_CMD -> how many of its first to drop
-    drop_disarmed_until_ack: int | None = None  # MAV_CMD
+    drop_until_disarm: int | None = None  # MAV_CMD (see the module docstring)
     seed: int = 1
 
 
@@ -71,9 +70,10 @@ def _long_command(data: bytes) -> int | None:
 
 
 def _heartbeat_armed(data: bytes) -> bool | None:
-    """Whether a MAVLink 2 HEARTBEAT frame (message id 0) shows the vehicle armed (base_mode's
-    SAFETY_ARMED flag, the payload's seventh byte); None for any other frame."""
-    if len(data) > 16 and data[0] == mav.PROTOCOL_MARKER_V2 and (data[7] | data[8] << 8 | data[9] << 16) == 0:
+    """Whether an autopilot's MAVLink 2 HEARTBEAT frame (message id 0, component 1) shows the vehicle
+    armed (base_mode's SAFETY_ARMED flag, the payload's seventh byte); None for any other frame."""
+    hb = len(data) > 16 and data[0] == mav.PROTOCOL_MARKER_V2 and (data[7] | data[8] << 8 | data[9] << 16) == 0
+    if hb and data[6] == mav.MAV_COMP_ID_AUTOPILOT1:
         return bool(data[16] & mav.MAV_MODE_FLAG_SAFETY_ARMED)
     return None
 
@@ -86,9 +86,9 @@ class ChaosProxy:
         self.rng = random.Random(chaos.seed)
         self.counts = ChaosCounts()
         self._acks_seen: dict[int, int] = {}  # command id -> its ACKs dropped by drop_first_acks
-        self._commands_seen: dict[int, int] = {}  # command id -> its COMMAND_LONGs dropped by drop_first_commands
-        self._seen_armed = False
-        self._ack_passed = False  # drop_disarmed_until_ack's command was acknowledged
+        self._armed_seen = False  # drop_until_disarm: the vehicle was seen armed,
+        self._disarm_seen = False  # then disarmed,
+        self._ack_passed = False  # and the command's ACK went through
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the robot's side
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
@@ -126,20 +126,10 @@ class ChaosProxy:
         if to is None:
             return
         self.counts.by_direction[direction] += 1
-        cmd_long = _long_command(data) if direction == "up" else None
-        if cmd_long is not None and self._commands_seen.get(cmd_long, 0) < c.drop_first_commands.get(cmd_long, 0):
-            self._commands_seen[cmd_long] = self._commands_seen.get(cmd_long, 0) + 1
-            self.counts.commands_dropped += 1
+        if c.drop_until_disarm is not None and self._drop_until_disarm(direction, data, c.drop_until_disarm):
             return
-        armed = _heartbeat_armed(data) if direction == "down" and c.drop_disarmed_until_ack is not None else None
-        if armed is not None:
-            self._seen_armed = self._seen_armed or armed
-            if self._seen_armed and not armed and not self._ack_passed:
-                self.counts.heartbeats_dropped += 1
-                return
         if direction == "down" and _is_ack(data):
             cmd = _acked_command(data)
-            self._ack_passed = self._ack_passed or cmd == c.drop_disarmed_until_ack
             if self._acks_seen.get(cmd, 0) < c.drop_first_acks:
                 self._acks_seen[cmd] = self._acks_seen.get(cmd, 0) + 1
                 self.counts.acks_dropped += 1
@@ -165,6 +155,23 @@ class ChaosProxy:
         if held is not None:
             self._held[direction] = None
             self._send(s, held, to)
+
+    def _drop_until_disarm(self, direction: str, data: bytes, command: int) -> bool:
+        if direction == "up":
+            lost = _long_command(data) == command and not self._disarm_seen  # (sent only once armed)
+            self.counts.commands_dropped += lost
+            return lost
+        if _is_ack(data) and _acked_command(data) == command and self._disarm_seen:
+            self._ack_passed = True  # (this frame is not dropped: the only other rules are for ACKs)
+            return False
+        armed = _heartbeat_armed(data)
+        if armed is None:
+            return False
+        self._armed_seen = self._armed_seen or armed
+        self._disarm_seen = self._disarm_seen or (self._armed_seen and not armed)
+        lost = self._disarm_seen and not armed and not self._ack_passed
+        self.counts.heartbeats_dropped += lost
+        return lost
 
     def _run(self) -> None:
         while not self._stop.is_set():

@@ -205,20 +205,23 @@ def test_dropped_and_duplicated_command_acks_are_retried_and_ignored(swarm_facto
 
 
 def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_and_flown(swarm_factory):
-    """The lossy-radio test's rare failure, made certain. Robot 0's first 6 NAV_TAKEOFFs are lost (one
-    a second of wall time: 12 s of its vehicle's at speed-up 2), so its vehicle disarms itself on the
-    ground (DISARM_DELAY, 10 s) and the 7th is refused; the heartbeats that show the disarm are lost
-    until that refusal has come (1 Hz heartbeats on a lossy link: the robot still believes it armed).
-    The robot must arm again and fly; it used to wait for a climb that never came, then land, exit 1."""
+    """The lossy-radio test's rare failure, made certain. Robot 0's NAV_TAKEOFFs are lost from its
+    vehicle's arm until the vehicle disarms itself on the ground (DISARM_DELAY, 10 s), so the next is
+    refused; the heartbeats that show the disarm are lost until that refusal has come (1 Hz heartbeats
+    on a lossy link: the robot still believes it armed). The robot must arm again and fly; it used to
+    wait for a climb that never came, then land and exit 1. The link is called lost only after 6 s
+    (3 by default): the heartbeats' gap is 1-2 s here, and a loaded machine must not make it a loss."""
     take_off = mav.MAV_CMD_NAV_TAKEOFF
-    lost = Chaos(drop_first_commands={take_off: 6}, drop_disarmed_until_ack=take_off, seed=5)
-    sw = swarm_factory(chaos={0: lost}, speedup=2.0, command_tries=10)
+    sw = swarm_factory(chaos={0: Chaos(drop_until_disarm=take_off, seed=5)}, speedup=2.0, command_tries=20,
+                       vehicle_link_lost_after_s=6.0)  # fmt: skip
     wait_deciding(sw)
-    px, rearms = sw.proxies[0].counts, [e for e in sw.log(0) if e.event == "rearm"]
-    assert px.commands_dropped == 6 and px.heartbeats_dropped > 0
-    assert len(rearms) == 1 and rearms[0]["armed_s"] >= sw.sc.runtime.auto_disarm_s - 1.0, rearms
+    px, log = sw.proxies[0].counts, sw.log(0)
+    rearms = [e for e in log if e.event == "rearm"]
+    assert px.commands_dropped >= 4 and px.heartbeats_dropped > 0
+    assert not [e for e in log if e.event == "link_lost"]
+    assert len(rearms) == 1 and rearms[0]["armed_s"] >= sw.sc.runtime.auto_disarm_s - 2.5, rearms
     out = _finish(sw, "take-off lost until auto-disarm", armed_s=rearms[0]["armed_s"],
-                  heartbeats_dropped=px.heartbeats_dropped)  # fmt: skip
+                  takeoffs_dropped=px.commands_dropped, heartbeats_dropped=px.heartbeats_dropped)  # fmt: skip
     print(f"FAULT take-off lost: robot 0 re-armed after {rearms[0]['armed_s']} s armed; {out}")
 
 

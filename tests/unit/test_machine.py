@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from swarmctl.config import RuntimeSettings, SensorSource, scenario
+from swarmctl.config import ConfigError, RuntimeSettings, SensorSource, scenario
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult, LandedState
 from swarmctl.protocol.mission_log import LogEvent
@@ -799,27 +799,31 @@ def _error(out: list) -> str:
 
 
 def _take_off_refused_on_a_retry(armed_for_s: float) -> Rig:
-    """Every NAV_TAKEOFF lost (a lossy radio): retried, and the retry refused `armed_for_s` vehicle
-    seconds after the arm, the robot's telemetry still showing the vehicle armed (heartbeats come at
-    1 Hz: the disarm is not heard yet). This is the fault suite's lossy-radio failure."""
+    """Every NAV_TAKEOFF lost (a lossy radio): retried, and the retry refused. The last heartbeat that
+    showed the vehicle armed came `armed_for_s` vehicle seconds after the arm, and the robot's telemetry
+    still shows it armed (heartbeats come at 1 Hz: a disarm is not heard yet). This is the fault
+    suite's lossy-radio failure."""
     r = _armed_awaiting_take_off()
-    r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # retried
     r.vt = armed_for_s
-    r.step(r.pos(), dt=0.1)
+    out = r.step(r.pos(), r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)
+    assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]  # retried
     out = r.ack(Request.TAKEOFF, CommandResult.FAILED)
     assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF  # no evidence yet either way
     return r
 
 
-def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_on_the_next_heartbeat():
-    """It used to wait for a climb that never came, give up after takeoff_timeout_s and exit."""
-    r = _take_off_refused_on_a_retry(RT.auto_disarm_s + 0.5)
+def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again():
+    """It used to wait for a climb that never came, give up after takeoff_timeout_s and exit. Now two
+    heartbeats in a row after the refusal show the vehicle disarmed on the ground in GUIDED, armed
+    about as long as its auto-disarm takes: it is armed again."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s - 0.5)
     out = r.step(r.hb(GUIDED, armed=True), dt=0.1)  # sent before the refusal, held back by the radio
+    out += r.step(r.hb(GUIDED, armed=False), dt=0.5)  # the disarm, heard at last: one is not enough
     assert r.commands(out) == [] and LogEvent.REARM not in r.logs(out)
-    out = r.step(r.hb(GUIDED, armed=False), dt=0.5)  # the disarm, heard at last
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.5)
     assert r.commands(out) == [SendCommand(Request.ARM, 0)] and r.m.phase == Phase.TAKING_OFF
     (rearm,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.REARM]
-    assert rearm.fields == {"armed_s": RT.auto_disarm_s + 0.5, "rearms": 1}
+    assert rearm.fields["rearms"] == 1 and RT.auto_disarm_s - 1.0 < rearm.fields["armed_s"] < RT.auto_disarm_s + 1.0
     assert r.commands(r.ack(Request.ARM)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
     r.step(r.hb(GUIDED, armed=True))
     r.ack(Request.TAKEOFF)
@@ -829,34 +833,100 @@ def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again_on_the
 
 def test_a_vehicle_disarmed_sooner_than_its_auto_disarm_is_left_on_the_ground():
     """Disarmed well before DISARM_DELAY: someone else did it (an operator, a check). Not re-armed."""
-    r = _take_off_refused_on_a_retry(RT.auto_disarm_s - 3.0)
-    out = r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s - 4.0)
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.5) + r.step(r.hb(GUIDED, armed=False), dt=0.5)
     assert Request.ARM not in [c.request for c in r.commands(out)] and LogEvent.REARM not in r.logs(out)
-    assert r.m.phase == Phase.LANDING and "disarmed on the ground 7.0 s after arming" in _error(out)
+    assert r.m.phase == Phase.LANDING and "sooner than its auto-disarm (10 s), so by someone else" in _error(out)
 
 
 def test_re_arming_is_off_with_auto_disarm_0():
     r = _take_off_refused_on_a_retry(60.0)
     r.m.runtime = dataclasses.replace(RT, auto_disarm_s=0.0)
-    r.step(r.hb(GUIDED, armed=False), dt=0.5)
-    assert r.m.phase == Phase.LANDING and LogEvent.REARM not in r.logs()
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.5) + r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert r.m.phase == Phase.LANDING and LogEvent.REARM not in r.logs() and "auto_disarm_s = 0" in _error(out)
 
 
 def test_a_take_off_re_arms_at_most_twice_then_gives_up():
     r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
     for n in (1, 2, 3):
-        out = r.step(r.hb(GUIDED, armed=False), dt=0.5)
+        out = r.step(r.hb(GUIDED, armed=False), dt=0.5) + r.step(r.hb(GUIDED, armed=False), dt=0.5)
         if n == 3:
             break
         assert r.commands(out) == [SendCommand(Request.ARM, 0)]
         r.ack(Request.ARM)
-        out = r.step(r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # every take-off lost again
-        assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
         r.vt += RT.auto_disarm_s
-        r.step(r.pos(), dt=0.1)
+        out = r.step(r.pos(), r.hb(GUIDED, armed=True), dt=RT.command_timeout_s)  # every take-off lost again
+        assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
         r.ack(Request.TAKEOFF, CommandResult.FAILED)
     assert r.logs().count(LogEvent.REARM) == 2 and r.m.phase == Phase.LANDING
     assert "disarmed itself before taking off 3 times" in _error(out)
+
+
+def test_a_lost_link_restarts_the_take_off_but_not_its_re_arm_budget():
+    """A link lost and found again mid take-off starts the sequence over; the re-arms it already used
+    still count (else a link that keeps dropping would re-arm without end)."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert r.logs().count(LogEvent.REARM) == 1
+    r.step(dt=RT.vehicle_link_lost_after_s + 0.1)
+    assert r.m.phase == Phase.LINK_LOST
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.1)
+    assert LogEvent.LINK_RESTORED in r.logs(out) and r.m.phase == Phase.TAKING_OFF
+    assert r.m._rearms == 1  # noqa: SLF001 (the budget itself: the sequence's commands start over)
+
+
+def test_a_vehicle_an_operator_took_to_another_mode_is_not_re_armed():
+    """The retry was refused because an operator took the vehicle out of GUIDED (LOITER), and it then
+    disarmed on the ground (by the operator, or by its own DISARM_DELAY, which changes no mode). An
+    operator's mode change is obeyed: the robot does not arm it."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    loiter = CopterMode.LOITER
+    out = [a for _ in range(5) for a in r.step(r.hb(loiter, armed=False), dt=0.5)]
+    assert Request.ARM not in [c.request for c in r.commands(out)] and LogEvent.REARM not in r.logs()
+
+
+def test_a_vehicle_seen_up_after_the_refusal_and_then_disarmed_is_not_re_armed():
+    """The refused retry's first attempt was taken (the vehicle climbs); it is then landed and disarmed
+    (an operator, a crash check). That is no auto-disarm before a take-off: it is not armed again."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    r.step(r.hb(GUIDED, armed=True), VehicleLanded(LandedState.TAKEOFF), dt=0.5)
+    out = r.step(VehicleLanded(LandedState.ON_GROUND), r.hb(GUIDED, armed=False), dt=0.5)
+    out += r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert Request.ARM not in [c.request for c in r.commands(out)] and LogEvent.REARM not in r.logs()
+
+
+def test_a_vehicle_seen_above_the_ground_after_the_refusal_is_not_re_armed_when_it_lands():
+    """The same, told by the vehicle's altitude (its 4 Hz positions) before its landed state."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    r.step(r.hb(GUIDED, armed=True), VehiclePosition(50.0, 60.0, 4.0, r.vt + 1.0), dt=0.5)
+    out = r.step(VehiclePosition(50.0, 60.0, 0.0, r.vt + 5.0), r.hb(GUIDED, armed=False), dt=0.5)
+    out += r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert Request.ARM not in [c.request for c in r.commands(out)] and LogEvent.REARM not in r.logs()
+
+
+def test_a_disarm_heard_only_after_the_first_heartbeats_after_the_refusal_is_not_re_armed():
+    """An auto-disarm before the refusal shows in the heartbeats right after it. Armed in the first
+    REFUSAL_HEARTBEATS (the vehicle climbing, or armed by someone), a disarm later is no auto-disarm
+    that explains the refusal: the climb decides (and its timeout gives up)."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    for _ in range(3):
+        r.step(r.hb(GUIDED, armed=True), dt=0.5)
+    out = r.step(r.hb(GUIDED, armed=False), dt=0.5) + r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert Request.ARM not in [c.request for c in r.commands(out)] and r.m.phase == Phase.TAKING_OFF
+
+
+def test_a_disarm_after_an_accepted_take_off_is_not_re_armed():
+    """Only a refused retry can mean "never taken": a vehicle disarmed after an accepted NAV_TAKEOFF
+    (an operator on the ground) is not armed again; the climb's timeout gives up."""
+    r = _armed_awaiting_take_off()
+    r.step(r.hb(GUIDED, armed=True))
+    r.ack(Request.TAKEOFF)
+    r.vt = 30.0
+    out = r.step(r.pos(), r.hb(GUIDED, armed=False), dt=0.5) + r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF
+    r.step(r.hb(GUIDED, armed=False), dt=RT.takeoff_timeout_s)
+    assert r.m.phase == Phase.LANDING and LogEvent.REARM not in r.logs()
 
 
 def test_a_retry_refused_before_any_heartbeat_showed_the_arm_waits_for_the_climb():
@@ -867,24 +937,16 @@ def test_a_retry_refused_before_any_heartbeat_showed_the_arm_waits_for_the_climb
     out = r.step(dt=RT.command_timeout_s)
     assert [(c.request, c.attempt) for c in r.commands(out)] == [(Request.TAKEOFF, 1)]
     assert not r.m.telemetry.armed
-    r.ack(Request.TAKEOFF, CommandResult.FAILED)
-    out = r.step(dt=0.5)
+    out = r.ack(Request.TAKEOFF, CommandResult.FAILED) + r.step(dt=0.5)
     assert r.m.phase == Phase.TAKING_OFF and r.commands(out) == []
     out = r.step(r.hb(GUIDED, armed=True), VehicleLanded(LandedState.IN_AIR), r.pos(), dt=0.5)
     assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
 
 
-def test_a_disarm_after_an_accepted_take_off_is_not_re_armed():
-    """Only a refused retry can mean "never taken": a vehicle disarmed after an accepted NAV_TAKEOFF
-    (an operator on the ground) is not armed again; the climb's timeout gives up."""
-    r = _armed_awaiting_take_off()
-    r.step(r.hb(GUIDED, armed=True))
-    r.ack(Request.TAKEOFF)
-    r.vt = 30.0
-    out = r.step(r.pos(), r.hb(GUIDED, armed=False), dt=0.5)
-    assert r.commands(out) == [] and r.m.phase == Phase.TAKING_OFF
-    r.step(r.hb(GUIDED, armed=False), dt=RT.takeoff_timeout_s)
-    assert r.m.phase == Phase.LANDING and LogEvent.REARM not in r.logs()
+def test_auto_disarm_below_the_slack_is_refused_in_one_line():
+    with pytest.raises(ConfigError, match="auto_disarm_s must be 0 .never re-arm. or at least 5 s"):
+        RuntimeSettings(auto_disarm_s=3.0)
+    assert RuntimeSettings(auto_disarm_s=0.0).auto_disarm_s == 0.0
 
 
 def test_a_robot_restarted_over_a_flying_vehicle_before_its_landed_state_takes_it_back():
