@@ -315,8 +315,11 @@ class RobotMachine:
         if isinstance(ev, VehicleHeartbeat):
             t.mode, t.armed, t.failsafe, t.last_heartbeat_s = ev.mode, ev.armed, ev.failsafe, now_s
             t.heartbeats += 1
-            if ev.armed:
-                self._armed_seen_vt = self._vehicle_now(now_s)
+            if ev.armed and self._refusal is None:
+                # stamped with the newest vehicle time received, not one projected on: with what the
+                # arm was stamped with (_vehicle_now, on), their difference is short of the time armed,
+                # not beyond it; after a refusal an armed heartbeat is old news, or the climb's
+                self._armed_seen_vt = t.vehicle_time_s
             if self._refusal is not None:
                 self._judge_refusal()
             if self.phase == Phase.LINK_LOST:
@@ -555,10 +558,15 @@ class RobotMachine:
         keeps us on the ground, which is safe; a silent one counts for as long as separation would hold
         for it (lost_neighbour_hold_max_steps)."""
         blocker = self._nearest_overhead(now_s)
-        if blocker is None:
+        if blocker is None and self.telemetry.mode != CopterMode.GUIDED:
+            # GUIDED was confirmed before this wait, which has no deadline: an operator may have taken
+            # the vehicle since. Arming it (or taking off) in their mode would override them.
+            self._give_up(f"vehicle {self.who.vehicle_sysid} left GUIDED before taking off (mode "
+                          f"{self.telemetry.mode}): not armed", now_s)  # fmt: skip
+        elif blocker is None:
             self._takeoff_waiting_for = None
             if self.telemetry.armed:  # armed on the ground (an operator, a restart): straight to the climb
-                self._armed_vt = self._vehicle_now(now_s)  # armed since then at the latest
+                self._armed_vt, self._armed_seen_vt = self._vehicle_now(now_s), -math.inf  # armed by then
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
             else:
@@ -646,6 +654,7 @@ class RobotMachine:
                 self._climb_failed(f"vehicle {sysid} refused to arm (result {result})", now_s)
             else:
                 self._armed_vt = self._vehicle_now(now_s)  # armed by now (or, "already armed", before)
+                self._armed_seen_vt = -math.inf
                 self._climb = _Climb.TAKEOFF
                 self._send(Request.TAKEOFF, now_s, arg=self.runtime.altitude_m)
         elif request == Request.TAKEOFF:
@@ -671,11 +680,14 @@ class RobotMachine:
         mode; armed all along) leaves the climb to decide."""
         r, t = self._refusal, self.telemetry
         assert r is not None
+        if r.disarmed >= REFUSAL_DISARMED_HEARTBEATS:
+            return  # judged: _climbing acts on it (heartbeats after it in the same batch change nothing)
         if t.heartbeats - r.heartbeats > REFUSAL_HEARTBEATS:
             self._refusal = None
             return
+        # (a failsafe disarms a landed vehicle without a mode change too: that one is not ours to undo)
         grounded = not t.armed and t.mode == CopterMode.GUIDED and t.landed_state == LandedState.ON_GROUND
-        r.disarmed = r.disarmed + 1 if grounded else 0
+        r.disarmed = r.disarmed + 1 if grounded and not t.failsafe else 0
 
     def _rearm_or_fail(self, now_s: float) -> None:
         """Every take-off attempt was lost until the vehicle disarmed itself on the ground (ArduCopter's
@@ -691,13 +703,14 @@ class RobotMachine:
             self._log(LogEvent.REARM, armed_s=round(armed_s, 2), rearms=self._rearms)
             self._climb = _Climb.CLEAR
             self._climb_when_clear(now_s)
+        # The rest give up, in a recovery too (whose retry would arm the vehicle again regardless).
         elif self_disarmed:  # and re-armed TAKEOFF_REARMS_MAX times already
-            self._climb_failed(f"vehicle {sysid} disarmed itself before taking off {self._rearms + 1} times", now_s)
+            self._give_up(f"vehicle {sysid} disarmed itself before taking off {self._rearms + 1} times", now_s)
         elif rt.auto_disarm_s == 0:
-            self._climb_failed(f"vehicle {sysid} was disarmed on the ground before taking off (auto_disarm_s = 0: "
-                               "not armed again)", now_s)  # fmt: skip
+            self._give_up(f"vehicle {sysid} was disarmed on the ground before taking off (auto_disarm_s = 0: "
+                          "not armed again)", now_s)  # fmt: skip
         else:
-            self._climb_failed(
+            self._give_up(
                 f"vehicle {sysid} was disarmed on the ground before taking off, {armed_s:.1f} s or more after "
                 f"arming: sooner than its auto-disarm ({rt.auto_disarm_s:g} s), so by someone else; not armed again",
                 now_s,

@@ -831,6 +831,32 @@ def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again():
     assert LogEvent.AIRBORNE in r.logs(out) and r.m.phase == Phase.SEARCHING
 
 
+def test_the_heartbeats_that_show_the_disarm_may_come_in_one_batch():
+    """A stall (or a loaded robot) can deliver the refusal's heartbeats at once, beyond the judging
+    window: the verdict, reached on the second, stands."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    out = r.step(*[r.hb(GUIDED, armed=False) for _ in range(5)], dt=0.5)
+    assert r.commands(out) == [SendCommand(Request.ARM, 0)] and LogEvent.REARM in r.logs(out)
+
+
+def test_a_vehicle_a_failsafe_disarmed_is_not_re_armed():
+    """A GCS or battery failsafe disarms a landed vehicle without a mode change: not an auto-disarm
+    before a take-off, and not the robot's to undo."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s)
+    out = [a for _ in range(3) for a in r.step(r.hb(GUIDED, armed=False, failsafe=True), dt=0.5)]
+    assert Request.ARM not in [c.request for c in r.commands(out)] and LogEvent.REARM not in r.logs()
+
+
+def test_an_armed_heartbeat_held_back_past_the_refusal_does_not_lengthen_the_time_armed():
+    """Armed 6 s (then disarmed by someone), one armed heartbeat arriving late: still too short."""
+    r = _take_off_refused_on_a_retry(RT.auto_disarm_s - 4.0)
+    r.vt += 3.0  # taken as the time armed, it would pass for an auto-disarm (6 + 3 >= 10 - 2.5)
+    on_ground = VehiclePosition(50.0, 60.0, 0.0, r.vt)
+    out = r.step(on_ground, r.hb(GUIDED, armed=True), dt=3.0)  # held back: it counts for nothing now
+    out += r.step(r.hb(GUIDED, armed=False), dt=0.5) + r.step(r.hb(GUIDED, armed=False), dt=0.5)
+    assert Request.ARM not in [c.request for c in r.commands(out)] and r.m.phase == Phase.LANDING
+
+
 def test_a_vehicle_disarmed_sooner_than_its_auto_disarm_is_left_on_the_ground():
     """Disarmed well before DISARM_DELAY: someone else did it (an operator, a check). Not re-armed."""
     r = _take_off_refused_on_a_retry(RT.auto_disarm_s - 4.0)
@@ -1053,6 +1079,18 @@ def test_a_vehicle_armed_on_the_ground_waits_too_then_takes_off_without_arming_a
                                      SendCommand(Request.SET_GUIDED, 0)]  # fmt: skip
     out = r.step(PeerState(_record(2, 8, x=50.0 + r.m.takeoff_clearance_m(0.0) + 1.0)), dt=0.1)
     assert r.commands(out) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
+
+
+def test_a_vehicle_an_operator_takes_out_of_guided_while_it_waits_to_arm_is_not_armed():
+    """The wait for a clear sky has no deadline; GUIDED was confirmed before it. An operator who takes
+    the vehicle to another mode meanwhile is obeyed: no ARM in their mode (the robot gives up)."""
+    r = Rig()
+    _on_the_ground_in_guided(r)
+    assert r.commands(r.step(PeerState(_record(2, 7, x=51.0)), r.pos(50.0, 60.0))) == []  # over us: wait
+    r.step(r.hb(CopterMode.LOITER, armed=False), dt=0.1)
+    out = r.step(PeerState(_record(2, 8, x=50.0 + r.m.takeoff_clearance_m(0.0) + 1.0)), dt=0.1)  # gone
+    assert Request.ARM not in [c.request for c in r.commands(out)] and r.m.phase == Phase.LANDING
+    assert "left GUIDED before taking off" in _error(out)
 
 
 def test_of_two_vehicles_armed_on_the_ground_side_by_side_the_lower_id_climbs_first():
