@@ -59,34 +59,22 @@ def _pick(dx: float, dy: float, cand: F64, viol: F64, n: int) -> int:
 
 
 @numba.njit(cache=True)
-def filter_rows(
-    cmd: F64, rows: I64, pos: F64, v0: F64, nb_next: F64, slot: I64, nb_valid: B8,
-    prev_p: F64, r_prev: F64, r_now: F64, r_lo: F64, near: B8, sig_d: F64, ring: F64,
-    d_min: float, pair_reach: float, gamma: float, accel: float, dt: float, d_keep: float,
-    lo_x: float, lo_y: float, hi_x: float, hi_y: float,
-) -> None:  # fmt: skip
-    """Replace, in place, cmd[g] by the nearest setpoint that keeps robot g clear, for each g of `rows`,
-    as the numpy `_filter_rows` of stages/separate.py does. The arrays are every robot's (B, ...), read
-    at `rows` only, and the neighbours' next positions rows `slot` (B, K) of nb_next (R, 2): nothing is
-    copied out. Their shapes must agree (the caller checks: nothing here is bounds-checked).
-    pair_reach > 0."""
+def near_neighbours(rows: I64, pos: F64, nb_next: F64, slot: I64, nb_valid: B8, pair_reach: float, near_nb: B8) -> int:
+    """near_nb[r, j]: is robot rows[r]'s neighbour in slot j valid and within pair_reach of it at its
+    next position, hypot(dx, dy) < pair_reach, as numpy decides it? Returns the most any row has.
+    pair_reach > 0 and pair_reach**2 a normal number (it is metres: >= 1)."""
     n_rows, n_slots = rows.shape[0], nb_valid.shape[1]
-    n_m = r_now.shape[1]
-    scales = (1.0, 0.7, 0.45, 0.25, 0.1, 0.0)
-    # The neighbours are packed, nearest first, into as many columns as the busiest row needs: the
-    # columns summed (padding included) decide numpy's summation order, so the width is the batch's.
-    width = 1
-    near_nb = np.empty((n_rows, n_slots), np.bool_)
     sure_in, sure_out = pair_reach * pair_reach * (1.0 - 1e-9), pair_reach * pair_reach * (1.0 + 1e-9)
+    most = 0
     for r in range(n_rows):
         g = rows[r]
         c = 0
         unsure = False
         for j in range(n_slots):
-            # hypot(dx, dy) < reach, decided by the squares wherever they can tell (they are within a
-            # few units in the last place of it: a margin of 1e-9 is far more than enough). An overflow
-            # (s2 = inf) is far; a NaN, or a pair within rounding of the reach, is unsure: the row is
-            # then done again with hypot. No branch in this loop: it is the filter's busiest.
+            # decided by the squares wherever they can tell (they are within a few units in the last
+            # place of it: a margin of 1e-9 is far more than enough). An overflow (s2 = inf) is far; a
+            # NaN, or a pair within rounding of the reach, is unsure: the row is then done again with
+            # hypot. No branch in this loop: it is the filter's busiest.
             q = slot[g, j]
             dx, dy = nb_next[q, 0] - pos[g, 0], nb_next[q, 1] - pos[g, 1]
             s2 = dx * dx + dy * dy
@@ -105,7 +93,29 @@ def filter_rows(
                     near_j = np_hypot(dx, dy) < pair_reach
                 near_nb[r, j] = nb_valid[g, j] & near_j
                 c += near_nb[r, j]
-        width = max(width, c)
+        most = max(most, c)
+    return most
+
+
+@numba.njit(cache=True)
+def filter_rows(
+    cmd: F64, rows: I64, pos: F64, v0: F64, nb_next: F64, slot: I64, nb_valid: B8,
+    prev_p: F64, r_prev: F64, r_now: F64, r_lo: F64, near: B8, sig_d: F64, ring: F64,
+    d_min: float, pair_reach: float, gamma: float, accel: float, dt: float, d_keep: float,
+    lo_x: float, lo_y: float, hi_x: float, hi_y: float,
+) -> None:  # fmt: skip
+    """Replace, in place, cmd[g] by the nearest setpoint that keeps robot g clear, for each g of `rows`,
+    as the numpy `_filter_rows` of stages/separate.py does. The arrays are every robot's (B, ...), read
+    at `rows` only, and the neighbours' next positions rows `slot` (B, K) of nb_next (R, 2): nothing is
+    copied out. Their shapes must agree (the caller checks: nothing here is bounds-checked).
+    pair_reach > 0."""
+    n_rows, n_slots = rows.shape[0], nb_valid.shape[1]
+    n_m = r_now.shape[1]
+    scales = (1.0, 0.7, 0.45, 0.25, 0.1, 0.0)
+    # The neighbours are packed, nearest first, into as many columns as the busiest row needs: the
+    # columns summed (padding included) decide numpy's summation order, so the width is the batch's.
+    near_nb = np.empty((n_rows, n_slots), np.bool_)
+    width = max(near_neighbours(rows, pos, nb_next, slot, nb_valid, pair_reach, near_nb), 1)
     k = min(width, n_slots)
     # A row near no target adds +0 for the targets (numpy sums their zeros): it skips them, as numpy
     # skips them all when no row is near one.
@@ -274,8 +284,10 @@ def filter_rows(
 
 @numba.njit(cache=True)
 def ramp_far_squared(accel: float, dt: float) -> float:
-    """A square of |c - v0| beyond which the ramp takes the whole step (_ramp)."""
-    return (accel * dt) * (accel * dt) * (1.0 + 1e-9)
+    """A square of |c - v0| beyond which the ramp takes the whole step (_ramp); +inf (never) where the
+    margin would not cover the square's rounding: (a dt)^2 subnormal (or not positive)."""
+    far2 = (accel * dt) * (accel * dt) * (1.0 + 1e-9)
+    return far2 if accel > 0.0 and dt > 0.0 and far2 > 1e-280 else math.inf
 
 
 @numba.njit(cache=True, inline="always")

@@ -198,20 +198,25 @@ def test_candidates_are_tried_in_the_order_of_numpys_lengths_even_where_their_sq
     of equal length): the order must still be numpy's stable argsort of np.hypot."""
     rng = np.random.default_rng(5)
     order, cost, planted = np.zeros(7, np.int64), np.empty(7), 0
-    for _ in range(20_000):
-        desired = rng.uniform(-5.0, 5.0, 2)
-        off = rng.uniform(-5.0, 5.0, (7, 2))
+    for n in range(20_000):
+        desired = rng.uniform(-5.0, 5.0, 2) if n % 10 else np.zeros(2)
+        # every tenth set near underflow (squares subnormal: coarse), every twentieth with a NaN or inf
+        off = rng.uniform(-5.0, 5.0, (7, 2)) * (1e-160 if n % 10 == 0 else 1.0)
         a, b = rng.choice(7, 2, replace=False)  # two of them equally far (up to rounding): a near-tie
         r, ang = np.hypot(*off[a]), rng.uniform(0.0, 2 * np.pi)
         off[b] = r * np.cos(ang), r * np.sin(ang)
         if rng.random() < 0.1:
             off[rng.choice(7, 2, replace=False)] = 0.0  # exactly the desired setpoint, twice
+        if n % 20 == 5:
+            off[rng.integers(7), rng.integers(2)] = rng.choice([np.nan, np.inf, -np.inf])
         cand = desired + off
         below = separation_jit._cost_order(cand, desired[0], desired[1], cost, order)
-        lengths = np.hypot(cand[:, 0] - desired[0], cand[:, 1] - desired[1])
+        with np.errstate(invalid="ignore"):
+            lengths = np.hypot(cand[:, 0] - desired[0], cand[:, 1] - desired[1])
         want = np.argsort(lengths, kind="stable")
-        assert np.array_equal(order, want), (cand, desired)
         assert below == bool((lengths < 1e6).all())
+        # the order is read only where every cost is below 1e6 (else all seven are evaluated)
+        assert not below or np.array_equal(order, want), (cand, desired)
         planted += int(np.sign(np.hypot(*(cand[a] - desired)) - np.hypot(*(cand[b] - desired)))
                        != np.sign(np.sum((cand[a] - desired) ** 2) - np.sum((cand[b] - desired) ** 2)))  # fmt: skip
     assert planted > 5, "no pair whose squares and lengths disagree: the test did not test the fallback"
@@ -235,3 +240,40 @@ def test_the_ramp_time_is_numpys_at_the_edge_of_a_whole_step():
     got = np.array([separation_jit._ramp(x, y, accel, dt, far2) for x, y in zip(ex, ey, strict=True)])
     assert np.array_equal(got, want, equal_nan=True)
     assert (want < dt).sum() > 1000 and (want == dt).sum() > 1000  # both sides of the edge
+    # a dt so small that its square is subnormal (1e-4 relative rounding), or an acceleration that
+    # is not positive: no square decides there
+    for accel_, dt_ in ((1e-160, 1.0), (-1.0, 0.1), (2.5, -0.0)):
+        far2_ = separation_jit.ramp_far_squared(accel_, dt_)
+        ex_ = abs(accel_ * dt_) * (1.0 + rng.uniform(-3e-4, 3e-4, 500)) * np.cos(ang[:500])
+        ey_ = abs(accel_ * dt_) * (1.0 + rng.uniform(-3e-4, 3e-4, 500)) * np.sin(ang[:500])
+        ex_ = np.concatenate([ex_, [9.966559234535467e-161, 1.0]])
+        ey_ = np.concatenate([ey_, [8.16770626006253e-162, 0.0]])
+        want_ = np.minimum(dt_, np.hypot(ex_, ey_) / accel_)
+        got_ = np.array([separation_jit._ramp(x, y, accel_, dt_, far2_) for x, y in zip(ex_, ey_, strict=True)])
+        assert np.array_equal(got_, want_) and np.array_equal(np.signbit(got_), np.signbit(want_)), (accel_, dt_)
+
+
+def test_the_near_neighbours_are_numpys_at_the_edge_of_the_reach():
+    """The filter's near pass decides "within pair_reach" by the squares and, where they cannot tell (a
+    neighbour within rounding of the reach, or a NaN), the row again by the length: the same set as
+    numpy's hypot(dx, dy) < pair_reach, slot for slot."""
+    rng = np.random.default_rng(12)
+    b, k, reach = 400, 9, 17.29
+    pos = rng.uniform(0.0, 300.0, (b, 2))
+    ang = rng.uniform(0.0, 2 * np.pi, (b, k))
+    d = reach * (1.0 + rng.integers(-4, 5, (b, k)) * 1.1e-16)  # within a few ulps of the reach
+    d[:, ::3] = rng.uniform(0.0, 2.5 * reach, (b, (k + 2) // 3))  # and some anywhere
+    nb = pos[:, None, :] + d[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    nb[rng.random((b, k)) < 0.03] = np.nan
+    nb[rng.random((b, k)) < 0.01] = np.inf
+    valid = rng.random((b, k)) < 0.9
+    rows = np.sort(rng.choice(b, 300, replace=False)).astype(np.int64)
+    slot = np.arange(b * k, dtype=np.int64).reshape(b, k)
+    got = np.empty((rows.size, k), bool)
+    most = separation_jit.near_neighbours(rows, pos, nb.reshape(-1, 2), slot, valid, reach, got)
+    with np.errstate(invalid="ignore"):
+        want = valid[rows] & (
+            np.hypot(nb[rows, :, 0] - pos[rows, None, 0], nb[rows, :, 1] - pos[rows, None, 1]) < reach
+        )
+    assert np.array_equal(got, want) and most == want.sum(axis=1).max()
+    assert 0 < want[:, 1::3].sum() < want[:, 1::3].size  # the edge cases fall on both sides
