@@ -1,7 +1,7 @@
 """Batch-engine throughput on the paper's configurations.
 
     python benchmarks/bench_batch.py            # per-configuration episodes/s and robot-steps/s
-    python benchmarks/bench_batch.py --full     # also the wall time of `experiment paper --reps 120 --jobs 2`
+    python benchmarks/bench_batch.py --full     # also `experiment paper --reps 120 --jobs 2`: wall time, robot-steps/s
 
 Prints one line per configuration. Episodes of a configuration run as one batch (5 target
 positions x reps), exactly as `swarmctl experiment` runs them, on one core.
@@ -10,6 +10,7 @@ positions x reps), exactly as `swarmctl experiment` runs them, on one core.
 from __future__ import annotations
 
 import argparse
+import re
 import subprocess
 import sys
 import tempfile
@@ -47,28 +48,19 @@ def main() -> int:
     if args.full:
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "swarmctl.cli",
-                    "experiment",
-                    "paper",
-                    "--reps",
-                    "120",
-                    "--jobs",
-                    "2",
-                    "--out",
-                    str(Path(d)),
-                    "--no-progress",
-                ],
-                check=True,
-                stdout=subprocess.DEVNULL,
-            )
-            print(
-                f"swarmctl experiment paper --reps 120 --jobs 2: {time.perf_counter() - t0:.1f} s wall "
-                f"(9,600 episodes; target <= 40 s, issue 12)"
-            )
+            cmd = ["experiment", "paper", "--reps", "120", "--jobs", "2", "--out", str(Path(d)), "--no-progress"]
+            out = subprocess.run(
+                [sys.executable, "-m", "swarmctl.cli", *cmd], check=True, capture_output=True, text=True
+            ).stdout
+            wall = time.perf_counter() - t0
+        # the command's own count of what it decided (its summary line), over the command's whole wall time
+        found = re.search(r"episodes \(([\d,]+) robot-steps\)", out)
+        if found is None:
+            raise SystemExit("bench_batch: the experiment's summary line gave no robot-steps count")
+        steps = int(found.group(1).replace(",", ""))
+        name = "swarmctl " + " ".join(cmd[:-3])
+        print(f"{name}: {wall:.1f} s wall, command to exit (9,600 episodes; target <= 40 s, issue 12)")
+        print(f"  {steps:,} robot-steps: {steps / wall:,.0f} robot-steps/s on two cores (target >= 2 M, issue 12)")
     return 0
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import time
@@ -141,16 +142,18 @@ class Experiment:
                 print(f"\n{len(brows)} points in {wall:.1f} s; wrote {args.out / 'bound.csv'} and "
                       f"{args.out / 'bound.png'}")  # fmt: skip
             return 0
-        rows, comps, wall = ex.run_experiment(
+        run = ex.run_experiment(
             args.which, reps=args.reps, seed=args.seed, jobs=jobs, out_dir=args.out,
             base=base, progress=not args.no_progress, scheduler=args.scheduler,
         )  # fmt: skip
-        print(ex.format_table(rows))
+        print(ex.format_table(run.rows))
         print()
-        print(ex.format_comparison(comps))
+        print(ex.format_comparison(run.comparisons))
+        rate = run.robot_steps / run.wall_s if run.wall_s > 0 else math.nan
         print(
-            f"\n{len(rows)} points, {len(rows) * args.reps} episodes in {wall:.1f} s; wrote "
-            f"{args.out / 'results.csv'}, {args.out / 'comparison.csv'} and figures in {args.out}/"
+            f"\n{len(run.rows)} points, {len(run.rows) * args.reps} episodes ({run.robot_steps:,} robot-steps) in "
+            f"{run.wall_s:.1f} s ({rate:,.0f} robot-steps/s); wrote {args.out / 'results.csv'}, "
+            f"{args.out / 'comparison.csv'} and figures in {args.out}/"
         )
         return 0
 

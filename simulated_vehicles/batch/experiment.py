@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -303,6 +303,16 @@ def run_groups(
     return raw
 
 
+class ExperimentRun(NamedTuple):
+    """What `run_experiment` gives back: the CSV's rows, the paired comparisons, and what the episodes
+    cost (the batches' wall time, and the robot-steps decided: each episode's steps x its robots)."""
+
+    rows: list[dict[str, Any]]
+    comparisons: list[Comparison]
+    wall_s: float
+    robot_steps: int
+
+
 def run_experiment(
     which: str,
     *,
@@ -313,13 +323,14 @@ def run_experiment(
     base: Scenario | None = None,
     progress: bool = True,
     scheduler: str | None = None,
-) -> tuple[list[dict[str, Any]], list[Comparison], float]:
+) -> ExperimentRun:
     base = base or scenario(targets_count=1)
     groups = paper_groups(which)
     t0 = time.perf_counter()
     raw = run_groups(groups, reps=reps, seed=seed, jobs=jobs, base=base, progress=progress, desc=f"experiment {which}",
                      scheduler=scheduler, meanwhile=import_reporting)  # fmt: skip
     wall = time.perf_counter() - t0
+    robot_steps = sum(e.steps * e.robots for eps in raw.values() for e in eps)
     rows = [summarise(base, g, TARGET_POSITIONS[p], raw[(g, p)]) for g in groups for p in range(len(TARGET_POSITIONS))]
     comps = compare(raw)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -328,7 +339,7 @@ def run_experiment(
     from .plots import experiment_figures
 
     experiment_figures(rows, out_dir, jobs=jobs if scheduler is None else 1)
-    return rows, comps, wall
+    return ExperimentRun(rows, comps, wall, robot_steps)
 
 
 COMPARISON_COLUMNS = [

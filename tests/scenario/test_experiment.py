@@ -26,7 +26,7 @@ CONTRACT = [
 
 
 def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tmp_path):
-    rows, comps, _ = run_experiment(
+    rows, comps, wall_s, robot_steps = run_experiment(
         "exp1", reps=3, seed=7, jobs=1, out_dir=tmp_path, base=scenario(targets_count=1, max_steps=400), progress=False
     )
     assert set(CONTRACT) <= set(RESULT_COLUMNS)
@@ -43,6 +43,10 @@ def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tm
     for r in table:
         assert r["reps"] == "3" and 0.0 <= float(r["success_rate"]) <= 1.0
     assert len(comps) == 20 and all(c.baseline == "algorithm 1" and c.proposal == "M1" for c in comps)
+    # the robot-steps decided: the completed episodes' steps, and a failed one runs to max_steps
+    want = sum(r["robots"] * (r["success_rate"] * 3 * (r["steps_mean"] if r["success_rate"] else 0.0)
+                              + (1.0 - r["success_rate"]) * 3 * 400) for r in rows)  # fmt: skip
+    assert robot_steps == round(want) and wall_s > 0.0
     for fig in (2, 3, 4, 5):
         (png,) = tmp_path.glob(f"fig{fig}_exp1_*.png")
         assert png.stat().st_size > 20_000
@@ -74,6 +78,8 @@ def test_the_experiment_command_prints_the_table_and_exits_zero(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert "algorithm 2 → M2" in r.stdout and "40 points, 80 episodes" in r.stdout
+    # every episode runs its 300 steps: 2 algorithms x 5 positions x 2 reps x 300 x (12 + 18 + 12 + 18)
+    assert "80 episodes (360,000 robot-steps) in " in r.stdout and " robot-steps/s); wrote " in r.stdout
     assert "Warning" not in r.stderr  # nothing completes in 300 steps: the comparison says so, quietly
     assert len(list((tmp_path / "out").glob("fig*_exp2_*.png"))) == 4
 
