@@ -50,7 +50,7 @@ def main() -> int:
             t0 = time.perf_counter()
             cmd = ["experiment", "paper", "--reps", "120", "--jobs", "2", "--out", str(Path(d)), "--no-progress"]
             out = subprocess.run(
-                [sys.executable, "-m", "swarmctl.cli", *cmd], check=True, capture_output=True, text=True
+                [sys.executable, "-m", "swarmctl.cli", *cmd], check=True, stdout=subprocess.PIPE, text=True
             ).stdout
             wall = time.perf_counter() - t0
         # the command's own count of what it decided (its summary line), over the command's whole wall time

@@ -149,6 +149,7 @@ class Experiment:
         print(ex.format_table(run.rows))
         print()
         print(ex.format_comparison(run.comparisons))
+        # over the batches' wall time (a clock too coarse to see them would give 0 s: no rate, no crash)
         rate = run.robot_steps / run.wall_s if run.wall_s > 0 else math.nan
         print(
             f"\n{len(run.rows)} points, {len(run.rows) * args.reps} episodes ({run.robot_steps:,} robot-steps) in "

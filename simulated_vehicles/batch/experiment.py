@@ -305,7 +305,8 @@ def run_groups(
 
 class ExperimentRun(NamedTuple):
     """What `run_experiment` gives back: the CSV's rows, the paired comparisons, and what the episodes
-    cost (the batches' wall time, and the robot-steps decided: each episode's steps x its robots)."""
+    cost: the batches' wall time (not the report's) and their robot-steps, each episode's steps x its
+    robots (the batch engine's measure of work, as in benchmarks/bench_batch.py)."""
 
     rows: list[dict[str, Any]]
     comparisons: list[Comparison]

@@ -285,9 +285,9 @@ def filter_rows(
 @numba.njit(cache=True)
 def ramp_far_squared(accel: float, dt: float) -> float:
     """A square of |c - v0| beyond which the ramp takes the whole step (_ramp); +inf (never) where the
-    margin would not cover the square's rounding: (a dt)^2 subnormal (or not positive)."""
+    margin would not cover the square's rounding: (a dt)^2 subnormal, or a not positive."""
     far2 = (accel * dt) * (accel * dt) * (1.0 + 1e-9)
-    return far2 if accel > 0.0 and dt > 0.0 and far2 > 1e-280 else math.inf
+    return far2 if accel > 0.0 and far2 > 1e-280 else math.inf  # (a dt <= 0: min(dt, .) is dt anyway)
 
 
 @numba.njit(cache=True, inline="always")

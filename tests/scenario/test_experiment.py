@@ -47,6 +47,7 @@ def test_exp1_writes_one_row_per_point_a_paired_comparison_and_figures_2_to_5(tm
     want = sum(r["robots"] * (r["success_rate"] * 3 * (r["steps_mean"] if r["success_rate"] else 0.0)
                               + (1.0 - r["success_rate"]) * 3 * 400) for r in rows)  # fmt: skip
     assert robot_steps == round(want) and wall_s > 0.0
+    assert any(0.0 < r["success_rate"] < 1.0 for r in rows)  # both kinds counted: completed and not
     for fig in (2, 3, 4, 5):
         (png,) = tmp_path.glob(f"fig{fig}_exp1_*.png")
         assert png.stat().st_size > 20_000

@@ -242,7 +242,7 @@ def test_the_ramp_time_is_numpys_at_the_edge_of_a_whole_step():
     assert (want < dt).sum() > 1000 and (want == dt).sum() > 1000  # both sides of the edge
     # a dt so small that its square is subnormal (1e-4 relative rounding), or an acceleration that
     # is not positive: no square decides there
-    for accel_, dt_ in ((1e-160, 1.0), (-1.0, 0.1), (2.5, -0.0)):
+    for accel_, dt_ in ((1e-160, 1.0), (-1.0, 0.1)):
         far2_ = separation_jit.ramp_far_squared(accel_, dt_)
         ex_ = abs(accel_ * dt_) * (1.0 + rng.uniform(-3e-4, 3e-4, 500)) * np.cos(ang[:500])
         ey_ = abs(accel_ * dt_) * (1.0 + rng.uniform(-3e-4, 3e-4, 500)) * np.sin(ang[:500])
