@@ -14,6 +14,7 @@ import argparse
 import importlib
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -25,6 +26,7 @@ import swarmctl.credentials as credentials
 import swarmctl.sessions as sessions
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.geo import DEFAULT_HOME, Home
+from swarmctl.lifeline import die_with_parent
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol.access import GCS_USER, BadCredentials
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, result_name
@@ -56,6 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="FILE",
         help="Zenoh credentials file holding the user gcs (default: the session's)",
+    )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        metavar="PID",
+        help="stop (as on SIGTERM) when this process, our parent, exits: launch --gcs passes its own",
     )
     w = p.add_argument_group("the live map in a browser (needs the web extra: pip install 'swarmctl[web]')")
     w.add_argument("--web", action="store_true", help="serve a live map of the swarm beside the dashboard")
@@ -125,6 +133,13 @@ def _session(args: argparse.Namespace) -> session_schema.Session | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.parent_pid is not None:
+        # launch's dashboard: not left watching (and holding its ports) after a launch killed before its
+        # own cleanup (swarmctl.lifeline); a SIGTERM before the dashboard's handler is up just ends us
+        if args.parent_pid != os.getppid():
+            print(f"swarm-gcs: error: --parent-pid {args.parent_pid} is not this process's parent", file=sys.stderr)
+            return 2
+        die_with_parent(args.parent_pid)
     problem = _web_problem(args)
     if problem is not None:
         print(f"swarm-gcs: error: {problem}", file=sys.stderr)

@@ -529,6 +529,8 @@ class _Swarm:
                         str(run.session_file),
                         "--plot",
                         str(run.root / "gcs_map.png"),
+                        "--parent-pid",
+                        str(os.getpid()),
                         *(() if opt.web_map is None else ("--web", *opt.web_map)),
                     ],
                     None,

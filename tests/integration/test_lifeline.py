@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from swarmctl.netutil import free_udp_base
 from tests.fixtures import kill_processes_of, processes_of, wait_for
 
 _LAUNCH = """
@@ -70,3 +71,36 @@ def test_a_child_is_signalled_when_its_parent_goes_and_at_once_if_it_already_has
     late = tmp_path / "late"
     assert subprocess.run([sys.executable, "-c", child, str(late), "1"], timeout=30).returncode == 0
     assert Path(f"{late}.term").exists() and not Path(f"{late}.ready").exists()
+
+
+def test_a_launch_dashboard_stops_cleanly_when_its_parent_goes(tmp_path):
+    """`launch --gcs`'s dashboard takes the same parent-death signal: it stops as on Ctrl-C (its map is
+    drawn on the way out) instead of watching on after a killed launch; a --parent-pid that is not its
+    parent is a one-line error."""
+    port = free_udp_base(1)
+    gcs = [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{port}", "--plot", str(tmp_path / "map.png")]
+    spawn = (
+        "import os, subprocess, sys, time\n"
+        "out = open(sys.argv[1], 'w')\n"
+        "subprocess.Popen([*sys.argv[2:], '--parent-pid', str(os.getpid())], stdout=out, stderr=subprocess.STDOUT)\n"
+        "time.sleep(120)\n"
+    )
+    out = tmp_path / "gcs.out"
+    parent = subprocess.Popen([sys.executable, "-c", spawn, str(out), *gcs], cwd=Path(__file__).parents[2])
+    try:
+        # up once it listens for MAVLink (after it asked for the signal); it draws to a file only on its way out
+        listening = lambda: f"0100007F:{port:04X} " in Path("/proc/net/udp").read_text()  # noqa: E731
+        assert wait_for(listening, 60.0), "the dashboard never listened"
+        assert processes_of(tmp_path / "map.png"), "the dashboard stopped while its parent lives"
+        assert not (tmp_path / "map.png").exists()
+    finally:
+        parent.kill()
+        parent.wait()
+    try:
+        assert wait_for(lambda: not processes_of(tmp_path / "map.png"), 30.0), "the dashboard outlived its parent"
+    finally:
+        kill_processes_of(tmp_path / "map.png")
+    assert (tmp_path / "map.png").exists(), out.read_text()  # a clean stop (SIGTERM handled), not a kill
+
+    bad = subprocess.run([*gcs, "--parent-pid", "1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.strip() == "swarm-gcs: error: --parent-pid 1 is not this process's parent"

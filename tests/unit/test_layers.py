@@ -70,7 +70,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                       "swarmctl.credentials", "swarmctl.secrets_dir"}, set()),
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm", "dask"}),
     "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions", "swarmctl.credentials",
-             "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing"},
+             "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing", "swarmctl.lifeline"},
             {"pymavlink", "zenoh", "rich", "matplotlib", "aiohttp"}),
 }  # fmt: skip
 # Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
