@@ -135,11 +135,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.parent_pid is not None:
         # launch's dashboard: not left watching (and holding its ports) after a launch killed before its
-        # own cleanup (swarmctl.lifeline); a SIGTERM before the dashboard's handler is up just ends us
+        # own cleanup (swarmctl.lifeline). Checked here; the signal is asked for once the dashboard's
+        # handler is in place (_live), so that it always stops as on Ctrl-C
+        if args.action != "watch" or args.once:
+            print("swarm-gcs: error: --parent-pid goes with the live dashboard, not --once, land-all or hold-all",
+                  file=sys.stderr)  # fmt: skip
+            return 2
         if args.parent_pid != os.getppid():
             print(f"swarm-gcs: error: --parent-pid {args.parent_pid} is not this process's parent", file=sys.stderr)
             return 2
-        die_with_parent(args.parent_pid)
     problem = _web_problem(args)
     if problem is not None:
         print(f"swarm-gcs: error: {problem}", file=sys.stderr)
@@ -259,7 +263,7 @@ def _run(args: argparse.Namespace, server: Any) -> int:
             snap = picture.snapshot()
             print(json.dumps(snap) if args.json else _text(snap))
             return 0
-        return _live(w, picture, None if server is None else _live_map(server, args, sess, w))
+        return _live(w, picture, None if server is None else _live_map(server, args, sess, w), args.parent_pid)
     finally:
         if args.plot is not None:
             from .plot import draw_map
@@ -376,7 +380,7 @@ def _live_map(server: Any, args: argparse.Namespace, sess: session_schema.Sessio
     return live
 
 
-def _live(w: _Watchers, picture, live_map: Any = None) -> int:
+def _live(w: _Watchers, picture, live_map: Any = None, parent_pid: int | None = None) -> int:
     from rich.live import Live
 
     from .dashboard import render
@@ -388,6 +392,8 @@ def _live(w: _Watchers, picture, live_map: Any = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    if parent_pid is not None:  # after the handler: the parent's going (even during our start-up) is a stop
+        die_with_parent(parent_pid)
     with Live(render(picture), refresh_per_second=4, screen=False) as live:
         last = 0.0
         while not stop["now"]:

@@ -1,6 +1,7 @@
 """A child process that goes when its parent does: `launch`'s vehicle host and robots must not fly on
 after the launch that started them was killed before its own cleanup (SIGKILL, or SIGTERM to a test
-run): left running they hold ports and cores, and the vehicles never land.
+run): left running they hold ports and cores, and the vehicles never land. Its `--gcs` dashboard
+goes too, rather than watch on.
 
 Linux's parent-death signal (prctl PR_SET_PDEATHSIG) sends the child SIGTERM the moment its parent
 exits; each process's own SIGTERM handling then stops it cleanly (a robot lands, the vehicle host

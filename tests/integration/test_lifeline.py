@@ -1,6 +1,7 @@
 """A launch killed before its own cleanup (SIGKILL; or SIGTERM to a test run, which kills pytest and
-the launch inside it) leaves nothing behind: its vehicle host, fork server and robots go with it
-(swarmctl.lifeline), the robots by their own SIGTERM handling, landing as they would on Ctrl-C."""
+the launch inside it) leaves nothing behind: its vehicle host, fork server, robots and dashboard go
+with it (swarmctl.lifeline), each by its own SIGTERM handling, the robots landing as they would on
+Ctrl-C."""
 
 from __future__ import annotations
 
@@ -76,31 +77,51 @@ def test_a_child_is_signalled_when_its_parent_goes_and_at_once_if_it_already_has
 def test_a_launch_dashboard_stops_cleanly_when_its_parent_goes(tmp_path):
     """`launch --gcs`'s dashboard takes the same parent-death signal: it stops as on Ctrl-C (its map is
     drawn on the way out) instead of watching on after a killed launch; a --parent-pid that is not its
-    parent is a one-line error."""
+    parent, or one outside the live dashboard, is a one-line error."""
     port = free_udp_base(1)
-    gcs = [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{port}", "--plot", str(tmp_path / "map.png")]
+    plot = tmp_path / "map.png"
+    gcs = [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{port}", "--plot", str(plot)]
     spawn = (
         "import os, subprocess, sys, time\n"
-        "out = open(sys.argv[1], 'w')\n"
-        "subprocess.Popen([*sys.argv[2:], '--parent-pid', str(os.getpid())], stdout=out, stderr=subprocess.STDOUT)\n"
+        "out = open(sys.argv[2], 'w')\n"
+        "p = subprocess.Popen([*sys.argv[3:], '--parent-pid', str(os.getpid())],\n"
+        "                     stdout=out, stderr=subprocess.STDOUT)\n"
+        "open(sys.argv[1], 'w').write(str(p.pid))\n"
         "time.sleep(120)\n"
     )
-    out = tmp_path / "gcs.out"
-    parent = subprocess.Popen([sys.executable, "-c", spawn, str(out), *gcs], cwd=Path(__file__).parents[2])
-    try:
-        # up once it listens for MAVLink (after it asked for the signal); it draws to a file only on its way out
-        listening = lambda: f"0100007F:{port:04X} " in Path("/proc/net/udp").read_text()  # noqa: E731
-        assert wait_for(listening, 60.0), "the dashboard never listened"
-        assert processes_of(tmp_path / "map.png"), "the dashboard stopped while its parent lives"
-        assert not (tmp_path / "map.png").exists()
-    finally:
-        parent.kill()
-        parent.wait()
-    try:
-        assert wait_for(lambda: not processes_of(tmp_path / "map.png"), 30.0), "the dashboard outlived its parent"
-    finally:
-        kill_processes_of(tmp_path / "map.png")
-    assert (tmp_path / "map.png").exists(), out.read_text()  # a clean stop (SIGTERM handled), not a kill
+    pid_file, out = tmp_path / "gcs.pid", tmp_path / "gcs.out"
 
-    bad = subprocess.run([*gcs, "--parent-pid", "1"], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and bad.stderr.strip() == "swarm-gcs: error: --parent-pid 1 is not this process's parent"
+    def running(pid: int) -> bool:  # alive and not a zombie
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    def listening() -> bool:  # its MAVLink socket is open (the dashboard's loop comes next)
+        local = f"0100007F:{port:04X}"
+        return any(line.split()[1] == local for line in Path("/proc/net/udp").read_text().splitlines()[1:])
+
+    parent = subprocess.Popen([sys.executable, "-c", spawn, str(pid_file), str(out), *gcs],
+                              cwd=Path(__file__).parents[2])  # fmt: skip
+    try:
+        try:
+            assert wait_for(lambda: pid_file.exists() and pid_file.read_text() != "", 60.0)
+            dashboard = int(pid_file.read_text())
+            assert wait_for(listening, 60.0), f"the dashboard never listened: {out.read_text()}"
+            assert running(dashboard), f"the dashboard stopped while its parent lives: {out.read_text()}"
+            assert not plot.exists()
+        finally:
+            parent.kill()
+            parent.wait()
+        assert wait_for(lambda: not running(dashboard), 30.0), "the dashboard outlived its parent"
+        assert plot.exists(), out.read_text()  # a clean stop (SIGTERM handled), not a kill
+    finally:  # a broken signal must not leave it polling beside the next tests
+        kill_processes_of(plot)
+
+    gone = str(parent.pid)  # reaped: not anyone's parent
+    bad = subprocess.run([*gcs, "--parent-pid", gone], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == f"swarm-gcs: error: --parent-pid {gone} is not this process's parent"
+    once = subprocess.run([*gcs, "--once", "--listen", "0.1", "--parent-pid", gone], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert once.returncode == 2 and "--parent-pid goes with the live dashboard" in once.stderr
