@@ -17,11 +17,12 @@ import sys
 from pathlib import Path
 from simulated_vehicles.launch import LaunchOptions, launch
 from tests.fixtures import SMALL_LAUNCH
-launch(SMALL_LAUNCH, LaunchOptions(seed=1, speedup=10.0, run_dir=Path(sys.argv[1]), progress=False, streams=()))
+launch(SMALL_LAUNCH, LaunchOptions(seed=1, speedup=10.0, run_dir=Path(sys.argv[1]), progress=False, streams=(),
+                                   dashboard=True))
 """
 
 
-def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
+def test_a_killed_launch_leaves_no_vehicle_host_robot_or_dashboard_running(tmp_path):
     run = tmp_path / "run"
     launcher = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(run)], cwd=Path(__file__).parents[2],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
@@ -33,7 +34,8 @@ def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
 
         assert wait_for(airborne, 120.0), "the launch's robots never took off"
         children = [p for p in processes_of(run) if p != launcher.pid]
-        assert len(children) >= 8, children  # the host, the fork server and 6 robots
+        assert len(children) >= 9, children  # the host, the fork server, 6 robots and the dashboard
+        assert any(b"gcs.cli" in Path(f"/proc/{p}/cmdline").read_bytes() for p in children), children
     finally:
         launcher.kill()  # no cleanup of its own runs
         launcher.wait()
@@ -43,6 +45,7 @@ def test_a_killed_launch_leaves_no_vehicle_host_or_robot_running(tmp_path):
         kill_processes_of(run)
     stops = [p for p in (run / "robots").glob("robot_*.jsonl") if '"landing"' in p.read_text()]
     assert len(stops) == 6  # each robot was told to stop and commanded a landing on its way out
+    assert (run / "gcs_map.png").exists()  # the dashboard stopped as on Ctrl-C: its map drawn
 
 
 def test_a_child_is_signalled_when_its_parent_goes_and_at_once_if_it_already_has(tmp_path):
