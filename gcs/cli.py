@@ -14,7 +14,6 @@ import argparse
 import importlib
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -26,7 +25,7 @@ import swarmctl.credentials as credentials
 import swarmctl.sessions as sessions
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.geo import DEFAULT_HOME, Home
-from swarmctl.lifeline import die_with_parent
+from swarmctl.lifeline import die_with_parent, parent_problem
 from swarmctl.protocol import session as session_schema
 from swarmctl.protocol.access import GCS_USER, BadCredentials
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, CommandResult, result_name
@@ -141,8 +140,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("swarm-gcs: error: --parent-pid goes with the live dashboard, not --once, land-all or hold-all",
                   file=sys.stderr)  # fmt: skip
             return 2
-        if args.parent_pid != os.getppid():
-            print(f"swarm-gcs: error: --parent-pid {args.parent_pid} is not this process's parent", file=sys.stderr)
+        if (problem := parent_problem(args.parent_pid)) is not None:
+            print(f"swarm-gcs: error: {problem}", file=sys.stderr)
             return 2
     problem = _web_problem(args)
     if problem is not None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -13,7 +12,7 @@ from pathlib import Path
 
 from swarmctl.cliutil import OneLineErrorParser, parse_udp
 from swarmctl.config import ConfigError, Scenario, load_scenario
-from swarmctl.lifeline import die_with_parent
+from swarmctl.lifeline import die_with_parent, parent_problem
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file
 
 from .fleet import add_fleet_arguments
@@ -66,8 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.parent_pid is not None and args.parent_pid != os.getppid():
-        print(f"swarm-vehicles: error: --parent-pid {args.parent_pid} is not this process's parent", file=sys.stderr)
+    if (problem := parent_problem(args.parent_pid)) is not None:
+        print(f"swarm-vehicles: error: {problem}", file=sys.stderr)
         return 2
     try:
         key = None if args.signing_key is None else load_key_file(args.signing_key)

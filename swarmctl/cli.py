@@ -13,7 +13,6 @@ a traceback.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
@@ -29,6 +28,7 @@ from swarmctl.config import (
     robot_file_text,
     scenario_text,
 )
+from swarmctl.lifeline import parent_problem
 from swarmctl.protocol.mavlink import MAX_VEHICLE_SYSTEM_ID
 
 EXIT_USAGE = 2
@@ -168,8 +168,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
     from swarmctl.runtime.robot import RobotIdentity, run_robot
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if args.parent_pid is not None and args.parent_pid != os.getppid():
-        raise ConfigError(f"--parent-pid {args.parent_pid} is not this process's parent")
+    if (problem := parent_problem(args.parent_pid)) is not None:
+        raise ConfigError(problem)
     cfg, runtime = load_robot_file(args.config) if args.config else (RobotConfig(), RuntimeSettings())
     if args.origin is not None:
         lat, lon, alt = args.origin

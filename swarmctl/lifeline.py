@@ -19,6 +19,14 @@ import sys
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
+def parent_problem(parent_pid: int | None) -> str | None:
+    """Why `--parent-pid` cannot be this process's lifeline (it is not our parent), or None: checked by
+    every command that takes the option, before it starts anything."""
+    if parent_pid is None or parent_pid == os.getppid():
+        return None
+    return f"--parent-pid {parent_pid} is not this process's parent"
+
+
 def die_with_parent(parent_pid: int) -> bool:
     """SIGTERM to this process once `parent_pid`, its parent, has exited (at once if it already has).
     The signal comes when the thread that started us exits: start children from a thread that lives

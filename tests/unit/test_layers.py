@@ -67,7 +67,7 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                          {"numpy", "pymavlink", "zenoh"}),
     "swarmctl.cliutil": ({"swarmctl.config"}, set()),
     "swarmctl.cli": ({"swarmctl.cliutil", "swarmctl.config", "swarmctl.protocol", "swarmctl.runtime",
-                      "swarmctl.credentials", "swarmctl.secrets_dir"}, set()),
+                      "swarmctl.credentials", "swarmctl.secrets_dir", "swarmctl.lifeline"}, set()),
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm", "dask"}),
     "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions", "swarmctl.credentials",
              "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing", "swarmctl.lifeline"},
