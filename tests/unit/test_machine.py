@@ -823,7 +823,8 @@ def test_a_take_off_lost_until_the_vehicle_disarmed_itself_is_armed_again():
     out = r.step(r.hb(GUIDED, armed=False), dt=0.5)
     assert r.commands(out) == [SendCommand(Request.ARM, 0)] and r.m.phase == Phase.TAKING_OFF
     (rearm,) = [a for a in out if isinstance(a, Log) and a.event == LogEvent.REARM]
-    assert rearm.fields["rearms"] == 1 and RT.auto_disarm_s - 1.0 < rearm.fields["armed_s"] < RT.auto_disarm_s + 1.0
+    # armed 9.5 s to the last armed heartbeat; measured from the ARM's ACK, a lower bound (9.47 s here)
+    assert rearm.fields["rearms"] == 1 and RT.auto_disarm_s - 0.6 < rearm.fields["armed_s"] <= RT.auto_disarm_s - 0.5
     assert r.commands(r.ack(Request.ARM)) == [SendCommand(Request.TAKEOFF, 0, RT.altitude_m)]
     r.step(r.hb(GUIDED, armed=True))
     r.ack(Request.TAKEOFF)
