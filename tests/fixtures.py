@@ -63,6 +63,14 @@ def wait_for(cond: Callable[[], bool], timeout_s: float, every_s: float = 0.05) 
     return cond()
 
 
+def alive(pid: int) -> bool:
+    """Whether process `pid` runs: it exists and is no zombie (exited, not yet reaped by its parent)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def processes_of(run_dir: Path) -> list[int]:
     """Every process but this one whose command line names `run_dir` (a launch's children: the vehicle
     host's --world, the fork server's label and so its robots, the robots' --config)."""

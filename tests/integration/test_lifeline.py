@@ -9,8 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from swarmctl.netutil import free_udp_base
-from tests.fixtures import kill_processes_of, processes_of, wait_for
+from tests.fixtures import alive, free_udp_port, kill_processes_of, processes_of, wait_for
 
 _LAUNCH = """
 import sys
@@ -81,7 +80,7 @@ def test_a_launch_dashboard_stops_cleanly_when_its_parent_goes(tmp_path):
     """`launch --gcs`'s dashboard takes the same parent-death signal: it stops as on Ctrl-C (its map is
     drawn on the way out) instead of watching on after a killed launch; a --parent-pid that is not its
     parent, or one outside the live dashboard, is a one-line error."""
-    port = free_udp_base(1)
+    port = free_udp_port()
     plot = tmp_path / "map.png"
     gcs = [sys.executable, "-m", "gcs.cli", "--mavlink", f"udp:127.0.0.1:{port}", "--plot", str(plot)]
     spawn = (
@@ -94,12 +93,6 @@ def test_a_launch_dashboard_stops_cleanly_when_its_parent_goes(tmp_path):
     )
     pid_file, out = tmp_path / "gcs.pid", tmp_path / "gcs.out"
 
-    def running(pid: int) -> bool:  # alive and not a zombie
-        try:
-            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-        except OSError:
-            return False
-
     def listening() -> bool:  # its MAVLink socket is open (the dashboard's loop comes next)
         local = f"0100007F:{port:04X}"
         return any(line.split()[1] == local for line in Path("/proc/net/udp").read_text().splitlines()[1:])
@@ -111,12 +104,12 @@ def test_a_launch_dashboard_stops_cleanly_when_its_parent_goes(tmp_path):
             assert wait_for(lambda: pid_file.exists() and pid_file.read_text() != "", 60.0)
             dashboard = int(pid_file.read_text())
             assert wait_for(listening, 60.0), f"the dashboard never listened: {out.read_text()}"
-            assert running(dashboard), f"the dashboard stopped while its parent lives: {out.read_text()}"
+            assert alive(dashboard), f"the dashboard stopped while its parent lives: {out.read_text()}"
             assert not plot.exists()
         finally:
             parent.kill()
             parent.wait()
-        assert wait_for(lambda: not running(dashboard), 30.0), "the dashboard outlived its parent"
+        assert wait_for(lambda: not alive(dashboard), 30.0), "the dashboard outlived its parent"
         assert plot.exists(), out.read_text()  # a clean stop (SIGTERM handled), not a kill
     finally:  # a broken signal must not leave it polling beside the next tests
         kill_processes_of(plot)

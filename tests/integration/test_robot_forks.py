@@ -7,23 +7,14 @@ import os
 import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import pytest
 
 from simulated_vehicles.robot_forks import RobotForks
+from tests.fixtures import alive, wait_for
 
 # A robot that cannot start: its router does not exist, and it says so in one line and exits 1.
 NO_ROUTER = ["--id", "0", "--vehicle", "udpout:127.0.0.1:9", "--zenoh", "tcp/127.0.0.1:9"]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
 @pytest.fixture
@@ -49,19 +40,16 @@ def test_a_killed_robot_reports_minus_the_signal_and_close_leaves_nothing_runnin
     cfg = tmp_path / "robot.toml"
     cfg.write_text("[runtime]\nrouter_wait_s = 60.0\n")  # waits for its router: alive until killed
     robot = forks.start([*NO_ROUTER, "--config", str(cfg), "--log-dir", str(tmp_path)], tmp_path / "r0.out")
-    assert robot.poll() is None and _alive(robot.pid)
+    assert robot.poll() is None and alive(robot.pid)
     with pytest.raises(subprocess.TimeoutExpired):
         robot.wait(timeout=0.2)
     os.kill(robot.pid, signal.SIGKILL)
     assert robot.wait(timeout=30) == -signal.SIGKILL
     survivor = forks.start([*NO_ROUTER, "--config", str(cfg), "--log-dir", str(tmp_path)], tmp_path / "r1.out")
-    assert _alive(survivor.pid)
+    assert alive(survivor.pid)
     forks._proc.kill()  # the server dies under a running robot: the robot must not be left behind
     assert survivor.wait(timeout=30) == -signal.SIGKILL
-    end = time.monotonic() + 10
-    while _alive(survivor.pid) and time.monotonic() < end:
-        time.sleep(0.05)
-    assert not _alive(survivor.pid)
+    assert wait_for(lambda: not alive(survivor.pid), 10.0)
 
 
 def test_a_robot_imports_neither_scipy_nor_matplotlib():
