@@ -69,6 +69,12 @@ SENSOR_COMPONENT = 158  # MAV_COMP_ID_PERIPHERAL: the signal sensor board in sen
 GCS_LINK = "gcs"  # the ground-station socket's streams, as one link (per-link stream settings)
 HOME_OFFSET_M = (200.0, 400.0)  # homes="own": each vehicle's home this far from where it stands
 RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
+# What one loop pass has for one address leaves in one datagram of MAVLink frames back to back, as
+# MAVLink over UDP allows (3DR Solo's link bundled frames so; pymavlink's mavutil, and so the robots,
+# parses every frame of a packet: mavlink/mavlink#476, #485): a syscall per frame was over a quarter
+# of the host's CPU. At most this many bytes, under a 1500-byte Ethernet MTU less IP and UDP
+# headers, so that nothing fragments on the way to another host; a frame is at most 280 bytes.
+MAX_DATAGRAM_BYTES = 1400
 
 
 class HostError(RuntimeError):
@@ -196,6 +202,7 @@ class VehicleHost:
         self.gcs_guard: FrameGuard | None = None if signing_key is None else FrameGuard(signing_key)
         self._truth: IO[str] | None = None
         self._by_fd: dict[int, SimVehicle] = {}
+        self._out: dict[tuple[socket.socket, tuple[str, int]], bytearray] = {}  # frames queued per address
         self._truth_path = truth_path
         self._running = False
 
@@ -259,6 +266,7 @@ class VehicleHost:
         return sum(v.ap.counters.guided_timeouts for v in self.vehicles)
 
     def close(self) -> None:
+        self._send_out()  # (run() sends at the end of every pass: nothing is queued unless it raised)
         for v in self.vehicles:
             v.sock.close()
         self.vehicles = []
@@ -311,6 +319,7 @@ class VehicleHost:
                 readable, _, _ = select.select(socks, [], [], next_wall - now)
                 for s in readable:
                     self._drain(s)
+                self._send_out()
                 continue
             lag = now - next_wall
             self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
@@ -319,6 +328,7 @@ class VehicleHost:
             for s in socks:
                 self._drain(s)
             self.tick()
+            self._send_out()
             next_wall += period
             if now - next_wall > 10 * period:  # hopelessly behind (debugger, suspend): do not sprint
                 next_wall = now
@@ -554,6 +564,25 @@ class VehicleHost:
             self.gcs_proven.discard(addr)
 
     def _send(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
+        """Queue one frame for `addr`; the loop pass's _send_out sends the queue (MAX_DATAGRAM_BYTES)."""
+        buf = self._out.get((s, addr))
+        if buf is None:
+            self._out[(s, addr)] = bytearray(data)
+            return
+        if len(buf) + len(data) > MAX_DATAGRAM_BYTES:
+            self._sendto(s, bytes(buf), addr)
+            buf.clear()
+        buf += data
+
+    def _send_out(self) -> None:
+        """Every queued frame, one datagram per socket and address (after each pass of the loop:
+        replies to what it read, or a tick's streams)."""
+        out, self._out = self._out, {}
+        for (s, addr), buf in out.items():
+            if buf:
+                self._sendto(s, bytes(buf), addr)
+
+    def _sendto(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
         try:
             s.sendto(data, addr)
             self.stats.sent += 1

@@ -1,14 +1,16 @@
 """A UDP chaos proxy: what a lossy radio does to a MAVLink link, made on purpose and reproducibly.
 
 This kernel has no `tc netem`, so the faults are ours: between a robot (which connects to the
-proxy's port) and its vehicle, each datagram is dropped with probability `loss`, duplicated with
+proxy's port) and its vehicle, each MAVLink frame is dropped with probability `loss`, duplicated with
 probability `duplicate`, held back and sent after the next one with probability `reorder`, and every
 `stall_every_s` the link freezes for `stall_s` (everything queued, then released at once, as a radio
 that lost its lock does). `drop_acks` / `duplicate_acks` act on the vehicle's COMMAND_ACKs only;
 `drop_until_disarm` loses one command's COMMAND_LONGs until a heartbeat shows the vehicle disarmed
 after one showed it armed, and the heartbeats that show the disarm until that command's ACK has gone
 through (so the robot hears the refusal first): a take-off lost until the vehicle disarmed itself.
-Seeded: the same seed gives the same faults for the same traffic.
+Seeded: the same seed gives the same faults for the same traffic. The vehicle host sends a loop
+pass's frames for one address in one datagram; the proxy forwards each frame as a datagram of its
+own, so that its faults act on messages (an ACK, a heartbeat) whatever shares their datagram.
 """
 
 from __future__ import annotations
@@ -49,6 +51,28 @@ class ChaosCounts:
     commands_dropped: int = 0
     heartbeats_dropped: int = 0
     by_direction: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+
+
+def frames(data: bytes) -> list[bytes]:
+    """A datagram's MAVLink frames, by their headers' lengths (MAVLink 2: 10 header bytes, the
+    payload, 2 of CRC and 13 of signature if the incompat flag says signed; MAVLink 1: 6, payload, 2).
+    Bytes that do not start a frame, or a frame cut short, go on as one last piece, as they came."""
+    out: list[bytes] = []
+    i = 0
+    while i < len(data):
+        if data[i] == mav.PROTOCOL_MARKER_V2 and i + 3 <= len(data):
+            n = 12 + data[i + 1] + (13 if data[i + 2] & mav.MAVLINK_IFLAG_SIGNED else 0)
+        elif data[i] == mav.PROTOCOL_MARKER_V1 and i + 2 <= len(data):
+            n = 8 + data[i + 1]
+        else:
+            break
+        if i + n > len(data):
+            break
+        out.append(data[i : i + n])
+        i += n
+    if i < len(data):
+        out.append(data[i:])
+    return out
 
 
 def _is_ack(data: bytes) -> bool:
@@ -192,6 +216,6 @@ class ChaosProxy:
                     continue
                 if s is self.sock:
                     self.client = addr
-                    self._forward("up", data)
-                else:
-                    self._forward("down", data)
+                direction = "up" if s is self.sock else "down"
+                for frame in frames(data):
+                    self._forward(direction, frame)

@@ -430,6 +430,38 @@ def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command
         gcs.close()
 
 
+def test_a_loop_pass_sends_one_datagram_per_address_of_whole_frames_under_the_mtu():
+    """The ground station's copy of three vehicles' streams: each pass's frames for it in one
+    datagram (as ArduPilot's UDP links pack them), every frame whole, no datagram over
+    MAX_DATAGRAM_BYTES (none fragments on the way to another host)."""
+    from simulated_vehicles.host import MAX_DATAGRAM_BYTES, parse_datagram
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.05)
+    rh = start_host(count=3, gcs_port=gcs.getsockname()[1])
+    try:
+        sizes, per_datagram, systems = [], [], []
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            try:
+                data, _ = gcs.recvfrom(65535)
+            except TimeoutError:
+                continue
+            msgs = parse_datagram(data)
+            assert msgs and all(m.get_type() != "BAD_DATA" for m in msgs), "a datagram of broken frames"
+            assert sum(len(m.get_msgbuf()) for m in msgs) == len(data), "bytes beyond the datagram's frames"
+            sizes.append(len(data))
+            per_datagram.append(len(msgs))
+            systems.append({m.get_srcSystem() for m in msgs})
+        assert len(sizes) > 20 and max(sizes) <= MAX_DATAGRAM_BYTES
+        assert sum(per_datagram) > 2 * len(per_datagram), "frames were sent one datagram each"
+        assert any(s == {1, 2, 3} for s in systems), "no datagram carried all three vehicles' frames"
+    finally:
+        stop_host(rh)
+        gcs.close()
+
+
 @pytest.mark.parametrize("bad", [["--count", "0"], ["--count", "3", "--speedup", "-1"], ["--count", "2", "--gcs", "x"]])
 def test_bad_cli_arguments_give_one_error_line(bad, capsys):
     from simulated_vehicles.cli import main
