@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import select
@@ -21,7 +22,9 @@ import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -37,7 +40,7 @@ def cpu_seconds(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def start_host(count: int, speedup: float, sink_port: int) -> tuple[subprocess.Popen, int]:
+def start_host(count: int, speedup: float, sink_port: int, stats: str) -> tuple[subprocess.Popen, int]:
     base = free_udp_base(count)
     p = subprocess.Popen(
         [
@@ -52,6 +55,8 @@ def start_host(count: int, speedup: float, sink_port: int) -> tuple[subprocess.P
             str(speedup),
             "--gcs",
             f"udp:127.0.0.1:{sink_port}",
+            "--stats",
+            stats,
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -101,14 +106,17 @@ def stop(p: subprocess.Popen) -> str:
     return out
 
 
-def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
+def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str, float]:
+    """(host CPU in cores, its summary line, its worst tick lag in s)."""
+    stats = tempfile.NamedTemporaryFile(suffix=".json", delete=False)
+    stats.close()
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
     ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     ctl.bind(("127.0.0.1", 0))
     ctl.setblocking(False)
-    p, base = start_host(count, speedup, sink.getsockname()[1])
+    p, base = start_host(count, speedup, sink.getsockname()[1], stats.name)
     time.sleep(max(1.0, 1.5 / speedup))  # the vehicles' GPS has its 3D fix after 1 s: arming waits for it
     drive(base, count, 2.0, speedup, ctl)  # take-off and warm-up
     c0, t0 = cpu_seconds(p.pid), time.monotonic()
@@ -133,7 +141,9 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str]:
     summary = stop(p).strip().splitlines()[-1]
     sink.close()
     ctl.close()
-    return cpu, summary
+    worst = float(json.loads(Path(stats.name).read_text())["max_lag_s"])
+    os.unlink(stats.name)
+    return cpu, summary, worst
 
 
 def latency_test(samples: int = 30) -> list[float]:
@@ -232,13 +242,13 @@ def main() -> int:
         late0, ticks0, worst0 = idle_schedule(0.05 / 20.0, float(sys.argv[-1]))
         print(f"{late0} {ticks0} {worst0}")
         return 0
-    cpu, summary = load_test(100, 1.0, 20.0)
+    cpu, summary, _ = load_test(100, 1.0, 20.0)
     print(f"100 vehicles, speed-up 1, 20 s: host CPU {100 * cpu:.1f} % of one core   [target <= 25 %]; {summary}")
-    cpu12, summary12 = load_test(12, 20.0, 15.0)
+    cpu12, summary12, worst12 = load_test(12, 20.0, 15.0)
     late = re.search(r"(\d+) ticks, (\d+) late", summary12)
     print(
         f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
-        f"{late.group(2)} late of {late.group(1)} ticks   [target: none late]"
+        f"{late.group(2)} late of {late.group(1)} ticks, worst {1000 * worst12:.1f} ms late   [target: none late]"
     )
     # the floor, in a process of its own as the host is, on an otherwise idle machine
     out = subprocess.run([sys.executable, __file__, "--floor-only", "15"], capture_output=True, text=True, check=True)
