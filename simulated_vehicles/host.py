@@ -56,6 +56,7 @@ from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_out
 
 from .autopilot import Autopilot
 from .fleet import HOMES, SENSORS
+from .outbox import Outbox
 from .streams import VehicleStreams
 from .world import World, initial_conditions, warm_up
 
@@ -69,12 +70,6 @@ SENSOR_COMPONENT = 158  # MAV_COMP_ID_PERIPHERAL: the signal sensor board in sen
 GCS_LINK = "gcs"  # the ground-station socket's streams, as one link (per-link stream settings)
 HOME_OFFSET_M = (200.0, 400.0)  # homes="own": each vehicle's home this far from where it stands
 RECV_BUDGET_PER_TICK = 512  # datagrams read per socket per tick before physics gets its turn
-# What one loop pass has for one address leaves in one datagram of MAVLink frames back to back, as
-# MAVLink over UDP allows (3DR Solo's link bundled frames so; pymavlink's mavutil, and so the robots,
-# parses every frame of a packet: mavlink/mavlink#476, #485): a syscall per frame was over a quarter
-# of the host's CPU. At most this many bytes, under a 1500-byte Ethernet MTU less IP and UDP
-# headers, so that nothing fragments on the way to another host; a frame is at most 280 bytes.
-MAX_DATAGRAM_BYTES = 1400
 
 
 class HostError(RuntimeError):
@@ -85,7 +80,8 @@ class HostError(RuntimeError):
 class HostStats:
     ticks: int = 0
     late_ticks: int = 0
-    sent: int = 0
+    sent: int = 0  # datagrams (each a loop pass's frames for one address: outbox.py)
+    send_errors: int = 0  # datagrams the kernel refused (nobody listening, a full buffer): dropped
     received: int = 0
     max_lag_s: float = 0.0
 
@@ -202,7 +198,7 @@ class VehicleHost:
         self.gcs_guard: FrameGuard | None = None if signing_key is None else FrameGuard(signing_key)
         self._truth: IO[str] | None = None
         self._by_fd: dict[int, SimVehicle] = {}
-        self._out: dict[tuple[socket.socket, tuple[str, int]], bytearray] = {}  # frames queued per address
+        self._outbox = Outbox()  # what this pass of the loop sends, one datagram per address
         self._truth_path = truth_path
         self._running = False
 
@@ -564,27 +560,11 @@ class VehicleHost:
             self.gcs_proven.discard(addr)
 
     def _send(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
-        """Queue one frame for `addr`; the loop pass's _send_out sends the queue (MAX_DATAGRAM_BYTES)."""
-        buf = self._out.get((s, addr))
-        if buf is None:
-            self._out[(s, addr)] = bytearray(data)
-            return
-        if len(buf) + len(data) > MAX_DATAGRAM_BYTES:
-            self._sendto(s, bytes(buf), addr)
-            buf.clear()
-        buf += data
+        self._outbox.put(s, addr, data)  # sent at the end of the loop's pass (_send_out)
 
     def _send_out(self) -> None:
-        """Every queued frame, one datagram per socket and address (after each pass of the loop:
-        replies to what it read, or a tick's streams)."""
-        out, self._out = self._out, {}
-        for (s, addr), buf in out.items():
-            if buf:
-                self._sendto(s, bytes(buf), addr)
-
-    def _sendto(self, s: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
-        try:
-            s.sendto(data, addr)
-            self.stats.sent += 1
-        except OSError:  # nobody listening (ICMP refused) or buffer full: a radio would drop it too
-            pass
+        """Every frame queued in this pass of the loop (replies to what it read, or a tick's streams),
+        one datagram per socket and address."""
+        sent, failed = self._outbox.flush()
+        self.stats.sent += sent
+        self.stats.send_errors += failed

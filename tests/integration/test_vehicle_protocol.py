@@ -431,10 +431,11 @@ def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command
 
 
 def test_a_loop_pass_sends_one_datagram_per_address_of_whole_frames_under_the_mtu():
-    """The ground station's copy of three vehicles' streams: each pass's frames for it in one
-    datagram (as ArduPilot's UDP links pack them), every frame whole, no datagram over
-    MAX_DATAGRAM_BYTES (none fragments on the way to another host)."""
-    from simulated_vehicles.host import MAX_DATAGRAM_BYTES, parse_datagram
+    """The ground station's copy of three vehicles' streams: a pass's frames for it share a datagram
+    (several frames per datagram, all three vehicles' in one), every frame whole, none over
+    MAX_DATAGRAM_BYTES. (The split at that size: tests/unit/test_outbox.py.)"""
+    from simulated_vehicles.host import parse_datagram
+    from simulated_vehicles.outbox import MAX_DATAGRAM_BYTES
 
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 0))
