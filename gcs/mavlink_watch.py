@@ -30,13 +30,15 @@ ATTACH_HEARTBEAT_S = 1.0
 UINT16_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when the vehicle does not know its heading
 
 
-def parse(data: bytes) -> list[Any]:
+def parse(data: bytes) -> list[Any] | None:
+    """Every frame of a datagram (a vehicle host packs many vehicles' frames into one); None if the
+    parser gave up on it (hostile bytes: nothing usable, counted as bad by the caller)."""
     p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
     p.robust_parsing = True
     try:
         return p.parse_buffer(data) or []
-    except Exception:  # hostile bytes: nothing usable
-        return []
+    except Exception:
+        return None
 
 
 class MavlinkWatch:
@@ -108,7 +110,11 @@ class MavlinkWatch:
                 return
             except OSError:
                 return
-            for m in parse(data):
+            msgs = parse(data)
+            if msgs is None:
+                self.bad += 1
+                continue
+            for m in msgs:
                 if m.get_type() == "BAD_DATA":
                     self.bad += 1
                     continue
