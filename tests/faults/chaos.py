@@ -1,16 +1,16 @@
 """A UDP chaos proxy: what a lossy radio does to a MAVLink link, made on purpose and reproducibly.
 
 This kernel has no `tc netem`, so the faults are ours: between a robot (which connects to the
-proxy's port) and its vehicle, each MAVLink frame is dropped with probability `loss`, duplicated with
+proxy's port) and its vehicle, each datagram is dropped with probability `loss`, duplicated with
 probability `duplicate`, held back and sent after the next one with probability `reorder`, and every
 `stall_every_s` the link freezes for `stall_s` (everything queued, then released at once, as a radio
-that lost its lock does). `drop_acks` / `duplicate_acks` act on the vehicle's COMMAND_ACKs only;
-`drop_until_disarm` loses one command's COMMAND_LONGs until a heartbeat shows the vehicle disarmed
-after one showed it armed, and the heartbeats that show the disarm until that command's ACK has gone
-through (so the robot hears the refusal first): a take-off lost until the vehicle disarmed itself.
-Seeded: the same seed gives the same faults for the same traffic. The vehicle host sends a loop
-pass's frames for one address in one datagram; the proxy forwards each frame as a datagram of its
-own, so that its faults act on messages (an ACK, a heartbeat) whatever shares their datagram.
+that lost its lock does). A datagram goes whole, with every frame the vehicle host packed in it (a
+loop pass's frames for one address), as a real link loses or repeats them together. The rules for
+particular messages act on each frame inside it: `drop_acks` / `duplicate_acks` on the vehicle's
+COMMAND_ACKs only; `drop_until_disarm` loses one command's COMMAND_LONGs until a heartbeat shows the
+vehicle disarmed after one showed it armed, and the heartbeats that show the disarm until that
+command's ACK has gone through (so the robot hears the refusal first): a take-off lost until the
+vehicle disarmed itself. Seeded: the same seed gives the same faults for the same traffic.
 """
 
 from __future__ import annotations
@@ -150,20 +150,10 @@ class ChaosProxy:
         if to is None:
             return
         self.counts.by_direction[direction] += 1
-        if c.drop_until_disarm is not None and self._drop_until_disarm(direction, data, c.drop_until_disarm):
+        kept = [copy for frame in frames(data) for copy in self._frame_faults(direction, frame)]
+        if not kept:
             return
-        if direction == "down" and _is_ack(data):
-            cmd = _acked_command(data)
-            if self._acks_seen.get(cmd, 0) < c.drop_first_acks:
-                self._acks_seen[cmd] = self._acks_seen.get(cmd, 0) + 1
-                self.counts.acks_dropped += 1
-                return
-            if r.random() < c.drop_acks:
-                self.counts.acks_dropped += 1
-                return
-            if r.random() < c.duplicate_acks:
-                self.counts.acks_duplicated += 1
-                self._send(s, data, to)
+        data = b"".join(kept)
         if r.random() < c.loss:
             self.counts.dropped += 1
             return
@@ -179,6 +169,25 @@ class ChaosProxy:
         if held is not None:
             self._held[direction] = None
             self._send(s, held, to)
+
+    def _frame_faults(self, direction: str, frame: bytes) -> list[bytes]:
+        """What the rules for particular messages leave of one frame: [] (dropped), it, or it twice."""
+        c, r = self.chaos, self.rng
+        if c.drop_until_disarm is not None and self._drop_until_disarm(direction, frame, c.drop_until_disarm):
+            return []
+        if direction == "down" and _is_ack(frame):
+            cmd = _acked_command(frame)
+            if self._acks_seen.get(cmd, 0) < c.drop_first_acks:
+                self._acks_seen[cmd] = self._acks_seen.get(cmd, 0) + 1
+                self.counts.acks_dropped += 1
+                return []
+            if r.random() < c.drop_acks:
+                self.counts.acks_dropped += 1
+                return []
+            if r.random() < c.duplicate_acks:
+                self.counts.acks_duplicated += 1
+                return [frame, frame]
+        return [frame]
 
     def _drop_until_disarm(self, direction: str, data: bytes, command: int) -> bool:
         if direction == "up":
@@ -216,6 +225,4 @@ class ChaosProxy:
                     continue
                 if s is self.sock:
                     self.client = addr
-                direction = "up" if s is self.sock else "down"
-                for frame in frames(data):
-                    self._forward(direction, frame)
+                self._forward("up" if s is self.sock else "down", data)

@@ -1,5 +1,6 @@
-"""The chaos proxy's frame splitter (tests/faults/chaos.py): its faults act on each MAVLink frame of
-a datagram, so it must cut datagrams where the frames end, signed or not, MAVLink 1 or 2."""
+"""The chaos proxy's frame splitter (tests/faults/chaos.py): its rules for particular messages act on
+each MAVLink frame of a datagram, so it must cut datagrams where the frames end, signed or not,
+MAVLink 1 or 2. (The proxy forwarding what is left: tests/faults/test_chaos_proxy.py.)"""
 
 from __future__ import annotations
 
