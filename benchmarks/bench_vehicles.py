@@ -141,8 +141,12 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str, f
     summary = stop(p).strip().splitlines()[-1]
     sink.close()
     ctl.close()
-    worst = float(json.loads(Path(stats.name).read_text())["max_lag_s"])
-    os.unlink(stats.name)
+    try:
+        worst = float(json.loads(Path(stats.name).read_text())["max_lag_s"])
+    except (ValueError, KeyError):  # the host wrote no stats (it was killed): say so, not a traceback
+        worst = float("nan")
+    finally:
+        os.unlink(stats.name)
     return cpu, summary, worst
 
 
