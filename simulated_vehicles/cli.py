@@ -123,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     print(
         f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late, "
-        f"{s.sent} datagrams sent{f' ({s.send_errors} refused)' if s.send_errors else ''}, {s.received} received",
+        f"{s.sent} datagrams sent{f' ({s.send_errors} send errors)' if s.send_errors else ''}, {s.received} received",
         flush=True,
     )
     if key is not None:

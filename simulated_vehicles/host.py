@@ -81,7 +81,7 @@ class HostStats:
     ticks: int = 0
     late_ticks: int = 0
     sent: int = 0  # datagrams (each a loop pass's frames for one address: outbox.py)
-    send_errors: int = 0  # datagrams the kernel refused (nobody listening, a full buffer): dropped
+    send_errors: int = 0  # datagrams sendto failed on (a full buffer, no route, EPERM): dropped
     received: int = 0
     max_lag_s: float = 0.0
 

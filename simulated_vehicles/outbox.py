@@ -49,8 +49,8 @@ class Outbox:
         self._queued.setdefault((sock, addr), []).append(frame)
 
     def flush(self) -> tuple[int, int]:
-        """Send everything queued: (datagrams sent, datagrams that failed). A failed send (nobody
-        listening, ICMP refused; a full buffer) is dropped, as a radio would drop it."""
+        """Send everything queued: (datagrams sent, datagrams that failed). A failed send (a full
+        buffer, no route to the host) is dropped, as a radio would drop it."""
         if not self._queued:
             return 0, 0
         queued, self._queued = self._queued, {}

@@ -1,5 +1,5 @@
 """The vehicle host's outbox (simulated_vehicles/outbox.py): a loop pass's frames for one address leave
-in as few datagrams as MAX_DATAGRAM_BYTES allows, in order, each frame whole; a refused send is
+in as few datagrams as MAX_DATAGRAM_BYTES allows, in order, each frame whole; a failed send is
 counted and dropped."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from simulated_vehicles.outbox import MAX_DATAGRAM_BYTES, Outbox, pack
 
 
 class FakeSocket:
-    """Records what is sent; refuses every send to `refuse` (as the kernel does after ICMP refused)."""
+    """Records what is sent; fails every send to `refuse` (as the kernel fails one with no route)."""
 
     def __init__(self, refuse: tuple[str, int] | None = None) -> None:
         self.sent: list[tuple[bytes, Any]] = []
@@ -42,7 +42,7 @@ def test_frames_are_packed_in_order_into_as_few_datagrams_as_the_size_allows():
     assert pack([b"ab", big, b"cd"], max_bytes=100) == [b"ab", big, b"cd"]
 
 
-def test_a_pass_sends_one_datagram_per_address_and_counts_what_is_refused():
+def test_a_pass_sends_one_datagram_per_address_and_counts_failed_sends():
     a, b, gone = ("127.0.0.1", 1), ("127.0.0.1", 2), ("127.0.0.1", 3)
     s = FakeSocket(refuse=gone)
     box = Outbox()
