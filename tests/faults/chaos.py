@@ -7,7 +7,8 @@ probability `duplicate`, held back and sent after the next one with probability 
 that lost its lock does). A datagram goes whole, with every frame the vehicle host packed in it (a
 loop pass's frames for one address), as a real link loses or repeats them together. The rules for
 particular messages act on each frame inside it: `drop_acks` / `duplicate_acks` on the vehicle's
-COMMAND_ACKs only; `drop_until_disarm` loses one command's COMMAND_LONGs until a heartbeat shows the
+COMMAND_ACKs only (a duplicate rides in the same datagram, right behind the original, and shares its
+fate); `drop_until_disarm` loses one command's COMMAND_LONGs until a heartbeat shows the
 vehicle disarmed after one showed it armed, and the heartbeats that show the disarm until that
 command's ACK has gone through (so the robot hears the refusal first): a take-off lost until the
 vehicle disarmed itself. Seeded: the same seed gives the same faults for the same traffic.
