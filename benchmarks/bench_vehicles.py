@@ -108,15 +108,18 @@ def stop(p: subprocess.Popen) -> str:
 
 def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str, float]:
     """(host CPU in cores, its summary line, its worst tick lag in s)."""
-    stats = tempfile.NamedTemporaryFile(suffix=".json", delete=False)
-    stats.close()
+    with tempfile.TemporaryDirectory() as d:  # the host's --stats file, gone on every path
+        return _load_test(count, speedup, seconds, Path(d) / "stats.json")
+
+
+def _load_test(count: int, speedup: float, seconds: float, stats: Path) -> tuple[float, str, float]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
     ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     ctl.bind(("127.0.0.1", 0))
     ctl.setblocking(False)
-    p, base = start_host(count, speedup, sink.getsockname()[1], stats.name)
+    p, base = start_host(count, speedup, sink.getsockname()[1], str(stats))
     time.sleep(max(1.0, 1.5 / speedup))  # the vehicles' GPS has its 3D fix after 1 s: arming waits for it
     drive(base, count, 2.0, speedup, ctl)  # take-off and warm-up
     c0, t0 = cpu_seconds(p.pid), time.monotonic()
@@ -142,11 +145,9 @@ def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str, f
     sink.close()
     ctl.close()
     try:
-        worst = float(json.loads(Path(stats.name).read_text())["max_lag_s"])
-    except (ValueError, KeyError):  # the host wrote no stats (it was killed): say so, not a traceback
+        worst = float(json.loads(stats.read_text())["max_lag_s"])
+    except (OSError, ValueError, KeyError):  # no stats written (a host killed at its end): nan, no traceback
         worst = float("nan")
-    finally:
-        os.unlink(stats.name)
     return cpu, summary, worst
 
 
