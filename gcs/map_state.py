@@ -94,6 +94,7 @@ def map_message(p: SwarmPicture, frame: MapFrame, *, full: bool, extra: dict[str
         "mavlink_msgs_per_s": snap["mavlink_msgs_per_s"],
         "zenoh_msgs_per_s": snap["zenoh_msgs_per_s"],
         "bad_zenoh_messages": snap["bad_zenoh_messages"],
+        "bad_mavlink_frames": snap["bad_mavlink_frames"],
     }
     if full:
         msg["tracks"] = tracks

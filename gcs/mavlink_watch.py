@@ -55,7 +55,6 @@ class MavlinkWatch:
         self._announced = -1e9
         self.addr: dict[int, tuple[str, int]] = {}  # sysid -> where its stream comes from
         self.command: FleetCommand | None = None  # the operator command in flight (its ACKs go to it)
-        self.bad = 0
         self.key: bytes | None = None
         self.guards: dict[int, FrameGuard] = {}  # one per vehicle (system id): its own streams to remember
         self.set_key(signing_key)
@@ -112,11 +111,11 @@ class MavlinkWatch:
                 return
             msgs = parse(data)
             if msgs is None:
-                self.bad += 1
+                self.picture.bad_mavlink += 1
                 continue
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
-                    self.bad += 1
+                    self.picture.bad_mavlink += 1
                     continue
                 if not self._believed(m):
                     continue  # counted by its guard: not a frame of this swarm's vehicles

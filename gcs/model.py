@@ -78,6 +78,7 @@ class SwarmPicture:
         self.mavlink_count = 0
         self.zenoh_count = 0
         self.bad_zenoh = 0
+        self.bad_mavlink = 0  # undecodable frames, and datagrams the parser gave up on
         self.first_step: int | None = None  # the first sensed step heard
         self.first_sysid = 1  # robot i flies system id first_sysid + i (a launch's session says)
         self._rate_marks: deque = deque(maxlen=400)  # (t, mavlink_count, zenoh_count)
@@ -217,4 +218,5 @@ class SwarmPicture:
             "zenoh_msgs_per_s": round(zen_rate, 1),
             "alerts": [f"{t} {a}" for t, a in self.alerts],
             "bad_zenoh_messages": self.bad_zenoh,
+            "bad_mavlink_frames": self.bad_mavlink,
         }

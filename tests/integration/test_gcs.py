@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import select
+import socket
 import subprocess
 import sys
 import time
@@ -101,6 +103,28 @@ def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_
         assert any("vehicle 2: link LOST" in a for _, a in picture.alerts)
     finally:
         stop_host(a)
+        watch.close()
+
+
+def test_bad_mavlink_is_counted_in_the_snapshot_and_a_datagrams_good_frames_still_heard():
+    """A datagram may hold many vehicles' frames (the vehicle host packs them): a broken frame in it is
+    counted and the others are used; bytes the parser gives up on are counted too, never lost silently."""
+    gport = free_udp_port()
+    picture = SwarmPicture()
+    watch = MavlinkWatch(picture, ("127.0.0.1", gport))
+    enc = mav.MAVLink(None, srcSystem=3, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1)
+    hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3).pack(enc)
+    broken = bytearray(hb)
+    broken[-1] ^= 0xFF  # a bad CRC
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(bytes(broken) + hb, ("127.0.0.1", gport))
+        assert select.select([watch.sock], [], [], 5.0)[0], "the datagram never came"  # an event wait
+        watch.poll()
+        assert 3 in picture.vehicles, "the datagram's good frame was lost with the broken one"
+        assert picture.snapshot()["bad_mavlink_frames"] >= 1
+    finally:
+        tx.close()
         watch.close()
 
 
