@@ -30,15 +30,16 @@ ATTACH_HEARTBEAT_S = 1.0
 UINT16_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when the vehicle does not know its heading
 
 
-def parse(data: bytes) -> list[Any] | None:
-    """Every frame of a datagram (a vehicle host packs many vehicles' frames into one); None if the
-    parser gave up on it (hostile bytes: nothing usable, counted as bad by the caller)."""
+def parse(data: bytes) -> list[Any]:
+    """Every frame of a datagram (a vehicle host packs many vehicles' frames into one), a BAD_DATA for
+    each broken one; one BAD_DATA for the whole datagram if the parser gives up on it (hostile bytes),
+    as the vehicle host's parse_datagram does."""
     p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
     p.robust_parsing = True
     try:
         return p.parse_buffer(data) or []
     except Exception:
-        return None
+        return [mav.MAVLink_bad_data(data, "unparseable")]
 
 
 class MavlinkWatch:
@@ -109,11 +110,7 @@ class MavlinkWatch:
                 return
             except OSError:
                 return
-            msgs = parse(data)
-            if msgs is None:
-                self.picture.bad_mavlink += 1
-                continue
-            for m in msgs:
+            for m in parse(data):
                 if m.get_type() == "BAD_DATA":
                     self.picture.bad_mavlink += 1
                     continue

@@ -108,7 +108,7 @@ def test_a_vehicle_that_dies_shows_link_lost_within_five_seconds_and_the_others_
 
 def test_bad_mavlink_is_counted_in_the_snapshot_and_a_datagrams_good_frames_still_heard():
     """A datagram may hold many vehicles' frames (the vehicle host packs them): a broken frame in it is
-    counted and the others are used; bytes the parser gives up on are counted too, never lost silently."""
+    counted, and the others are used."""
     gport = free_udp_port()
     picture = SwarmPicture()
     watch = MavlinkWatch(picture, ("127.0.0.1", gport))
@@ -122,7 +122,7 @@ def test_bad_mavlink_is_counted_in_the_snapshot_and_a_datagrams_good_frames_stil
         assert select.select([watch.sock], [], [], 5.0)[0], "the datagram never came"  # an event wait
         watch.poll()
         assert 3 in picture.vehicles, "the datagram's good frame was lost with the broken one"
-        assert picture.snapshot()["bad_mavlink_frames"] >= 1
+        assert picture.snapshot()["bad_mavlink_frames"] == 1
     finally:
         tx.close()
         watch.close()
