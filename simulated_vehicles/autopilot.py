@@ -26,6 +26,7 @@ Everything a peer gets wrong is counted in `counters`, never raised.
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -179,6 +180,9 @@ class Autopilot:
     intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
     due_s: dict[int, float] = field(default_factory=dict)
     _next_stream_s: float = 0.0  # the earliest due_s: ticks before it have no stream to send (most ticks)
+    # (due_s, rank in intervals_s, msg_id, interval_s) of every stream on, as a heap; None: rebuild it
+    # at the next emit (the intervals changed)
+    _schedule: list[tuple[float, int, int, float]] | None = None
     muted: dict[Any, set[int]] = field(default_factory=dict)  # link -> stream ids turned off on it
     _link: Any = None  # the link the message being handled came on (None: a caller that names none)
 
@@ -343,7 +347,7 @@ class Autopilot:
             return mav.MAV_RESULT_ACCEPTED
         if link is not None:
             self.muted.get(link, set()).discard(msg_id)
-        self._next_stream_s = 0.0  # the schedule changed: the next tick looks at every stream
+        self._next_stream_s, self._schedule = 0.0, None  # the schedule changed: rebuilt at the next tick
         if interval_us == -1:
             self.intervals_s[msg_id] = None
         elif interval_us == 0:
@@ -519,18 +523,28 @@ class Autopilot:
         """Every streamed message whose interval has come round (the sensor is reported separately)."""
         if now_s + 1e-9 < self._next_stream_s:
             return
-        soonest = math.inf
-        for msg_id, interval in self.intervals_s.items():
-            if interval is None or msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-                continue
-            due = self.due_s.get(msg_id)
-            if due is None:  # first scheduled: a phase of its own (see _stream_phase)
-                due = self.due_s[msg_id] = now_s + interval * _stream_phase(self.sysid, msg_id)
-            if now_s + 1e-9 >= due:
-                self.outbox.append(self.streams[msg_id](self))
-                due = self.due_s[msg_id] = now_s + interval
-            soonest = min(soonest, due)
-        self._next_stream_s = soonest
+        schedule = self._schedule
+        if schedule is None:
+            schedule = self._schedule = []
+            for rank, (msg_id, interval) in enumerate(self.intervals_s.items()):
+                if interval is None or msg_id == mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+                    continue
+                due = self.due_s.get(msg_id)
+                if due is None:  # first scheduled: a phase of its own (see _stream_phase)
+                    due = self.due_s[msg_id] = now_s + interval * _stream_phase(self.sysid, msg_id)
+                heapq.heappush(schedule, (due, rank, msg_id, interval))
+        # Only the streams due come off the heap (one or two of the thirteen in most ticks that have
+        # any: a loop over all of them was an eighth of a 12-vehicle host's tick), sent in the
+        # schedule's order as before.
+        fired = []
+        while schedule and now_s + 1e-9 >= schedule[0][0]:
+            fired.append(heapq.heappop(schedule)[1:])
+        fired.sort()
+        for rank, msg_id, interval in fired:
+            self.outbox.append(self.streams[msg_id](self))
+            due = self.due_s[msg_id] = now_s + interval
+            heapq.heappush(schedule, (due, rank, msg_id, interval))
+        self._next_stream_s = schedule[0][0] if schedule else math.inf
 
     def report_signal(self, time_boot_ms: int, seq: int, hits: list[tuple[int, float]]) -> None:
         """One sensor sample, if the sensor's stream is on: SIG<k> per detected frequency, then SIGSEQ."""
