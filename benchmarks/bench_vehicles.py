@@ -4,7 +4,8 @@
 
 1. CPU of one host flying 100 vehicles at speed-up 1, each fed by a controller (heartbeat 1 Hz,
    velocity setpoints 4 Hz) and copying its stream to a GCS socket  [<= 25 % of one core].
-2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none], beside the machine's own
+2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none], where their lag went (the
+   host's own work, a wait for a CPU, or neither: simulated_vehicles/lateness.py), beside the machine's own
    floor: the host's schedule (a wake-up every 2.5 ms, late when more than a period late) run with no
    work at all. On a VM whose virtual CPUs stall for a few ms now and then, that floor is not 0.
 3. Setpoint-to-motion latency: wall time from sending a velocity setpoint to a hovering vehicle to
@@ -106,13 +107,13 @@ def stop(p: subprocess.Popen) -> str:
     return out
 
 
-def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str, float]:
-    """(host CPU in cores, its summary line, its worst tick lag in s)."""
+def load_test(count: int, speedup: float, seconds: float) -> tuple[float, str, dict[str, Any]]:
+    """(host CPU in cores, its summary line, its --stats: worst tick lag, where late ticks' lag went)."""
     with tempfile.TemporaryDirectory() as d:  # the host's --stats file, gone on every path
         return _load_test(count, speedup, seconds, Path(d) / "stats.json")
 
 
-def _load_test(count: int, speedup: float, seconds: float, stats: Path) -> tuple[float, str, float]:
+def _load_test(count: int, speedup: float, seconds: float, stats: Path) -> tuple[float, str, dict[str, Any]]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
@@ -145,10 +146,10 @@ def _load_test(count: int, speedup: float, seconds: float, stats: Path) -> tuple
     sink.close()
     ctl.close()
     try:
-        worst = float(json.loads(stats.read_text())["max_lag_s"])
-    except (OSError, ValueError, KeyError):  # no stats written (a host killed at its end): nan, no traceback
-        worst = float("nan")
-    return cpu, summary, worst
+        host_stats: dict[str, Any] = json.loads(stats.read_text())
+    except (OSError, ValueError):  # no stats written (a host killed at its end): none, no traceback
+        host_stats = {}
+    return cpu, summary, host_stats
 
 
 def latency_test(samples: int = 30) -> list[float]:
@@ -249,12 +250,20 @@ def main() -> int:
         return 0
     cpu, summary, _ = load_test(100, 1.0, 20.0)
     print(f"100 vehicles, speed-up 1, 20 s: host CPU {100 * cpu:.1f} % of one core   [target <= 25 %]; {summary}")
-    cpu12, summary12, worst12 = load_test(12, 20.0, 15.0)
+    cpu12, summary12, stats12 = load_test(12, 20.0, 15.0)
     late = re.search(r"(\d+) ticks, (\d+) late", summary12)
+    worst12 = float(stats12.get("max_lag_s", "nan"))
     print(
         f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
         f"{late.group(2)} late of {late.group(1)} ticks, worst {1000 * worst12:.1f} ms late   [target: none late]"
     )
+    if int(late.group(2)) and stats12.get("lag_split_known"):
+        parts = [float(stats12[k]) for k in ("late_computing_s", "late_waiting_s", "late_other_s")]
+        print(
+            f"  their lag, {1000 * sum(parts):.1f} ms in all: the host computing {1000 * parts[0]:.1f} ms, "
+            f"waiting for a CPU {1000 * parts[1]:.1f} ms, neither (asleep past the deadline, or a stalled "
+            f"virtual CPU) {1000 * parts[2]:.1f} ms"
+        )
     # the floor, in a process of its own as the host is, on an otherwise idle machine
     out = subprocess.run([sys.executable, __file__, "--floor-only", "15"], capture_output=True, text=True, check=True)
     late0, ticks0, worst0 = out.stdout.split()

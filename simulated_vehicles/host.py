@@ -56,6 +56,7 @@ from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_out
 
 from .autopilot import Autopilot
 from .fleet import HOMES, SENSORS
+from .lateness import LagMeter, schedstat_reader
 from .outbox import Outbox
 from .streams import VehicleStreams
 from .world import World, initial_conditions, warm_up
@@ -84,6 +85,11 @@ class HostStats:
     send_errors: int = 0  # datagrams sendto failed on (a full buffer, no route, EPERM): dropped
     received: int = 0
     max_lag_s: float = 0.0
+    # late ticks' lag, summed, by where it went (lateness.py); known on Linux with schedstat
+    lag_split_known: bool = False
+    late_computing_s: float = 0.0  # the host on a CPU: its own work
+    late_waiting_s: float = 0.0  # runnable, waiting for a CPU other processes had
+    late_other_s: float = 0.0  # neither: asleep past the deadline, or a stalled virtual CPU
 
 
 @dataclass
@@ -309,10 +315,14 @@ class VehicleHost:
         next_wall = time.monotonic()
         end = None if duration_sim_s is None else self.sim_s + duration_sim_s
         socks = [v.sock for v in self.vehicles] + ([self.gcs_sock] if self.gcs_sock else [])
+        meter = LagMeter(schedstat_reader())  # this thread's: where late ticks' lag went
+        self.stats.lag_split_known = meter.available
         while self._running and (end is None or self.sim_s < end - 1e-9):
             now = time.monotonic()
+            meter.mark(now)
             if now < next_wall:
                 readable, _, _ = select.select(socks, [], [], next_wall - now)
+                meter.mark(time.monotonic())
                 for s in readable:
                     self._drain(s)
                 self._send_out()
@@ -321,6 +331,10 @@ class VehicleHost:
             self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
             if lag > period:
                 self.stats.late_ticks += 1
+                meter.late(next_wall, now)
+                split = meter.split
+                self.stats.late_computing_s, self.stats.late_waiting_s = split.computing_s, split.waiting_s
+                self.stats.late_other_s = split.other_s
             for s in socks:
                 self._drain(s)
             self.tick()
