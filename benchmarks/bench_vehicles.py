@@ -4,9 +4,9 @@
 
 1. CPU of one host flying 100 vehicles at speed-up 1, each fed by a controller (heartbeat 1 Hz,
    velocity setpoints 4 Hz) and copying its stream to a GCS socket  [<= 25 % of one core].
-2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none], where their lag went (the
-   host's own work, a wait for a CPU, or neither: simulated_vehicles/lateness.py), beside the machine's own
-   floor: the host's schedule (a wake-up every 2.5 ms, late when more than a period late) run with no
+2. Late ticks of 12 vehicles at speed-up 20 under the same load  [none], where the time behind schedule
+   went (the host's own work, a wait for a CPU, or neither: simulated_vehicles/lateness.py), beside the
+   machine's own floor: the host's schedule (a wake-up every 2.5 ms, late when more than a period late) run with no
    work at all. On a VM whose virtual CPUs stall for a few ms now and then, that floor is not 0.
 3. Setpoint-to-motion latency: wall time from sending a velocity setpoint to a hovering vehicle to
    the first LOCAL_POSITION_NED (streamed every tick) that shows it moving  [<= one 50 ms tick].
@@ -260,7 +260,7 @@ def main() -> int:
     if int(late.group(2)) and stats12.get("lag_split_known"):
         parts = [float(stats12[k]) for k in ("late_computing_s", "late_waiting_s", "late_other_s")]
         print(
-            f"  their lag, {1000 * sum(parts):.1f} ms in all: the host computing {1000 * parts[0]:.1f} ms, "
+            f"  behind schedule {1000 * sum(parts):.1f} ms in all: the host computing {1000 * parts[0]:.1f} ms, "
             f"waiting for a CPU {1000 * parts[1]:.1f} ms, neither (asleep past the deadline, or a stalled "
             f"virtual CPU) {1000 * parts[2]:.1f} ms"
         )

@@ -124,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     where = ""
     if s.late_ticks and s.lag_split_known:
         total = s.late_computing_s + s.late_waiting_s + s.late_other_s
-        where = (f" (their lag {1000 * total:.1f} ms: {1000 * s.late_computing_s:.1f} computing, "
+        where = (f" ({1000 * total:.1f} ms behind schedule: {1000 * s.late_computing_s:.1f} computing, "
                  f"{1000 * s.late_waiting_s:.1f} waiting for a CPU, {1000 * s.late_other_s:.1f} neither)")  # fmt: skip
     print(
         f"stopped after {host.sim_s:.1f} s simulated: {s.ticks} ticks, {s.late_ticks} late{where}, "

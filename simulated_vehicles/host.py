@@ -56,7 +56,7 @@ from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_out
 
 from .autopilot import Autopilot
 from .fleet import HOMES, SENSORS
-from .lateness import LagMeter, schedstat_reader
+from .lateness import LagMeter, SchedStat
 from .outbox import Outbox
 from .streams import VehicleStreams
 from .world import World, initial_conditions, warm_up
@@ -85,7 +85,8 @@ class HostStats:
     send_errors: int = 0  # datagrams sendto failed on (a full buffer, no route, EPERM): dropped
     received: int = 0
     max_lag_s: float = 0.0
-    # late ticks' lag, summed, by where it went (lateness.py); known on Linux with schedstat
+    # the time late ticks spent behind schedule (each stretch once), by where it went (lateness.py);
+    # known on Linux with schedstat
     lag_split_known: bool = False
     late_computing_s: float = 0.0  # the host on a CPU: its own work
     late_waiting_s: float = 0.0  # runnable, waiting for a CPU other processes had
@@ -230,7 +231,7 @@ class VehicleHost:
                 veh = SimVehicle(k, ap, s, mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT))
                 if self.sensor == "component":
                     veh.sensor_encoder = mav.MAVLink(None, srcSystem=sysid, srcComponent=SENSOR_COMPONENT)
-                    ap.intervals_s[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT] = None  # the autopilot reports none
+                    ap.set_interval(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, None)  # the autopilot reports none
                 if self.signing_key is not None:
                     self._set_key(veh, self.signing_key)
                 self.vehicles.append(veh)
@@ -315,14 +316,23 @@ class VehicleHost:
         next_wall = time.monotonic()
         end = None if duration_sim_s is None else self.sim_s + duration_sim_s
         socks = [v.sock for v in self.vehicles] + ([self.gcs_sock] if self.gcs_sock else [])
-        meter = LagMeter(schedstat_reader())  # this thread's: where late ticks' lag went
+        stat = SchedStat.open()  # this thread's counters: where the time behind schedule went
+        meter = LagMeter(None if stat is None else stat.read, horizon_s=11 * period)
         self.stats.lag_split_known = meter.available
+        try:
+            self._loop(period, next_wall, end, socks, meter)
+        finally:
+            if stat is not None:
+                stat.close()
+
+    def _loop(self, period: float, next_wall: float, end: float | None, socks: list[socket.socket],
+              meter: LagMeter) -> None:  # fmt: skip
         while self._running and (end is None or self.sim_s < end - 1e-9):
             now = time.monotonic()
             meter.mark(now)
             if now < next_wall:
                 readable, _, _ = select.select(socks, [], [], next_wall - now)
-                meter.mark(time.monotonic())
+                meter.mark(time.monotonic(), after_wait=True)
                 for s in readable:
                     self._drain(s)
                 self._send_out()

@@ -1,4 +1,5 @@
-"""Where a late tick's lag went: the host's own work, a wait for a CPU, or neither.
+"""Where the time a vehicle host spent behind its tick schedule went: its own work, a wait for a CPU,
+or neither.
 
 A tick is late when it starts more than a period after its scheduled time (host.VehicleHost.run). Three
 different things make it so, and each asks for a different fix:
@@ -8,9 +9,13 @@ different things make it so, and each asks for a different fix:
 * neither: it was asleep past its deadline, or on a virtual machine its virtual CPU was stopped by the
   hypervisor, which the guest's kernel cannot see (the same stalls as the benchmark's idle floor).
 Linux keeps, per thread, the time spent on a CPU and waiting on a run queue (/proc/.../schedstat, in
-ns). The loop marks a snapshot at each pass's start and when its wait returns; a late tick's lag,
-from its deadline to its start, is split by the snapshots around it (linear between two). Where the
-file does not exist (another OS, a kernel without schedstat), nothing is attributed.
+ns). The loop marks a snapshot at the start of each pass, and when its wait for sockets returns. A
+late tick's window runs from its deadline to its start; the windows of a run of late ticks overlap
+(each covers the stall before it), so each stretch of time is counted once, from the end of the last
+window counted. The counters at a window's start come from the snapshots around it: linear across a
+stretch of work, but taken at the end of a wait (asleep, then woken and perhaps queued for a CPU,
+the counters move only at its end). Where the file does not exist (another OS, a kernel without
+schedstat), nothing is attributed.
 """
 
 from __future__ import annotations
@@ -26,73 +31,104 @@ Reading = tuple[float, float]  # (s on a CPU, s waiting for one), cumulative for
 
 @dataclass
 class LagSplit:
-    """Seconds of late ticks' lag, summed over the late ticks."""
+    """Seconds behind schedule over the late ticks (each stretch once), by where they went."""
 
     computing_s: float = 0.0
     waiting_s: float = 0.0
     other_s: float = 0.0
 
 
-def schedstat_reader() -> Callable[[], Reading] | None:
-    """A reader of the calling thread's schedstat, or None where there is none. One open file, read in
-    place (~2 us a read)."""
-    path = f"/proc/self/task/{threading.get_native_id()}/schedstat"
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return None
+class SchedStat:
+    """The calling thread's schedstat: one open file, read in place (~2 us a read)."""
 
-    def read() -> Reading:
-        on_cpu_ns, waiting_ns, _ = os.pread(fd, 128, 0).split()
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+
+    @classmethod
+    def open(cls) -> SchedStat | None:
+        """This thread's, or None where the kernel gives none (or gives zeros)."""
+        try:
+            fd = os.open(f"/proc/self/task/{threading.get_native_id()}/schedstat", os.O_RDONLY)
+        except OSError:
+            return None
+        stat = cls(fd)
+        try:
+            on_cpu_s, _ = stat.read()
+        except (OSError, ValueError):
+            on_cpu_s = 0.0
+        if on_cpu_s <= 0.0:  # a thread that runs this code has been on a CPU: the counters are not kept
+            stat.close()
+            return None
+        return stat
+
+    def read(self) -> Reading:
+        on_cpu_ns, waiting_ns, _ = os.pread(self._fd, 128, 0).split()
         return int(on_cpu_ns) * 1e-9, int(waiting_ns) * 1e-9
 
-    try:
-        read()
-    except (OSError, ValueError):
-        os.close(fd)
-        return None
-    return read
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
 
 
 class LagMeter:
-    """Snapshots of one thread's schedstat at the moments its loop marks, and the split of late lags."""
+    """Snapshots of one thread's counters at the moments its loop marks, and the split of late time."""
 
-    def __init__(self, reader: Callable[[], Reading] | None, keep: int = 32) -> None:
+    def __init__(self, reader: Callable[[], Reading] | None, horizon_s: float) -> None:
+        """`horizon_s`: how far back a late tick's deadline can lie (the host gives up catching up
+        beyond ten periods): snapshots older than that are dropped, but one before it is always kept."""
         self._read = reader
-        self._snaps: deque[tuple[float, float, float]] = deque(maxlen=keep)  # (wall s, on-CPU s, waiting s)
+        self.horizon_s = horizon_s
+        # (wall s, on-CPU s, waiting s, whether the stretch before it was a wait for sockets)
+        self._snaps: deque[tuple[float, float, float, bool]] = deque()
+        self._counted_to_s = -float("inf")  # the end of the last late window attributed
         self.split = LagSplit()
 
     @property
     def available(self) -> bool:
         return self._read is not None
 
-    def mark(self, wall_s: float) -> None:
-        if self._read is not None:
-            self._snaps.append((wall_s, *self._read()))
+    def mark(self, wall_s: float, *, after_wait: bool = False) -> None:
+        """A snapshot now; `after_wait`: the thread was waiting for sockets since the last one."""
+        if self._read is None:
+            return
+        snaps = self._snaps
+        snaps.append((wall_s, *self._read(), after_wait))
+        while len(snaps) > 2 and snaps[1][0] < wall_s - self.horizon_s:
+            snaps.popleft()
 
     def late(self, deadline_s: float, now_s: float) -> None:
-        """A tick due at `deadline_s` starts at `now_s` (marked just before): split its lag."""
+        """A tick due at `deadline_s` starts at `now_s` (marked just before): attribute its window,
+        less what an earlier late tick's window already covered."""
         if self._read is None or not self._snaps or self._snaps[-1][0] < now_s:
             return
-        lag = now_s - deadline_s
-        cpu0, wait0 = self._at(deadline_s)
-        _, cpu1, wait1 = self._snaps[-1]
-        computing = min(max(cpu1 - cpu0, 0.0), lag)
-        waiting = min(max(wait1 - wait0, 0.0), lag - computing)
-        self.split.computing_s += computing
-        self.split.waiting_s += waiting
-        self.split.other_s += lag - computing - waiting
+        start_s = max(deadline_s, self._counted_to_s)
+        self._counted_to_s = now_s
+        window_s = now_s - start_s
+        if window_s <= 0.0:
+            return
+        cpu0_s, wait0_s = self._at(start_s)
+        _, cpu1_s, wait1_s, _ = self._snaps[-1]
+        computing_s = min(max(cpu1_s - cpu0_s, 0.0), window_s)
+        waiting_s = min(max(wait1_s - wait0_s, 0.0), window_s - computing_s)
+        self.split.computing_s += computing_s
+        self.split.waiting_s += waiting_s
+        self.split.other_s += window_s - computing_s - waiting_s
 
-    def _at(self, t: float) -> tuple[float, float]:
-        """The counters at wall time t: linear between the snapshots around it (the oldest one if t is
-        before every snapshot kept)."""
+    def _at(self, t_s: float) -> Reading:
+        """The counters at wall time t_s, from the snapshots around it (the oldest kept if t_s is
+        before them all)."""
         snaps = self._snaps
         prev = snaps[0]
-        if t <= prev[0]:
+        if t_s <= prev[0]:
             return prev[1], prev[2]
         for s in snaps:
-            if s[0] >= t:
-                f = (t - prev[0]) / (s[0] - prev[0]) if s[0] > prev[0] else 1.0
+            if s[0] >= t_s:
+                if s[0] == t_s:
+                    return s[1], s[2]
+                if s[3]:  # a wait for sockets: asleep, then perhaps queued for a CPU: all at its end
+                    return prev[1], prev[2]
+                f = (t_s - prev[0]) / (s[0] - prev[0]) if s[0] > prev[0] else 1.0
                 return prev[1] + f * (s[1] - prev[1]), prev[2] + f * (s[2] - prev[2])
             prev = s
         return prev[1], prev[2]

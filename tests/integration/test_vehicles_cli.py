@@ -2,18 +2,27 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import socket
 import subprocess
 import sys
 import time
 
+from simulated_vehicles.lateness import SchedStat
 from swarmctl.netutil import free_udp_base
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult
 from swarmctl.protocol.truth import TruthHeader, TruthSample, decode_line
 from tests.fixtures import wait_for
 from tests.mavclient import MavClient
+
+
+def schedstat_available() -> bool:
+    stat = SchedStat.open()
+    if stat is not None:
+        stat.close()
+    return stat is not None
 
 
 def _start(*args: str) -> subprocess.Popen:
@@ -27,8 +36,9 @@ def _start(*args: str) -> subprocess.Popen:
 
 def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(tmp_path):
     base = free_udp_base(3)
-    truth = tmp_path / "truth.jsonl"
-    p = _start("--count", "3", "--base-port", str(base), "--speedup", "5", "--no-gcs", "--truth", str(truth))
+    truth, stats = tmp_path / "truth.jsonl", tmp_path / "stats.json"
+    p = _start("--count", "3", "--base-port", str(base), "--speedup", "5", "--no-gcs", "--truth", str(truth),
+               "--stats", str(stats))  # fmt: skip
     try:
         lines = [p.stdout.readline().strip() for _ in range(4)]
         assert lines[:3] == [f"vehicle {k} (sysid {k + 1}): udp:127.0.0.1:{base + k}" for k in range(3)]
@@ -49,6 +59,16 @@ def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(
             p.kill()
     rows = [decode_line(line) for line in truth.read_text().splitlines()]
     assert isinstance(rows[0], TruthHeader) and len(rows) > 2 and all(isinstance(r, TruthSample) for r in rows[1:])
+    # the host's counters: ticks kept, and where any time behind schedule went (docs/vehicles.md)
+    s = json.loads(stats.read_text())
+    assert s["ticks"] > 0 and 0 <= s["late_ticks"] <= s["ticks"] and s["max_lag_s"] >= 0.0
+    assert s["lag_split_known"] == schedstat_available()
+    split = [s["late_computing_s"], s["late_waiting_s"], s["late_other_s"]]
+    assert all(x >= 0.0 for x in split)
+    if s["late_ticks"] == 0:
+        assert sum(split) == 0.0
+    elif s["lag_split_known"]:
+        assert f"{s['late_ticks']} late ({1000 * sum(split):.1f} ms behind schedule" in out
 
 
 def test_a_busy_port_gives_one_clear_error_line():

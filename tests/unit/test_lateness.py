@@ -1,79 +1,112 @@
-"""A late tick's lag split by the thread's schedstat snapshots (simulated_vehicles/lateness.py)."""
+"""The time late ticks spent behind schedule, split by the thread's schedstat snapshots, marked as the
+host's loop marks them: at each pass's start, and when its wait for sockets returns
+(simulated_vehicles/lateness.py)."""
 
 from __future__ import annotations
 
 import pytest
 
-from simulated_vehicles.lateness import LagMeter, schedstat_reader
+from simulated_vehicles.lateness import LagMeter, SchedStat
+
+PERIOD_S = 0.0025
 
 
 class FakeStat:
     """A thread's cumulative (on-CPU s, waiting s), set by the test before each mark."""
 
     def __init__(self) -> None:
-        self.cpu = self.wait = 0.0
+        self.cpu_s = self.wait_s = 0.0
 
     def __call__(self) -> tuple[float, float]:
-        return self.cpu, self.wait
+        return self.cpu_s, self.wait_s
+
+
+def meter(st: FakeStat) -> LagMeter:
+    return LagMeter(st, horizon_s=11 * PERIOD_S)
+
+
+def split(m: LagMeter) -> tuple[float, float, float]:
+    return m.split.computing_s, m.split.waiting_s, m.split.other_s
 
 
 def test_only_the_work_after_the_deadline_counts_as_computing():
     st = FakeStat()
-    m = LagMeter(st)
+    m = meter(st)
     m.mark(0.0)  # a pass starts 1 ms before the deadline at 1 ms and computes 4 ms straight,
-    st.cpu = 0.004
-    m.mark(0.004)
-    m.mark(0.008)  # then the thread stands still for 4 ms (its counters do not move)
+    st.cpu_s = 0.004
+    m.mark(0.004)  # the next pass starts; then the thread stands still (its counters do not move)
+    m.mark(0.008)
     m.late(0.001, 0.008)
-    assert m.split.computing_s == pytest.approx(0.003)  # only the work after the deadline
-    assert m.split.waiting_s == pytest.approx(0.0)
-    assert m.split.other_s == pytest.approx(0.004)
+    assert split(m) == pytest.approx((0.003, 0.0, 0.004))
 
 
-def test_a_wait_for_a_cpu_and_an_oversleep_are_told_apart():
+def test_a_wait_that_ends_queued_for_a_cpu_counts_its_queueing_after_the_deadline():
     st = FakeStat()
-    m = LagMeter(st)
-    m.mark(0.0)  # asleep until the deadline at 2 ms, then 1 ms more asleep, 2 ms on a run queue, 0.5 ms work
-    m.mark(0.003)
-    st.wait = 0.002
-    m.mark(0.005)
-    st.cpu = 0.0005
-    m.mark(0.0055)
+    m = meter(st)
+    m.mark(0.0)  # the loop waits for sockets from 0; deadline at 2 ms; woken at 3 ms, queued until 5 ms
+    st.wait_s = 0.002
+    m.mark(0.005, after_wait=True)  # the wait returns
+    st.cpu_s = 0.0005
+    m.mark(0.0055)  # 0.5 ms of draining, then the tick's pass starts
     m.late(0.002, 0.0055)
-    assert m.split.computing_s == pytest.approx(0.0005)
-    assert m.split.waiting_s == pytest.approx(0.002)
-    assert m.split.other_s == pytest.approx(0.001)
+    # the queueing is at the wait's end, so all of it is after the deadline (a straight line across the
+    # wait would have put a third of it before)
+    assert split(m) == pytest.approx((0.0005, 0.002, 0.001))
 
 
-def test_late_ticks_add_up_and_the_split_never_exceeds_the_lag():
+def test_a_run_of_late_ticks_counts_each_stretch_once():
     st = FakeStat()
-    m = LagMeter(st)
+    m = meter(st)
     m.mark(0.0)
-    st.cpu, st.wait = 0.010, 0.010  # counters that grew more than the wall time (coarse clocks)
+    m.mark(0.010)  # stalled 10 ms (counters still): four ticks due at 0, 2.5, 5, 7.5 ms are late
+    m.late(0.0, 0.010)
+    for k in range(1, 4):  # the catch-up: each tick takes 0.5 ms of CPU
+        st.cpu_s += 0.0005
+        m.mark(0.010 + 0.0005 * k)
+        m.late(PERIOD_S * k, 0.010 + 0.0005 * k)
+    # 11.5 ms behind in all, once: 10 ms of stall, 1.5 ms of catching up; not the overlapping windows
+    # (10 + 8 + 6 + 4 ms)
+    assert split(m) == pytest.approx((0.0015, 0.0, 0.010))
+
+
+def test_old_snapshots_go_but_one_before_the_horizon_stays():
+    st = FakeStat()
+    m = meter(st)
+    for k in range(1000):  # 1000 marks 0.1 ms apart, computing throughout
+        st.cpu_s = 0.0001 * k
+        m.mark(0.0001 * k)
+    assert len(m._snaps) < 300  # 11 periods (27.5 ms) of 0.1 ms marks, and one before
+    m.late(0.0999 - 0.025, 0.0999)  # a deadline 25 ms back, inside the horizon: all computing
+    assert split(m) == pytest.approx((0.025, 0.0, 0.0))
+
+
+def test_the_split_never_exceeds_the_time_behind():
+    st = FakeStat()
+    m = meter(st)
+    m.mark(0.0)
+    st.cpu_s, st.wait_s = 0.010, 0.010  # counters that grew more than the wall time (coarse clocks)
     m.mark(0.003)
     m.late(0.0, 0.003)
-    m.mark(0.004)
-    m.late(0.003, 0.004)  # nothing happened in between: all of this lag is "neither"
-    s = m.split
-    assert s.computing_s == pytest.approx(0.003)
-    assert s.waiting_s == pytest.approx(0.0)
-    assert s.other_s == pytest.approx(0.001)
+    assert split(m) == pytest.approx((0.003, 0.0, 0.0))
 
 
 def test_without_schedstat_nothing_is_attributed():
-    m = LagMeter(None)
+    m = LagMeter(None, horizon_s=1.0)
     m.mark(0.0)
     m.late(0.0, 0.01)
     assert not m.available
-    assert (m.split.computing_s, m.split.waiting_s, m.split.other_s) == (0.0, 0.0, 0.0)
+    assert split(m) == (0.0, 0.0, 0.0)
 
 
 def test_this_threads_schedstat_reads_as_growing_seconds():
-    read = schedstat_reader()
-    if read is None:
+    stat = SchedStat.open()
+    if stat is None:
         pytest.skip("no /proc/self/task/<tid>/schedstat on this kernel")
-    cpu0, wait0 = read()
-    sum(i * i for i in range(200_000))  # some CPU on this thread
-    cpu1, wait1 = read()
-    assert cpu1 > cpu0 >= 0.0
-    assert wait1 >= wait0 >= 0.0
+    try:
+        cpu0_s, wait0_s = stat.read()
+        sum(i * i for i in range(200_000))  # some CPU on this thread
+        cpu1_s, wait1_s = stat.read()
+    finally:
+        stat.close()
+    assert cpu1_s > cpu0_s > 0.0
+    assert wait1_s >= wait0_s >= 0.0
