@@ -177,7 +177,7 @@ class Autopilot:
     _upload_peer: tuple[int, int] = (0, 0)
     # How to build each streamed message (the host knows where the vehicle is), and the schedule.
     streams: Mapping[int, Callable[[Autopilot], Any]] = field(default_factory=dict)
-    intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
+    intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))  # set_interval
     due_s: dict[int, float] = field(default_factory=dict)
     _next_stream_s: float = 0.0  # the earliest due_s: ticks before it have no stream to send (most ticks)
     # (due_s, rank in intervals_s, msg_id, interval_s) of every stream on, as a heap; None: rebuild it
@@ -347,16 +347,21 @@ class Autopilot:
             return mav.MAV_RESULT_ACCEPTED
         if link is not None:
             self.muted.get(link, set()).discard(msg_id)
-        self._next_stream_s, self._schedule = 0.0, None  # the schedule changed: rebuilt at the next tick
         if interval_us == -1:
-            self.intervals_s[msg_id] = None
+            self.set_interval(msg_id, None)
         elif interval_us == 0:
-            self.intervals_s[msg_id] = DEFAULT_INTERVALS_S.get(msg_id)
+            self.set_interval(msg_id, DEFAULT_INTERVALS_S.get(msg_id))
         elif interval_us > 0 and math.isfinite(interval_us):
-            self.intervals_s[msg_id] = max(interval_us * 1e-6, MIN_INTERVAL_S)
+            self.set_interval(msg_id, max(interval_us * 1e-6, MIN_INTERVAL_S))
         else:
             return mav.MAV_RESULT_DENIED
         return mav.MAV_RESULT_ACCEPTED
+
+    def set_interval(self, msg_id: int, interval_s: float | None) -> None:
+        """Stream `msg_id` every `interval_s` of simulation time (None: off). The way to change
+        `intervals_s`: the schedule is rebuilt from it at the next tick."""
+        self.intervals_s[msg_id] = interval_s
+        self._next_stream_s, self._schedule = 0.0, None
 
     def _cmd_request_message(self, msg: Any) -> int:
         return self._send_once(int(msg.param1))
@@ -534,17 +539,18 @@ class Autopilot:
                     due = self.due_s[msg_id] = now_s + interval * _stream_phase(self.sysid, msg_id)
                 heapq.heappush(schedule, (due, rank, msg_id, interval))
         # Only the streams due come off the heap (one or two of the thirteen in most ticks that have
-        # any: a loop over all of them was an eighth of a 12-vehicle host's tick), sent in the
-        # schedule's order as before.
-        fired = []
+        # any: a loop over all of them was an eighth of a 12-vehicle host's tick, docs/results.md),
+        # sent in the schedule's order as before.
+        fired: list[tuple[int, int, float]] = []
         while schedule and now_s + 1e-9 >= schedule[0][0]:
             fired.append(heapq.heappop(schedule)[1:])
         fired.sort()
-        for rank, msg_id, interval in fired:
-            self.outbox.append(self.streams[msg_id](self))
-            due = self.due_s[msg_id] = now_s + interval
+        for rank, msg_id, interval in fired:  # rescheduled before any is built: a builder that raises
+            due = self.due_s[msg_id] = now_s + interval  # loses one message, not its stream
             heapq.heappush(schedule, (due, rank, msg_id, interval))
         self._next_stream_s = schedule[0][0] if schedule else math.inf
+        for _, msg_id, _ in fired:
+            self.outbox.append(self.streams[msg_id](self))
 
     def report_signal(self, time_boot_ms: int, seq: int, hits: list[tuple[int, float]]) -> None:
         """One sensor sample, if the sensor's stream is on: SIG<k> per detected frequency, then SIGSEQ."""
