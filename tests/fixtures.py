@@ -86,32 +86,15 @@ def processes_of(run_dir: Path) -> list[int]:
     return found
 
 
-def tcp_connected(pid: int, port: int) -> bool:
-    """Whether process `pid` holds an established TCP connection to `port` (on any address): a Zenoh
-    client connected to its router. Read from /proc: the process's socket inodes against its network
-    namespace's TCP table."""
-    import os
-
-    inodes = set()
+def catches_signal(pid: int, signum: int) -> bool:
+    """Whether process `pid` has a handler of its own for signal `signum` (the SigCgt mask of
+    /proc/<pid>/status): a sign a program has reached the point where it installs it."""
     try:
-        fds = os.listdir(f"/proc/{pid}/fd")
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
     except OSError:
-        return False
-    for fd in fds:
-        try:
-            inodes.add(os.readlink(f"/proc/{pid}/fd/{fd}"))
-        except OSError:  # closed since the listing
-            continue
-    for table in ("tcp", "tcp6"):
-        try:
-            lines = Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            f = line.split()
-            # remote address "HEX_IP:HEX_PORT", state 01 = ESTABLISHED, the socket's inode tenth
-            if int(f[2].rsplit(":", 1)[1], 16) == port and f[3] == "01" and f"socket:[{f[9]}]" in inodes:
-                return True
+        pass
     return False
 
 

@@ -5,12 +5,12 @@ Ctrl-C."""
 
 from __future__ import annotations
 
-import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
-from tests.fixtures import alive, free_udp_port, kill_processes_of, processes_of, tcp_connected, wait_for
+from tests.fixtures import alive, catches_signal, free_udp_port, kill_processes_of, processes_of, wait_for
 
 _LAUNCH = """
 import sys
@@ -37,10 +37,9 @@ def test_a_killed_launch_leaves_no_vehicle_host_robot_or_dashboard_running(tmp_p
         assert len(children) >= 9, children  # the host, the fork server, 6 robots and the dashboard
         dash = [p for p in children if b"gcs.cli" in Path(f"/proc/{p}/cmdline").read_bytes()]
         assert dash, children
-        # and the dashboard running, not still starting: connected to the launch's Zenoh router (a
-        # dashboard killed before it connects says so in one line and draws no map)
-        router_port = int(json.loads((run / "session.json").read_text())["zenoh"].rsplit(":", 1)[1])
-        assert wait_for(lambda: tcp_connected(dash[0], router_port), 30.0), "the dashboard never connected"
+        # and the dashboard running, not still starting: it takes SIGTERM (and then draws its map) only
+        # once its Zenoh session is open (gcs/cli.py); one killed before that says so in one line
+        assert wait_for(lambda: catches_signal(dash[0], signal.SIGTERM), 30.0), "the dashboard never got going"
     finally:
         launcher.kill()  # no cleanup of its own runs
         launcher.wait()
