@@ -79,8 +79,10 @@ class FleetCommand:
         for s, r in self.results.items():
             if r is None:
                 msg = mav.MAVLink_command_long_message(s, AUTOPILOT_COMPONENT, self.action.command, self.attempt, *p)
+                data = msg.pack(self.encoder)
+                self.encoder.seq = (self.encoder.seq + 1) % 256  # the next frame, the next number (as MAVLink.send)
                 try:
-                    self.sock.sendto(msg.pack(self.encoder), self.targets[s])
+                    self.sock.sendto(data, self.targets[s])
                 except OSError:  # unreachable now: stays pending, re-sent next attempt
                     pass
         self.attempt += 1

@@ -94,8 +94,10 @@ class MavlinkWatch:
             return
         self._announced = now
         hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3)
+        data = hb.pack(self.enc)
+        self.enc.seq = (self.enc.seq + 1) % 256  # the next frame, the next number (as MAVLink.send)
         try:
-            self.sock.sendto(hb.pack(self.enc), self.attach)
+            self.sock.sendto(data, self.attach)
         except OSError:  # the launch has gone (ICMP refused): the links will show LOST
             pass
 

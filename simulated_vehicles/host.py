@@ -114,6 +114,17 @@ def _signed(m: Any) -> bool:
     return len(buf) > 2 and buf[0] == mav.PROTOCOL_MARKER_V2 and bool(buf[2] & mav.MAVLINK_IFLAG_SIGNED)
 
 
+def _frame(m: Any, encoder: Any) -> bytes:
+    """`m` as the next frame of `encoder`'s sender (a vehicle's autopilot, or its sensor board): each
+    frame takes the next sequence number, as pymavlink's MAVLink.send numbers what it sends. `pack()`
+    alone leaves it where it is: every frame had gone out as number 0, which MAVProxy and QGroundControl
+    read as a link losing 255 frames in 256. One number per sender for all its listeners (ArduPilot
+    numbers each channel on its own), so a link that turned streams off sees their numbers as gaps."""
+    data: bytes = m.pack(encoder)
+    encoder.seq = (encoder.seq + 1) % 256
+    return data
+
+
 def _loopback(addr: tuple[str, int] | str) -> bool:
     return isinstance(addr, tuple) and addr[0].startswith("127.")
 
@@ -542,7 +553,7 @@ class VehicleHost:
                                                        float(row[k]) if math.isfinite(row[k]) else 0.0)
                  for k in range(row.shape[0])]  # fmt: skip
         for m in msgs:
-            self._send_all(v, m.pack(v.sensor_encoder))
+            self._send_all(v, _frame(m, v.sensor_encoder))
 
     def _write_truth(self, line: str) -> None:
         assert self._truth is not None
@@ -551,7 +562,7 @@ class VehicleHost:
 
     def _flush(self, v: SimVehicle) -> None:
         for m in v.ap.take_outbox():
-            self._send_all(v, m.pack(v.encoder), m.get_msgId())
+            self._send_all(v, _frame(m, v.encoder), m.get_msgId())
 
     def _send_all(self, v: SimVehicle, data: bytes, msg_id: int = -1) -> None:
         muted = v.ap.muted

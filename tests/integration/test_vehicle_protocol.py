@@ -463,6 +463,36 @@ def test_a_loop_pass_sends_one_datagram_per_address_of_whole_frames_under_the_mt
         gcs.close()
 
 
+def test_each_vehicle_numbers_its_frames_one_after_another():
+    """MAVLink's sequence number counts a sender's frames (mod 256): what MAVProxy and QGroundControl
+    measure link loss by. On the ground station's copy, which mutes nothing, each vehicle's frames
+    come numbered without a gap, through the wrap past 255."""
+    from simulated_vehicles.host import parse_datagram
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.05)
+    rh = start_host(count=2, gcs_port=gcs.getsockname()[1], speedup=20.0)
+    try:
+        seqs: dict[tuple[int, int], list[int]] = {}
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and min((len(v) for v in seqs.values()), default=0) < 300:
+            try:
+                data, _ = gcs.recvfrom(65535)
+            except TimeoutError:
+                continue
+            for m in parse_datagram(data):
+                seqs.setdefault((m.get_srcSystem(), m.get_srcComponent()), []).append(m.get_seq())
+        assert {1, 2} <= {sysid for sysid, _ in seqs}, seqs.keys()
+        for src, got in seqs.items():
+            assert len(got) >= 300, (src, len(got))  # past one wrap of the counter
+            gaps = [(a, b) for a, b in zip(got[:-1], got[1:], strict=True) if b != (a + 1) % 256]
+            assert not gaps, (src, gaps[:5])
+    finally:
+        stop_host(rh)
+        gcs.close()
+
+
 @pytest.mark.parametrize("bad", [["--count", "0"], ["--count", "3", "--speedup", "-1"], ["--count", "2", "--gcs", "x"]])
 def test_bad_cli_arguments_give_one_error_line(bad, capsys):
     from simulated_vehicles.cli import main
