@@ -546,7 +546,7 @@ class Autopilot:
             fired.append(heapq.heappop(schedule)[1:])
         fired.sort()
         for rank, msg_id, interval in fired:  # rescheduled before any is built: a builder that raises
-            due = self.due_s[msg_id] = now_s + interval  # loses one message, not its stream
+            due = self.due_s[msg_id] = now_s + interval  # loses this tick's messages, not their streams
             heapq.heappush(schedule, (due, rank, msg_id, interval))
         self._next_stream_s = schedule[0][0] if schedule else math.inf
         for _, msg_id, _ in fired:

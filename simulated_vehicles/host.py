@@ -56,7 +56,7 @@ from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_out
 
 from .autopilot import Autopilot
 from .fleet import HOMES, SENSORS
-from .lateness import LagMeter, SchedStat
+from .lateness import LagMeter, LagSplit, SchedStat
 from .outbox import Outbox
 from .streams import VehicleStreams
 from .world import World, initial_conditions, warm_up
@@ -201,6 +201,7 @@ class VehicleHost:
         self.tick_s = 1.0 / physics_hz
         self.sim_s = 0.0
         self.stats = HostStats()
+        self._lag_split = LagSplit()  # where late ticks' time went, over every run() (lateness.py)
         whole = initial_conditions(dataclasses.replace(cfg, robots=fleet), seed)  # the swarm's release
         part = slice(first_index, first_index + count)
         self.ic = type(whole)(whole.robot_pos_m[part], whole.robot_vel_mps[part], whole.target_pos_m)
@@ -328,11 +329,12 @@ class VehicleHost:
         end = None if duration_sim_s is None else self.sim_s + duration_sim_s
         socks = [v.sock for v in self.vehicles] + ([self.gcs_sock] if self.gcs_sock else [])
         stat = SchedStat.open()  # this thread's counters: where the time behind schedule went
-        meter = LagMeter(None if stat is None else stat.read, horizon_s=11 * period)
+        meter = LagMeter(None if stat is None else stat.read, self._lag_split)
         self.stats.lag_split_known = meter.available
         try:
             self._loop(period, next_wall, end, socks, meter)
         finally:
+            self.stats.lag_split_known = meter.available
             if stat is not None:
                 stat.close()
 
@@ -340,10 +342,10 @@ class VehicleHost:
               meter: LagMeter) -> None:  # fmt: skip
         while self._running and (end is None or self.sim_s < end - 1e-9):
             now = time.monotonic()
-            meter.mark(now)
+            meter.mark(now, next_wall)
             if now < next_wall:
                 readable, _, _ = select.select(socks, [], [], next_wall - now)
-                meter.mark(time.monotonic(), after_wait=True)
+                meter.mark(time.monotonic(), next_wall, after_wait=True)
                 for s in readable:
                     self._drain(s)
                 self._send_out()

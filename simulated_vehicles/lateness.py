@@ -74,27 +74,34 @@ class SchedStat:
 class LagMeter:
     """Snapshots of one thread's counters at the moments its loop marks, and the split of late time."""
 
-    def __init__(self, reader: Callable[[], Reading] | None, horizon_s: float) -> None:
-        """`horizon_s`: how far back a late tick's deadline can lie (the host gives up catching up
-        beyond ten periods): snapshots older than that are dropped, but one before it is always kept."""
+    def __init__(self, reader: Callable[[], Reading] | None, split: LagSplit | None = None) -> None:
+        """`split`: where to add up (a host's, across its runs); a new one by default."""
         self._read = reader
-        self.horizon_s = horizon_s
         # (wall s, on-CPU s, waiting s, whether the stretch before it was a wait for sockets)
         self._snaps: deque[tuple[float, float, float, bool]] = deque()
         self._counted_to_s = -float("inf")  # the end of the last late window attributed
-        self.split = LagSplit()
+        self.split = LagSplit() if split is None else split
+        self.read_errors = 0  # reads that failed: the meter then stops (the split is no longer known)
 
     @property
     def available(self) -> bool:
         return self._read is not None
 
-    def mark(self, wall_s: float, *, after_wait: bool = False) -> None:
-        """A snapshot now; `after_wait`: the thread was waiting for sockets since the last one."""
+    def mark(self, wall_s: float, deadline_s: float, *, after_wait: bool = False) -> None:
+        """A snapshot now. `deadline_s`: the next tick's scheduled time, which only grows (a late
+        window never starts before it): snapshots before the last one at or before it are dropped.
+        `after_wait`: the thread was waiting for sockets since the last snapshot."""
         if self._read is None:
             return
+        try:
+            on_cpu_s, waiting_s = self._read()
+        except (OSError, ValueError):  # the file went (it should not): stop rather than guess
+            self.read_errors += 1
+            self._read = None
+            return
         snaps = self._snaps
-        snaps.append((wall_s, *self._read(), after_wait))
-        while len(snaps) > 2 and snaps[1][0] < wall_s - self.horizon_s:
+        snaps.append((wall_s, on_cpu_s, waiting_s, after_wait))
+        while len(snaps) > 2 and snaps[1][0] <= deadline_s:
             snaps.popleft()
 
     def late(self, deadline_s: float, now_s: float) -> None:
@@ -117,7 +124,7 @@ class LagMeter:
 
     def _at(self, t_s: float) -> Reading:
         """The counters at wall time t_s, from the snapshots around it (the oldest kept if t_s is
-        before them all)."""
+        before them all, which the pruning in `mark` does not let happen)."""
         snaps = self._snaps
         prev = snaps[0]
         if t_s <= prev[0]:

@@ -470,9 +470,10 @@ def test_each_vehicle_numbers_its_frames_one_after_another():
     from simulated_vehicles.host import parse_datagram
 
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)  # room for what comes while the host starts
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(0.05)
-    rh = start_host(count=2, gcs_port=gcs.getsockname()[1], speedup=20.0)
+    rh = start_host(count=2, gcs_port=gcs.getsockname()[1], speedup=10.0)
     try:
         seqs: dict[tuple[int, int], list[int]] = {}
         end = time.monotonic() + 30.0
@@ -487,7 +488,7 @@ def test_each_vehicle_numbers_its_frames_one_after_another():
         for src, got in seqs.items():
             assert len(got) >= 300, (src, len(got))  # past one wrap of the counter
             gaps = [(a, b) for a, b in zip(got[:-1], got[1:], strict=True) if b != (a + 1) % 256]
-            assert not gaps, (src, gaps[:5])
+            assert not gaps, (src, gaps[:5], rh.host.stats.send_errors)
     finally:
         stop_host(rh)
         gcs.close()
