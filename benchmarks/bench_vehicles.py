@@ -30,9 +30,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from simulated_vehicles.host import parse_datagram
 from swarmctl.netutil import free_udp_base
 from swarmctl.protocol.mavlink import VELOCITY_ONLY
+from swarmctl.runtime.mavlink_frames import parse_datagram
 
 
 def cpu_seconds(pid: int) -> float:

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarmctl.protocol.ardupilot import HOLD_MODE
 from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, CommandResult, ModeFlag, result_name
+from swarmctl.runtime.mavlink_frames import next_frame
 
 NO_ACK = "no COMMAND_ACK"
 
@@ -79,10 +80,8 @@ class FleetCommand:
         for s, r in self.results.items():
             if r is None:
                 msg = mav.MAVLink_command_long_message(s, AUTOPILOT_COMPONENT, self.action.command, self.attempt, *p)
-                data = msg.pack(self.encoder)
-                self.encoder.seq = (self.encoder.seq + 1) % 256  # the next frame, the next number (as MAVLink.send)
                 try:
-                    self.sock.sendto(data, self.targets[s])
+                    self.sock.sendto(next_frame(msg, self.encoder), self.targets[s])
                 except OSError:  # unreachable now: stays pending, re-sent next attempt
                     pass
         self.attempt += 1

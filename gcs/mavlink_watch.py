@@ -21,6 +21,7 @@ from swarmctl.protocol.mavlink import (
     MAX_VEHICLE_SYSTEM_ID,
     SystemStatus,
 )
+from swarmctl.runtime.mavlink_frames import next_frame, parse_datagram
 from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_outgoing
 
 from .fleet_command import Action, FleetCommand
@@ -28,18 +29,6 @@ from .model import SwarmPicture
 
 ATTACH_HEARTBEAT_S = 1.0
 UINT16_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when the vehicle does not know its heading
-
-
-def parse(data: bytes) -> list[Any]:
-    """Every frame of a datagram (a vehicle host packs many vehicles' frames into one), a BAD_DATA for
-    each broken one; one BAD_DATA for the whole datagram if the parser gives up on it (hostile bytes),
-    as the vehicle host's parse_datagram does."""
-    p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
-    p.robust_parsing = True
-    try:
-        return p.parse_buffer(data) or []
-    except Exception:
-        return [mav.MAVLink_bad_data(data, "unparseable")]
 
 
 class MavlinkWatch:
@@ -94,10 +83,8 @@ class MavlinkWatch:
             return
         self._announced = now
         hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3)
-        data = hb.pack(self.enc)
-        self.enc.seq = (self.enc.seq + 1) % 256  # the next frame, the next number (as MAVLink.send)
         try:
-            self.sock.sendto(data, self.attach)
+            self.sock.sendto(next_frame(hb, self.enc), self.attach)
         except OSError:  # the launch has gone (ICMP refused): the links will show LOST
             pass
 
@@ -112,7 +99,7 @@ class MavlinkWatch:
                 return
             except OSError:
                 return
-            for m in parse(data):
+            for m in parse_datagram(data):  # a vehicle host packs many vehicles' frames in one
                 if m.get_type() == "BAD_DATA":
                     self.picture.bad_mavlink += 1
                     continue

@@ -52,6 +52,7 @@ from swarmctl.geo import Home
 from swarmctl.protocol.mavlink import AUTOPILOT_COMPONENT, GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID, time_boot_ms
 from swarmctl.protocol.sensor import STEP_EPOCH_UNIX_S, signal_name, step_of
 from swarmctl.protocol.truth import TruthHeader, TruthSample
+from swarmctl.runtime.mavlink_frames import next_frame, parse_datagram
 from swarmctl.runtime.mavlink_signing import FrameGuard, advance_clock, sign_outgoing
 
 from .autopilot import Autopilot
@@ -114,29 +115,8 @@ def _signed(m: Any) -> bool:
     return len(buf) > 2 and buf[0] == mav.PROTOCOL_MARKER_V2 and bool(buf[2] & mav.MAVLINK_IFLAG_SIGNED)
 
 
-def _frame(m: Any, encoder: Any) -> bytes:
-    """`m` as the next frame of `encoder`'s sender (a vehicle's autopilot, or its sensor board): each
-    frame takes the next sequence number, as pymavlink's MAVLink.send numbers what it sends. `pack()`
-    alone leaves it where it is: every frame had gone out as number 0, which MAVProxy and QGroundControl
-    read as a link losing 255 frames in 256. One number per sender for all its listeners (ArduPilot
-    numbers each channel on its own), so a link that turned streams off sees their numbers as gaps."""
-    data: bytes = m.pack(encoder)
-    encoder.seq = (encoder.seq + 1) % 256
-    return data
-
-
 def _loopback(addr: tuple[str, int] | str) -> bool:
     return isinstance(addr, tuple) and addr[0].startswith("127.")
-
-
-def parse_datagram(data: bytes) -> list[Any]:
-    """Decode one UDP datagram with a fresh parser: a truncated frame must not poison the next one."""
-    p = mav.MAVLink(None, srcSystem=0, srcComponent=0)
-    p.robust_parsing = True
-    try:
-        return p.parse_buffer(data) or []
-    except Exception:  # pymavlink raises assorted errors on hostile input; the datagram is just bad
-        return [mav.MAVLink_bad_data(data, "unparseable")]
 
 
 class VehicleHost:
@@ -555,7 +535,7 @@ class VehicleHost:
                                                        float(row[k]) if math.isfinite(row[k]) else 0.0)
                  for k in range(row.shape[0])]  # fmt: skip
         for m in msgs:
-            self._send_all(v, _frame(m, v.sensor_encoder))
+            self._send_all(v, next_frame(m, v.sensor_encoder))
 
     def _write_truth(self, line: str) -> None:
         assert self._truth is not None
@@ -564,7 +544,7 @@ class VehicleHost:
 
     def _flush(self, v: SimVehicle) -> None:
         for m in v.ap.take_outbox():
-            self._send_all(v, _frame(m, v.encoder), m.get_msgId())
+            self._send_all(v, next_frame(m, v.encoder), m.get_msgId())
 
     def _send_all(self, v: SimVehicle, data: bytes, msg_id: int = -1) -> None:
         muted = v.ap.muted

@@ -10,8 +10,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from simulated_vehicles.host import parse_datagram
 from swarmctl.protocol.mavlink import FRAME_LOCAL_NED, VELOCITY_ONLY
+from swarmctl.runtime.mavlink_frames import parse_datagram
 from swarmctl.runtime.mavlink_signing import sign_outgoing
 
 

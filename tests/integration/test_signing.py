@@ -13,8 +13,8 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from simulated_vehicles.autopilot import CopterMode
-from simulated_vehicles.host import parse_datagram
 from swarmctl.netutil import free_udp_base
+from swarmctl.runtime.mavlink_frames import parse_datagram
 from swarmctl.runtime.mavlink_signing import FrameGuard, key_from_passphrase, sign_outgoing, timestamp_now
 from tests.fixtures import RunningHost, start_host, stop_host
 

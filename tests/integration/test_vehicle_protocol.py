@@ -389,7 +389,7 @@ def test_every_vehicles_stream_is_copied_to_the_ground_station_which_can_command
         seen: set[int] = set()
         reply_to = None
         end = time.monotonic() + 1.0
-        from simulated_vehicles.host import parse_datagram
+        from swarmctl.runtime.mavlink_frames import parse_datagram
 
         while time.monotonic() < end and len(seen) < 3:
             try:
@@ -434,8 +434,8 @@ def test_a_loop_pass_sends_one_datagram_per_address_of_whole_frames_under_the_mt
     """The ground station's copy of three vehicles' streams: a pass's frames for it share a datagram
     (several frames per datagram, all three vehicles' in one), every frame whole, none over
     MAX_DATAGRAM_BYTES. (The split at that size: tests/unit/test_outbox.py.)"""
-    from simulated_vehicles.host import parse_datagram
     from simulated_vehicles.outbox import MAX_DATAGRAM_BYTES
+    from swarmctl.runtime.mavlink_frames import parse_datagram
 
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 0))
@@ -467,7 +467,7 @@ def test_each_vehicle_numbers_its_frames_one_after_another():
     """MAVLink's sequence number counts a sender's frames (mod 256): what MAVProxy and QGroundControl
     measure link loss by. On the ground station's copy, which mutes nothing, each vehicle's frames
     come numbered without a gap, through the wrap past 255."""
-    from simulated_vehicles.host import parse_datagram
+    from swarmctl.runtime.mavlink_frames import parse_datagram
 
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)  # room for what comes while the host starts

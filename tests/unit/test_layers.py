@@ -70,14 +70,19 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
                       "swarmctl.credentials", "swarmctl.secrets_dir", "swarmctl.lifeline"}, set()),
     "simulated_vehicles": ({"swarmctl"}, {"numpy", "numba", "pymavlink", "scipy", "matplotlib", "tqdm", "dask"}),
     "gcs": ({"swarmctl.protocol", "swarmctl.geo", "swarmctl.cliutil", "swarmctl.sessions", "swarmctl.credentials",
-             "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing", "swarmctl.lifeline"},
+             "swarmctl.runtime.zenoh_link", "swarmctl.runtime.mavlink_signing", "swarmctl.runtime.mavlink_frames",
+             "swarmctl.lifeline"},
             {"pymavlink", "zenoh", "rich", "matplotlib", "aiohttp"}),
 }  # fmt: skip
 # Modules that must not do I/O or read clocks: the core, the protocol, and the sans-IO robot.
 PURE = ("swarmctl.protocol", "swarmctl.core", "swarmctl.config", "swarmctl.runtime.machine",
         "swarmctl.runtime.events", "swarmctl.runtime.neighbours", "swarmctl.runtime.clock")  # fmt: skip
 ADAPTERS = {
-    "pymavlink": {"swarmctl.runtime.mavlink_link", "swarmctl.runtime.mavlink_signing"},
+    "pymavlink": {
+        "swarmctl.runtime.mavlink_link",
+        "swarmctl.runtime.mavlink_signing",
+        "swarmctl.runtime.mavlink_frames",
+    },
     "zenoh": {"swarmctl.runtime.zenoh_link"},
 }
 
