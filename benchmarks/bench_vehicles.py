@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import select
 import signal
 import socket
@@ -250,14 +249,14 @@ def main() -> int:
         return 0
     cpu, summary, _ = load_test(100, 1.0, 20.0)
     print(f"100 vehicles, speed-up 1, 20 s: host CPU {100 * cpu:.1f} % of one core   [target <= 25 %]; {summary}")
-    cpu12, summary12, stats12 = load_test(12, 20.0, 15.0)
-    late = re.search(r"(\d+) ticks, (\d+) late", summary12)
-    worst12 = float(stats12.get("max_lag_s", "nan"))
+    cpu12, _, stats12 = load_test(12, 20.0, 15.0)
+    if not stats12:
+        raise SystemExit("bench_vehicles: the 12-vehicle host wrote no --stats")
     print(
-        f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; "
-        f"{late.group(2)} late of {late.group(1)} ticks, worst {1000 * worst12:.1f} ms late   [target: none late]"
+        f"12 vehicles, speed-up 20, 15 s: host CPU {100 * cpu12:.1f} %; {stats12['late_ticks']} late of "
+        f"{stats12['ticks']} ticks, worst {1000 * stats12['max_lag_s']:.1f} ms late   [target: none late]"
     )
-    if int(late.group(2)) and stats12.get("lag_split_known"):
+    if stats12["late_ticks"] and stats12["lag_split_known"]:
         parts = [float(stats12[k]) for k in ("late_computing_s", "late_waiting_s", "late_other_s")]
         print(
             f"  behind schedule {1000 * sum(parts):.1f} ms in all: the host computing {1000 * parts[0]:.1f} ms, "

@@ -79,19 +79,14 @@ class HostError(RuntimeError):
 
 
 @dataclass
-class HostStats:
+class HostStats(LagSplit):  # and the late ticks' time behind schedule, by where it went (lateness.py)
     ticks: int = 0
     late_ticks: int = 0
     sent: int = 0  # datagrams (each a loop pass's frames for one address: outbox.py)
     send_errors: int = 0  # datagrams sendto failed on (a full buffer, no route, EPERM): dropped
     received: int = 0
     max_lag_s: float = 0.0
-    # the time late ticks spent behind schedule (each stretch once), by where it went (lateness.py);
-    # known on Linux with schedstat
-    lag_split_known: bool = False
-    late_computing_s: float = 0.0  # the host on a CPU: its own work
-    late_waiting_s: float = 0.0  # runnable, waiting for a CPU other processes had
-    late_other_s: float = 0.0  # neither: asleep past the deadline, or a stalled virtual CPU
+    lag_split_known: bool = False  # whether the late_* split is kept (Linux, with schedstat)
 
 
 @dataclass
@@ -181,7 +176,6 @@ class VehicleHost:
         self.tick_s = 1.0 / physics_hz
         self.sim_s = 0.0
         self.stats = HostStats()
-        self._lag_split = LagSplit()  # where late ticks' time went, over every run() (lateness.py)
         whole = initial_conditions(dataclasses.replace(cfg, robots=fleet), seed)  # the swarm's release
         part = slice(first_index, first_index + count)
         self.ic = type(whole)(whole.robot_pos_m[part], whole.robot_vel_mps[part], whole.target_pos_m)
@@ -309,7 +303,7 @@ class VehicleHost:
         end = None if duration_sim_s is None else self.sim_s + duration_sim_s
         socks = [v.sock for v in self.vehicles] + ([self.gcs_sock] if self.gcs_sock else [])
         stat = SchedStat.open()  # this thread's counters: where the time behind schedule went
-        meter = LagMeter(None if stat is None else stat.read, self._lag_split)
+        meter = LagMeter(None if stat is None else stat.read, self.stats)
         self.stats.lag_split_known = meter.available
         try:
             self._loop(period, next_wall, end, socks, meter)
@@ -334,10 +328,7 @@ class VehicleHost:
             self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
             if lag > period:
                 self.stats.late_ticks += 1
-                meter.late(next_wall, now)
-                split = meter.split
-                self.stats.late_computing_s, self.stats.late_waiting_s = split.computing_s, split.waiting_s
-                self.stats.late_other_s = split.other_s
+                meter.late(next_wall, now)  # into self.stats
             for s in socks:
                 self._drain(s)
             self.tick()

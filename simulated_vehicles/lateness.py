@@ -31,11 +31,12 @@ Reading = tuple[float, float]  # (s on a CPU, s waiting for one), cumulative for
 
 @dataclass
 class LagSplit:
-    """Seconds behind schedule over the late ticks (each stretch once), by where they went."""
+    """Seconds behind schedule over the late ticks (each stretch once), by where they went (the
+    vehicle host's stats are one)."""
 
-    computing_s: float = 0.0
-    waiting_s: float = 0.0
-    other_s: float = 0.0
+    late_computing_s: float = 0.0  # on a CPU: the thread's own work
+    late_waiting_s: float = 0.0  # runnable, waiting for a CPU other processes had
+    late_other_s: float = 0.0  # neither: asleep past the deadline, or a stalled virtual CPU
 
 
 class SchedStat:
@@ -75,7 +76,7 @@ class LagMeter:
     """Snapshots of one thread's counters at the moments its loop marks, and the split of late time."""
 
     def __init__(self, reader: Callable[[], Reading] | None, split: LagSplit | None = None) -> None:
-        """`split`: where to add up (a host's, across its runs); a new one by default."""
+        """`split`: where to add up (a host's stats, across its runs); a new one by default."""
         self._read = reader
         # (wall s, on-CPU s, waiting s, whether the stretch before it was a wait for sockets)
         self._snaps: deque[tuple[float, float, float, bool]] = deque()
@@ -118,9 +119,9 @@ class LagMeter:
         _, cpu1_s, wait1_s, _ = self._snaps[-1]
         computing_s = min(max(cpu1_s - cpu0_s, 0.0), window_s)
         waiting_s = min(max(wait1_s - wait0_s, 0.0), window_s - computing_s)
-        self.split.computing_s += computing_s
-        self.split.waiting_s += waiting_s
-        self.split.other_s += window_s - computing_s - waiting_s
+        self.split.late_computing_s += computing_s
+        self.split.late_waiting_s += waiting_s
+        self.split.late_other_s += window_s - computing_s - waiting_s
 
     def _at(self, t_s: float) -> Reading:
         """The counters at wall time t_s, from the snapshots around it (the oldest kept if t_s is

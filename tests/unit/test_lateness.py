@@ -26,7 +26,7 @@ def meter(st: FakeStat) -> LagMeter:
 
 
 def split(m: LagMeter) -> tuple[float, float, float]:
-    return m.split.computing_s, m.split.waiting_s, m.split.other_s
+    return m.split.late_computing_s, m.split.late_waiting_s, m.split.late_other_s
 
 
 def test_only_the_work_after_the_deadline_counts_as_computing():
