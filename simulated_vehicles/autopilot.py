@@ -179,9 +179,9 @@ class Autopilot:
     streams: Mapping[int, Callable[[Autopilot], Any]] = field(default_factory=dict)
     intervals_s: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))  # set_interval
     due_s: dict[int, float] = field(default_factory=dict)
-    _next_stream_s: float = 0.0  # the earliest due_s: ticks before it have no stream to send (most ticks)
-    # (due_s, rank in intervals_s, msg_id, interval_s) of every stream on, as a heap; None: rebuild it
-    # at the next emit (the intervals changed)
+    # (due_s, rank in intervals_s, msg_id, interval_s) of every stream on, as a heap (its first is the
+    # earliest due: ticks before it have none to send, most ticks); None: rebuild it at the next emit
+    # (the intervals changed)
     _schedule: list[tuple[float, int, int, float]] | None = None
     muted: dict[Any, set[int]] = field(default_factory=dict)  # link -> stream ids turned off on it
     _link: Any = None  # the link the message being handled came on (None: a caller that names none)
@@ -361,7 +361,7 @@ class Autopilot:
         """Stream `msg_id` every `interval_s` of simulation time (None: off). The way to change
         `intervals_s`: the schedule is rebuilt from it at the next tick."""
         self.intervals_s[msg_id] = interval_s
-        self._next_stream_s, self._schedule = 0.0, None
+        self._schedule = None
 
     def _cmd_request_message(self, msg: Any) -> int:
         return self._send_once(int(msg.param1))
@@ -526,9 +526,9 @@ class Autopilot:
     # ---------------------------------------------------------------- outbound
     def emit_due_streams(self, now_s: float) -> None:
         """Every streamed message whose interval has come round (the sensor is reported separately)."""
-        if now_s + 1e-9 < self._next_stream_s:
-            return
         schedule = self._schedule
+        if schedule is not None and (not schedule or now_s + 1e-9 < schedule[0][0]):
+            return
         if schedule is None:
             schedule = self._schedule = []
             for rank, (msg_id, interval) in enumerate(self.intervals_s.items()):
@@ -548,7 +548,6 @@ class Autopilot:
         for rank, msg_id, interval in fired:  # rescheduled before any is built: a builder that raises
             due = self.due_s[msg_id] = now_s + interval  # loses this tick's messages, not their streams
             heapq.heappush(schedule, (due, rank, msg_id, interval))
-        self._next_stream_s = schedule[0][0] if schedule else math.inf
         for _, msg_id, _ in fired:
             self.outbox.append(self.streams[msg_id](self))
 

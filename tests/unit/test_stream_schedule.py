@@ -4,7 +4,6 @@ builder that raises (simulated_vehicles/autopilot.py)."""
 
 from __future__ import annotations
 
-import math
 import random
 from typing import Any
 
@@ -100,7 +99,7 @@ def test_turning_every_stream_off_leaves_nothing_due():
         ap.set_interval(msg_id, None)
     ap.emit_due_streams(1.0)
     assert ap.take_outbox() == []
-    assert ap._next_stream_s == math.inf
+    assert ap._schedule == []  # nothing will ever be due
 
 
 @pytest.mark.parametrize("interval_s", [0.02, 0.25, 1.0])
