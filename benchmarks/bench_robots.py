@@ -11,6 +11,9 @@
 3. The default `swarmctl launch` (12 robots, 3 targets, its default speed-up) run as a command: wall s
    from the command to its summary line  [<= 30 s], the vehicle host's late ticks and the robots'
    missed samples  [0].
+Both launch lines end with the robots' CPU (user and system, since each robot's fork or exec) per step
+decided, summed over robots and divided by their steps: no target, but what the brakes and missed
+samples come from on a machine with fewer cores than robots.
 """
 
 from __future__ import annotations
@@ -119,7 +122,7 @@ def main() -> int:
             f"[<= 20 s]; PSS per robot median {statistics.median(pss):.1f} MiB, max {max(pss):.1f} MiB "
             f"({len(pss)} sampled) [<= 30 MiB]; missed samples {r['missed']}, vehicle late ticks "
             f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; {behind_note(o) or NONE_BEHIND}; "
-            f"contacts {o['collisions']} [0]",
+            f"contacts {o['collisions']} [0]; robot CPU {o['robots_cpu_ms_per_step']} ms a step",
             flush=True,
         )
         d = default_launch(fork, args.setpoint_life)
@@ -128,7 +131,8 @@ def main() -> int:
             f"[{mode}] default launch: {d['wall']:.1f} s wall from the command to its summary [<= 30 s] "
             f"({'completed' if o['completed'] else 'NOT completed'} in {o['steps']} steps, start-up "
             f"{o['all_deciding_s']} s); vehicle late ticks {o['vehicle_late_ticks']} of {o['vehicle_ticks']}, "
-            f"missed samples {d['missed']} [0]; {behind_note(o) or NONE_BEHIND}; contacts {o['collisions']} [0]",
+            f"missed samples {d['missed']} [0]; {behind_note(o) or NONE_BEHIND}; contacts {o['collisions']} [0]; "
+            f"robot CPU {o['robots_cpu_ms_per_step']} ms a step",
             flush=True,
         )
     return 0

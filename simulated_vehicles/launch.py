@@ -51,7 +51,7 @@ from swarmctl.protocol import session as session_schema
 from swarmctl.protocol import truth as truth_schema
 from swarmctl.protocol.keys import robot_id_in
 from swarmctl.protocol.mavlink import GCS_UDP_PORT, MAX_VEHICLE_SYSTEM_ID
-from swarmctl.protocol.mission_log import LogEvent
+from swarmctl.protocol.mission_log import LogEvent, LogRecord
 from swarmctl.protocol.state import BadMessage, SearchMode, decode
 from swarmctl.runtime.mavlink_signing import SigningKeyError, load_key_file, write_key_file
 from swarmctl.runtime.mission_log import read_log
@@ -641,7 +641,8 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
         for f in run.robots.glob("robot_*.jsonl")
     ]
     out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops if e is not None),
-               robots_late_holds=sum(int(e.fields.get("late_holds", 0)) for e in stops if e is not None))  # fmt: skip
+               robots_late_holds=sum(int(e.fields.get("late_holds", 0)) for e in stops if e is not None),
+               robots_cpu_ms_per_step=_cpu_ms_per_step([e for e in stops if e is not None]))  # fmt: skip
     try:  # the vehicle host's own counters: did it keep its ticks on time?
         host = json.loads((run.world / "vehicles_stats.json").read_text())
         out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"],
@@ -653,6 +654,15 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
         out.update(cross_host_min_distance_m=round(d, 2) if math.isfinite(d) else None,
                    bad_truth_relays=swarm.truth.bad_relays)  # fmt: skip
     return out
+
+
+def _cpu_ms_per_step(stops: list[LogRecord]) -> float | None:
+    """The robots' CPU (user and system) per step decided, over all robots: what a step costs this
+    machine, whatever the speed-up (None without a step, or from robots too old to report cpu_s)."""
+    steps = sum(int(e.fields.get("steps", 0)) for e in stops)
+    if steps == 0 or not all("cpu_s" in e.fields for e in stops):
+        return None
+    return round(1000 * sum(float(e.fields["cpu_s"]) for e in stops) / steps, 2)
 
 
 def _wait_for(cond: Callable[[], bool], timeout_s: float, proc: subprocess.Popen[bytes], what: str) -> None:

@@ -52,7 +52,7 @@ class LogEvent(StrEnum):
     SENSOR_BACK = "sensor_back"  # silent_steps: readings again after that many silent steps
     BAD_READING = "bad_reading"  # source, error: a sensor reading was dropped (first 20 logged)
     ERROR = "error"  # error: the robot gives up (no router, no vehicle, the vehicle refuses to fly)
-    STOP = "stop"  # steps, missed_samples, late_holds, bad_messages, decide_ms_max, zenoh{...}, mavlink{...}
+    STOP = "stop"  # steps, missed_samples, late_holds, bad_messages, decide_ms_max, cpu_s, zenoh{...}, mavlink{...}
 
 
 @dataclass(frozen=True)

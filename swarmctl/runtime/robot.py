@@ -132,6 +132,7 @@ def run_robot(
             "stale_steps": s.stale_steps,
             "sensor_silences": s.sensor_silences, "bad_readings": s.bad_readings, "bad_messages": s.bad_messages,
             "decide_ms_max": round(s.decide_ms_max, 2), "speedup": round(machine.clock.rate, 2),
+            "cpu_s": round(_cpu_s(), 3),
             "zenoh": asdict(net.counters) if net is not None else {}, "mavlink": mavlink, "exit": machine.exit_code,
         }))  # fmt: skip
         if net is not None:
@@ -140,6 +141,12 @@ def run_robot(
             vehicle.close()
         log.close()
     return machine.exit_code or 0
+
+
+def _cpu_s() -> float:
+    """This process's CPU seconds, user and system (a launched robot's since its fork: fork clears them)."""
+    t = os.times()
+    return t.user + t.system
 
 
 def _carry_out(action: Action, vehicle: VehicleLink, net: ZenohLink | None, log: MissionLog) -> None:
