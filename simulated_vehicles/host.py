@@ -193,7 +193,7 @@ class VehicleHost:
         self._by_fd: dict[int, SimVehicle] = {}
         self._outbox = Outbox()  # what this pass of the loop sends, one datagram per address
         self._truth_path = truth_path
-        self._running = False
+        self._stop_asked = False  # by stop(), from a signal handler or another thread; run() clears it on return
 
     # ------------------------------------------------------------ setup / teardown
     def open(self) -> None:
@@ -283,11 +283,18 @@ class VehicleHost:
 
     # ------------------------------------------------------------ the loop
     def stop(self) -> None:
-        self._running = False
+        """End run() at its next pass; asked before run() starts (a Ctrl-C as the host opens), run()
+        returns at once: a flag that run() set on entry lost such a stop, and the host ran on."""
+        self._stop_asked = True
 
     def run(self, duration_sim_s: float | None = None) -> None:
-        """Run until stop() (or for a stretch of simulation time)."""
-        self._running = True
+        """Run until stop() (or for a stretch of simulation time). A later run() goes on from there."""
+        try:
+            self._run(duration_sim_s)
+        finally:
+            self._stop_asked = False
+
+    def _run(self, duration_sim_s: float | None) -> None:
         period = self.tick_s / self.speedup
         # What start-up built (dialect classes, sockets, the world) stays: the collector's full passes
         # over it were the ticks' longest pauses (several ms: a late tick at speed-up 20).
@@ -314,7 +321,7 @@ class VehicleHost:
 
     def _loop(self, period: float, next_wall: float, end: float | None, socks: list[socket.socket],
               meter: LagMeter) -> None:  # fmt: skip
-        while self._running and (end is None or self.sim_s < end - 1e-9):
+        while not self._stop_asked and (end is None or self.sim_s < end - 1e-9):
             now = time.monotonic()
             meter.mark(now, next_wall)
             if now < next_wall:

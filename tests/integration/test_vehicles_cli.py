@@ -7,9 +7,12 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
+from simulated_vehicles.host import VehicleHost
 from simulated_vehicles.lateness import SchedStat
+from swarmctl.config import WorldConfig
 from swarmctl.netutil import free_udp_base
 from swarmctl.protocol.ardupilot import CopterMode
 from swarmctl.protocol.mavlink import CommandResult
@@ -84,3 +87,22 @@ def test_a_busy_port_gives_one_clear_error_line():
     assert err.strip().splitlines() == [
         f"swarm-vehicles: error: UDP port {base + 1} on 127.0.0.1 is not available: Address already in use"
     ]
+
+
+def test_a_stop_asked_before_the_loop_starts_is_kept_and_a_later_run_runs():
+    """A Ctrl-C between the host's opening and its loop (its handler is installed by then) must stop
+    it: run() used to set its running flag on entry, and the host ran on (seen: `swarm-vehicles`
+    interrupted as it printed its ports never exited)."""
+    host = VehicleHost(WorldConfig(), 1, base_port=free_udp_base(2), speedup=10.0, gcs=[])
+    host.open()
+    try:
+        host.stop()
+        th = threading.Thread(target=host.run, daemon=True)
+        th.start()
+        th.join(timeout=10)
+        assert not th.is_alive(), "the host ran on after a stop asked before its loop"
+        assert host.sim_s == 0.0
+        host.run(duration_sim_s=0.5)  # the stop was taken: the next run goes on
+        assert host.sim_s >= 0.5 - 1e-9
+    finally:
+        host.close()
