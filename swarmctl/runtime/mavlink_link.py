@@ -127,18 +127,16 @@ class VehicleLink:
         return None if self.guard is None else self.guard.counters
 
     # ------------------------------------------------------------ inbound
-    def wait(self, timeout_s: float) -> bool:
-        """Wait up to timeout_s for the first datagram. False: nothing arrived, so `poll` would find
-        nothing (it drains the link and its parser every call). True at once for a link without an fd."""
+    def wait(self, timeout_s: float) -> None:
+        """Wait up to timeout_s for the first datagram (returns at once if the link has no fd)."""
         fd = getattr(self.conn, "port", None)
-        if fd is None or not hasattr(fd, "fileno"):
-            return True
-        readable, _, _ = select.select([fd], [], [], max(timeout_s, 0.0))
-        return bool(readable)
+        if timeout_s > 0 and fd is not None:
+            select.select([fd], [], [], timeout_s)
 
     def poll(self) -> list[Event]:
         """Everything pending, as events."""
         out: list[Event] = []
+        advance_clock(self.conn.mav, self.guard)  # our signing timestamps keep up with real time
         while True:
             try:
                 m = self.conn.recv_msg()
@@ -218,13 +216,11 @@ class VehicleLink:
 
     # ------------------------------------------------------------ outbound
     def send_heartbeat(self) -> None:
-        advance_clock(self.conn.mav, self.guard)  # our signing timestamps keep up with real time
         self.conn.mav.heartbeat_send(
             mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, SystemStatus.ACTIVE
         )
 
     def send_velocity(self, east_mps: float, north_mps: float) -> None:
-        advance_clock(self.conn.mav, self.guard)  # our signing timestamps keep up with real time
         self.conn.mav.set_position_target_local_ned_send(
             0, self.sysid, AUTOPILOT_COMPONENT, FRAME_LOCAL_NED, VELOCITY_ONLY, 0, 0, 0, north_mps, east_mps, 0.0,
             0, 0, 0, 0, 0,
@@ -232,14 +228,12 @@ class VehicleLink:
 
     def send_param(self, name: str, value: float) -> None:
         """PARAM_SET (REAL32) to the autopilot; it echoes the value it holds in PARAM_VALUE."""
-        advance_clock(self.conn.mav, self.guard)
         self.conn.mav.param_set_send(
             self.sysid, AUTOPILOT_COMPONENT, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32
         )  # fmt: skip
 
     def send_command(self, request: Request, attempt: int, arg: float) -> None:
         """COMMAND_LONG for a request; `attempt` goes in the confirmation field (0, then 1, 2 on retries)."""
-        advance_clock(self.conn.mav, self.guard)
         p = [0.0] * 7
         if request == Request.SET_POSITION_RATE:
             p[0], p[1] = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, arg * 1e6  # interval in microseconds

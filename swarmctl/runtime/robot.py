@@ -99,9 +99,8 @@ def run_robot(
                     next_open_s = time.monotonic() + ROUTER_RETRY_S
             # never longer than one vehicle tick of the vehicle's time: a vehicle simulated faster than
             # real time has deadlines (sensor latency, setpoint period) in its own, quicker time
-            arrived = vehicle.wait(min(runtime.loop_wait_s, VEHICLE_TICK_S / max(machine.clock.rate, 1.0)))
-            # half the passes wake on the timeout alone, for the machine's timers: no datagram to read
-            events: list[Event] = vehicle.poll() if arrived else []
+            vehicle.wait(min(runtime.loop_wait_s, VEHICLE_TICK_S / max(machine.clock.rate, 1.0)))
+            events: list[Event] = vehicle.poll()
             if net is not None:
                 events += net.events()
             if not machine.router_confirmed:
