@@ -11,9 +11,10 @@
 3. The default `swarmctl launch` (12 robots, 3 targets, its default speed-up) run as a command: wall s
    from the command to its summary line  [<= 30 s], the vehicle host's late ticks and the robots'
    missed samples  [0].
-Both launch lines end with the robots' CPU (user and system, since each robot's fork or exec) per step
-decided, summed over robots and divided by their steps: no target, but what the brakes and missed
-samples come from on a machine with fewer cores than robots.
+Both launch lines end with the robots' CPU per step decided (user and system, all threads, from each
+robot's run's start, its imports excluded), summed over robots and divided by their steps. It has no
+target. The 100-robot figure is not comparable with the default launch's: each robot hears ~10 times
+the neighbours, and take-off and landing are spread over 45 steps instead of ~220.
 """
 
 from __future__ import annotations
@@ -101,6 +102,10 @@ def default_launch(fork: bool, life: float | None) -> dict:
         return {"wall": wall, "out": out, "missed": out["robots_missed_samples"]}
 
 
+def _ms(x: float | None) -> str:
+    return "n/a" if x is None else f"{x} ms"
+
+
 NONE_BEHIND = "no holds, no brakes"  # what behind_note leaves out when robots kept up
 
 
@@ -122,7 +127,7 @@ def main() -> int:
             f"[<= 20 s]; PSS per robot median {statistics.median(pss):.1f} MiB, max {max(pss):.1f} MiB "
             f"({len(pss)} sampled) [<= 30 MiB]; missed samples {r['missed']}, vehicle late ticks "
             f"{o['vehicle_late_ticks']} of {o['vehicle_ticks']} [0]; {behind_note(o) or NONE_BEHIND}; "
-            f"contacts {o['collisions']} [0]; robot CPU {o['robots_cpu_ms_per_step']} ms a step",
+            f"contacts {o['collisions']} [0]; robot CPU {_ms(o['robots_cpu_ms_per_step'])} a step",
             flush=True,
         )
         d = default_launch(fork, args.setpoint_life)
@@ -132,7 +137,7 @@ def main() -> int:
             f"({'completed' if o['completed'] else 'NOT completed'} in {o['steps']} steps, start-up "
             f"{o['all_deciding_s']} s); vehicle late ticks {o['vehicle_late_ticks']} of {o['vehicle_ticks']}, "
             f"missed samples {d['missed']} [0]; {behind_note(o) or NONE_BEHIND}; contacts {o['collisions']} [0]; "
-            f"robot CPU {o['robots_cpu_ms_per_step']} ms a step",
+            f"robot CPU {_ms(o['robots_cpu_ms_per_step'])} a step",
             flush=True,
         )
     return 0

@@ -193,7 +193,7 @@ class VehicleHost:
         self._by_fd: dict[int, SimVehicle] = {}
         self._outbox = Outbox()  # what this pass of the loop sends, one datagram per address
         self._truth_path = truth_path
-        self._stop_asked = False  # by stop(), from a signal handler or another thread; run() clears it on return
+        self._stop_asked = False  # by stop(), from a signal handler or another thread; the loop takes it
 
     # ------------------------------------------------------------ setup / teardown
     def open(self) -> None:
@@ -283,18 +283,12 @@ class VehicleHost:
 
     # ------------------------------------------------------------ the loop
     def stop(self) -> None:
-        """End run() at its next pass; asked before run() starts (a Ctrl-C as the host opens), run()
-        returns at once: a flag that run() set on entry lost such a stop, and the host ran on."""
+        """End run() at its loop's next pass. A stop asked before run() starts is kept: run() then
+        returns at its first pass. Each stop ends one run(); a later run() goes on from there."""
         self._stop_asked = True
 
     def run(self, duration_sim_s: float | None = None) -> None:
-        """Run until stop() (or for a stretch of simulation time). A later run() goes on from there."""
-        try:
-            self._run(duration_sim_s)
-        finally:
-            self._stop_asked = False
-
-    def _run(self, duration_sim_s: float | None) -> None:
+        """Run until stop() (or for a stretch of simulation time)."""
         period = self.tick_s / self.speedup
         # What start-up built (dialect classes, sockets, the world) stays: the collector's full passes
         # over it were the ticks' longest pauses (several ms: a late tick at speed-up 20).
@@ -321,7 +315,10 @@ class VehicleHost:
 
     def _loop(self, period: float, next_wall: float, end: float | None, socks: list[socket.socket],
               meter: LagMeter) -> None:  # fmt: skip
-        while not self._stop_asked and (end is None or self.sim_s < end - 1e-9):
+        while end is None or self.sim_s < end - 1e-9:
+            if self._stop_asked:  # taken here, where the loop sees it: no stop is lost, none outlives its run
+                self._stop_asked = False
+                return
             now = time.monotonic()
             meter.mark(now, next_wall)
             if now < next_wall:

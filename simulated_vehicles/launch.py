@@ -657,8 +657,9 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
 
 
 def _cpu_ms_per_step(stops: list[LogRecord]) -> float | None:
-    """The robots' CPU (user and system) per step decided, over all robots: what a step costs this
-    machine, whatever the speed-up (None without a step, or from robots too old to report cpu_s)."""
+    """All the robots' CPU (user and system, all threads, from each robot's run's start) over all the
+    steps they decided; take-off and landing included, so it depends on how long the mission is (None
+    without a step, or when a stop record has no cpu_s)."""
     steps = sum(int(e.fields.get("steps", 0)) for e in stops)
     if steps == 0 or not all("cpu_s" in e.fields for e in stops):
         return None

@@ -66,6 +66,7 @@ def run_robot(
 ) -> int:
     """Run one robot until it is stopped (SIGINT/SIGTERM: land, exit 0) or gives up (exit 1). With
     `parent_pid` (a launch's robot) it is stopped so too when that parent exits (swarmctl.lifeline)."""
+    cpu0_s = time.process_time()  # the run's CPU, not the interpreter's start and imports (an exec'd robot's)
     log = MissionLog(who.log_dir / f"robot_{who.robot_id}.jsonl")
     log.write(LogRecord(time.time(), LogEvent.START, None, {
         "v": schema.SCHEMA_VERSION, "robot": who.robot_id, "vehicle": who.vehicle, "seed": who.seed,
@@ -132,7 +133,7 @@ def run_robot(
             "stale_steps": s.stale_steps,
             "sensor_silences": s.sensor_silences, "bad_readings": s.bad_readings, "bad_messages": s.bad_messages,
             "decide_ms_max": round(s.decide_ms_max, 2), "speedup": round(machine.clock.rate, 2),
-            "cpu_s": round(_cpu_s(), 3),
+            "cpu_s": round(time.process_time() - cpu0_s, 3),
             "zenoh": asdict(net.counters) if net is not None else {}, "mavlink": mavlink, "exit": machine.exit_code,
         }))  # fmt: skip
         if net is not None:
@@ -141,12 +142,6 @@ def run_robot(
             vehicle.close()
         log.close()
     return machine.exit_code or 0
-
-
-def _cpu_s() -> float:
-    """This process's CPU seconds, user and system (a launched robot's since its fork: fork clears them)."""
-    t = os.times()
-    return t.user + t.system
 
 
 def _carry_out(action: Action, vehicle: VehicleLink, net: ZenohLink | None, log: MissionLog) -> None:

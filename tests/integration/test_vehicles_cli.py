@@ -1,4 +1,5 @@
-"""`swarm-vehicles` as a user runs it: a real process, real ports, Ctrl-C."""
+"""`swarm-vehicles` as a user runs it: a real process, real ports, Ctrl-C; and the host's stop, which
+its Ctrl-C handler calls, asked before the loop runs."""
 
 from __future__ import annotations
 
@@ -90,10 +91,10 @@ def test_a_busy_port_gives_one_clear_error_line():
 
 
 def test_a_stop_asked_before_the_loop_starts_is_kept_and_a_later_run_runs():
-    """A Ctrl-C between the host's opening and its loop (its handler is installed by then) must stop
-    it: run() used to set its running flag on entry, and the host ran on (seen: `swarm-vehicles`
-    interrupted as it printed its ports never exited)."""
-    host = VehicleHost(WorldConfig(), 1, base_port=free_udp_base(2), speedup=10.0, gcs=[])
+    """A Ctrl-C after its handler is installed but before the loop runs must stop the host: run() used
+    to set its running flag on entry, and `swarm-vehicles` sent SIGINT as it wrote its truth file ran
+    on (3 times in 3)."""
+    host = VehicleHost(WorldConfig(), 1, base_port=free_udp_base(1), speedup=10.0, gcs=[])
     host.open()
     try:
         host.stop()
