@@ -636,13 +636,14 @@ def launch(sc: Scenario, opt: LaunchOptions) -> dict[str, Any]:
                all_deciding_s=None if swarm.all_deciding_s is None else round(swarm.all_deciding_s, 2),
                first_capture_s=None if swarm.first_capture_s is None else round(swarm.first_capture_s, 2))  # fmt: skip
     # each robot's last stop record: a reused --log-dir keeps earlier runs' records before it
-    stops = [
+    last = [
         next((e for e in reversed(read_log(f)) if e.event == LogEvent.STOP), None)
         for f in run.robots.glob("robot_*.jsonl")
     ]
-    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops if e is not None),
-               robots_late_holds=sum(int(e.fields.get("late_holds", 0)) for e in stops if e is not None),
-               robots_cpu_ms_per_step=_cpu_ms_per_step([e for e in stops if e is not None]))  # fmt: skip
+    stops = [e for e in last if e is not None]  # a killed robot writes none
+    out.update(robots_missed_samples=sum(int(e.fields.get("missed_samples", 0)) for e in stops),
+               robots_late_holds=sum(int(e.fields.get("late_holds", 0)) for e in stops),
+               robots_cpu_ms_per_step=_cpu_ms_per_step(stops))  # fmt: skip
     try:  # the vehicle host's own counters: did it keep its ticks on time?
         host = json.loads((run.world / "vehicles_stats.json").read_text())
         out.update(vehicle_ticks=host["ticks"], vehicle_late_ticks=host["late_ticks"],

@@ -60,6 +60,10 @@ def test_a_six_robot_one_target_launch_completes_and_the_truth_confirms_the_capt
     assert captures and captures[0]["target"] == 0
     assert any(e.event == "join" for ev in logs.values() for e in ev)
     assert all(e["bad_messages"] == 0 for ev in logs.values() for e in ev if e.event == "stop")
+    stops = [ev[-1] for ev in logs.values()]  # each robot's CPU, and the launch's figure made of them
+    assert all(e["cpu_s"] > 0 for e in stops)
+    per_step = 1000 * sum(e["cpu_s"] for e in stops) / sum(e["steps"] for e in stops)
+    assert out["robots_cpu_ms_per_step"] == round(per_step, 2)
 
 
 def test_a_robot_beyond_rcom_is_never_heard(tmp_path):

@@ -91,9 +91,9 @@ def test_a_busy_port_gives_one_clear_error_line():
 
 
 def test_a_stop_asked_before_the_loop_starts_is_kept_and_a_later_run_runs():
-    """A Ctrl-C after its handler is installed but before the loop runs must stop the host: run() used
-    to set its running flag on entry, and `swarm-vehicles` sent SIGINT as it wrote its truth file ran
-    on (3 times in 3)."""
+    """A Ctrl-C after its handler is installed but before the loop runs must stop the host. run() used
+    to set its running flag on entry, so a SIGINT sent to `swarm-vehicles` as it wrote its truth file
+    was lost, and the host ran on (3 times in 3)."""
     host = VehicleHost(WorldConfig(), 1, base_port=free_udp_base(1), speedup=10.0, gcs=[])
     host.open()
     try:
