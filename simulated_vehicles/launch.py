@@ -508,14 +508,16 @@ class _Swarm:
             run.world / "vehicles.out",
         )  # fmt: skip
         self.children.append(host)
+        if opt.fork_robots:
+            # Started now, its imports (~0.5 s) overlap the host's start-up instead of following it;
+            # it runs below the host (ROBOT_NICE), so on one core the host's start still comes first.
+            self.forks = RobotForks(str(run.robots), _child_env(), nice=ROBOT_NICE)
         _wait_for(lambda: run.truth_file.exists() and run.truth_file.stat().st_size > 0, 30.0, host, "vehicle host")
         self.announce(s)  # on stdout, or on stderr when stdout is kept for --json
         # The robots' random streams get a key of their own: the episode seed also places random
         # targets, and a robot that knew it could re-derive them. Kept with the world, for the record.
         robot_seed = secrets.randbits(63)
         (run.world / "seeds.json").write_text(json.dumps({"world": opt.seed, "robots": robot_seed}) + "\n")
-        if opt.fork_robots:
-            self.forks = RobotForks(str(run.robots), _child_env(), nice=ROBOT_NICE)
         for i in range(n):  # each one in `children` as soon as it runs: a failure later still stops it
             robot = self._start_robot(i, robot_seed)
             self.robots.append(robot)
