@@ -60,7 +60,7 @@ from .fleet import HOMES, SENSORS
 from .lateness import LagMeter, LagSplit, SchedStat
 from .outbox import Outbox
 from .streams import VehicleStreams
-from .world import World, initial_conditions, warm_up
+from .world import World, initial_conditions
 
 DEFAULT_BASE_PORT = GCS_UDP_PORT + 10  # vehicle k on base + k, clear of the GCS port
 DEFAULT_GCS = ("127.0.0.1", GCS_UDP_PORT)
@@ -180,7 +180,8 @@ class VehicleHost:
         part = slice(first_index, first_index + count)
         self.ic = type(whole)(whole.robot_pos_m[part], whole.robot_vel_mps[part], whole.target_pos_m)
         ic0 = type(self.ic)(self.ic.robot_pos_m, np.zeros_like(self.ic.robot_vel_mps), self.ic.target_pos_m)
-        self.world = World(self.cfg, [seed], [ic0])  # vehicles start at rest on the ground
+        # vehicles start at rest on the ground; one world, in numpy (flight_numpy: no numba to load)
+        self.world = World(self.cfg, [seed], [ic0], compiled=False)
         self.sensor_seq = step_of(utc_start_s - STEP_EPOCH_UNIX_S, step_s)  # the swarm's step numbers
         self.first_sensor_seq = self.sensor_seq
         self.next_sensor_s = 0.0
@@ -233,7 +234,6 @@ class VehicleHost:
         except BaseException:
             self.close()
             raise
-        warm_up()  # load (or compile) the world's numba kernels now, not inside a tick
         self._by_fd = {v.sock.fileno(): v for v in self.vehicles}
         self._indices = np.array([v.index for v in self.vehicles], dtype=np.intp)
         if self._truth_path is not None:

@@ -17,44 +17,22 @@ over it at two radii or more (a launch's vehicles have altitudes; the batch engi
 nothing parked). Altitudes are held through a step: the vehicle host's step is one 50 ms physics
 tick, in which a climb moves ~0.1 m. A robot climbing under another is still counted, as every other
 pair: what the swarm must keep apart in the plane. Targets are on the plane, as in the paper.
+
+The vehicle host flies its one world with this kernel's numpy twin (flight_numpy), which needs no
+numba: the same model bit for bit.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .bodies import Bodies, Limits
+
 F64 = NDArray[np.float64]
-
-
-class Bodies(NamedTuple):
-    """The world's bodies and what their flight accumulates; every array is updated in place."""
-
-    pos: NDArray[np.float64]  # (E, N, 2)
-    vel: NDArray[np.float64]  # (E, N, 2)
-    path: NDArray[np.float64]  # (E, N) distance flown
-    rr_touch: NDArray[np.bool_]  # (E, N, N) robot pairs in contact now
-    rt_touch: NDArray[np.bool_]  # (E, N, M) robot-target pairs in contact now
-    robot_contacts: NDArray[np.int64]  # (E,) contacts counted so far
-    target_contacts: NDArray[np.int64]  # (E,)
-    alt: NDArray[np.float64]  # (E, N) altitude, m, held through the step (the batch engine's: all 0)
-    parked: NDArray[np.bool_]  # (E, N) on the ground, disarmed (the batch engine's: none)
-
-
-class Limits(NamedTuple):
-    dt: float  # one segment, s
-    vmax: float
-    amax: float
-    lo_x: float  # the fence (the area shrunk by the robot radius)
-    lo_y: float
-    hi_x: float
-    hi_y: float
-    robot_r: float
-    target_r: float
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -226,12 +204,3 @@ def fly_step(
         for i in range(n):
             r = e * n + i
             pos[e, i, 0], pos[e, i, 1], vel[e, i, 0], vel[e, i, 1], path[e, i] = px[r], py[r], vx[r], vy[r], pth[r]
-
-
-def warm_up() -> None:
-    """Load (or compile) the kernel now, so the first real step is not the slow one."""
-    z = np.zeros((1, 1, 2))
-    flags = np.zeros((1, 1, 1), np.bool_)
-    bodies = Bodies(z.copy(), z.copy(), np.zeros((1, 1)), flags.copy(), flags.copy(), np.zeros(1, np.int64),
-                    np.zeros(1, np.int64), np.zeros((1, 1)), np.zeros((1, 1), np.bool_))  # fmt: skip
-    fly_step(bodies, z.copy(), z.copy(), Limits(0.05, 5.0, 10.0, 0.0, 0.0, 10.0, 10.0, 0.5, 1.0), 1)

@@ -24,8 +24,8 @@ from swarmctl.config import WorldConfig
 from swarmctl.core import rng
 from swarmctl.core.signal import expected_intensity
 
-from . import kinematics
-from .kinematics import Bodies, Limits, fly_step
+from . import flight_numpy
+from .bodies import Bodies, Limits
 
 F64 = NDArray[np.float64]
 
@@ -100,23 +100,12 @@ def _random_targets(cfg: WorldConfig, g: np.random.Generator, start: F64, size: 
     raise ValueError("cannot place the targets: area too small for targets_count and target_min_start_distance_m")
 
 
-def warm_up() -> None:
-    """Load (or compile) the world's numba kernels now, the flight's, the ranges' and the sensor
-    noise's, so that neither the first tick nor the first detection (when the noise is first drawn)
-    stalls a host."""
-    kinematics.warm_up()
-    one = np.zeros(1, np.int64)
-    rng.normal_at(one, one, 0, one, compiled=True)
-    _hypot_many()(np.ones(1), np.ones(1), np.empty(1))
-
-
 @functools.cache
 def _hypot_many() -> Callable[[F64, F64, F64], None]:
     """swarmctl.core.jit_numpy.np_hypot_many (np.hypot's lengths bit for bit, in SIMD lanes: 3.5x
     faster at the paper's batch sizes), imported at the first range measured: its import checks the
     port against np.hypot with numba (~0.6 s on a new process), which an experiment's parent process,
-    forking its workers, need not pay. (A vehicle host pays it in `warm_up`, as the noise's kernels
-    import it too.)"""
+    forking its workers, need not pay. A numpy world (a vehicle host's) uses np.hypot itself."""
     from swarmctl.core.jit_numpy import np_hypot_many
 
     return np_hypot_many
@@ -125,8 +114,13 @@ def _hypot_many() -> Callable[[F64, F64, F64], None]:
 class World:
     """E episodes x N vehicles x M targets."""
 
-    def __init__(self, cfg: WorldConfig, seeds: list[int], inits: list[InitialConditions] | None = None):
+    def __init__(self, cfg: WorldConfig, seeds: list[int], inits: list[InitialConditions] | None = None,
+                 compiled: bool = True) -> None:  # fmt: skip
+        """`compiled`: flight, ranges and noise by numba kernels (the batch engine's thousands of
+        episodes) or by numpy (a vehicle host's one world, which then never loads numba: its start
+        is ~0.9 s sooner). The same numbers bit for bit either way."""
         self.cfg = cfg
+        self.compiled = compiled
         inits = inits if inits is not None else [initial_conditions(cfg, s) for s in seeds]
         self.seeds = np.array(seeds, dtype=np.int64)
         self.pos_m = np.stack([ic.robot_pos_m for ic in inits])  # (E, N, 2)
@@ -170,6 +164,8 @@ class World:
         """(E, N, M) true distances. Ground truth: the controllers never see this."""
         p, t = self.pos_m, self.target_pos_m
         dx, dy = p[:, :, None, 0] - t[:, None, :, 0], p[:, :, None, 1] - t[:, None, :, 1]
+        if not self.compiled:
+            return np.hypot(dx, dy)  # what np_hypot_many gives, bit for bit
         out = np.empty(dx.shape)
         _hypot_many()(dx.ravel(), dy.ravel(), out.ravel())
         return out
@@ -182,18 +178,19 @@ class World:
         out = np.full(d.shape, np.nan)
         # Noise only where a target is within Rmax (a few percent of the (vehicle, target) pairs in the
         # paper's experiments): draw k of a vehicle's step is lane k of its (seed, vehicle, step) key, the
-        # same number as drawing every lane (rng.normal_at); the draws compiled (numba, as the physics).
+        # same number as drawing every lane (rng.normal_at); compiled (numba) as the flight is, or not.
         hit = np.flatnonzero(d <= cfg.detect_range_m)
         if hit.size:
             ep, rest = np.divmod(hit, n * m)
             vehicle, target = np.divmod(rest, m)
-            eta = cfg.noise_sigma * rng.normal_at(self.seeds[ep], vehicle, step, target, compiled=True)
+            eta = cfg.noise_sigma * rng.normal_at(self.seeds[ep], vehicle, step, target, compiled=self.compiled)
             out.flat[hit] = expected_intensity(cfg.signal_power, d.flat[hit], cfg.target_radius_m) + eta
         return out
 
     def advance(self, cmd_mps: F64, dt_s: float | None = None, segments: int | None = None) -> None:
         """Fly under velocity setpoints (E, N, 2) for one control step in `physics_substeps` segments,
-        or for dt_s in `segments` (the vehicle host's physics tick). Model: kinematics.fly_step."""
+        or for dt_s in `segments` (the vehicle host's physics tick). Model: kinematics.fly_step (compiled)
+        or its numpy twin flight_numpy.fly_step."""
         cfg = self.cfg
         seg = cfg.physics_substeps if segments is None else segments
         dt = (cfg.step_s if dt_s is None else dt_s) / seg
@@ -203,4 +200,9 @@ class World:
                         self.target_contacts, self.alt_m, self.parked)  # fmt: skip
         lim = Limits(dt, cfg.vmax_mps, cfg.max_accel_mps2, lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m,
                      cfg.target_radius_m)  # fmt: skip
-        fly_step(bodies, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)
+        if self.compiled:
+            from .kinematics import fly_step  # numba: imported where first needed
+
+            fly_step(bodies, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)
+        else:
+            flight_numpy.fly_step(bodies, np.asarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)

@@ -1,14 +1,22 @@
-"""The world's compiled flight (simulated_vehicles.kinematics.fly_step) against the model written out
-in plain Python, vehicle by vehicle and segment by segment, bit for bit; and contacts counted when
-bodies do touch (every other test asserts there are none, which a world that never counted would pass)."""
+"""The world's flight, compiled (simulated_vehicles.kinematics.fly_step, the batch engine's) and in numpy
+(flight_numpy.fly_step, the vehicle host's), each against the model written out in plain Python,
+vehicle by vehicle and segment by segment, bit for bit, and against each other; and contacts counted
+when bodies do touch (every other test asserts there are none, which a world that never counted would
+pass)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
+import pytest
 
-from simulated_vehicles.kinematics import Bodies, Limits, fly_step
+from simulated_vehicles import flight_numpy, kinematics
+from simulated_vehicles.bodies import Bodies, Limits
+
+FlyStep = Callable[[Bodies, np.ndarray, np.ndarray, Limits, int], None]
+KERNELS = pytest.mark.parametrize("fly_step", [kinematics.fly_step, flight_numpy.fly_step], ids=["numba", "numpy"])
 
 LIM = Limits(dt=0.1, vmax=5.0, amax=4.0, lo_x=0.5, lo_y=0.5, hi_x=99.5, hi_y=99.5, robot_r=0.5, target_r=1.0)
 
@@ -67,7 +75,8 @@ def _reference(b: Bodies, cmd: np.ndarray, targets: np.ndarray, lim: Limits, seg
                     b.rt_touch[e, i, j] = t
 
 
-def test_flight_is_the_model_bit_for_bit() -> None:
+@KERNELS
+def test_flight_is_the_model_bit_for_bit(fly_step: FlyStep) -> None:
     g = np.random.default_rng(5)
     pos = g.uniform(0.0, 100.0, (3, 6, 2))
     for e in (0, 2):  # a close pair and one by the fence, in the first episode and the last
@@ -92,7 +101,8 @@ def test_flight_is_the_model_bit_for_bit() -> None:
     assert (fast.robot_contacts[[0, 2]] >= 1).all() and (fast.target_contacts[[0, 2]] >= 1).all()  # seen
 
 
-def test_a_contact_counts_once_until_the_bodies_part() -> None:
+@KERNELS
+def test_a_contact_counts_once_until_the_bodies_part(fly_step: FlyStep) -> None:
     b = _bodies(np.array([[[40.0, 50.0], [42.0, 50.0]]]), 1)
     far_target = np.array([[[90.0, 90.0]]])
     towards, stop = np.array([[[1.0, 0.0], [-1.0, 0.0]]]), np.zeros((1, 2, 2))
@@ -108,7 +118,8 @@ def test_a_contact_counts_once_until_the_bodies_part() -> None:
     assert b.robot_contacts[0] == 2 and b.target_contacts[0] == 0
 
 
-def test_the_fence_stops_a_vehicle_and_vmax_holds() -> None:
+@KERNELS
+def test_the_fence_stops_a_vehicle_and_vmax_holds(fly_step: FlyStep) -> None:
     b = _bodies(np.array([[[50.0, 98.0]]]), 1)
     for _ in range(5):
         fly_step(b, np.array([[[30.0, 30.0]]]), np.array([[[10.0, 10.0]]]), LIM, 10)
@@ -116,7 +127,8 @@ def test_the_fence_stops_a_vehicle_and_vmax_holds() -> None:
     assert b.pos[0, 0, 1] == LIM.hi_y and b.vel[0, 0, 1] == 0.0 and b.vel[0, 0, 0] > 0.0
 
 
-def test_fast_pairs_are_checked_at_every_segment_they_can_touch() -> None:
+@KERNELS
+def test_fast_pairs_are_checked_at_every_segment_they_can_touch(fly_step: FlyStep) -> None:
     """fly_step checks a pair only where it can touch (its distance less what the two can close since
     it was last checked). Head-on at full speed and faster (a vehicle may start above Vmax) from
     every distance up to the step's reach, and grazes that touch for a single segment, against the
@@ -146,7 +158,8 @@ def test_fast_pairs_are_checked_at_every_segment_they_can_touch() -> None:
     assert 0 < (fast.robot_contacts > 0).sum() < e_n and 0 < (fast.target_contacts > 0).sum() < e_n
 
 
-def test_a_vehicle_outside_the_fence_is_checked_against_every_body():
+@KERNELS
+def test_a_vehicle_outside_the_fence_is_checked_against_every_body(fly_step: FlyStep) -> None:
     """A vehicle placed outside the fence (a vehicle host may) is moved onto it by the fence in one
     segment, further than it flies: every pair is then checked at every segment, as the reference does."""
     pos = np.array([[[-20.0, 50.0], [0.5, 50.3], [30.0, -20.0]]])
@@ -159,7 +172,10 @@ def test_a_vehicle_outside_the_fence_is_checked_against_every_body():
     assert fast.robot_contacts[0] == 1 and fast.target_contacts[0] == 1
 
 
-def test_a_robot_flying_over_one_parked_on_the_ground_does_not_touch_it_and_every_other_pair_does() -> None:
+@KERNELS
+def test_a_robot_flying_over_one_parked_on_the_ground_does_not_touch_it_and_every_other_pair_does(
+    fly_step: FlyStep,
+) -> None:
     """A launch's vehicles have altitudes: one flying at 10 m over one parked (on the ground, disarmed:
     its robot not yet started) is no contact; one lower than two radii over it, or over one that is not
     parked (armed, climbing), is; a NaN altitude is; and a target is one whatever the altitude."""
@@ -183,3 +199,44 @@ def test_a_robot_flying_over_one_parked_on_the_ground_does_not_touch_it_and_ever
             fly_step(b, cmd, target, LIM, 10)
         assert b.robot_contacts[0] == robot_contacts, (alt, parked)
         assert b.target_contacts[0] == 3, alt  # each of them over the target, in the plane
+
+
+@pytest.mark.parametrize(("e_n", "n", "segments"), [(1, 100, 1), (1, 12, 1), (4, 8, 10)])
+def test_the_numpy_flight_is_the_compiled_flight_bit_for_bit_with_parked_robots_and_altitudes(
+    e_n: int, n: int, segments: int
+) -> None:
+    """Crowded worlds (a vehicle host's: one world, one segment a tick; and the batch engine's shape),
+    with robots parked under others, NaN altitudes, setpoints beyond Vmax and bad ones, vehicles
+    placed outside the fence: the two kernels agree on every array after every step, contacts too."""
+    g = np.random.default_rng(11)
+    side = 3.0 * math.sqrt(n)  # dense enough that many pairs touch
+    pos = g.uniform(-2.0, side + 2.0, (e_n, n, 2))
+    m = 3
+    targets = g.uniform(0.0, side, (e_n, m, 2))
+    lim = LIM._replace(hi_x=side - 0.5, hi_y=side - 0.5)
+    numba_b, numpy_b = _bodies(pos, m), _bodies(pos, m)
+    for b in (numba_b, numpy_b):
+        b.vel[:] = np.random.default_rng(1).normal(0.0, 3.0, pos.shape)
+    for step in range(60):
+        alt = g.choice([0.0, 0.5, 1.0, 10.0, math.nan], (e_n, n))
+        parked = g.random((e_n, n)) < 0.3
+        cmd = g.normal(0.0, 5.0, pos.shape)
+        cmd[g.random((e_n, n)) < 0.05, 0] = np.nan
+        for b in (numba_b, numpy_b):
+            b.alt[:], b.parked[:] = alt, parked
+        kinematics.fly_step(numba_b, cmd, targets, lim, segments)
+        flight_numpy.fly_step(numpy_b, cmd, targets, lim, segments)
+        for name, a, b in zip(Bodies._fields, numba_b, numpy_b, strict=True):
+            assert np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b)), (step, name)
+    assert numba_b.robot_contacts.min() > 0 and numba_b.target_contacts.min() > 0  # the counts were exercised
+
+
+@KERNELS
+def test_bodies_exactly_the_sum_of_their_radii_apart_do_not_touch(fly_step: FlyStep) -> None:
+    """Contact is closer than the sum of the radii (kinematics' docstring): at exactly that distance,
+    robots 1 m apart and a robot 1.5 m from a target, at rest, count nothing; a hair closer, they do."""
+    for gap, touching in ((1.0, False), (1.0 - 2.0**-20, True)):
+        pos = np.array([[[10.0, 10.0], [10.0 + gap, 10.0]]])
+        b = _bodies(pos, 1)
+        fly_step(b, np.zeros((1, 2, 2)), np.array([[[10.0, 10.0 + 0.5 + gap]]]), LIM, 1)
+        assert b.robot_contacts[0] == touching and b.target_contacts[0] == touching, gap

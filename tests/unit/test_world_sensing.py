@@ -55,3 +55,20 @@ def test_the_worlds_ranges_are_np_hypots_bit_for_bit() -> None:
         want = np.hypot(p[..., 0] - t[..., 0], p[..., 1] - t[..., 1])
         got = world.target_distance_m()
         assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_a_numpy_world_senses_and_flies_as_the_compiled_world_bit_for_bit() -> None:
+    """The vehicle host's World(compiled=False) against the batch engine's: ranges (np.hypot against
+    its numba port), readings with their noise (rng's numpy draws against its kernel) and flight."""
+    cfg = scenario(robots=8, area_width_m=300.0, area_height_m=300.0, detect_range_m=150.0, targets_count=3).world
+    fast, plain = World(cfg, [3]), World(cfg, [3], compiled=False)
+    g = np.random.default_rng(2)
+    for step in range(80):
+        cmd = g.normal(0.0, 6.0, fast.pos_m.shape)
+        fast.advance(cmd)
+        plain.advance(cmd)
+        a, b = fast.sense(step), plain.sense(step)
+        assert np.array_equal(a, b, equal_nan=True), step
+        assert np.array_equal(fast.target_distance_m(), plain.target_distance_m()), step
+        assert np.array_equal(fast.pos_m, plain.pos_m) and np.array_equal(fast.path_m, plain.path_m), step
+    assert np.isfinite(a).any()  # some readings were drawn, noise and all
