@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 from simulated_vehicles.host import VehicleHost
 from simulated_vehicles.lateness import SchedStat
@@ -52,6 +53,9 @@ def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(
         assert c.set_mode(CopterMode.GUIDED, target=3) == CommandResult.ACCEPTED
         c.close()
         assert wait_for(lambda: len(truth.read_text().splitlines()) > 2, 30)  # a few sensor samples written
+        maps = Path(f"/proc/{p.pid}/maps")
+        if maps.exists():  # Linux: the running host never loaded numba (flight_numpy flies its world)
+            assert "llvmlite" not in maps.read_text() and "numba" not in maps.read_text()
         t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=5)
@@ -107,3 +111,24 @@ def test_a_stop_asked_before_the_loop_starts_is_kept_and_a_later_run_runs():
         assert host.sim_s >= 0.5 - 1e-9
     finally:
         host.close()
+
+
+def test_the_vehicle_hosts_world_flies_ranges_and_draws_its_noise_without_numba():
+    """What the host's world does at run time (flight, ranges, a detection's noise), in a fresh
+    interpreter: numba is never imported, so a host starts ~0.9 s sooner (docs/architecture.md)."""
+    code = (
+        "import sys, numpy as np\n"
+        "import simulated_vehicles.cli\n"
+        "from simulated_vehicles.world import World\n"
+        "from swarmctl.config import scenario\n"
+        "cfg = scenario(robots=4, targets=((50.0, 50.0),), detect_range_m=200.0).world\n"
+        "w = World(cfg, [1], compiled=False)\n"
+        "for step in range(5):\n"
+        "    w.advance(np.ones(w.pos_m.shape), dt_s=0.05, segments=1)\n"
+        "    readings = w.sense(step)\n"
+        "assert np.isfinite(readings).any(), 'no detection: the noise path was not taken'\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
