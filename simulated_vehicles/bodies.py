@@ -9,6 +9,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+F64 = NDArray[np.float64]
+
 
 class Bodies(NamedTuple):
     """The world's bodies and what their flight accumulates; every array is updated in place."""

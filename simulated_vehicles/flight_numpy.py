@@ -21,9 +21,7 @@ import functools
 import numpy as np
 from numpy.typing import NDArray
 
-from .bodies import Bodies, Limits
-
-F64 = NDArray[np.float64]
+from .bodies import F64, Bodies, Limits
 
 
 @functools.cache
@@ -35,15 +33,18 @@ def _upper(n: int) -> NDArray[np.bool_]:
 
 
 def fly_step(bodies: Bodies, cmd: F64, targets: F64, lim: Limits, segments: int) -> None:
-    """kinematics.fly_step in numpy: fly every vehicle for `segments` segments of lim.dt under its
-    setpoint (E, N, 2), updating `bodies` in place, and count the contacts that begin."""
+    """kinematics.fly_step in numpy: fly every vehicle for `segments` (>= 1) segments of lim.dt under
+    its setpoint (E, N, 2), updating `bodies` in place, and count the contacts that begin. The same
+    numbers as the compiled kernel for limits that are finite and not negative (a World's)."""
+    if segments < 1:
+        raise ValueError(f"a flight step has at least one segment, not {segments}")
     pos, vel, path = bodies.pos, bodies.vel, bodies.path
     e_n, n, _ = pos.shape
     dt, vmax, robot_r = lim.dt, lim.vmax, lim.robot_r
     dvmax = lim.amax * dt
     rr2 = (2.0 * robot_r) ** 2
     rt2 = (robot_r + lim.target_r) ** 2
-    with np.errstate(divide="ignore", invalid="ignore"):  # as numba's error model: discarded lanes
+    with np.errstate(all="ignore"):  # as numba's error model: discarded lanes, huge setpoints
         c0, c1 = cmd[..., 0].astype(np.float64), cmd[..., 1].astype(np.float64)
         bad = ~(np.isfinite(c0) & np.isfinite(c1))  # a bad setpoint is a stop
         c0[bad] = 0.0
@@ -91,7 +92,7 @@ def fly_step(bodies: Bodies, cmd: F64, targets: F64, lim: Limits, segments: int)
             t = dx * dx + dy * dy < rt2
             bodies.target_contacts[:] += (t & ~rt).sum(axis=(1, 2))
             rt = t
-    bodies.rr_touch[:] = rr  # pairs i < j only: the slots i >= j stay False, as the compiled kernel leaves them
+    np.copyto(bodies.rr_touch, rr, where=_upper(n))  # pairs i < j: the slots i >= j are not the kernel's
     bodies.rt_touch[:] = rt
     pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1] = x, y, u0, u1
     path[:] = pth

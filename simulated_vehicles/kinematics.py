@@ -28,11 +28,8 @@ import math
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
-from .bodies import Bodies, Limits
-
-F64 = NDArray[np.float64]
+from .bodies import F64, Bodies, Limits
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -116,8 +113,12 @@ def fly_step(
     for r in range(nb):
         inside = inside and lo_x <= px[r] <= hi_x and lo_y <= py[r] <= hi_y
         dmax = max(dmax, math.sqrt(vx[r] * vx[r] + vy[r] * vy[r]) * dt)
-    reach = 2.0 * robot_r + 2.0 * dmax * segments
-    treach = robot_r + target_r + dmax * segments
+    # A small absolute margin covers the rounding of the positions (without it a pair exactly `reach`
+    # apart, closing a few ulps more than 2 dmax a step, touched uncounted: found in review). It holds
+    # while coordinates stay below ~1e8 m, where an ulp is 1.5e-8 m.
+    margin = 1e-6
+    reach = 2.0 * robot_r + 2.0 * dmax * segments + margin
+    treach = robot_r + target_r + dmax * segments + margin
     reach2, treach2 = reach * reach, treach * treach
     if not inside:  # the fence can move a vehicle outside it further: every pair, at every segment
         reach2 = treach2 = math.inf
@@ -159,10 +160,9 @@ def fly_step(
                     rt_touch[e, i, j] = False
     # A pair found apart by d at one segment cannot touch for (d - contact) / closing segments more
     # (closing: 2 dmax for two vehicles, dmax for a vehicle and a target): it is checked again only
-    # then. A small absolute margin covers the rounding of the positions. Outside the fence (a host's
-    # vehicle placed there) the fence itself can move a vehicle further: then every pair is a candidate
-    # and is checked at every segment.
-    margin = 1e-6
+    # then, with the same margin for rounding. Outside the fence (a host's vehicle placed there) the
+    # fence itself can move a vehicle further: then every pair is a candidate and is checked at every
+    # segment.
     skip = inside and dmax > 0.0
     rr_c, rt_c = 2.0 * robot_r + margin, robot_r + target_r + margin
     pnext = np.zeros(n_pairs, np.int64)

@@ -509,8 +509,9 @@ class _Swarm:
         )  # fmt: skip
         self.children.append(host)
         if opt.fork_robots:
-            # Started now, its imports (~0.5 s) overlap the host's start-up instead of following it;
-            # it runs below the host (ROBOT_NICE), so on one core the host's start still comes first.
+            # Started now, its imports (~0.5 s) overlap the host's start-up instead of following it.
+            # It lowers itself (ROBOT_NICE) before importing them, so on one core the host's start
+            # comes first once the server's interpreter is up.
             self.forks = RobotForks(str(run.robots), _child_env(), nice=ROBOT_NICE)
         _wait_for(lambda: run.truth_file.exists() and run.truth_file.stat().st_size > 0, 30.0, host, "vehicle host")
         self.announce(s)  # on stdout, or on stderr when stdout is kept for --json

@@ -111,6 +111,15 @@ def _hypot_many() -> Callable[[F64, F64, F64], None]:
     return np_hypot_many
 
 
+@functools.cache
+def _compiled_flight() -> Callable[[Bodies, F64, F64, Limits, int], None]:
+    """kinematics.fly_step, imported at the first compiled flight: a numpy world (a vehicle host's)
+    never loads numba."""
+    from .kinematics import fly_step
+
+    return fly_step
+
+
 class World:
     """E episodes x N vehicles x M targets."""
 
@@ -201,8 +210,6 @@ class World:
         lim = Limits(dt, cfg.vmax_mps, cfg.max_accel_mps2, lo, lo, float(hi[0]), float(hi[1]), cfg.robot_radius_m,
                      cfg.target_radius_m)  # fmt: skip
         if self.compiled:
-            from .kinematics import fly_step  # numba: imported where first needed
-
-            fly_step(bodies, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)
+            _compiled_flight()(bodies, np.ascontiguousarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)
         else:
             flight_numpy.fly_step(bodies, np.asarray(cmd_mps, dtype=np.float64), self.target_pos_m, lim, seg)

@@ -240,3 +240,32 @@ def test_bodies_exactly_the_sum_of_their_radii_apart_do_not_touch(fly_step: FlyS
         b = _bodies(pos, 1)
         fly_step(b, np.zeros((1, 2, 2)), np.array([[[10.0, 10.0 + 0.5 + gap]]]), LIM, 1)
         assert b.robot_contacts[0] == touching and b.target_contacts[0] == touching, gap
+
+
+@KERNELS
+def test_pairs_exactly_the_steps_reach_apart_are_checked(fly_step: FlyStep) -> None:
+    """Bodies exactly a step's reach apart, flying head-on (two robots; a robot at a target), close a
+    few ulps more than their speed allows through rounding and touch at the step's end: the compiled
+    kernel's pre-filter counts them as the reference does (without its margin it dropped them: found in
+    review, 476 of 3,000 such ties)."""
+    lim = LIM._replace(dt=0.05 / 3, amax=10.0, hi_x=299.5, hi_y=299.5)
+    pos = np.array([[[188.03776884495826, 178.84629721808236], [189.5377688449583, 178.84629721808236]],
+                    [[228.09206750629036, 120.83554046378886], [20.0, 20.0]]])  # fmt: skip
+    vel = np.array([[[5.0, 0.0], [-5.0, 0.0]], [[5.0, 0.0], [0.0, 0.0]]])
+    targets = np.array([[[100.0, 100.0]], [[229.84206750629036, 120.83554046378886]]])
+    b, ref = _bodies(pos, 1), _bodies(pos, 1)
+    b.vel[:], ref.vel[:] = vel, vel
+    fly_step(b, vel.copy(), targets, lim, 3)
+    _reference(ref, vel.copy(), targets, lim, 3)
+    assert list(ref.robot_contacts) == [1, 0] and list(ref.target_contacts) == [0, 1]  # the ties touch
+    for a, r in zip(b, ref, strict=True):
+        assert np.array_equal(a, r)
+
+
+def test_the_numpy_flight_takes_at_least_one_segment_and_leaves_the_lower_touch_slots_alone() -> None:
+    b = _bodies(np.array([[[10.0, 10.0], [10.5, 10.0]]]), 1)
+    b.rr_touch[0, 1, 0] = True  # not a slot either kernel keeps: left as it was
+    flight_numpy.fly_step(b, np.zeros((1, 2, 2)), np.array([[[50.0, 50.0]]]), LIM, 1)
+    assert b.rr_touch[0, 0, 1] and b.rr_touch[0, 1, 0] and b.robot_contacts[0] == 1
+    with pytest.raises(ValueError, match="at least one segment"):
+        flight_numpy.fly_step(b, np.zeros((1, 2, 2)), np.array([[[50.0, 50.0]]]), LIM, 0)

@@ -63,12 +63,20 @@ def test_a_numpy_world_senses_and_flies_as_the_compiled_world_bit_for_bit() -> N
     cfg = scenario(robots=8, area_width_m=300.0, area_height_m=300.0, detect_range_m=150.0, targets_count=3).world
     fast, plain = World(cfg, [3]), World(cfg, [3], compiled=False)
     g = np.random.default_rng(2)
+    fields = ("pos_m", "vel_mps", "path_m", "robot_contacts", "target_contacts", "_rr_touch", "_rt_touch")
     for step in range(80):
         cmd = g.normal(0.0, 6.0, fast.pos_m.shape)
-        fast.advance(cmd)
-        plain.advance(cmd)
+        alt, parked = g.choice([0.0, 10.0], fast.alt_m.shape), g.random(fast.parked.shape) < 0.2  # as a host sets
+        for w in (fast, plain):
+            w.alt_m[:], w.parked[:] = alt, parked
+        for w in (fast, plain):  # a control step in its segments, or a host's 50 ms physics tick
+            if step % 2:
+                w.advance(cmd)
+            else:
+                w.advance(cmd, dt_s=0.05, segments=1)
         a, b = fast.sense(step), plain.sense(step)
         assert np.array_equal(a, b, equal_nan=True), step
         assert np.array_equal(fast.target_distance_m(), plain.target_distance_m()), step
-        assert np.array_equal(fast.pos_m, plain.pos_m) and np.array_equal(fast.path_m, plain.path_m), step
+        for name in fields:
+            assert np.array_equal(getattr(fast, name), getattr(plain, name)), (step, name)
     assert np.isfinite(a).any()  # some readings were drawn, noise and all
