@@ -15,14 +15,14 @@ F64 = NDArray[np.float64]
 class Bodies(NamedTuple):
     """The world's bodies and what their flight accumulates; every array is updated in place."""
 
-    pos: NDArray[np.float64]  # (E, N, 2)
-    vel: NDArray[np.float64]  # (E, N, 2)
-    path: NDArray[np.float64]  # (E, N) distance flown
+    pos: F64  # (E, N, 2)
+    vel: F64  # (E, N, 2)
+    path: F64  # (E, N) distance flown
     rr_touch: NDArray[np.bool_]  # (E, N, N) robot pairs in contact now (i < j)
     rt_touch: NDArray[np.bool_]  # (E, N, M) robot-target pairs in contact now
     robot_contacts: NDArray[np.int64]  # (E,) contacts counted so far
     target_contacts: NDArray[np.int64]  # (E,)
-    alt: NDArray[np.float64]  # (E, N) altitude, m, held through the step (the batch engine's: all 0)
+    alt: F64  # (E, N) altitude, m, held through the step (the batch engine's: all 0)
     parked: NDArray[np.bool_]  # (E, N) on the ground, disarmed (the batch engine's: none)
 
 

@@ -25,9 +25,7 @@ from swarmctl.core import rng
 from swarmctl.core.signal import expected_intensity
 
 from . import flight_numpy
-from .bodies import Bodies, Limits
-
-F64 = NDArray[np.float64]
+from .bodies import F64, Bodies, Limits
 
 
 @dataclass

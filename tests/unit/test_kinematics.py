@@ -263,6 +263,8 @@ def test_pairs_exactly_the_steps_reach_apart_are_checked(fly_step: FlyStep) -> N
 
 
 def test_the_numpy_flight_takes_at_least_one_segment_and_leaves_the_lower_touch_slots_alone() -> None:
+    """The twin keeps only the slots i < j of the pairs' touch matrix, as the compiled kernel does, and
+    a step of no segments is refused rather than flown as nothing."""
     b = _bodies(np.array([[[10.0, 10.0], [10.5, 10.0]]]), 1)
     b.rr_touch[0, 1, 0] = True  # not a slot either kernel keeps: left as it was
     flight_numpy.fly_step(b, np.zeros((1, 2, 2)), np.array([[[50.0, 50.0]]]), LIM, 1)
