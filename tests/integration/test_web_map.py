@@ -303,7 +303,10 @@ def test_a_real_browser_draws_one_marker_per_robot_with_its_modes_and_asks_befor
                 await page.evaluate("document.getElementById('confirm-no').click()")
                 assert await page.evaluate("document.getElementById('confirm').hidden")
                 await page.screenshot(tmp_path / "map.png")
-                assert await page.evaluate("window.swarmMap.updates") >= 5
+                # the feed keeps coming (5 states a second): waited for, since a launch whose robots are
+                # up by the time the browser is may pass the checks above within its first second
+                updates = "window.swarmMap.updates"
+                assert await page.wait_for(f"{updates} >= 5", 10), await page.evaluate(updates)
                 assert await page.evaluate(
                     f"[...{markers}].every(g => g.dataset.flightMode === 'GUIDED')"
                 )  # still flying: nobody landed
