@@ -60,9 +60,9 @@ def fly_step(bodies: Bodies, cmd: F64, targets: F64, lim: Limits, segments: int)
                 bodies.parked[:, None, :] & (-climb >= 2.0 * robot_r)
             )  # (a NaN altitude compares False: counted)
             pairs = pairs & ~over
-        rr = bodies.rr_touch & pairs
-        rt = bodies.rt_touch.copy()
-        x, y, u0, u1, pth = pos[..., 0].copy(), pos[..., 1].copy(), vel[..., 0].copy(), vel[..., 1].copy(), path.copy()
+        rr, rt = bodies.rr_touch & pairs, bodies.rt_touch
+        # views: every segment makes new arrays of them, and the bodies are written only after the loop
+        x, y, u0, u1, pth = pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1], path
         for _ in range(segments):
             d0, d1 = c0 - u0, c1 - u1
             dn = np.sqrt(d0 * d0 + d1 * d1)

@@ -55,7 +55,8 @@ def test_it_prints_where_each_vehicle_listens_flies_and_exits_cleanly_on_ctrl_c(
         assert wait_for(lambda: len(truth.read_text().splitlines()) > 2, 30)  # a few sensor samples written
         maps = Path(f"/proc/{p.pid}/maps")
         if maps.exists():  # Linux: the running host never loaded numba (flight_numpy flies its world)
-            assert "llvmlite" not in maps.read_text() and "numba" not in maps.read_text()
+            mapped = maps.read_text()
+            assert "llvmlite" not in mapped and "numba" not in mapped
         t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=5)
